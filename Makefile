@@ -1,0 +1,42 @@
+# The README's two commands: `make demo` and `make test`. Both bootstrap .venv when missing.
+# torch is pinned to the CPU build on local disk (pyproject.toml); never install an unpinned torch.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+REAL ?= ../shared/data/real
+DEMO ?= runs/demo
+
+.PHONY: demo test venv bench clean
+
+venv: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $@
+
+# Until the embedded pipeline lands, the demo converts the real KITTI frames to Omni3D JSON
+# and draws GT (solid) and Point-GNN predictions (dashed) as wireframes.
+demo: venv
+	@test -d $(REAL) || { echo "demo: real data folder $(REAL) not found (set REAL=...)"; exit 2; }
+	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_openpcdet_pr653/data/kitti --out $(DEMO)/kitti_pr653.json
+	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_reconstructed_from_mmdet3d --out $(DEMO)/kitti_mmdet3d.json
+	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \
+		--dataset $(DEMO)/kitti_pr653.json --out $(DEMO)/kitti_pr653_pred.json --only-dataset-frames
+	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \
+		--dataset $(DEMO)/kitti_mmdet3d.json --out $(DEMO)/kitti_mmdet3d_pred.json --only-dataset-frames
+	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_pr653.json --image-root $(REAL)/kitti_openpcdet_pr653/data/kitti \
+		--pred $(DEMO)/kitti_pr653_pred.json --out $(DEMO)/viz
+	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_mmdet3d.json --image-root $(REAL)/kitti_reconstructed_from_mmdet3d \
+		--pred $(DEMO)/kitti_mmdet3d_pred.json --out $(DEMO)/viz
+	@echo "demo: wireframe pictures in $(DEMO)/viz"
+
+test: venv
+	$(PY) -m pytest -q
+
+bench: venv
+	$(PY) benchmarks/geometry.py
+
+clean:
+	rm -rf $(DEMO) data plots

@@ -1,0 +1,2 @@
+"""RefineAny3D."""
+__version__ = "0.1.0"

@@ -1,0 +1,111 @@
+"""`refineany3d` command line. Each subcommand is a thin wrapper over a library function.
+
+    refineany3d convert kitti ROOT --out FILE.json          KITTI folder -> Omni3D dataset JSON
+    refineany3d convert kitti-results DIR --dataset F --out P.json   KITTI result txt -> Omni3D results
+    refineany3d convert to-kitti --dataset F [--pred P.json] --out DIR   Omni3D -> KITTI label/result txt
+    refineany3d viz --dataset F --image-root D [--pred P] --out DIR      wireframe PNGs
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import RefineAny3DError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="refineany3d", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_convert(sub)
+    add_viz(sub)
+    return parser
+
+
+def add_convert(sub) -> None:
+    conv = sub.add_parser("convert", help="convert between KITTI and Omni3D formats").add_subparsers(
+        dest="what", required=True)
+    k = conv.add_parser("kitti", help="KITTI-layout folder (ROOT/training/{image_2,label_2,calib}) -> Omni3D JSON")
+    k.add_argument("root", type=Path)
+    k.add_argument("--out", type=Path, required=True)
+    k.add_argument("--split", default="training")
+    k.add_argument("--cam-offset", choices=("p2", "none"), default="p2",
+                   help="camera-2 offset delta added to KITTI locations: p2 = K^-1 P2[:,3] (default), none = 0")
+    k.add_argument("--dataset-id", type=int, default=0)
+    k.add_argument("--name", default="KITTI")
+    k.add_argument("--image-id-offset", type=int, default=0, help="image id = offset + int(frame stem)")
+    k.set_defaults(func=run_convert_kitti)
+    r = conv.add_parser("kitti-results", help="KITTI result folder -> Omni3D results JSON")
+    r.add_argument("result_dir", type=Path)
+    r.add_argument("--dataset", type=Path, required=True, help="the converted dataset JSON (for image ids, offsets)")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--only-dataset-frames", action="store_true",
+                   help="leave out (and count) result files of frames that are not in the dataset")
+    r.set_defaults(func=run_convert_results)
+    t = conv.add_parser("to-kitti", help="Omni3D dataset (and optional results) -> KITTI label_2 / result txt")
+    t.add_argument("--dataset", type=Path, required=True)
+    t.add_argument("--pred", type=Path, help="Omni3D results JSON; written as KITTI results instead of GT labels")
+    t.add_argument("--out", type=Path, required=True)
+    t.set_defaults(func=run_to_kitti)
+
+
+def add_viz(sub) -> None:
+    v = sub.add_parser("viz", help="draw GT (solid) and predicted (dashed) 3D boxes as wireframes")
+    v.add_argument("--dataset", type=Path, required=True)
+    v.add_argument("--image-root", type=Path, required=True)
+    v.add_argument("--pred", type=Path)
+    v.add_argument("--out", type=Path, required=True)
+    v.add_argument("--min-score", type=float, default=0.0)
+    v.add_argument("--max-images", type=int)
+    v.set_defaults(func=run_viz)
+
+
+def run_convert_kitti(args) -> str:
+    from .io import kitti_root_to_omni3d, save_omni3d
+
+    ds = kitti_root_to_omni3d(args.root, args.split, args.cam_offset, args.dataset_id, args.name, args.image_id_offset)
+    save_omni3d(ds, args.out)
+    n3d = sum(a["valid3D"] for a in ds.annotations)
+    return f"convert kitti: {len(ds.images)} images, {len(ds.annotations)} annotations ({n3d} with 3D) -> {args.out}"
+
+
+def run_convert_results(args) -> str:
+    from .io import kitti_results_dir_to_predictions, load_omni3d, save_results
+
+    preds, other = kitti_results_dir_to_predictions(args.result_dir, load_omni3d(args.dataset),
+                                                    args.only_dataset_frames)
+    save_results(preds, args.out)
+    left_out = f", {len(other)} result files of other frames left out ({' '.join(other)})" if other else ""
+    return f"convert kitti-results: {len(preds)} predictions{left_out} -> {args.out}"
+
+
+def run_to_kitti(args) -> str:
+    from .io.export_kitti import write_kitti_folder
+
+    n_files, n_rows = write_kitti_folder(args.dataset, args.out, args.pred)
+    return f"convert to-kitti: {n_rows} rows in {n_files} files -> {args.out}"
+
+
+def run_viz(args) -> str:
+    from .io import load_omni3d, load_results
+    from .viz import visualize_dataset
+
+    ds = load_omni3d(args.dataset, image_root=args.image_root)
+    preds = load_results(args.pred)[0] if args.pred else None
+    written = visualize_dataset(ds, args.image_root, args.out, preds, args.min_score, args.max_images)
+    return f"viz: {len(written)} pictures -> {args.out}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        print(args.func(args))
+    except RefineAny3DError as e:
+        print(f"refineany3d {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

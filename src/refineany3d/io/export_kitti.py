@@ -1,0 +1,35 @@
+"""Write an Omni3D dataset (or results) as a KITTI label_2 / result folder, one txt per image.
+
+GT rows come from annotation_to_kitti (exact inverse of the KITTI import); prediction rows use
+the projected cuboid clipped to the image as their 2D box, as the KITTI devkit expects.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .convert import OMNI3D_TO_KITTI, annotation_to_kitti, image_cam_offset, prediction_to_kitti
+from .kitti import KittiObject, write_label_file
+from .omni3d import load_omni3d, load_results
+
+
+def kitti_type_of(pred: dict) -> str:
+    name = pred.get("category_name", "")
+    return pred.get("kitti_type") or OMNI3D_TO_KITTI.get(name, name.capitalize() or str(pred["category_id"]))
+
+
+def write_kitti_folder(dataset_path: str | Path, out_dir: str | Path, pred_path: str | Path | None = None) -> tuple[int, int]:
+    """Write NNNNNN.txt per image (named by the image file's stem); returns (files, rows)."""
+    ds = load_omni3d(dataset_path)
+    rows: dict[int, list[KittiObject]] = {int(im["id"]): [] for im in ds.images}
+    images = ds.image_by_id()
+    if pred_path is None:
+        for ann in ds.annotations:
+            rows[int(ann["image_id"])].append(annotation_to_kitti(ann, image_cam_offset(images[int(ann["image_id"])])))
+    else:
+        for pred in load_results(pred_path)[0]:
+            image = images[int(pred["image_id"])]
+            rows[int(image["id"])].append(prediction_to_kitti(pred, ds.camera(image), image_cam_offset(image), kitti_type_of(pred)))
+    for image_id, objs in rows.items():
+        write_label_file(Path(out_dir) / f"{Path(images[image_id]['file_path']).stem}.txt", objs)
+    return len(rows), sum(len(v) for v in rows.values())

@@ -1,0 +1,242 @@
+"""Omni3D dataset JSON (spec §1) and Omni3D results JSON (spec §2.1): read, validate, write.
+
+Records stay plain dicts, so keys this code does not know survive a read/write round trip;
+typed views (`Camera`, `Box3D`) are built on demand. Validation errors name the file and the
+record (`images[3] (id 17)`). With `on_error="skip"` a bad record is left out *and counted*
+in `dataset.skipped` (record, reason), which callers must report; nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import posixpath
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..errors import DataError
+from ..geometry.box import Box3D
+from ..geometry.camera import Camera, check_intrinsics
+from .atomic import atomic_write_json
+
+TOP_KEYS = ("info", "images", "categories", "annotations")
+UNSET_BOX2D = [-1.0, -1.0, -1.0, -1.0]
+CORNER_ATOL = 1e-2  # metres: bbox3D_cam must match center/dims/R to this
+
+
+@dataclass
+class Skipped:
+    """A record left out under on_error='skip', with where it was and why."""
+
+    path: str
+    record: str
+    reason: str
+
+
+@dataclass
+class Omni3DDataset:
+    """One dataset JSON file: COCO-like info / images / categories / annotations."""
+
+    info: dict
+    images: list[dict]
+    categories: list[dict]
+    annotations: list[dict]
+    extra: dict = field(default_factory=dict)
+    path: str = "<memory>"
+    skipped: list[Skipped] = field(default_factory=list)
+
+    def camera(self, image: dict) -> Camera:
+        """The image's own camera (K, width, height): built per image, never shared."""
+        return Camera(np.asarray(image["K"], dtype=np.float64), int(image["width"]), int(image["height"]))
+
+    def image_by_id(self) -> dict[int, dict]:
+        return {int(im["id"]): im for im in self.images}
+
+    def annotations_by_image(self) -> dict[int, list[dict]]:
+        out: dict[int, list[dict]] = {int(im["id"]): [] for im in self.images}
+        for ann in self.annotations:
+            out.setdefault(int(ann["image_id"]), []).append(ann)
+        return out
+
+    def to_json(self) -> dict:
+        return {"info": self.info, "images": self.images, "categories": self.categories,
+                "annotations": self.annotations, **self.extra}
+
+
+def annotation_box(ann: dict) -> Box3D | None:
+    """The annotation's Box3D, or None when it has no valid 3D box (valid3D false)."""
+    if not ann.get("valid3D", True):
+        return None
+    return Box3D(ann["center_cam"], ann["dimensions"], ann["R_cam"])
+
+
+def normalise_file_path(file_path: str) -> str:
+    """Collapse `//`, `./` and `a/../` in a root-relative path; an absolute path or one that
+    escapes the image root raises ValueError."""
+    if not isinstance(file_path, str) or not file_path:
+        raise ValueError(f"file_path must be a non-empty string, got {file_path!r}")
+    fp = file_path.replace("\\", "/")
+    if fp.startswith("/") or (len(fp) > 1 and fp[1] == ":"):
+        raise ValueError(f"file_path {file_path!r} is absolute; it must be relative to the image root")
+    norm = posixpath.normpath(fp)
+    if norm == ".." or norm.startswith("../") or norm == ".":
+        raise ValueError(f"file_path {file_path!r} escapes the image root")
+    return norm
+
+
+def read_json(path: str | Path) -> Any:
+    """json.load with a DataError naming the file, line and column on malformed/truncated input."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(path, None, "file not found") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise DataError(path, f"line {e.lineno} column {e.colno}", f"malformed or truncated JSON: {e.msg}") from None
+
+
+def load_omni3d(path: str | Path, image_root: str | Path | None = None, on_error: str = "raise") -> Omni3DDataset:
+    """Read and validate a dataset JSON. With image_root, every image file must exist under it."""
+    if on_error not in ("raise", "skip"):
+        raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+    raw = read_json(path)
+    if not isinstance(raw, dict) or any(k not in raw for k in ("images", "annotations")):
+        raise DataError(path, None, "not an Omni3D dataset JSON (needs 'images' and 'annotations')")
+    info = raw.get("info", {})
+    info = info[0] if isinstance(info, list) and info else info
+    ds = Omni3DDataset(info=info, images=[], categories=list(raw.get("categories", [])), annotations=[],
+                       extra={k: v for k, v in raw.items() if k not in TOP_KEYS}, path=str(path))
+    ds.images = _keep_valid(ds, raw["images"], "images", lambda r: check_image(r, image_root), on_error)
+    known = {int(im["id"]) for im in ds.images}
+    ds.annotations = _keep_valid(ds, raw["annotations"], "annotations", lambda r: check_annotation(r, known), on_error)
+    return ds
+
+
+def _keep_valid(ds: Omni3DDataset, records: Iterable[dict], kind: str, check, on_error: str) -> list[dict]:
+    kept = []
+    for i, rec in enumerate(records):
+        where = f"{kind}[{i}] (id {rec.get('id') if isinstance(rec, dict) else '?'})"
+        try:
+            if not isinstance(rec, dict):
+                raise ValueError(f"expected an object, got {type(rec).__name__}")
+            check(rec)
+        except (ValueError, KeyError, TypeError) as e:
+            reason = f"missing key {e}" if isinstance(e, KeyError) else str(e)
+            if on_error == "raise":
+                raise DataError(ds.path, where, reason) from None
+            ds.skipped.append(Skipped(ds.path, where, reason))
+            continue
+        kept.append(rec)
+    return kept
+
+
+def check_image(img: dict, image_root: str | Path | None) -> None:
+    """Validate (and normalise file_path of) one image record in place."""
+    int(img["id"])
+    check_intrinsics(np.asarray(img["K"], dtype=np.float64), img["width"], img["height"])
+    img["file_path"] = normalise_file_path(img["file_path"])
+    if image_root is not None and not (Path(image_root) / img["file_path"]).is_file():
+        raise ValueError(f"image file {img['file_path']!r} not found under the image root")
+
+
+def check_annotation(ann: dict, image_ids: set[int]) -> None:
+    """Validate one annotation: ids, 2D boxes, and (when valid3D) a consistent 3D box in front."""
+    if int(ann["image_id"]) not in image_ids:
+        raise ValueError(f"image_id {ann['image_id']} is not in images")
+    int(ann["category_id"]), str(ann["category_name"])
+    for key in ("bbox2D_tight", "bbox2D_proj", "bbox2D_trunc"):
+        if key in ann:
+            check_finite(ann[key], key, (4,))
+    if not ann.get("valid3D", True):
+        return
+    box = annotation_box(ann)
+    if "bbox3D_cam" in ann:
+        corners = check_finite(ann["bbox3D_cam"], "bbox3D_cam", (8, 3))
+        if not np.allclose(corners, box.corners(), atol=CORNER_ATOL):
+            raise ValueError("bbox3D_cam does not match center_cam/dimensions/R_cam (corner order?)")
+    if box.depth <= 0 and not ann.get("behind_camera", False):
+        raise ValueError(f"box centre is behind the camera (z = {box.depth:.3f}) but behind_camera is false")
+
+
+def check_finite(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} has NaN/inf: {arr.tolist()}")
+    return arr
+
+
+def save_omni3d(ds: Omni3DDataset, path: str | Path) -> Path:
+    """Write the dataset JSON atomically (unknown keys included)."""
+    return atomic_write_json(path, ds.to_json())
+
+
+# ---------------------------------------------------------------- results (predictions) JSON
+
+
+def load_results(path: str | Path, on_error: str = "raise") -> tuple[list[dict], list[Skipped]]:
+    """Read an Omni3D results JSON (a list of per-instance predictions) and validate each one."""
+    raw = read_json(path)
+    if not isinstance(raw, list):
+        raise DataError(path, None, "an Omni3D results JSON is a list of predictions")
+    kept, skipped = [], []
+    for i, pred in enumerate(raw):
+        where = f"prediction[{i}] (image_id {pred.get('image_id') if isinstance(pred, dict) else '?'})"
+        try:
+            if not isinstance(pred, dict):
+                raise ValueError(f"expected an object, got {type(pred).__name__}")
+            check_prediction(pred)
+        except (ValueError, KeyError, TypeError) as e:
+            reason = f"missing key {e}" if isinstance(e, KeyError) else str(e)
+            if on_error == "raise":
+                raise DataError(path, where, reason) from None
+            skipped.append(Skipped(str(path), where, reason))
+            continue
+        kept.append(pred)
+    return kept, skipped
+
+
+def check_prediction(pred: dict) -> None:
+    int(pred["image_id"]), int(pred["category_id"])
+    score = float(pred["score"])
+    if not math.isfinite(score):
+        raise ValueError(f"score is not finite: {score}")
+    check_finite(pred["bbox"], "bbox", (4,))
+    box = prediction_box(pred)
+    if box.depth <= 0:
+        raise ValueError(f"predicted box centre is behind the camera (z = {box.depth:.3f})")
+
+
+def prediction_box(pred: dict) -> Box3D:
+    """Box3D of a prediction; the rotation is `pose` (Cube R-CNN) or `R_cam`."""
+    R = pred.get("pose", pred.get("R_cam"))
+    if R is None:
+        raise KeyError("'pose'")
+    return Box3D(pred["center_cam"], pred["dimensions"], R)
+
+
+def make_prediction(image_id: int, category_id: int, category_name: str, box: Box3D, score: float,
+                    bbox_xyxy: np.ndarray, **extra: Any) -> dict:
+    """One results-format record; bbox is written as XYWH as Omni3D's evaluator expects."""
+    x1, y1, x2, y2 = (float(v) for v in bbox_xyxy)
+    return {"image_id": int(image_id), "category_id": int(category_id), "category_name": category_name,
+            "bbox": [x1, y1, x2 - x1, y2 - y1], "score": float(score), "bbox3D": box.corners().tolist(),
+            "center_cam": box.center.tolist(), "dimensions": box.dims.tolist(), "pose": box.R.tolist(),
+            "depth": box.depth, **extra}
+
+
+def save_results(preds: list[dict], path: str | Path) -> Path:
+    return atomic_write_json(path, preds)
+
+
+__all__ = [
+    "Omni3DDataset", "Skipped", "annotation_box", "check_annotation", "check_image", "load_omni3d",
+    "load_results", "make_prediction", "normalise_file_path", "prediction_box", "read_json",
+    "save_omni3d", "save_results",
+]
