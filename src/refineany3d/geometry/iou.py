@@ -168,27 +168,34 @@ def _fill_face(corner, f, cx, cy, cz, diag, quad, out):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def _prepare_box(c, faces, meta, status, quad):
+    """Faces (6, 6), meta (5,) and status (2,) = (error code, face) of one box c (8, 3)."""
+    cx, cy, cz = c[:, 0].mean(), c[:, 1].mean(), c[:, 2].mean()
+    rad = 0.0
+    for k in range(8):
+        rad = max(rad, np.sqrt((c[k, 0] - cx) ** 2 + (c[k, 1] - cy) ** 2 + (c[k, 2] - cz) ** 2))
+    status[0], status[1] = _OK, -1
+    vol = 0.0
+    for f in range(6):
+        code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, quad, faces[f])
+        if code != _OK:
+            status[0], status[1] = code, f
+            break
+        vol += faces[f, _AREA] * _cone_height(faces[f], cx, cy, cz)
+    vol = vol / 3.0
+    if status[0] == _OK and not vol > AREA_RTOL * (2.0 * rad) ** 3:
+        status[0] = _ZERO_VOLUME
+    meta[_CX], meta[_CY], meta[_CZ], meta[_RAD], meta[_VOL] = cx, cy, cz, rad, vol
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
 def _prepare_boxes(corners, faces, meta, status):
-    """Fill faces (N, 6, 6) and meta (N, 5) for corners (N, 8, 3); status (N, 2) = (code, face)."""
-    quad = np.empty((4, 3))
-    for i in range(corners.shape[0]):
-        c = corners[i]  # (8, 3)
-        cx, cy, cz = c[:, 0].mean(), c[:, 1].mean(), c[:, 2].mean()
-        rad = 0.0
-        for k in range(8):
-            rad = max(rad, np.sqrt((c[k, 0] - cx) ** 2 + (c[k, 1] - cy) ** 2 + (c[k, 2] - cz) ** 2))
-        status[i, 0], status[i, 1] = _OK, -1
-        vol = 0.0
-        for f in range(6):
-            code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, quad, faces[i, f])
-            if code != _OK:
-                status[i, 0], status[i, 1] = code, f
-                break
-            vol += faces[i, f, _AREA] * _cone_height(faces[i, f], cx, cy, cz)
-        vol = vol / 3.0
-        if status[i, 0] == _OK and not vol > AREA_RTOL * (2.0 * rad) ** 3:
-            status[i, 0] = _ZERO_VOLUME
-        meta[i, _CX], meta[i, _CY], meta[i, _CZ], meta[i, _RAD], meta[i, _VOL] = cx, cy, cz, rad, vol
+    """Fill faces (N, 6, 6), meta (N, 5) and status (N, 2) for corners (N, 8, 3), in parallel."""
+    n = corners.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        quad = np.empty((4, 3))
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            _prepare_box(corners[i], faces[i], meta[i], status[i], quad)
 
 
 def _prepare(corners: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -260,7 +267,7 @@ def _mark_coplanar(fa, fb, da, db, skip_a, skip_b):
             if not (_face_near_plane(db, g, f, tol) or _face_near_plane(da, f, g, tol)):
                 continue
             if cos < 0.0:
-                return True
+                continue
             skip_a[f] = g
             skip_b[g] = 6
     return False
@@ -289,11 +296,11 @@ def _clip_polygon(src, n, plane, dst, sd):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _clipped_face_area(corner, f, face, other, dist, skip, poly, sd):
-    """Area of face f of one box inside the other box's half-spaces (other (6, 6)).
-
-    dist (8, 6) holds this box's corner distances to the other's planes: a plane with all 4
-    face corners inside (up to its tolerance) is skipped, one with all 4 outside empties it."""
+def _planes_to_clip(dist, f, other, skip):
+    """Bit p set: plane p of the other box cuts face f; -1 when one plane has the whole face
+    outside. dist (8, 6) holds this box's corner distances to the other box's planes; a plane
+    with all 4 face corners inside up to its tolerance (or the coplanar `skip`) does not cut."""
+    mask = 0
     for p in range(6):
         if p == skip:
             continue
@@ -302,30 +309,29 @@ def _clipped_face_area(corner, f, face, other, dist, skip, poly, sd):
             s = dist[FACES[f, k], p]
             lo, hi = min(lo, s), max(hi, s)
         if lo > 0.0:
-            return 0.0
-    cur, n, clipped = 0, 4, False
-    for k in range(4):
-        for a in range(3):
-            poly[0, k, a] = corner[FACES[f, k], a]
-    for p in range(6):
-        if p == skip or _face_inside(dist, f, p, other[p, _TOL]):
-            continue
-        n = _clip_polygon(poly[cur], n, other[p], poly[1 - cur], sd)
-        cur, clipped = 1 - cur, True
-        if n < 3:
-            return 0.0
-    if not clipped:
-        return face[_AREA]  # bitwise the area used for the box volume
-    return _quad_area(poly[cur], n, face[_NX], face[_NY], face[_NZ])
+            return -1
+        if hi > other[p, _TOL]:
+            mask |= 1 << p
+    return mask
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _face_inside(dist, f, p, tol):
-    """True if all 4 corners of face f are inside plane p up to tol."""
+def _clipped_face_area(corner, f, face, other, dist, skip, poly, sd):
+    """Area of face f (corner (8, 3), face (6,)) inside the other box's half-spaces (6, 6)."""
+    mask = _planes_to_clip(dist, f, other, skip)
+    if mask <= 0:
+        return 0.0 if mask < 0 else face[_AREA]  # bitwise the area used for the box volume
     for k in range(4):
-        if dist[FACES[f, k], p] > tol:
-            return False
-    return True
+        for a in range(3):
+            poly[0, k, a] = corner[FACES[f, k], a]
+    cur, n = 0, 4
+    for p in range(6):
+        if mask & (1 << p):
+            n = _clip_polygon(poly[cur], n, other[p], poly[1 - cur], sd)
+            cur = 1 - cur
+            if n < 3:
+                return 0.0
+    return _quad_area(poly[cur], n, face[_NX], face[_NY], face[_NZ])
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

@@ -133,6 +133,7 @@ def annotation_to_kitti(ann: dict, delta: np.ndarray) -> KittiObject:
         return KittiObject(ktype, trunc, occ, float(ann.get("kitti_alpha", UNSET_RY)),
                            tuple(ann["bbox2D_tight"]), UNSET_DIMS, UNSET_LOC, UNSET_RY)
     hwl, loc, ry, alpha = box3d_to_kitti_fields(box, delta)
+    alpha = float(ann.get("kitti_alpha", alpha))  # the labelled alpha, when the row came from KITTI
     bbox = ann["bbox2D_tight"] if ann.get("bbox2D_tight", [-1])[0] != -1 else ann["bbox2D_trunc"]
     return KittiObject(ktype, trunc, occ, alpha, tuple(bbox), hwl, loc, ry)
 

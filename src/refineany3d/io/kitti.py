@@ -29,6 +29,7 @@ DEFAULT_CAM_OFFSET = "p2"
 UNSET_DIMS = (-1.0, -1.0, -1.0)
 UNSET_LOC = (-1000.0, -1000.0, -1000.0)
 UNSET_RY = -10.0
+UNSET_SENTINELS = (-1.0, -10.0, -1000.0)
 
 
 @dataclass
@@ -52,10 +53,15 @@ class KittiObject:
     def to_line(self) -> str:
         """One label line in KITTI's %.2f format (score with 4 decimals when present)."""
         vals = [self.truncated, self.occluded, self.alpha, *self.bbox, *self.hwl, *self.location, self.ry]
-        parts = [self.type, f"{vals[0]:.2f}", f"{int(vals[1])}"] + [f"{v:.2f}" for v in vals[2:]]
+        parts = [self.type, _fmt(vals[0]), f"{int(vals[1])}"] + [_fmt(v) for v in vals[2:]]
         if self.score is not None:
             parts.append(f"{self.score:.4f}")
         return " ".join(parts)
+
+
+def _fmt(v: float) -> str:
+    """%.2f, except KITTI's unset sentinels (-1, -10, -1000), which the devkit writes as integers."""
+    return f"{int(v)}" if v in UNSET_SENTINELS else f"{v:.2f}"
 
 
 def parse_label_line(line: str, path: str | Path = "<label>", lineno: int = 0) -> KittiObject:

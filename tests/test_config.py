@@ -1,0 +1,49 @@
+"""params.yaml loads into the config dataclasses, and every dvc.yaml params key exists there."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from refineany3d.config import KittiConfig, Params
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_params_yaml_loads_into_dataclasses():
+    params = Params.from_yaml(REPO / "params.yaml")
+    assert params.kitti.cam_offset in ("p2", "none")
+
+
+def dvc_param_keys() -> list[tuple[str, str]]:
+    dvc = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    keys = []
+    for name, stage in dvc["stages"].items():
+        for entry in stage.get("params", []):
+            for key in entry if isinstance(entry, dict) else [entry]:
+                keys.append((name, key))
+    return keys
+
+
+@pytest.mark.parametrize("stage, key", dvc_param_keys())
+def test_every_dvc_params_key_exists_in_config(stage, key):
+    obj = Params.from_yaml(REPO / "params.yaml")
+    for part in key.split("."):
+        assert hasattr(obj, part), f"dvc.yaml stage {stage}: params key {key!r} is not in refineany3d.config"
+        obj = getattr(obj, part)
+
+
+def test_every_stage_lists_its_own_script():
+    dvc = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    for name, stage in dvc["stages"].items():
+        module = stage["cmd"].split("-m ")[1].split()[0]
+        assert module.replace(".", "/") + ".py" in stage["deps"], name
+
+
+def test_unknown_and_invalid_keys_are_errors():
+    with pytest.raises(ValueError, match="unknown keys"):
+        Params.from_dict({"kitti": {"cam_ofset": "p2"}})
+    with pytest.raises(ValueError, match="unknown keys"):
+        Params.from_dict({"nonsense": {}})
+    with pytest.raises(ValueError, match="cam_offset"):
+        KittiConfig(cam_offset="p3")
