@@ -267,7 +267,7 @@ def _mark_coplanar(fa, fb, da, db, skip_a, skip_b):
             if not (_face_near_plane(db, g, f, tol) or _face_near_plane(da, f, g, tol)):
                 continue
             if cos < 0.0:
-                continue
+                return True
             skip_a[f] = g
             skip_b[g] = 6
     return False
