@@ -59,6 +59,7 @@ FACES = np.array(
 
 PLANAR_RTOL = 1e-4  # face corners may leave the face plane by this x the box diagonal
 COPLANAR_RTOL = 1e-7  # faces closer than this x the box diagonal count as coplanar
+NOISE_FACTOR = 4.0  # tolerances add this x (the box's planarity deviation + input rounding)
 PARALLEL_COS = 1.0 - 1e-6  # |cos| of the angle between normals for a coplanar candidate
 AREA_RTOL = 1e-10  # a face with area <= this x diagonal^2 is degenerate
 CHUNK = 256  # pairs per parallel work item (scratch buffers are allocated per chunk)
@@ -135,8 +136,9 @@ def _cone_height(face, cx, cy, cz):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _fill_face(corner, f, cx, cy, cz, diag, quad, out):
-    """Plane, tolerance and area of face f of one box (corner (8, 3)) into out (6,); error code."""
+def _fill_face(corner, f, cx, cy, cz, diag, noise, quad, out):
+    """Plane, area and planarity deviation (in the tolerance slot) of face f of one box
+    (corner (8, 3)) into out (6,); returns an error code."""
     nx = ny = nz = 0.0
     fx = fy = fz = 0.0
     for k in range(4):  # Newell's normal and the face centre
@@ -159,53 +161,68 @@ def _fill_face(corner, f, cx, cy, cz, diag, quad, out):
     dev = 0.0
     for k in range(4):
         dev = max(dev, abs(nx * quad[k, 0] + ny * quad[k, 1] + nz * quad[k, 2] - d))
-    if dev > PLANAR_RTOL * diag:
+    if dev > PLANAR_RTOL * diag + NOISE_FACTOR * noise:
         return _NOT_PLANAR
     out[_NX], out[_NY], out[_NZ], out[_D] = nx, ny, nz, d
-    out[_TOL] = COPLANAR_RTOL * diag + 2.0 * dev
+    out[_TOL] = dev
     out[_AREA] = _quad_area(quad, 4, nx, ny, nz)
     return _OK
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _prepare_box(c, faces, meta, status, quad):
-    """Faces (6, 6), meta (5,) and status (2,) = (error code, face) of one box c (8, 3)."""
+def _prepare_box(c, noise, faces, meta, status, quad):
+    """Faces (6, 6), meta (5,) and status (2,) = (error code, face) of one box c (8, 3) whose
+    coordinates carry a rounding error up to about `noise`."""
     cx, cy, cz = c[:, 0].mean(), c[:, 1].mean(), c[:, 2].mean()
     rad = 0.0
     for k in range(8):
         rad = max(rad, np.sqrt((c[k, 0] - cx) ** 2 + (c[k, 1] - cy) ** 2 + (c[k, 2] - cz) ** 2))
     status[0], status[1] = _OK, -1
-    vol = 0.0
+    vol, dev = 0.0, 0.0
     for f in range(6):
-        code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, quad, faces[f])
+        code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, noise, quad, faces[f])
         if code != _OK:
             status[0], status[1] = code, f
             break
         vol += faces[f, _AREA] * _cone_height(faces[f], cx, cy, cz)
+        dev = max(dev, faces[f, _TOL])
     vol = vol / 3.0
+    faces[:, _TOL] = COPLANAR_RTOL * 2.0 * rad + NOISE_FACTOR * (dev + noise)
     if status[0] == _OK and not vol > AREA_RTOL * (2.0 * rad) ** 3:
         status[0] = _ZERO_VOLUME
     meta[_CX], meta[_CY], meta[_CZ], meta[_RAD], meta[_VOL] = cx, cy, cz, rad, vol
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _prepare_boxes(corners, faces, meta, status):
+def _prepare_boxes(corners, noise, faces, meta, status):
     """Fill faces (N, 6, 6), meta (N, 5) and status (N, 2) for corners (N, 8, 3), in parallel."""
     n = corners.shape[0]
     for c in prange((n + CHUNK - 1) // CHUNK):
         quad = np.empty((4, 3))
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            _prepare_box(corners[i], faces[i], meta[i], status[i], quad)
+            _prepare_box(corners[i], noise[i], faces[i], meta[i], status[i], quad)
 
 
-def _prepare(corners: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validated per-box data: faces (N, 6, 6) and meta (N, 5); ValueError names the bad box."""
+def _input_precision(x: np.ndarray) -> float:
+    """Machine epsilon of the caller's dtype: float32 corners are only planar to ~1e-7 x |x|."""
+    dtype = getattr(x, "dtype", np.dtype(np.float64))
+    eps64 = float(np.finfo(np.float64).eps)
+    return max(float(np.finfo(dtype).eps), eps64) if np.issubdtype(dtype, np.floating) else eps64
+
+
+def _prepare(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated corners (N, 8, 3) with per-box faces (N, 6, 6) and meta (N, 5).
+
+    Raises ValueError (GeometryError) naming the box and face for bad shapes, NaN/inf,
+    non-planar faces and degenerate boxes."""
+    corners = _as_corners(x, name)  # (N, 8, 3)
     n = corners.shape[0]
+    noise = _input_precision(x) * np.abs(corners).reshape(n, 24).max(axis=1, initial=0.0)  # (N,)
     faces = np.zeros((n, 6, 6))  # (N, 6, 6)
     meta = np.zeros((n, 5))  # (N, 5)
     status = np.zeros((n, 2), dtype=np.int64)  # (N, 2)
     if n:
-        _prepare_boxes(corners, faces, meta, status)
+        _prepare_boxes(corners, noise, faces, meta, status)
     bad = np.flatnonzero(status[:, 0] != _OK)
     if bad.size:
         i = int(bad[0])
@@ -216,7 +233,7 @@ def _prepare(corners: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
             _ZERO_VOLUME: "has zero volume (degenerate box)",
         }[code]
         raise GeometryError(f"{name}: box {i}: {reason}")
-    return faces, meta
+    return corners, faces, meta
 
 
 # --------------------------------------------------------------------------------------------
@@ -392,18 +409,15 @@ def _volume_kernel(ca, fa, ma, cb, fb, mb, paired, out):
 def box3d_volume(corners: np.ndarray) -> np.ndarray:
     """Volumes (N,) of boxes given by corners (N, 8, 3), by the divergence theorem over the faces
     (exact for any convex hexahedron with planar faces, e.g. frustums)."""
-    corners = _as_corners(corners, "corners")  # (N, 8, 3)
-    return _prepare(corners, "corners")[1][:, _VOL].copy()
+    return _prepare(corners, "corners")[2][:, _VOL].copy()
 
 
 def _overlap(a: np.ndarray, b: np.ndarray, paired: bool) -> tuple[np.ndarray, np.ndarray]:
     """Intersection volumes and IoUs, flat over pairs, plus the validated inputs' volumes."""
-    a = _as_corners(a, "boxes a")  # (N, 8, 3)
-    b = _as_corners(b, "boxes b")  # (M, 8, 3)
+    a, fa, ma = _prepare(a, "boxes a")  # (N, 8, 3), (N, 6, 6), (N, 5)
+    b, fb, mb = _prepare(b, "boxes b")  # (M, 8, 3), (M, 6, 6), (M, 5)
     if paired and a.shape[0] != b.shape[0]:
         raise GeometryError(f"paired IoU needs as many boxes in a as in b, got {a.shape[0]} and {b.shape[0]}")
-    fa, ma = _prepare(a, "boxes a")
-    fb, mb = _prepare(b, "boxes b")
     n_pairs = a.shape[0] if paired else a.shape[0] * b.shape[0]
     inter = np.zeros(n_pairs)  # (K,)
     if n_pairs:
