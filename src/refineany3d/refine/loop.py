@@ -1,0 +1,94 @@
+"""The iterative refinement loop (paper §3.4, App. "Multi-Turn Inference").
+
+    render current box -> one batched decide() for all active objects -> dd = dir * alpha * s_obj
+    -> move along the camera ray -> stop an object on <depth_ok> or at T_max (default 2).
+
+Every attribute but depth (and the ray-consistent x, y) is untouched. `forced_steps=K` runs
+exactly K steps with no self-termination (the convergence sweep; an ok decision then moves by 0).
+Returns refined boxes and a per-object trace (action and depth per step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..actions import Direction
+from ..geometry.box import Box3D
+from ..render import CropTransform, render_sample
+from .base import Decider, Decision, Query
+
+MIN_DEPTH = 0.1  # metres: a step never moves a box closer than this
+
+
+@dataclass
+class RefineObject:
+    """An object to refine: its box, its image's K, its fixed crop and crop transform."""
+
+    box: Box3D
+    K: np.ndarray
+    crop: np.ndarray  # (S, S, 3) RGB, fixed for the whole loop
+    transform: CropTransform
+    box2d: np.ndarray | None = None
+    category: str = ""
+    gt_depth: float | None = None
+
+
+@dataclass
+class RefineResult:
+    """The refined box and the trace: tokens[t], depths[t] (depths[0] = input depth)."""
+
+    box: Box3D
+    tokens: list[str] = field(default_factory=list)
+    depths: list[float] = field(default_factory=list)
+    exit_step: int = 0  # 1-based call at which <depth_ok> stopped it; 0 = ran to the cap
+
+    @property
+    def n_calls(self) -> int:
+        return len(self.tokens)
+
+
+def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int = 2,
+                   forced_steps: int | None = None) -> list[RefineResult]:
+    """Refine all objects together, one batched decide() per step."""
+    steps = t_max if forced_steps is None else forced_steps
+    results = [RefineResult(o.box, depths=[o.box.depth]) for o in objects]
+    active = list(range(len(objects)))
+    for _ in range(steps):
+        if not active:
+            break
+        decisions = decider.decide([make_query(objects[i], results[i].box) for i in active])
+        active = apply_decisions(objects, results, active, decisions, self_terminate=forced_steps is None)
+    return results
+
+
+def make_query(obj: RefineObject, box: Box3D) -> Query:
+    """Render the current box on the object's fixed crop."""
+    image = render_sample(obj.crop, obj.transform, box, obj.K)
+    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth)
+
+
+def apply_decisions(objects: Sequence[RefineObject], results: list[RefineResult], active: list[int],
+                    decisions: list[Decision], self_terminate: bool) -> list[int]:
+    """Move each active object by its decision; returns the objects still active."""
+    if len(decisions) != len(active):
+        raise RuntimeError(f"decider returned {len(decisions)} decisions for {len(active)} queries")
+    still = []
+    for i, dec in zip(active, decisions):
+        res = results[i]
+        res.tokens.append(dec.action.tokens)
+        res.box = res.box.with_depth(next_depth(res.box, dec))
+        res.depths.append(res.box.depth)
+        if self_terminate and dec.action.direction is Direction.OK:
+            res.exit_step = len(res.tokens)
+        else:
+            still.append(i)
+    return still
+
+
+def next_depth(box: Box3D, dec: Decision) -> float:
+    """d' = d + dir * alpha * s_obj, or the backend's own target depth; never below MIN_DEPTH."""
+    d = dec.depth if dec.depth is not None else box.depth + dec.action.depth_delta(box.s_obj)
+    return max(float(d), MIN_DEPTH)
