@@ -1,10 +1,12 @@
 # The README's two commands: `make demo` and `make test`. Both bootstrap .venv when missing.
-# torch is pinned to the CPU build on local disk (pyproject.toml); never install an unpinned torch.
+# torch is pinned to the build on local disk (pyproject.toml); never install an unpinned torch.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 REAL ?= ../shared/data/real
 DEMO ?= runs/demo
+# The embedded synthetic dataset's preset, size, seed and workers: params.yaml section `data`.
+SYNTH_ARGS = $(shell $(PY) -c 'from refineany3d.config import Params; d = Params.from_yaml("params.yaml").data; print(f"--preset {d.preset} --images {d.images} --seed {d.seed} --workers {d.workers}")')
 
 .PHONY: demo test venv bench clean
 
@@ -19,6 +21,10 @@ $(VENV)/.installed: pyproject.toml
 # Until the embedded pipeline lands, the demo converts the real KITTI frames to Omni3D JSON
 # and draws GT (solid) and Point-GNN predictions (dashed) as wireframes.
 demo: venv
+	$(VENV)/bin/refineany3d synth --out $(DEMO)/omni3d $(SYNTH_ARGS)
+	for name in SynthStreet SynthRoom SynthTabletop; do \
+		$(VENV)/bin/refineany3d viz --dataset $(DEMO)/omni3d/Omni3D/$${name}_test.json --image-root $(DEMO)/omni3d \
+			--out $(DEMO)/viz_synth --max-images 4 || exit 1; done
 	@test -d $(REAL) || { echo "demo: real data folder $(REAL) not found (set REAL=...)"; exit 2; }
 	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_openpcdet_pr653/data/kitti --out $(DEMO)/kitti_pr653.json
 	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_reconstructed_from_mmdet3d --out $(DEMO)/kitti_mmdet3d.json
@@ -37,6 +43,9 @@ test: venv
 
 bench: venv
 	$(PY) benchmarks/geometry.py
+	$(PY) benchmarks/curation.py
+	$(PY) benchmarks/vlm.py
+	$(PY) benchmarks/gpu_vlm.py
 
 clean:
 	rm -rf $(DEMO) data plots

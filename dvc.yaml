@@ -1,6 +1,21 @@
 # The pipeline. Each stage is `python -m stages.<name>`, a thin CLI over one library function;
 # deps list the stage module and the library modules it uses, params only the keys it reads.
 stages:
+  data:
+    cmd: python -m stages.data --params params.yaml --out data/omni3d
+    deps:
+      - stages/data.py
+      - src/refineany3d/synth
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/categories.py
+    params:
+      - data.preset
+      - data.images
+      - data.seed
+      - data.workers
+    outs:
+      - data/omni3d
   convert_kitti:
     cmd: python -m stages.convert_kitti --params params.yaml --out data/kitti
     deps:
@@ -31,3 +46,292 @@ stages:
       - viz.max_images
     outs:
       - plots/kitti
+  filter:
+    cmd: python -m stages.filter --params params.yaml --out data/annotations.parquet --rejects data/rejects.parquet --metrics metrics/retention_geometric.json
+    deps:
+      - stages/filter.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/io
+      - src/refineany3d/geometry
+      - data/omni3d
+    params:
+      - filter.inputs
+      - filter.image_root
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+    outs:
+      - data/annotations.parquet
+      - data/rejects.parquet
+      - metrics/retention_geometric.md:
+          cache: false
+    metrics:
+      - metrics/retention_geometric.json:
+          cache: false
+    plots:
+      - metrics/retention_geometric.csv:
+          cache: false
+          x: dataset
+          y: pct
+  perturb:
+    cmd: python -m stages.perturb --params params.yaml --input data/judged.parquet --crops data/crops --out data/samples.parquet --rejects data/rejects_perturb.parquet --metrics metrics/perturb_distribution.json --plot plots/perturb_examples.png
+    deps:
+      - stages/perturb.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/geometry
+      - data/judged.parquet
+    params:
+      - perturb.seed
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.jpeg_quality
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+      - perturb.shard_size
+      - perturb.workers
+      - perturb.render_samples
+      - perturb.contact_sheet_objects
+    outs:
+      - data/crops
+      - data/samples.parquet
+      - data/rejects_perturb.parquet
+    metrics:
+      - metrics/perturb_distribution.json:
+          cache: false
+    plots:
+      - plots/perturb_examples.png:
+          cache: false
+  semantic_filter:
+    cmd: python -m stages.semantic_filter --params params.yaml --annotations data/annotations.parquet --judged data/judged.parquet --rejects data/rejects_semantic.parquet --metrics metrics/retention_semantic.json --run data/semantic_run.json --examples plots/semantic_examples.png --geometric-retention metrics/retention_geometric.json
+    deps:
+      - stages/semantic_filter.py
+      - src/refineany3d/curation/semantic.py
+      - src/refineany3d/curation/judges
+      - src/refineany3d/render.py
+      - data/annotations.parquet
+      - data/omni3d
+      - metrics/retention_geometric.json
+    params:
+      - semantic_filter.backend
+      - semantic_filter.base_url
+      - semantic_filter.model
+      - semantic_filter.structured_output
+      - semantic_filter.checkpoint
+      - semantic_filter.dtype
+      - semantic_filter.malformed_retries
+      - semantic_filter.max_tokens
+      - semantic_filter.temperature
+      - semantic_filter.examples
+    outs:
+      - data/judged.parquet
+      - data/rejects_semantic.parquet
+      - data/semantic_run.json
+      - metrics/retention_semantic.md:
+          cache: false
+    metrics:
+      - metrics/retention_semantic.json:
+          cache: false
+    plots:
+      - plots/semantic_examples.png:
+          cache: false
+  cot:
+    cmd: python -m stages.cot --params params.yaml --samples data/samples.parquet --crops data/crops --out data/cot.parquet --rejects data/rejects_cot.parquet --metrics metrics/cot_stats.json --run data/cot_run.json --cache data/cache/cot
+    deps:
+      - stages/cot.py
+      - src/refineany3d/curation/cot.py
+      - src/refineany3d/curation/cot_templates.py
+      - src/refineany3d/curation/cot_remote.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - data/samples.parquet
+      - data/crops
+    params:
+      - cot.backend
+      - cot.seed
+      - cot.framing_weights
+      - cot.recall_skip
+      - cot.max_attempts
+      - cot.captioner.base_url
+      - cot.captioner.model
+      - cot.captioner.temperature
+      - cot.captioner.max_tokens
+      - cot.composer.base_url
+      - cot.composer.model
+      - cot.composer.temperature
+      - cot.composer.max_tokens
+    outs:
+      - data/cot.parquet
+      - data/rejects_cot.parquet
+      - data/cot_run.json
+    metrics:
+      - metrics/cot_stats.json:
+          cache: false
+  train_decision:
+    cmd: python -m stages.train_decision --params params.yaml --samples data/samples.parquet --crops data/crops --out models/decision
+    deps:
+      - stages/train_decision.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/crops
+    params:
+      - decision
+    outs:
+      - models/decision
+  export:
+    cmd: python -m stages.export --params params.yaml --model models/decision --samples data/samples.parquet --crops data/crops --out models/decision.onnx --int8-out models/decision.int8.onnx --metrics metrics/export.json
+    deps:
+      - stages/export.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/render.py
+      - models/decision
+      - data/samples.parquet
+      - data/crops
+    params:
+      - export
+    outs:
+      - models/decision.onnx
+      - models/decision.int8.onnx
+    metrics:
+      - metrics/export.json:
+          cache: false
+  evaluate:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots
+    deps:
+      - stages/evaluate.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/refine
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - models/decision
+      - models/decision.onnx
+      - models/decision.int8.onnx
+      - data/omni3d
+      - data/kitti
+      - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
+      - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+    params:
+      - refine3d
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+    outs:
+      - plots/refine3d
+    metrics:
+      - metrics/refine3d.json:
+          cache: false
+      - metrics/refine3d_confusion.json:
+          cache: false
+  train_stage1:
+    cmd: python -m stages.train_stage1 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --out models/stage1 --metrics metrics/vlm_stage1.json
+    deps:
+      - stages/train_stage1.py
+      - src/refineany3d/vlm
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+    params:
+      - vlm.model
+      - vlm.tiny
+      - vlm.token_scheme
+      - vlm.token_init
+      - vlm.anchor_word
+      - vlm.use_cot
+      - vlm.max_pixels
+      - vlm.batch_size
+      - vlm.grad_accum
+      - vlm.seed
+      - vlm.gradient_checkpointing
+      - vlm.dtype
+      - vlm.attn_implementation
+      - vlm.checkpoint_every
+      - vlm.cpu_threads
+      - vlm.data_workers
+      - vlm.stage1
+    outs:
+      - models/stage1
+    metrics:
+      - metrics/vlm_stage1.json:
+          cache: false
+  train_stage2:
+    cmd: python -m stages.train_stage2 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --init models/stage1 --out models/stage2 --metrics metrics/vlm_stage2.json
+    deps:
+      - stages/train_stage2.py
+      - src/refineany3d/vlm
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+      - models/stage1
+    params:
+      - vlm.model
+      - vlm.token_scheme
+      - vlm.use_cot
+      - vlm.max_pixels
+      - vlm.batch_size
+      - vlm.grad_accum
+      - vlm.seed
+      - vlm.gradient_checkpointing
+      - vlm.dtype
+      - vlm.attn_implementation
+      - vlm.checkpoint_every
+      - vlm.cpu_threads
+      - vlm.data_workers
+      - vlm.stage2
+      - vlm.max_cot_tokens
+      - vlm.decode_batch_size
+      - vlm.eval_max_samples
+    outs:
+      - models/stage2
+    metrics:
+      - metrics/vlm_stage2.json:
+          cache: false
+  export_vlm:
+    cmd: python -m stages.export_vlm --params params.yaml --model models/stage2 --out models/refiner --metrics metrics/vlm_export.json
+    deps:
+      - stages/export_vlm.py
+      - src/refineany3d/vlm
+      - models/stage2
+    params:
+      - vlm.export_dtype
+      - vlm.max_cot_tokens
+      - vlm.infer_use_cot
+      - vlm.cpu_threads
+      - refine.t_max
+    outs:
+      - models/refiner
+    metrics:
+      - metrics/vlm_export.json:
+          cache: false

@@ -2,6 +2,15 @@
 # src/refineany3d/config.py (the docstrings there say what every key means); an unknown key is
 # an error. Override one value for a run with `dvc exp run -S section.key=value`.
 
+data:
+  # The embedded default dataset (stage `data` = `refineany3d synth`, docs/synthetic.md): three
+  # procedurally rendered Omni3D-format sub-datasets SynthStreet / SynthRoom / SynthTabletop in
+  # data/omni3d (ROOT/Omni3D/<Name>_<split>.json, images and depth maps under ROOT).
+  preset: demo           # image size + split plan: tiny (CI, 160x120), demo (640x480), full (640x480)
+  images: 900            # scenes per sub-dataset, 70/10/20 train/val/test (+ 60 test scenes x 3 novel cameras)
+  seed: 0                # same seed -> byte-identical images and JSON
+  workers: 2             # render processes; the output does not depend on it
+
 kitti:
   # Real KITTI-layout folders (ROOT/training/{image_2,label_2,calib}), name -> path relative to
   # the repository. The defaults are the project's shared real frames (see ../shared/data/real).
@@ -18,3 +27,222 @@ kitti:
 viz:
   min_score: 0.0         # predictions below this score are not drawn
   max_images: 0          # per dataset; 0 = all
+
+filter:
+  # Omni3D dataset JSONs to flatten (globs, relative to the repo); default = the data stage's outs.
+  inputs:
+    - data/omni3d/Omni3D/*_train.json
+    - data/omni3d/Omni3D/*_val.json
+  image_root: data/omni3d          # every image file_path is relative to this folder
+  # The paper's geometric + metadata thresholds (App. "Annotation Filtering").
+  min_footprint_px: 32.0           # 2D footprint (tight, else trunc, else proj) >= 32 x 32 px
+  max_truncation: 0.05             # truncation <= 0.05
+  min_visibility: 0.8              # visibility >= 0.8 ...
+  min_visibility_nuscenes: 0.6     # ... relaxed to >= 0.6 for nuScenes (coarse visibility bins)
+  nuscenes_names: [nuscenes]       # dataset info.name substrings (case-insensitive) that mean nuScenes
+  min_iou_tight_proj: 0.85         # IoU(bbox2D_tight, bbox2D_proj) > 0.85 when both are set
+  max_geom_truncation: 0.05        # 1 - area(trunc) / area(proj) <= 0.05
+  unknown_passes: true             # truncation/visibility < 0 = unknown -> passes (Omni3D convention)
+
+perturb:
+  seed: 0                          # per-annotation RNG = (seed, ann_id)
+  crop_size: 336                   # square crop side, pixels
+  crop_margin: 1.5                 # crop side = 1.5 x the longer side of bbox2D_tight (else proj)
+  jpeg_quality: 95                 # stored crops (and rendered samples)
+  min_wireframe_px: 8.0            # perturbed wireframe smaller than this in the crop -> re-draw
+  max_attempts: 20                 # draws per slot before the sample is a reject
+  shard_size: 256                  # annotations per shard (unit of fan-out and resume)
+  workers: 2                       # processes of the DVC stage (Prefect fans out on its own runner)
+  render_samples: false            # also store each rendered sample as JPEG (consumers can re-render)
+  contact_sheet_objects: 4         # rows of plots/perturb_examples.png
+
+semantic_filter:
+  # Judge backend (paper App. "VLM-based semantic filter"): heuristic = the offline deterministic
+  # STAND-IN (HeuristicJudge, recorded as "heuristic-standin"; cannot recognise categories);
+  # openai = an OpenAI-compatible server (vLLM / SGLang serving the paper's Qwen3-VL-30B-A3B-Instruct);
+  # transformers = a local checkpoint folder (needs the pinned transformers + torchvision).
+  backend: heuristic
+  base_url: http://127.0.0.1:8000/v1     # openai: API root (before /chat/completions)
+  model: Qwen/Qwen3-VL-30B-A3B-Instruct  # openai: served model name
+  api_key_env: REFINEANY3D_API_KEY       # openai: env var with the key (fallback OPENAI_API_KEY); never written
+  structured_output: json_schema         # json_schema | vllm_structured_outputs | guided_json | none
+  checkpoint: ""                         # transformers: checkpoint folder
+  device: auto                           # transformers: auto | cpu | cuda[:N]
+  dtype: auto                            # transformers: auto | bfloat16 | float16 | float32
+  concurrency: 8                         # openai: requests in flight; transformers: crops per batch
+  timeout_s: 120.0                       # openai: per-request timeout
+  max_retries: 4                         # openai: retries after timeouts / connection errors / 429 / 5xx
+  backoff_s: 1.0                         # openai: first retry delay, doubled per retry (capped 60 s)
+  malformed_retries: 2                   # re-asks of an answer that fails the schema, then a reject
+  max_tokens: 300                        # generation budget per answer
+  temperature: 0.0                       # openai: 0 = greedy
+  cache_dir: data/cache/semantic_filter  # answer cache (responses.jsonl); not a DVC out, survives reruns
+  chunk_size: 64                         # crops built and judged per chunk
+  examples: 8                            # crops on plots/semantic_examples.png
+
+cot:
+  # Chain-of-thought targets (paper App. "Chain-of-Thought Reasoning Targets"): template = the offline
+  # STAND-INS (TemplateCaptioner "template-standin-captioner" + TemplateComposer "template-standin",
+  # recorded as such in every row and metrics file); openai = two OpenAI-compatible servers (a VLM
+  # captioner that sees the crop, a text LLM composer). Answers are cached in data/cache/cot.
+  backend: template
+  seed: 0                          # per-sample RNG from (seed, sample_id): framing, recall skip, phrasing
+  framing_weights:                 # evidence framing drawn per sample (must sum to 1)
+    size: 0.4
+    enclosure: 0.4
+    mixed: 0.2
+  recall_skip: 0.3                 # share of samples without the world-knowledge Recall step
+  max_attempts: 3                  # compositions (and captions) per sample before an invalid one is a reject
+  concurrency: 8                   # openai: requests in flight (threads)
+  workers: 2                       # template: processes (output does not depend on it)
+  captioner:                       # openai: the VLM (paper: Qwen3-VL-235B-A22B-Instruct)
+    base_url: http://127.0.0.1:8000/v1
+    model: Qwen/Qwen3-VL-235B-A22B-Instruct
+    api_key_env: REFINEANY3D_API_KEY   # env var holding the key; never written anywhere
+    timeout_s: 120.0
+    max_retries: 4                 # after timeouts / connection errors / 408/409/425/429/5xx
+    backoff_s: 1.0                 # first retry delay, doubled per retry (capped 60 s)
+    temperature: 0.2
+    max_tokens: 80
+  composer:                        # openai: the text LLM (paper: Qwen3-235B-A22B-Instruct-2507)
+    base_url: http://127.0.0.1:8000/v1
+    model: Qwen/Qwen3-235B-A22B-Instruct-2507
+    api_key_env: REFINEANY3D_API_KEY
+    timeout_s: 120.0
+    max_retries: 4
+    backoff_s: 1.0
+    temperature: 0.7
+    max_tokens: 400
+
+decision:
+  # The small CNN decision model (stage train_decision): the paper's lightweight discriminative
+  # action classifier, the CPU STAND-IN for the VLM. Same rendered samples, same two tokens.
+  input_size: 128                  # the 336 px render is downscaled (INTER_AREA) to this; the VLM sees 336
+  width: [32, 48, 96]              # channels: stem, then two stride-2 stages (final map input_size / 16)
+  patch: 4                         # stem: 4x4 stride-4 patchify conv (2 = 3x3 stride-2, needs 4 widths)
+  hidden: 128                      # shared fully connected layer before the direction / magnitude heads
+  epochs: 8
+  lr: 0.002                        # AdamW peak; 5% linear warm-up, cosine decay
+  weight_decay: 0.0001
+  batch_size: 64
+  label_smoothing: 0.05
+  magnitude_weight: 1.0            # magnitude loss (non-ok targets only) vs direction loss
+  seed: 0
+  val_fraction: 0.1                # share of annotations held out (all 9 slots of an object together)
+  splits: [train]                  # samples.parquet splits used; not val: it holds novel categories
+  max_samples: 0                   # cap on training samples (seeded subset); 0 = all
+  threads: 2                       # torch intra-op threads
+  workers: 1                       # DataLoader processes decoding + rendering samples
+  augment:
+    hflip: true                    # mirror the rendered sample
+    color_jitter: 0.2              # saturation / contrast / brightness x U(0.8, 1.2)
+    crop_jitter: 0.04              # zoom / shift the fixed crop by up to 4% before drawing the wireframe
+    blur_prob: 0.2                 # down-and-up resample of the crop (small objects)
+
+export:
+  opset: 18
+  parity_atol: 0.0001              # max |logit(torch) - logit(onnx)| allowed; beyond it the stage fails
+  parity_samples: 64               # rendered validation samples of the parity check
+  int8: true                       # also write models/decision.int8.onnx (dynamic quantisation)
+  eval_samples: 900                # validation samples comparing float vs int8 accuracy (0 = all)
+  threads: 2
+
+refine:
+  model: models/decision.onnx      # backend: model path (.onnx / .pt / run folder) or name (geometric, always-ok, random)
+  t_max: 2                         # decide calls per object at most (the paper's T_max)
+  threads: 2
+  chunk: 256                       # objects refined together (one batched decide per step)
+
+refine3d:
+  # The Refine3D benchmark (evaluate stage): every backend on every split; GT boxes of each split's
+  # datasets perturbed with the training protocol (9 slots per annotation, filter as in training).
+  splits:
+    standard:                      # in-distribution: the test files, base categories only
+      - {dataset: data/omni3d/Omni3D/SynthStreet_test.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthRoom_test.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthTabletop_test.json, image_root: data/omni3d, exclude_categories: [novel]}
+    novel_category:                # categories never trained on (OVMono3D-style *_test_novel files)
+      - {dataset: data/omni3d/Omni3D/SynthStreet_test_novel.json, image_root: data/omni3d}
+      - {dataset: data/omni3d/Omni3D/SynthRoom_test_novel.json, image_root: data/omni3d}
+      - {dataset: data/omni3d/Omni3D/SynthTabletop_test_novel.json, image_root: data/omni3d}
+    novel_camera:                  # test scenes re-rendered with K_s = diag(s, s, 1) K, s = 0.5 / 0.75 / 1.5
+      - {dataset: data/omni3d/Omni3D/SynthStreet_test_cam0.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthStreet_test_cam0.75.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthStreet_test_cam1.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthRoom_test_cam0.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthRoom_test_cam0.75.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthRoom_test_cam1.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthTabletop_test_cam0.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthTabletop_test_cam0.75.json, image_root: data/omni3d, exclude_categories: [novel]}
+      - {dataset: data/omni3d/Omni3D/SynthTabletop_test_cam1.5.json, image_root: data/omni3d, exclude_categories: [novel]}
+    kitti_real:                    # real KITTI frames, perturbed GT: sim-to-real transfer
+      - {dataset: data/kitti/kitti_pr653.json, image_root: ../shared/data/real/kitti_openpcdet_pr653/data/kitti}
+      - {dataset: data/kitti/kitti_mmdet3d.json, image_root: ../shared/data/real/kitti_reconstructed_from_mmdet3d}
+  backends:                        # in table order; the CNN ones are the stand-in for the VLM
+    - models/decision.onnx
+    - models/decision.int8.onnx
+    - models/decision
+    - geometric
+    - always-ok
+    - random
+  optional: [models/decision.int8.onnx]   # skipped (and reported) when absent
+  seed: 0                          # perturbation ratios (per annotation) and the random backend
+  t_max: 2
+  max_objects: 0                   # annotations per split at most (seeded subset); 0 = all
+  threads: 2
+
+vlm:
+  # The RefineAny3D VLM (stages train_stage1, train_stage2, export_vlm; refineany3d.vlm). "tiny" builds a
+  # ~1 M-parameter random Qwen3-VL (results labelled "tiny random-init Qwen3-VL trained on CPU — not the
+  # paper's model"); a local Qwen3-VL-8B-Instruct folder gives the paper's recipe (docs/scaling.md).
+  model: tiny
+  tiny:                            # sizes of the tiny model (only when model: tiny)
+    vocab_size: 2000               # BPE target of the locally trained Qwen2-style tokenizer
+    reserved_rows: 64              # spare embedding rows (the action tokens land there, no resize)
+    pad_vocab_to: 64
+    hidden_size: 128
+    intermediate_size: 256
+    num_layers: 2
+    num_heads: 4
+    num_kv_heads: 2
+    vision_depth: 2
+    vision_hidden_size: 64
+    vision_intermediate_size: 128
+    vision_num_heads: 4
+    tie_embeddings: false
+  token_scheme: factored           # factored (paper: 3 dir + 3 mag) | joint (7 tokens) | plain (text)
+  token_init: semantic             # semantic (paper: mean of the phrase's sub-tokens) | random | anchor
+  anchor_word: depth               # anchor init copies this word's embedding into every token
+  use_cot: true                    # train on CoT + Action line; false = the "No CoT" ablation
+  infer_use_cot: true              # refine with the CoT; false prefills "Action: " (skips it)
+  max_cot_tokens: 160              # free-text budget; the direction token is forced after it
+  max_pixels: 102400               # 320 x 320: the 336 render is resized to 320 explicitly (no silent resize)
+  batch_size: 8                    # micro-batch per process
+  grad_accum: 1
+  seed: 0
+  gradient_checkpointing: false
+  dtype: auto                      # auto = bf16 autocast on CUDA, fp32 on CPU
+  attn_implementation: auto        # auto = flash_attention_2 on CUDA when installed, else sdpa
+  checkpoint_every: 0              # resumable state every N optimiser steps (0 = none)
+  decode_batch_size: 16
+  eval_max_samples: 64             # val samples for DirAcc / FullAcc with and without CoT (0 = all)
+  data_workers: 0                  # DataLoader processes rendering + encoding samples (0 = in process)
+  cpu_threads: 1                   # torch threads on CPU (the shared cores; 0 = torch default)
+  export_dtype: auto               # auto = bf16 for a real checkpoint, fp32 for the tiny one
+  stage1:                          # paper: AdamW 5e-3, cosine, 5% warm-up, 1 epoch, stratified subsample
+    lr: 0.005
+    warmup: 0.05
+    epochs: 1.0
+    subsample: 0.1
+    weight_decay: 0.0
+    grad_clip: 0.0
+    max_steps: 0
+  stage2:                          # paper: AdamW 1e-5, cosine, 3% warm-up, clip 1.0, 1 epoch, vision frozen
+    lr: 1.0e-05
+    warmup: 0.03
+    epochs: 1.0
+    subsample: 1.0
+    weight_decay: 0.0
+    grad_clip: 1.0
+    unfreeze_vision: false         # the "No freeze vision" ablation
+    max_steps: 0

@@ -6,7 +6,9 @@
   * kitti_3d_iou on an N x M block of KITTI boxes.
 Boxes have sizes in [1, 2.5] and centres in a cube of side 0.5, so every pair overlaps (both
 boxes contain a ball of radius 0.5 around centres less than 0.87 apart): no pair is rejected early.
-Each timing is the best of `repeats` runs. Run as a script to print one JSON line.
+Each timing is the best of `repeats` runs; the *_cpu_us_per_pair keys give the process CPU
+time (all threads) per pair, which stays comparable when other jobs load the machine.
+Run as a script to print one JSON line.
 """
 
 from __future__ import annotations
@@ -57,14 +59,17 @@ def overlapping_kitti(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.concatenate([xyz, hwl, ry], axis=1)
 
 
-def best_time(fn, repeats: int) -> float:
-    """Best wall time of fn() over repeats runs."""
-    best = math.inf
+def best_time(fn, repeats: int) -> tuple[float, float]:
+    """Best wall time and best process CPU time (all threads) of fn() over repeats runs.
+
+    CPU time per pair stays meaningful when other jobs share the cores; wall time does not."""
+    wall, cpu = math.inf, math.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
 
 
 def bench_iou(n_pairs: int = 200_000, seed: int = 0, repeats: int = 3) -> dict:
@@ -79,14 +84,18 @@ def bench_iou(n_pairs: int = 200_000, seed: int = 0, repeats: int = 3) -> dict:
     box3d_iou_paired(pa[:8], pb[:8])
     kitti_3d_iou(ka, kb)
     t_warm = time.perf_counter() - t_warm
-    t_block = best_time(lambda: box3d_iou(a, b), repeats)
-    t_paired = best_time(lambda: box3d_iou_paired(pa, pb), repeats)
-    t_kitti = best_time(lambda: kitti_3d_iou(ka, kb), repeats)
+    t_block, c_block = best_time(lambda: box3d_iou(a, b), repeats)
+    t_paired, c_paired = best_time(lambda: box3d_iou_paired(pa, pb), repeats)
+    t_kitti, c_kitti = best_time(lambda: kitti_3d_iou(ka, kb), repeats)
+    n_block = side * side
     return {
-        "iou3d_pairs_per_s": side * side / t_block,
+        "iou3d_pairs_per_s": n_block / t_block,
         "iou3d_paired_pairs_per_s": n_pairs / t_paired,
-        "kitti3d_pairs_per_s": side * side / t_kitti,
-        "n_pairs": side * side,
+        "kitti3d_pairs_per_s": n_block / t_kitti,
+        "iou3d_cpu_us_per_pair": 1e6 * c_block / n_block,
+        "iou3d_paired_cpu_us_per_pair": 1e6 * c_paired / n_pairs,
+        "kitti3d_cpu_us_per_pair": 1e6 * c_kitti / n_block,
+        "n_pairs": n_block,
         "overlap_fraction": float(np.mean(iou > 0)),
         "warmup_s": t_warm,
         "threads": numba.get_num_threads(),

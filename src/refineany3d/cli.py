@@ -4,6 +4,11 @@
     refineany3d convert kitti-results DIR --dataset F --out P.json   KITTI result txt -> Omni3D results
     refineany3d convert to-kitti --dataset F [--pred P.json] --out DIR   Omni3D -> KITTI label/result txt
     refineany3d viz --dataset F --image-root D [--pred P] --out DIR      wireframe PNGs
+    refineany3d synth --out ROOT [--images N] [--seed S] [--preset tiny|demo|full]   synthetic Omni3D benchmark
+    refineany3d eval omni3d --gt F.json [F.json ...] --pred P.json --out AP.json   Omni3D AP3D
+    refineany3d eval kitti --gt LABEL_DIR --pred RESULT_DIR [--split LIST] --out AP.json  KITTI AP
+    refineany3d refine --pred P.json|DIR --dataset F --image-root D --model M --out P'.json|DIR   depth refinement
+    refineany3d bench refine3d --dataset F --image-root D --model M --out R.json              Refine3D benchmark
 """
 
 from __future__ import annotations
@@ -13,6 +18,10 @@ import sys
 from pathlib import Path
 
 from .errors import RefineAny3DError
+from .refine.predictions import add_refine
+from .refine3d import add_bench
+from .eval.cli import add_eval
+from .synth.cli import add_synth
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     add_convert(sub)
     add_viz(sub)
+    add_refine(sub)
+    add_bench(sub)
+    add_eval(sub)
+    add_synth(sub)
     return parser
 
 

@@ -20,6 +20,7 @@ from refineany3d.geometry.iou import (
     box3d_iou_paired,
     box3d_overlap,
     box3d_overlap_paired,
+    box3d_valid,
     box3d_volume,
     iou_2d,
     kitti_3d_iou,
@@ -183,11 +184,13 @@ def test_shift_along_one_axis(axis: int, d: float) -> None:
     assert vol.shape == iou.shape == (1, 1)
     np.testing.assert_allclose(vol[0, 0], 1.0 - d, rtol=1e-12)
     np.testing.assert_allclose(iou[0, 0], (1.0 - d) / (1.0 + d), rtol=1e-12)
-    np.testing.assert_allclose(box3d_iou(shifted[None], UNIT_BOX[None])[0, 0], (1 - d) / (1 + d), rtol=1e-12)
+    iou_ba = box3d_iou(shifted[None], UNIT_BOX[None])[0, 0]
+    np.testing.assert_allclose(iou_ba, (1 - d) / (1 + d), rtol=1e-12)
 
 
 def test_shift_half_is_one_third() -> None:
-    assert box3d_iou(UNIT_BOX[None], (UNIT_BOX + [0.0, 0.5, 0.0])[None])[0, 0] == pytest.approx(1 / 3, abs=1e-12)
+    iou = box3d_iou(UNIT_BOX[None], (UNIT_BOX + [0.0, 0.5, 0.0])[None])[0, 0]
+    assert iou == pytest.approx(1 / 3, abs=1e-12)
 
 
 def test_rotated_shifted_copies_share_faces() -> None:
@@ -248,6 +251,38 @@ def test_mirrored_box_is_the_same_box() -> None:
         assert box3d_iou(a_mirror[None], a[None])[0, 0] == pytest.approx(1.0, abs=1e-9)
 
 
+@pytest.mark.parametrize("cast", [np.float32, lambda x: x.astype(np.float32).astype(np.float64)])
+def test_float32_boxes_sharing_faces(cast) -> None:
+    """Boxes far from the origin, rounded to float32 (passed as float32, or already cast back
+    to float64), shifted by 0.3 L along their own x: the 4 side faces are coplanar only up to
+    the rounding. IoU must stay within the rounding's effect of 0.7 / 1.3 (never double-count)."""
+    rng = np.random.default_rng(11)
+    params = [random_box(rng, 60.0) for _ in range(400)]
+    a = cast(np.stack([corners_of(*p) for p in params]))
+    b = cast(np.stack([corners_of(c + R[:, 0] * 0.3 * d[0], d, R) for c, d, R in params]))
+    np.testing.assert_allclose(box3d_iou_paired(a, b), 0.7 / 1.3, atol=1e-4)
+    np.testing.assert_allclose(box3d_iou_paired(b, a), 0.7 / 1.3, atol=1e-4)
+    iou_aa = box3d_iou_paired(a, a)
+    assert np.all(iou_aa == 1.0)
+
+
+def test_clipping_stays_closed_when_planes_graze_faces() -> None:
+    """White-box: clip float32-rounded boxes by their own 6 planes with the coplanar shortcut
+    off (tolerance -1), so every plane grazes a face whose vertices lie on both sides of it.
+    The polyhedron must stay closed: volume within the rounding of the box's own volume (a cap
+    that does not close it is off by a whole face cone, ~1/6 of the volume)."""
+    from refineany3d.geometry import iou as impl
+
+    rng = np.random.default_rng(12)
+    a = np.stack([corners_of(*random_box(rng, 60.0)) for _ in range(200)]).astype(np.float32)
+    corners, faces, meta = impl._prepare(a, "a")
+    buf = impl._scratch()
+    vols = np.array(
+        [impl._clipped_volume(c, f, m, f, 63, -1.0, buf) for c, f, m in zip(corners, faces, meta)]
+    )
+    np.testing.assert_allclose(vols, meta[:, 4], rtol=1e-4)
+
+
 def test_volume_of_rotated_boxes() -> None:
     rng = np.random.default_rng(5)
     params = [random_box(rng) for _ in range(30)]
@@ -271,7 +306,8 @@ def test_pytorch3d_rotated_pair_meshlab() -> None:
 
 def test_pytorch3d_skewed_pair() -> None:
     """Frustum-shaped (skewed but planar) boxes: V1 = 14, V2 = 14.000005, V = 5.431122."""
-    np.testing.assert_allclose(box3d_volume(np.stack([P3D_SKEW_1, P3D_SKEW_2])), [14.0, 14.000005], rtol=1e-6)
+    vols = box3d_volume(np.stack([P3D_SKEW_1, P3D_SKEW_2]))
+    np.testing.assert_allclose(vols, [14.0, 14.000005], rtol=1e-6)
     for a, b in ((P3D_SKEW_1, P3D_SKEW_2), (P3D_SKEW_2, P3D_SKEW_1)):
         vol = box3d_intersection_volume(a[None], b[None])[0, 0]
         assert vol == pytest.approx(5.431122, rel=1e-5)
@@ -309,7 +345,8 @@ def random_pairs(rng: np.random.Generator) -> list[tuple[str, tuple, tuple]]:
         a, b = random_box(rng), random_box(rng, 0.0)
         reach = 0.5 * (np.linalg.norm(a[1]) + np.linalg.norm(b[1]))
         u = rng.normal(size=3)
-        pairs.append(("near", a, (a[0] + u / np.linalg.norm(u) * reach * rng.uniform(0.5, 0.95), b[1], b[2])))
+        centre = a[0] + u / np.linalg.norm(u) * reach * rng.uniform(0.5, 0.95)
+        pairs.append(("near", a, (centre, b[1], b[2])))
     for _ in range(40):  # disjoint: far apart
         a, b = random_box(rng), random_box(rng, 0.0)
         pairs.append(("disjoint", a, (a[0] + np.array([30.0, 0, 0]), b[1], b[2])))
@@ -385,7 +422,7 @@ def test_wrong_shape_raises() -> None:
         kitti_3d_iou(np.zeros((2, 8)), np.zeros((2, 7)))
     with pytest.raises(ValueError, match=r"\(N, 4\)"):
         iou_2d(np.zeros((2, 4)), np.zeros((2, 5)))
-    with pytest.raises(ValueError, match="as many boxes"):
+    with pytest.raises(ValueError, match=r"len\(a\) == len\(b\)"):
         box3d_iou_paired(UNIT_BOX[None], np.stack([UNIT_BOX, UNIT_BOX]))
 
 
@@ -411,6 +448,16 @@ def test_non_planar_face_raises() -> None:
     lifted[6, 2] += 0.01  # one corner off the planes of faces 1, 3 and 5
     with pytest.raises(ValueError, match=r"box 1: face 1 is not planar"):
         box3d_iou(UNIT_BOX[None], np.stack([UNIT_BOX, lifted]))
+
+
+def test_valid_mask_flags_the_boxes_that_raise() -> None:
+    warped = UNIT_BOX.copy()
+    warped[6, 2] += 0.01
+    nan_box = UNIT_BOX.copy()
+    nan_box[0, 0] = np.nan
+    boxes = np.stack([UNIT_BOX, warped, np.zeros((8, 3)), nan_box, P3D_SKEW_1])
+    np.testing.assert_array_equal(box3d_valid(boxes), [True, False, False, False, True])
+    assert box3d_valid(np.zeros((0, 8, 3))).shape == (0,)
 
 
 def test_degenerate_box_raises() -> None:
@@ -506,7 +553,7 @@ def test_kitti_dontcare_gives_zero() -> None:
     for fn in (kitti_bev_iou, kitti_3d_iou):
         iou = fn(boxes, boxes)
         assert np.all(np.isfinite(iou))
-        np.testing.assert_allclose(iou, [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(iou, np.diag([1.0, 0.0, 0.0]), rtol=0, atol=1e-12)
         assert np.all(iou[1:] == 0.0) and np.all(iou[:, 1:] == 0.0)
 
 
@@ -517,7 +564,9 @@ def test_kitti_dontcare_gives_zero() -> None:
 
 def test_iou_2d_values() -> None:
     a = np.array([[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 2.0, 2.0]])
-    b = np.array([[5.0, 5.0, 15.0, 15.0], [10.0, 0.0, 20.0, 10.0], [0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 1.0, 5.0]])
+    b = np.array(
+        [[5.0, 5.0, 15.0, 15.0], [10.0, 0.0, 20.0, 10.0], [0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 1.0, 5.0]]
+    )
     expected = np.array(
         [
             [25.0 / 175.0, 0.0, 1.0, 0.0],  # overlap; touching edge; identical; zero-width box

@@ -7,45 +7,53 @@ units of (L/2, H/2, W/2) are v0(-,-,-) v1(+,-,-) v2(+,+,-) v3(-,+,-) v4(-,-,+) v
 v6(+,+,+) v7(-,+,+), camera corner = R @ local + centre. Faces are FACES below (0-1-2-3,
 4-5-6-7, 0-1-5-4, 3-2-6-7, 0-3-7-4, 1-2-6-5). Any convex hexahedron with planar faces works
 (pytorch3d's skewed test boxes are frustums), and so does a mirrored box (det R < 0): outward
-normals are oriented away from the box centroid, never taken from the winding.
+normals point away from the box centroid and each face loop is re-wound to turn counter-clockwise
+about its outward normal, whatever the input winding.
 
-Per box, once: for each face the unit outward normal n and offset d of its plane (n.x = d, from
-Newell's normal through the face centre), its area, its planarity deviation, plus the centroid,
-bounding radius and volume. A face whose corners leave its plane by more than PLANAR_RTOL x the
-box diagonal raises "box i: face k is not planar"; a zero-area face or a zero volume raises too.
+Per box, once: each face's outward unit normal n and offset d (plane n.x = d, Newell's normal
+through the face centre) and winding, the centroid, bounding radius and volume. A face whose
+corners leave its plane by more than PLANAR_RTOL x the box diagonal (plus the input's rounding)
+raises "box i: face k is not planar"; a zero-area face or a zero volume raises too.
 
-Intersection volume V of A and B (divergence theorem): the boundary of A n B is the part of A's
-faces inside B plus the part of B's faces inside A. Each part is a face quad clipped by the
-other box's 6 half-spaces (Sutherland-Hodgman, at most 10 vertices). A part of area S on a plane
-(n, d) adds the cone volume S (d - n.r) / 3 seen from a reference point r (A's centroid); the
-sum is V for any r. Pairs whose bounding spheres are apart, or that a face plane separates (all
-corners of one box outside a plane of the other), are rejected before any clipping.
+Intersection of A and B: A, as a closed convex polyhedron (outward-wound face loops), is
+clipped by B's planes in turn. One clip classifies every vertex once (inside: signed distance
+<= 0) and cuts each face loop (Sutherland-Hodgman); every cut loop gains an edge from the point
+where it leaves the half-space to the point where it re-enters. Edge points are interpolated
+from the inside end, so the two faces sharing an edge compute the same bits, and the cap face
+on the plane is built by chaining these new edges (reversed) end to end. Each cut edge is thus
+used once by a face and once, backwards, by the cap: the polyhedron stays closed even when the
+plane grazes a face and noisy corners (float32 input, faces planar to 1e-5 only) put its
+vertices on both sides, so errors stay at the size of that noise. The volume is the
+divergence-theorem sum of signed tetrahedra (r, v0, vi, vi+1) over the fan triangles of all
+loops, r = A's centroid. Early exits: bounding spheres apart, a face plane of one box with all
+corners of the other outside it (separated: 0), all corners of one box inside the other up to
+the tolerance (nested: the smaller volume, exactly).
 
-Coplanar rule: when a face g of B lies in the plane of a face f of A (normals parallel and the
-corners of one face within tolerance of the other's plane), then
-  * same outward normal: the shared patch would be counted twice, so f is not clipped by g's
-    plane and g is dropped (identical boxes, boxes shifted along one axis: exact);
-  * opposite normals: the boxes lie on opposite sides of that plane (touching), V = 0.
-The tolerance of a face is COPLANAR_RTOL x its box's diagonal plus twice its own planarity
-deviation (inputs rounded to float32 or 4 decimals are not exactly planar); a face whose corners
-are all inside a plane up to that tolerance is not clipped by it. Clipping itself is exact
-(inside means signed distance <= 0).
+Coplanar rule: a plane of B is skipped when every vertex of the current polyhedron lies inside it
+up to the pair tolerance. A face of B lying in the plane of a face of A with the same outward
+normal is such a plane, so the shared patch is A's face, counted once (identical boxes give IoU
+1 bit for bit; boxes shifted along one axis are exact). When every vertex lies outside it up to
+the tolerance, B touches A from the other side of a common plane (opposite normals): V = 0. The
+tolerance of a box is COPLANAR_RTOL x its diagonal + NOISE_FACTOR x (its largest face planarity
+deviation + the input dtype's epsilon x its largest |coordinate|); a pair uses the sum of both.
 
 KITTI boxes (official devkit evaluate_object.cpp semantics), rows [x, y, z, h, w, l, ry]
 ------------------------------------------------------------------------------------------
 (x, y, z) is the bottom centre in the camera frame (+y down), the box spans y - h .. y. In
 bird's-eye view (x, z) a corner at (dx along l, dz along w) is x = cx + cos(ry) dx + sin(ry) dz,
-z = cz - sin(ry) dx + cos(ry) dz. BEV IoU is the exact rotated-rectangle IoU; 3D IoU is BEV
-intersection x vertical overlap over h w l + h' w' l' - intersection. A box with any size
-h, w or l <= 0 (KITTI DontCare rows: -1 sizes, -1000 location) overlaps nothing: IoU 0.
+z = cz - sin(ry) dx + cos(ry) dz. BEV IoU is the exact rotated-rectangle IoU (one rectangle
+clipped by the other's 4 edges); 3D IoU is BEV intersection x vertical overlap over
+h w l + h' w' l' - intersection. A box with any size h, w or l <= 0 (KITTI DontCare rows:
+-1 sizes, -1000 location) overlaps nothing: IoU 0, for BEV too.
 
 2D boxes [x1, y1, x2, y2]: areas without the +1 of old devkits, 0 when the intersection width
 or height is <= 0.
+
+All kernels are numba (cache=True, fastmath off), parallel over pairs in chunks of CHUNK pairs.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -58,19 +66,21 @@ FACES = np.array(
 )  # (6, 4)
 
 PLANAR_RTOL = 1e-4  # face corners may leave the face plane by this x the box diagonal
-COPLANAR_RTOL = 1e-7  # faces closer than this x the box diagonal count as coplanar
-NOISE_FACTOR = 4.0  # tolerances add this x (the box's planarity deviation + input rounding)
-PARALLEL_COS = 1.0 - 1e-6  # |cos| of the angle between normals for a coplanar candidate
+COPLANAR_RTOL = 1e-7  # a vertex this close (x the box diagonal) to a plane is on it
+NOISE_FACTOR = 4.0  # tolerances add this x (planarity deviation + input rounding)
 AREA_RTOL = 1e-10  # a face with area <= this x diagonal^2 is degenerate
 CHUNK = 256  # pairs per parallel work item (scratch buffers are allocated per chunk)
+MAX_FACES = 32  # face slots of a clipped polyhedron: 6 + 6 caps, more only when degenerate
+MAX_VERTS = 32  # vertices of one face loop (at most 11 without degenerate repeats)
+MAX_SEGS = 32  # cut segments of one clip (one per cut face without degenerate repeats)
 
-# Per-face record of a 3D box: nx, ny, nz, d, tolerance, area.
-_NX, _NY, _NZ, _D, _TOL, _AREA = 0, 1, 2, 3, 4, 5
+# Per-face record of a 3D box: nx, ny, nz, d, tolerance (box-wide), reversed winding (0/1).
+_NX, _NY, _NZ, _D, _TOL, _FLIP = 0, 1, 2, 3, 4, 5
 # Per-box record of a 3D box: centroid x, y, z, bounding radius, volume.
 _CX, _CY, _CZ, _RAD, _VOL = 0, 1, 2, 3, 4
 
 # Error codes of the per-box precomputation.
-_OK, _NOT_PLANAR, _ZERO_AREA, _ZERO_VOLUME = 0, 1, 2, 3
+_OK, _NOT_PLANAR, _ZERO_AREA, _ZERO_VOLUME, _NOT_FINITE = 0, 1, 2, 3, 4
 
 
 # --------------------------------------------------------------------------------------------
@@ -78,10 +88,9 @@ _OK, _NOT_PLANAR, _ZERO_AREA, _ZERO_VOLUME = 0, 1, 2, 3
 # --------------------------------------------------------------------------------------------
 
 
-def _as_rows(x: np.ndarray, name: str, tail: tuple[int, ...], what: str) -> np.ndarray:
-    """float64 C-contiguous array of shape (N, *tail); ValueError on other shapes or NaN/inf.
-
-    An empty input of any shape (e.g. `[]`) is read as zero boxes.
+def _as_rows(x: np.ndarray, name: str, tail: tuple[int, ...], what: str, finite: bool = True) -> np.ndarray:
+    """float64 C-contiguous array of shape (N, *tail); ValueError on other shapes or (when
+    `finite`) NaN/inf. An empty input of any shape (e.g. `[]`) is read as zero boxes.
     """
     arr = np.asarray(x, dtype=np.float64)
     if arr.size == 0:
@@ -89,14 +98,15 @@ def _as_rows(x: np.ndarray, name: str, tail: tuple[int, ...], what: str) -> np.n
     if arr.ndim != len(tail) + 1 or arr.shape[1:] != tail:
         want = ", ".join(["N"] + [str(t) for t in tail])
         raise GeometryError(f"{name} must be {what} of shape ({want}), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         bad = int(np.argwhere(~np.isfinite(arr))[0][0])
         raise GeometryError(f"{name}: box {bad} has NaN/inf values")
     return np.ascontiguousarray(arr)
 
 
 def _as_corners(x: np.ndarray, name: str) -> np.ndarray:
-    return _as_rows(x, name, (8, 3), "box corners")  # (N, 8, 3)
+    """Corners (N, 8, 3); NaN/inf are caught per box by _prepare_box, without temporaries."""
+    return _as_rows(x, name, (8, 3), "box corners", finite=False)  # (N, 8, 3)
 
 
 def _as_kitti(x: np.ndarray, name: str) -> np.ndarray:
@@ -107,37 +117,41 @@ def _as_xyxy(x: np.ndarray, name: str) -> np.ndarray:
     return _as_rows(x, name, (4,), "2D boxes [x1, y1, x2, y2]")  # (N, 4)
 
 
+def _input_precision(x: np.ndarray) -> float:
+    """Machine epsilon of the caller's dtype: float32 corners are only planar to ~1e-7 x |x|."""
+    dtype = getattr(x, "dtype", np.dtype(np.float64))
+    eps64 = float(np.finfo(np.float64).eps)
+    return max(float(np.finfo(dtype).eps), eps64) if np.issubdtype(dtype, np.floating) else eps64
+
+
 # --------------------------------------------------------------------------------------------
 # 3D boxes: per-box precomputation
 # --------------------------------------------------------------------------------------------
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _quad_area(pts, n, nx, ny, nz):
-    """Area of the convex polygon pts[:n] (any winding) lying in a plane of unit normal (nx, ny, nz)."""
-    x0, y0, z0 = pts[0, 0], pts[0, 1], pts[0, 2]
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
+def _fan_volume(loop, n, rx, ry, rz):
+    """6 x the signed volume of the cone from r over the fan triangles of loop[:n] (n, 3)."""
+    ax, ay, az = loop[0, 0] - rx, loop[0, 1] - ry, loop[0, 2] - rz
+    total = 0.0
     for i in range(1, n - 1):
-        ax, ay, az = pts[i, 0] - x0, pts[i, 1] - y0, pts[i, 2] - z0
-        bx, by, bz = pts[i + 1, 0] - x0, pts[i + 1, 1] - y0, pts[i + 1, 2] - z0
-        sx += ay * bz - az * by
-        sy += az * bx - ax * bz
-        sz += ax * by - ay * bx
-    return 0.5 * abs(sx * nx + sy * ny + sz * nz)
+        bx, by, bz = loop[i, 0] - rx, loop[i, 1] - ry, loop[i, 2] - rz
+        cx, cy, cz = loop[i + 1, 0] - rx, loop[i + 1, 1] - ry, loop[i + 1, 2] - rz
+        total += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+    return total
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _cone_height(face, cx, cy, cz):
-    """Signed distance d - n.r from point r to a face plane; the same expression everywhere, so
-    the volume of a box and the intersection of the box with itself agree to the last bit."""
-    return face[_D] - (face[_NX] * cx + face[_NY] * cy + face[_NZ] * cz)
+def _load_face(corner, face, f, loop):
+    """loop (4, 3) = corners of face f, wound counter-clockwise about the outward normal."""
+    for k in range(4):
+        src = FACES[f, 3 - k] if face[_FLIP] else FACES[f, k]
+        loop[k, 0], loop[k, 1], loop[k, 2] = corner[src, 0], corner[src, 1], corner[src, 2]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _fill_face(corner, f, cx, cy, cz, diag, noise, quad, out):
-    """Plane, area and planarity deviation (in the tolerance slot) of face f of one box
+def _fill_face(corner, f, cx, cy, cz, diag, noise, out):
+    """Plane, winding and planarity deviation (in the tolerance slot) of face f of one box
     (corner (8, 3)) into out (6,); returns an error code."""
     nx = ny = nz = 0.0
     fx = fy = fz = 0.0
@@ -150,64 +164,89 @@ def _fill_face(corner, f, cx, cy, cz, diag, noise, quad, out):
         fx += 0.25 * p[0]
         fy += 0.25 * p[1]
         fz += 0.25 * p[2]
-        quad[k, 0], quad[k, 1], quad[k, 2] = p[0], p[1], p[2]
     length = np.sqrt(nx * nx + ny * ny + nz * nz)
     if not length > 2.0 * AREA_RTOL * diag * diag:
         return _ZERO_AREA
-    if nx * (fx - cx) + ny * (fy - cy) + nz * (fz - cz) < 0.0:
+    flip = nx * (fx - cx) + ny * (fy - cy) + nz * (fz - cz) < 0.0
+    if flip:
         length = -length  # orient away from the centroid
     nx, ny, nz = nx / length, ny / length, nz / length
     d = nx * fx + ny * fy + nz * fz
     dev = 0.0
     for k in range(4):
-        dev = max(dev, abs(nx * quad[k, 0] + ny * quad[k, 1] + nz * quad[k, 2] - d))
+        p = corner[FACES[f, k]]
+        dev = max(dev, abs(nx * p[0] + ny * p[1] + nz * p[2] - d))
     if dev > PLANAR_RTOL * diag + NOISE_FACTOR * noise:
         return _NOT_PLANAR
     out[_NX], out[_NY], out[_NZ], out[_D] = nx, ny, nz, d
-    out[_TOL] = dev
-    out[_AREA] = _quad_area(quad, 4, nx, ny, nz)
+    out[_TOL], out[_FLIP] = dev, 1.0 if flip else 0.0
     return _OK
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _prepare_box(c, noise, faces, meta, status, quad):
-    """Faces (6, 6), meta (5,) and status (2,) = (error code, face) of one box c (8, 3) whose
-    coordinates carry a rounding error up to about `noise`."""
+def _box_volume(c, faces, cx, cy, cz, loop):
+    """Volume of box c (8, 3) from its outward-wound faces; the same arithmetic as the volume
+    of an unclipped polyhedron, so a box intersected with itself gives IoU 1 bit for bit."""
+    total = 0.0
+    for f in range(6):
+        _load_face(c, faces[f], f, loop)
+        total += _fan_volume(loop, 4, cx, cy, cz)
+    return total / 6.0
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _prepare_box(c, eps, faces, meta, status, loop):
+    """Faces (6, 6), meta (5,) and status (2,) = (error code, face) of one box c (8, 3) given
+    in a dtype of machine epsilon eps (its rounding is eps x the largest |coordinate|)."""
+    status[0], status[1] = _OK, -1
+    big = 0.0
+    for k in range(8):
+        for a in range(3):
+            if not np.isfinite(c[k, a]):
+                status[0] = _NOT_FINITE
+                return
+            big = max(big, abs(c[k, a]))
+    noise = eps * big
     cx, cy, cz = c[:, 0].mean(), c[:, 1].mean(), c[:, 2].mean()
     rad = 0.0
     for k in range(8):
         rad = max(rad, np.sqrt((c[k, 0] - cx) ** 2 + (c[k, 1] - cy) ** 2 + (c[k, 2] - cz) ** 2))
-    status[0], status[1] = _OK, -1
-    vol, dev = 0.0, 0.0
+    meta[_CX], meta[_CY], meta[_CZ], meta[_RAD], meta[_VOL] = cx, cy, cz, rad, 0.0
+    dev = 0.0
     for f in range(6):
-        code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, noise, quad, faces[f])
+        code = _fill_face(c, f, cx, cy, cz, 2.0 * rad, noise, faces[f])
         if code != _OK:
             status[0], status[1] = code, f
-            break
-        vol += faces[f, _AREA] * _cone_height(faces[f], cx, cy, cz)
+            return
         dev = max(dev, faces[f, _TOL])
-    vol = vol / 3.0
     faces[:, _TOL] = COPLANAR_RTOL * 2.0 * rad + NOISE_FACTOR * (dev + noise)
-    if status[0] == _OK and not vol > AREA_RTOL * (2.0 * rad) ** 3:
+    vol = _box_volume(c, faces, cx, cy, cz, loop)
+    if not vol > AREA_RTOL * (2.0 * rad) ** 3:
         status[0] = _ZERO_VOLUME
-    meta[_CX], meta[_CY], meta[_CZ], meta[_RAD], meta[_VOL] = cx, cy, cz, rad, vol
+    meta[_VOL] = vol
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _prepare_boxes(corners, noise, faces, meta, status):
+def _prepare_boxes(corners, eps, faces, meta, status):
     """Fill faces (N, 6, 6), meta (N, 5) and status (N, 2) for corners (N, 8, 3), in parallel."""
     n = corners.shape[0]
     for c in prange((n + CHUNK - 1) // CHUNK):
-        quad = np.empty((4, 3))
+        loop = np.empty((4, 3))
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            _prepare_box(corners[i], noise[i], faces[i], meta[i], status[i], quad)
+            _prepare_box(corners[i], eps, faces[i], meta[i], status[i], loop)
 
 
-def _input_precision(x: np.ndarray) -> float:
-    """Machine epsilon of the caller's dtype: float32 corners are only planar to ~1e-7 x |x|."""
-    dtype = getattr(x, "dtype", np.dtype(np.float64))
-    eps64 = float(np.finfo(np.float64).eps)
-    return max(float(np.finfo(dtype).eps), eps64) if np.issubdtype(dtype, np.floating) else eps64
+def _prepare_unchecked(x: np.ndarray, name: str) -> tuple[np.ndarray, ...]:
+    """Corners (N, 8, 3), faces (N, 6, 6), meta (N, 5) and status (N, 2) = (error code, face);
+    raises only for a bad shape."""
+    corners = _as_corners(x, name)  # (N, 8, 3)
+    n = corners.shape[0]
+    faces = np.zeros((n, 6, 6))  # (N, 6, 6)
+    meta = np.zeros((n, 5))  # (N, 5)
+    status = np.zeros((n, 2), dtype=np.int64)  # (N, 2)
+    if n:
+        _prepare_boxes(corners, _input_precision(x), faces, meta, status)
+    return corners, faces, meta, status
 
 
 def _prepare(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -215,14 +254,7 @@ def _prepare(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
     Raises ValueError (GeometryError) naming the box and face for bad shapes, NaN/inf,
     non-planar faces and degenerate boxes."""
-    corners = _as_corners(x, name)  # (N, 8, 3)
-    n = corners.shape[0]
-    noise = _input_precision(x) * np.abs(corners).reshape(n, 24).max(axis=1, initial=0.0)  # (N,)
-    faces = np.zeros((n, 6, 6))  # (N, 6, 6)
-    meta = np.zeros((n, 5))  # (N, 5)
-    status = np.zeros((n, 2), dtype=np.int64)  # (N, 2)
-    if n:
-        _prepare_boxes(corners, noise, faces, meta, status)
+    corners, faces, meta, status = _prepare_unchecked(x, name)
     bad = np.flatnonzero(status[:, 0] != _OK)
     if bad.size:
         i = int(bad[0])
@@ -231,9 +263,129 @@ def _prepare(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
             _NOT_PLANAR: f"face {f} is not planar (tolerance {PLANAR_RTOL:g} x box diagonal)",
             _ZERO_AREA: f"face {f} has zero area (degenerate box)",
             _ZERO_VOLUME: "has zero volume (degenerate box)",
+            _NOT_FINITE: "has NaN/inf values",
         }[code]
         raise GeometryError(f"{name}: box {i}: {reason}")
     return corners, faces, meta
+
+
+# --------------------------------------------------------------------------------------------
+# 3D boxes: clipping a convex polyhedron by a plane
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _plane_sides(verts, nv, nf, plane, sd, side):
+    """sd[f, k] = signed distance of vertex k of face f to plane (> 0 outside); side[f] =
+    -1 (face inside), 1 (outside), 0 (cut). Returns (min, max) over all live vertices."""
+    nx, ny, nz, d = plane[_NX], plane[_NY], plane[_NZ], plane[_D]
+    lo, hi = np.inf, -np.inf
+    for f in range(nf):
+        flo, fhi = np.inf, -np.inf
+        for k in range(nv[f]):
+            s = nx * verts[f, k, 0] + ny * verts[f, k, 1] + nz * verts[f, k, 2] - d
+            sd[f, k] = s
+            flo, fhi = min(flo, s), max(fhi, s)
+        side[f] = -1 if fhi <= 0.0 else (1 if flo > 0.0 else 0)
+        lo, hi = min(lo, flo), max(hi, fhi)
+    return lo, hi
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _crossing(src, i, si, j, sj, dst, m):
+    """dst[m] = the point of edge (i, j) on the plane, always interpolated from the inside end,
+    so the two faces sharing the edge compute the same bits."""
+    if si > 0.0:
+        i, j, si, sj = j, i, sj, si
+    t = si / (si - sj)
+    for a in range(3):
+        dst[m, a] = src[i, a] + t * (src[j, a] - src[i, a])
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _clip_loop(src, n, sd, dst, seg_e, seg_x, n_seg):
+    """Sutherland-Hodgman: dst[:m] = loop src[:n] n {s <= 0}, walked from an inside vertex.
+
+    Each new edge of the loop runs from an exit point x (loop leaves the half-space) to the next
+    entry point e; the pair is appended to seg_x / seg_e for the cap. Returns (m, n_seg)."""
+    start = 0
+    while sd[start] > 0.0:  # the caller guarantees an inside vertex
+        start += 1
+    m = 0
+    for step in range(n):
+        i = start + step if start + step < n else start + step - n
+        j = i + 1 if i + 1 < n else 0
+        si, sj = sd[i], sd[j]
+        if si <= 0.0 and m < MAX_VERTS:
+            dst[m, 0], dst[m, 1], dst[m, 2] = src[i, 0], src[i, 1], src[i, 2]
+            m += 1
+        if (si <= 0.0) != (sj <= 0.0) and m < MAX_VERTS and n_seg < MAX_SEGS:
+            _crossing(src, i, si, j, sj, dst, m)
+            target = seg_x if si <= 0.0 else seg_e
+            target[n_seg, 0], target[n_seg, 1], target[n_seg, 2] = dst[m, 0], dst[m, 1], dst[m, 2]
+            n_seg += 0 if si <= 0.0 else 1  # a segment is complete at its entry point
+            m += 1
+    return m, n_seg
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _same_point(a, i, b, j):
+    return a[i, 0] == b[j, 0] and a[i, 1] == b[j, 1] and a[i, 2] == b[j, 2]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _chain_cap(seg_e, seg_x, n_seg, used, first, loop):
+    """One cap loop: from segment `first`, walk e -> x and on to the segment whose entry is this
+    exit (the same bits, see _crossing). The cap runs each cut edge opposite to the face that
+    owns it, so the polyhedron stays closed and outward-wound. Returns the loop size."""
+    n, s = 0, first
+    while True:
+        used[s] = True
+        if n < MAX_VERTS:
+            loop[n, 0], loop[n, 1], loop[n, 2] = seg_e[s, 0], seg_e[s, 1], seg_e[s, 2]
+            n += 1
+        nxt = -1
+        for t in range(n_seg):
+            if not used[t] and _same_point(seg_x, s, seg_e, t):
+                nxt = t
+                break
+        if nxt < 0:
+            return n  # closed (back at `first`), or open only in degenerate cases
+        s = nxt
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _clip_polyhedron(verts, nv, nf, sd, side, buf):
+    """Clip the polyhedron (face loops verts (F, V, 3), nv (F,) with 0 for a removed face) in
+    place by the plane of the last _plane_sides call; cap loops go to free or new slots.
+    Returns the new slot count, 0 if fewer than 4 faces are left."""
+    tmp, seg_e, seg_x, used = buf[4], buf[5], buf[6], buf[7]
+    n_seg, alive = 0, 0
+    for f in range(nf):
+        if nv[f] == 0 or side[f] < 0:
+            alive += nv[f] > 0
+            continue
+        if side[f] > 0:
+            nv[f] = 0
+            continue
+        m, n_seg = _clip_loop(verts[f], nv[f], sd[f], tmp, seg_e, seg_x, n_seg)
+        for k in range(m):  # explicit loop: a slice assignment would check overlap and copy
+            verts[f, k, 0], verts[f, k, 1], verts[f, k, 2] = tmp[k, 0], tmp[k, 1], tmp[k, 2]
+        nv[f] = m if m >= 3 else 0
+        alive += m >= 3
+    used[:n_seg] = False
+    slot = 0
+    for first in range(n_seg):
+        while slot < MAX_FACES and slot < nf and nv[slot] > 0:
+            slot += 1  # reuse the slot of a removed face
+        if used[first] or slot >= MAX_FACES:
+            continue
+        n = _chain_cap(seg_e, seg_x, n_seg, used, first, verts[slot])
+        if n >= 3:
+            nv[slot] = n
+            nf = max(nf, slot + 1)
+            alive += 1
+    return nf if alive >= 4 else 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -242,144 +394,99 @@ def _prepare(x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _corner_distances(corner, faces, dist):
-    """dist[k, p] = signed distance of corner k to plane p of the other box (> 0 outside).
-
-    Returns True when one plane has all 8 corners strictly outside (a separating plane)."""
-    separated = False
+def _corner_sides(corner, faces, tol):
+    """For the 8 corners of one box against the 6 planes of the other: (separated: all corners
+    outside one plane, inside: all corners inside all planes up to tol, bitmask of the planes
+    some corner is outside of by more than tol)."""
+    cuts, inside, separated = 0, True, False
     for p in range(6):
         nx, ny, nz, d = faces[p, _NX], faces[p, _NY], faces[p, _NZ], faces[p, _D]
-        lo = np.inf
+        lo, hi = np.inf, -np.inf
         for k in range(8):
             s = nx * corner[k, 0] + ny * corner[k, 1] + nz * corner[k, 2] - d
-            dist[k, p] = s
-            lo = min(lo, s)
-        if lo > 0.0:
-            separated = True
-    return separated
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _face_near_plane(dist, f, p, tol):
-    """True if all 4 corners of face f lie within tol of plane p (dist from _corner_distances)."""
-    for k in range(4):
-        if abs(dist[FACES[f, k], p]) > tol:
-            return False
-    return True
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _mark_coplanar(fa, fb, da, db, skip_a, skip_b):
-    """Apply the coplanar rule. skip_a[f] = plane of B that face f of A ignores (-1: none);
-    skip_b[g] = 6 drops face g of B. Returns True for an opposite-normal (touching) pair."""
-    for f in range(6):
-        skip_a[f] = -1
-        skip_b[f] = -1
-    for f in range(6):
-        for g in range(6):
-            cos = fa[f, _NX] * fb[g, _NX] + fa[f, _NY] * fb[g, _NY] + fa[f, _NZ] * fb[g, _NZ]
-            if abs(cos) < PARALLEL_COS:
-                continue
-            tol = fa[f, _TOL] + fb[g, _TOL]
-            if not (_face_near_plane(db, g, f, tol) or _face_near_plane(da, f, g, tol)):
-                continue
-            if cos < 0.0:
-                return True
-            skip_a[f] = g
-            skip_b[g] = 6
-    return False
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _clip_polygon(src, n, plane, dst, sd):
-    """Sutherland-Hodgman: dst[:m] = src[:n] n {x : n.x - d <= 0}; returns m (<= n + 1)."""
-    nx, ny, nz, d = plane[_NX], plane[_NY], plane[_NZ], plane[_D]
-    for i in range(n):
-        sd[i] = nx * src[i, 0] + ny * src[i, 1] + nz * src[i, 2] - d
-    m = 0
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        si, sj = sd[i], sd[j]
-        if si <= 0.0:
-            dst[m, 0], dst[m, 1], dst[m, 2] = src[i, 0], src[i, 1], src[i, 2]
-            m += 1
-        if (si <= 0.0) != (sj <= 0.0):
-            t = si / (si - sj)
-            dst[m, 0] = src[i, 0] + t * (src[j, 0] - src[i, 0])
-            dst[m, 1] = src[i, 1] + t * (src[j, 1] - src[i, 1])
-            dst[m, 2] = src[i, 2] + t * (src[j, 2] - src[i, 2])
-            m += 1
-    return m
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _planes_to_clip(dist, f, other, skip):
-    """Bit p set: plane p of the other box cuts face f; -1 when one plane has the whole face
-    outside. dist (8, 6) holds this box's corner distances to the other box's planes; a plane
-    with all 4 face corners inside up to its tolerance (or the coplanar `skip`) does not cut."""
-    mask = 0
-    for p in range(6):
-        if p == skip:
-            continue
-        lo, hi = np.inf, -np.inf
-        for k in range(4):
-            s = dist[FACES[f, k], p]
             lo, hi = min(lo, s), max(hi, s)
         if lo > 0.0:
-            return -1
-        if hi > other[p, _TOL]:
-            mask |= 1 << p
-    return mask
+            separated = True
+        if hi > tol:
+            inside = False
+            cuts |= 1 << p
+    return separated, inside, cuts
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _clipped_face_area(corner, f, face, other, dist, skip, poly, sd):
-    """Area of face f (corner (8, 3), face (6,)) inside the other box's half-spaces (6, 6)."""
-    mask = _planes_to_clip(dist, f, other, skip)
-    if mask <= 0:
-        return 0.0 if mask < 0 else face[_AREA]  # bitwise the area used for the box volume
-    for k in range(4):
-        for a in range(3):
-            poly[0, k, a] = corner[FACES[f, k], a]
-    cur, n = 0, 4
-    for p in range(6):
-        if mask & (1 << p):
-            n = _clip_polygon(poly[cur], n, other[p], poly[1 - cur], sd)
-            cur = 1 - cur
-            if n < 3:
-                return 0.0
-    return _quad_area(poly[cur], n, face[_NX], face[_NY], face[_NZ])
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _side_volume(corner, faces, other, dist, skip, cx, cy, cz, poly, sd):
-    """3 x the cone volume, seen from (cx, cy, cz), of one box's faces clipped by the other box."""
-    total = 0.0
+def _load_polyhedron(corner, faces, verts, nv):
+    """verts[:6] (F, V, 3) = the outward-wound face loops of a box; returns 6."""
     for f in range(6):
-        if skip[f] == 6:
-            continue
-        area = _clipped_face_area(corner, f, faces[f], other, dist, skip[f], poly, sd)
-        if area > 0.0:
-            total += area * _cone_height(faces[f], cx, cy, cz)
-    return total
+        _load_face(corner, faces[f], f, verts[f])
+        nv[f] = 4
+    return 6
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _pair_volume(ca, fa, ma, cb, fb, mb, da, db, skip_a, skip_b, poly, sd):
+def _polyhedron_volume(verts, nv, nf, rx, ry, rz):
+    """Volume of a closed polyhedron with outward-wound face loops (divergence theorem)."""
+    total = 0.0
+    for f in range(nf):
+        if nv[f] >= 3:
+            total += _fan_volume(verts[f], nv[f], rx, ry, rz)
+    return total / 6.0
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _clipped_volume(ca, fa, ma, fb, cuts, tol, buf):
+    """Volume of box A (corners (8, 3), faces (6, 6), meta (5,)) clipped by the planes of B
+    in the bitmask cuts; buf = the scratch buffers of _scratch."""
+    verts, nv, sd, side = buf[0], buf[1], buf[2], buf[3]
+    nf = _load_polyhedron(ca, fa, verts, nv)
+    for p in range(6):
+        if not cuts & (1 << p):
+            continue
+        lo, hi = _plane_sides(verts, nv, nf, fb[p], sd, side)
+        if hi <= tol:
+            continue  # inside up to tol: a shared (coplanar) face is counted once, as A's
+        if lo >= -tol:
+            return 0.0  # outside up to tol: touching from the other side
+        nf = _clip_polyhedron(verts, nv, nf, sd, side, buf)
+        if nf == 0:
+            return 0.0
+    return _polyhedron_volume(verts, nv, nf, ma[_CX], ma[_CY], ma[_CZ])
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _pair_volume(ca, fa, ma, cb, fb, mb, buf):
     """Exact intersection volume of boxes A and B (corners (8, 3), faces (6, 6), meta (5,))."""
     dx, dy, dz = ma[_CX] - mb[_CX], ma[_CY] - mb[_CY], ma[_CZ] - mb[_CZ]
     reach = ma[_RAD] + mb[_RAD]
     if dx * dx + dy * dy + dz * dz >= reach * reach:
         return 0.0
-    if _corner_distances(ca, fb, da) or _corner_distances(cb, fa, db):
+    tol = fa[0, _TOL] + fb[0, _TOL]
+    sep_a, a_in_b, cuts = _corner_sides(ca, fb, tol)
+    if sep_a:
         return 0.0
-    if _mark_coplanar(fa, fb, da, db, skip_a, skip_b):
+    sep_b, b_in_a, _ = _corner_sides(cb, fa, tol)
+    if sep_b:
         return 0.0
-    cx, cy, cz = ma[_CX], ma[_CY], ma[_CZ]
-    vol = _side_volume(ca, fa, fb, da, skip_a, cx, cy, cz, poly, sd)
-    vol += _side_volume(cb, fb, fa, db, skip_b, cx, cy, cz, poly, sd)
-    vol = vol / 3.0
-    return max(0.0, min(vol, ma[_VOL], mb[_VOL]))
+    vol = min(ma[_VOL], mb[_VOL])  # nested (identical boxes included): the smaller volume
+    if not (a_in_b or b_in_a):
+        vol = min(vol, _clipped_volume(ca, fa, ma, fb, cuts, tol, buf))
+    return max(0.0, vol)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _scratch():
+    """Per-thread buffers: polyhedron loops (F, V, 3), loop sizes (F,), vertex distances (F, V),
+    face sides (F,), one clipped loop (V, 3), cut segments' entry and exit points (S, 3) and
+    their used flags (S,)."""
+    return (
+        np.empty((MAX_FACES, MAX_VERTS, 3)),
+        np.zeros(MAX_FACES, dtype=np.int64),
+        np.empty((MAX_FACES, MAX_VERTS)),
+        np.empty(MAX_FACES, dtype=np.int64),
+        np.empty((MAX_VERTS, 3)),
+        np.empty((MAX_SEGS, 3)),
+        np.empty((MAX_SEGS, 3)),
+        np.empty(MAX_SEGS, dtype=np.bool_),
+    )
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
@@ -389,21 +496,22 @@ def _volume_kernel(ca, fa, ma, cb, fb, mb, paired, out):
     m = cb.shape[0]
     n_chunks = (n_pairs + CHUNK - 1) // CHUNK
     for c in prange(n_chunks):
-        da = np.empty((8, 6))
-        db = np.empty((8, 6))
-        skip_a = np.empty(6, dtype=np.int64)
-        skip_b = np.empty(6, dtype=np.int64)
-        poly = np.empty((2, 16, 3))
-        sd = np.empty(16)
+        buf = _scratch()
         for k in range(c * CHUNK, min(n_pairs, (c + 1) * CHUNK)):
             i = k if paired else k // m
             j = k if paired else k - i * m
-            out[k] = _pair_volume(ca[i], fa[i], ma[i], cb[j], fb[j], mb[j], da, db, skip_a, skip_b, poly, sd)
+            out[k] = _pair_volume(ca[i], fa[i], ma[i], cb[j], fb[j], mb[j], buf)
 
 
 # --------------------------------------------------------------------------------------------
 # 3D boxes: public API
 # --------------------------------------------------------------------------------------------
+
+
+def box3d_valid(corners: np.ndarray) -> np.ndarray:
+    """(N,) True for the boxes (N, 8, 3) that box3d_iou accepts: finite, planar faces (within
+    PLANAR_RTOL x diagonal), non-zero face areas and volume. Raises only for a bad shape."""
+    return _prepare_unchecked(corners, "corners")[3][:, 0] == _OK
 
 
 def box3d_volume(corners: np.ndarray) -> np.ndarray:
@@ -413,11 +521,11 @@ def box3d_volume(corners: np.ndarray) -> np.ndarray:
 
 
 def _overlap(a: np.ndarray, b: np.ndarray, paired: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Intersection volumes and IoUs, flat over pairs, plus the validated inputs' volumes."""
+    """(intersection volumes, IoUs): (N, M), or (N,) for the pairs (a[i], b[i]) when paired."""
     a, fa, ma = _prepare(a, "boxes a")  # (N, 8, 3), (N, 6, 6), (N, 5)
     b, fb, mb = _prepare(b, "boxes b")  # (M, 8, 3), (M, 6, 6), (M, 5)
     if paired and a.shape[0] != b.shape[0]:
-        raise GeometryError(f"paired IoU needs as many boxes in a as in b, got {a.shape[0]} and {b.shape[0]}")
+        raise GeometryError(f"paired IoU needs len(a) == len(b), got {a.shape[0]} and {b.shape[0]}")
     n_pairs = a.shape[0] if paired else a.shape[0] * b.shape[0]
     inter = np.zeros(n_pairs)  # (K,)
     if n_pairs:
@@ -535,8 +643,10 @@ def _bev_intersection(pa, lb, poly, sd):
             return 0.0
     q = poly[cur]
     area = 0.0
-    for i in range(1, n - 1):
-        area += (q[i, 0] - q[0, 0]) * (q[i + 1, 1] - q[0, 1]) - (q[i + 1, 0] - q[0, 0]) * (q[i, 1] - q[0, 1])
+    for i in range(1, n - 1):  # shoelace over the fan from q[0]
+        ax, az = q[i, 0] - q[0, 0], q[i, 1] - q[0, 1]
+        bx, bz = q[i + 1, 0] - q[0, 0], q[i + 1, 1] - q[0, 1]
+        area += ax * bz - bx * az
     return 0.5 * abs(area)
 
 
@@ -581,7 +691,7 @@ def _kitti_iou(a: np.ndarray, b: np.ndarray, three_d: bool, paired: bool) -> np.
     a = _as_kitti(a, "boxes a")  # (N, 7)
     b = _as_kitti(b, "boxes b")  # (M, 7)
     if paired and a.shape[0] != b.shape[0]:
-        raise GeometryError(f"paired IoU needs as many boxes in a as in b, got {a.shape[0]} and {b.shape[0]}")
+        raise GeometryError(f"paired IoU needs len(a) == len(b), got {a.shape[0]} and {b.shape[0]}")
     pa, _, ma = _kitti_prepare(a)
     _, lb, mb = _kitti_prepare(b)
     n_pairs = a.shape[0] if paired else a.shape[0] * b.shape[0]
@@ -641,8 +751,3 @@ def iou_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if out.size:
         _iou_2d_kernel(a, b, out)
     return out
-
-
-def num_threads() -> int:
-    """Threads the parallel kernels use (numba's setting)."""
-    return numba.get_num_threads()

@@ -88,7 +88,7 @@ def convert_frame(root: Path, split: str, stem: str, cam_offset: str, dataset_id
     for row, obj in enumerate(read_label_file(label_path)):
         check_kitti_object(obj, label_path, row + 1)
         ann = kitti_object_to_annotation(obj, camera, delta, label_path, row)
-        ann.update(id=image_id * 1000 + row, image_id=image_id, dataset_id=dataset_id)
+        ann.update(id=image_id * 1000 + row + 1, image_id=image_id, dataset_id=dataset_id)  # never 0: COCO-style evaluators treat id 0 as "unmatched"
         anns.append(ann)
     return image, anns
 

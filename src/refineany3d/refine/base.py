@@ -34,6 +34,7 @@ class Query:
     box2d: np.ndarray | None = None  # (4,) tight 2D box in image pixels, when known
     category: str = ""
     gt_depth: float | None = None  # only the oracle backend may read this
+    image_size: tuple[int, int] | None = None  # (width, height) of the original image, when known
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ class RefineObject:
     box2d: np.ndarray | None = None
     category: str = ""
     gt_depth: float | None = None
+    image_size: tuple[int, int] | None = None  # (width, height) of the original image
 
 
 @dataclass
@@ -67,7 +68,7 @@ def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int
 def make_query(obj: RefineObject, box: Box3D) -> Query:
     """Render the current box on the object's fixed crop."""
     image = render_sample(obj.crop, obj.transform, box, obj.K)
-    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth)
+    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size)
 
 
 def apply_decisions(objects: Sequence[RefineObject], results: list[RefineResult], active: list[int],

@@ -1,0 +1,108 @@
+"""Refinement-loop speed per backend: ms per object for rendering (the shared render function),
+for one batched decide call (batch >= 32), and for the whole loop (T_max = 2: render + decide +
+move, all steps). Prints one JSON line and writes metrics/bench_refine.json.
+
+    .venv/bin/python benchmarks/refine.py [--objects 256] [--batch 64] [--threads 2]
+        [--backends models/decision.onnx models/decision.int8.onnx models/decision geometric always-ok random]
+
+The objects are random boxes (cars, people, furniture sizes; 4-40 m) in front of a 1242x375
+KITTI-like camera on a random-texture image, each with its fixed 336x336 crop, so the speed
+does not depend on any dataset being present. A backend whose model file is missing is skipped
+and listed. The CPU is shared with other jobs while this runs, so the numbers are noisy: the
+best of `--repeats` runs is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from refineany3d.geometry import Box3D, Camera, projected_envelope, rotation_y
+from refineany3d.io.atomic import atomic_write_json
+from refineany3d.refine.backends import make_decider
+from refineany3d.refine.loop import RefineObject, make_query, refine_objects
+from refineany3d.render import CropTransform, crop_image
+
+K = np.array([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+W, H = 1242, 375
+DEFAULT_BACKENDS = ["models/decision.onnx", "models/decision.int8.onnx", "models/decision", "geometric", "always-ok",
+                    "random"]
+
+
+def random_objects(n: int, seed: int = 0) -> list[RefineObject]:
+    """n objects with boxes in view, fixed crops from one random-texture image."""
+    rng = np.random.default_rng(seed)
+    image = cv2.GaussianBlur(rng.integers(0, 256, (H, W, 3), dtype=np.uint8), (5, 5), 0)
+    cam = Camera(K, W, H)
+    objs = []
+    while len(objs) < n:
+        z = rng.uniform(4, 40)
+        box = Box3D([rng.uniform(-0.4, 0.4) * z, rng.uniform(0.0, 0.1) * z, z], rng.uniform([0.5, 0.8, 0.5], [2.0, 2.0, 4.5]),
+                    rotation_y(rng.uniform(-np.pi, np.pi)))
+        env = projected_envelope(box, cam)
+        if env is None or box.is_behind(0.5):
+            continue
+        t = CropTransform.around_box(env)
+        gt = box.shifted_depth(rng.uniform(-0.8, 0.8) * box.s_obj)
+        objs.append(RefineObject(box, K, crop_image(image, t), t, env, "car", gt.depth, (W, H)))
+    return objs
+
+
+def best_of(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_backend(decider, objs: list[RefineObject], batch: int, repeats: int) -> dict:
+    n = len(objs)
+    queries = [make_query(o, o.box) for o in objs]
+    decider.decide(queries[:batch])  # warm-up (sessions, JIT)
+    render = best_of(lambda: [make_query(o, o.box) for o in objs], repeats)
+    decide = best_of(lambda: [decider.decide(queries[i:i + batch]) for i in range(0, n, batch)], repeats)
+    results = []
+    loop = best_of(lambda: results.__setitem__(slice(None), refine_objects(objs, decider, t_max=2)), repeats)
+    return {"render_ms": round(1000 * render / n, 3), "decide_ms": round(1000 * decide / n, 3),
+            "loop_ms": round(1000 * loop / n, 3), "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--objects", type=int, default=256)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--backends", nargs="+", default=DEFAULT_BACKENDS)
+    ap.add_argument("--out", type=Path, default=Path("metrics/bench_refine.json"))
+    args = ap.parse_args()
+    if args.batch < 32:
+        ap.error("--batch must be >= 32 (the latency target is stated at batch >= 32)")
+    cv2.setNumThreads(1)
+    objs = random_objects(args.objects)
+    per_backend, skipped = {}, []
+    for spec in args.backends:
+        if spec not in ("geometric", "always-ok", "random", "oracle") and not Path(spec).exists():
+            skipped.append(spec)
+            continue
+        decider = make_decider(spec, threads=args.threads)
+        per_backend[decider.name] = bench_backend(decider, objs, args.batch, args.repeats)
+    result = {"benchmark": "refine", "objects": args.objects, "batch": args.batch, "threads": args.threads,
+              "t_max": 2, "backends": per_backend, "skipped": skipped, "cpu_count": os.cpu_count(),
+              "machine": platform.machine(), "load_avg_1m": round(os.getloadavg()[0], 2),
+              "note": "decision-cnn-* = the small CNN stand-in for the VLM; shared CPU, timings noisy (best of repeats)"}
+    atomic_write_json(args.out, result)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,181 @@
+"""The small CNN decision model: the CPU stand-in for the VLM.
+
+This is the paper's "lightweight discriminative action classifier" (App. A.2): it sees the same
+rendered sample the VLM sees (the object's fixed 336x336 crop with the current box's green
+wireframe, `refineany3d.render.render_sample`), downscaled to `input_size` px, and predicts the
+same two tokens with two heads: direction (closer / ok / farther) and magnitude (small / medium /
+large; read only when the direction is not ok). It is a STAND-IN: the real decision model of the
+method is the VLM (refineany3d.vlm); this one exists so the whole pipeline runs on two CPU cores.
+
+Architecture: a stem (default a 4x4 stride-4 "patchify" conv, so no full-resolution feature map
+has to be trained on a 2-core CPU) and stride-2 stages of two 3x3 conv-BN-ReLU each, down to an
+(S/16) x (S/16) map, a 1x1 conv to 32 channels, then the spatial map is FLATTENED (not pooled: the task is where the
+wireframe's edges lie relative to the object's and the crop frame) into a shared hidden layer
+and the two linear heads. Input normalisation lives inside the module, so the ONNX graph takes
+float32 RGB in [0, 1], (B, 3, S, S).
+
+A checkpoint (`decision.pt`) is a plain dict {format, arch, state_dict, ...}, loadable with
+`torch.load(weights_only=True)`; `load_model(path)` rebuilds the module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from ..actions import Action, Direction, Magnitude
+
+CHECKPOINT_FORMAT = "refineany3d-decision-cnn-1"
+STAND_IN_NOTE = ("small CNN decision model: the paper's lightweight discriminative action classifier, "
+                 "the CPU stand-in for the VLM (same rendered input, same action tokens)")
+DIRECTIONS = (Direction.CLOSER, Direction.OK, Direction.FARTHER)  # head index -> direction
+MAGNITUDES = (Magnitude.SMALL, Magnitude.MEDIUM, Magnitude.LARGE)  # head index -> magnitude
+MEAN = (0.45, 0.45, 0.45)
+STD = (0.25, 0.25, 0.25)
+HEAD_CHANNELS = 32
+
+
+@dataclass(frozen=True)
+class Arch:
+    """What a checkpoint needs to rebuild its module."""
+
+    input_size: int = 128
+    width: tuple[int, ...] = (32, 48, 96)
+    hidden: int = 128
+    patch: int = 4  # stem: a patch x patch conv with stride patch (4: patchify; 2: a 3x3 stride-2 conv)
+
+    def __post_init__(self) -> None:
+        if self.patch not in (2, 4) or len(self.width) < 2 or self.input_size % self.downsample:
+            raise ValueError(f"invalid decision CNN {self}: patch must be 2 or 4, width >= 2 stages, "
+                             f"input_size a multiple of {self.downsample}")
+
+    @property
+    def downsample(self) -> int:
+        """Input pixels per cell of the final map: the stem's stride x 2 per further stage."""
+        return self.patch * 2 ** (len(self.width) - 1)
+
+    @property
+    def cells(self) -> int:
+        return (self.input_size // self.downsample) ** 2
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "width": list(self.width)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Arch":
+        return cls(int(d["input_size"]), tuple(int(w) for w in d["width"]), int(d["hidden"]), int(d.get("patch", 2)))
+
+
+def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequential:
+    pad = 1 if kernel == 3 else 0
+    return nn.Sequential(nn.Conv2d(c_in, c_out, kernel, stride, pad, bias=False), nn.BatchNorm2d(c_out),
+                         nn.ReLU(inplace=True))
+
+
+def stem(arch: Arch) -> nn.Sequential:
+    """patch 4: a 4x4 stride-4 'patchify' conv (no full-resolution maps: cheap to train on a CPU);
+    patch 2: a 3x3 stride-2 conv."""
+    return conv_bn_relu(3, arch.width[0], arch.patch, 4 if arch.patch == 4 else 3)
+
+
+class DecisionCNN(nn.Module):
+    """(B, 3, S, S) float RGB in [0, 1] -> (direction logits (B, 3), magnitude logits (B, 3))."""
+
+    def __init__(self, arch: Arch = Arch()):
+        super().__init__()
+        self.arch = arch
+        layers = [stem(arch)]
+        for c_in, c_out in zip(arch.width, arch.width[1:]):
+            layers += [conv_bn_relu(c_in, c_out, 2), conv_bn_relu(c_out, c_out, 1)]
+        self.features = nn.Sequential(*layers, nn.Conv2d(arch.width[-1], HEAD_CHANNELS, 1), nn.ReLU(inplace=True))
+        self.hidden = nn.Sequential(nn.Flatten(), nn.Linear(HEAD_CHANNELS * arch.cells, arch.hidden), nn.ReLU(inplace=True),
+                                    nn.Dropout(0.1))
+        self.direction = nn.Linear(arch.hidden, 3)
+        self.magnitude = nn.Linear(arch.hidden, 3)
+        self.register_buffer("mean", torch.tensor(MEAN).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(STD).view(1, 3, 1, 1))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.hidden(self.features((x - self.mean) / self.std))  # (B, hidden)
+        return self.direction(h), self.magnitude(h)
+
+
+def preprocess(images: Sequence[np.ndarray], size: int) -> np.ndarray:
+    """Rendered samples (each (336, 336, 3) RGB uint8) -> (B, 3, size, size) float32 in [0, 1]."""
+    out = np.empty((len(images), 3, size, size), dtype=np.float32)
+    for i, img in enumerate(images):
+        small = img if img.shape[0] == size else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+        out[i] = small.transpose(2, 0, 1)
+    out *= 1.0 / 255.0
+    return out
+
+
+def decode(dir_logits: np.ndarray, mag_logits: np.ndarray) -> list[Action]:
+    """Head logits (B, 3), (B, 3) -> actions: argmax direction; argmax magnitude unless ok."""
+    actions = []
+    for d, m in zip(np.argmax(dir_logits, axis=1), np.argmax(mag_logits, axis=1)):
+        direction = DIRECTIONS[int(d)]
+        actions.append(Action(direction) if direction is Direction.OK else Action(direction, MAGNITUDES[int(m)]))
+    return actions
+
+
+def action_targets(actions: Sequence[Action]) -> tuple[np.ndarray, np.ndarray]:
+    """Head targets of actions: direction index (B,) in 0..2, magnitude index (B,) in 0..2 or -1 (ok)."""
+    d = np.array([int(a.direction) + 1 for a in actions], dtype=np.int64)
+    m = np.array([int(a.magnitude) for a in actions], dtype=np.int64)
+    return d, m
+
+
+def save_checkpoint(model: DecisionCNN, path: str | Path, extra: dict | None = None) -> Path:
+    """Write {format, arch, state_dict, **extra} atomically (temp + rename)."""
+    import io
+
+    from ..io.atomic import atomic_write_bytes
+
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "arch": model.arch.to_dict(),
+                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, **(extra or {})}, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A .pt file, or a run folder holding decision.pt."""
+    p = Path(path)
+    return p / "decision.pt" if p.is_dir() else p
+
+
+def load_model(path: str | Path) -> tuple[DecisionCNN, dict]:
+    """Rebuild the module (eval mode) from a checkpoint; returns (model, checkpoint dict)."""
+    from ..errors import DataError
+
+    p = resolve_checkpoint(path)
+    if not p.is_file():
+        raise DataError(p, None, "decision model checkpoint not found")
+    ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise DataError(p, None, f"not a decision model checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
+    model = DecisionCNN(Arch.from_dict(ckpt["arch"]))
+    model.load_state_dict(ckpt["state_dict"])
+    return model.eval(), ckpt
+
+
+def count_macs(arch: Arch) -> int:
+    """Multiply-accumulates of one forward pass (convs + linears), for the docs and run.json."""
+    k = 16 if arch.patch == 4 else 9
+    side = arch.input_size // arch.patch
+    macs = 3 * arch.width[0] * k * side * side
+    for c_in, c_out in zip(arch.width, arch.width[1:]):
+        side //= 2
+        macs += (c_in + c_out) * c_out * 9 * side * side
+    macs += arch.width[-1] * HEAD_CHANNELS * arch.cells + HEAD_CHANNELS * arch.cells * arch.hidden + arch.hidden * 6
+    return int(macs)
+
+
+__all__ = ["Arch", "CHECKPOINT_FORMAT", "DecisionCNN", "STAND_IN_NOTE", "action_targets",
+           "count_macs", "decode", "load_model", "preprocess", "resolve_checkpoint", "save_checkpoint"]

@@ -1,0 +1,419 @@
+"""The Refine3D benchmark (paper §5.1, App. "Refine3D Benchmark Details").
+
+Test samples come from a dataset's GT boxes with the training set's perturbation protocol:
+every annotation that passes the annotation filter (the `filter` params, as in training) gets
+its fixed 336x336 crop (1.5x margin around its 2D footprint) and ONE sample per perturbation
+slot (stratified: each of the 9 slots equally represented), the GT box moved along its ray by
+dz = r * s_obj with r drawn in the slot's range from an RNG seeded by (seed, ann_id). A draw
+whose wireframe is behind the camera or degenerate is redrawn up to `perturb.max_attempts`
+times, then the sample is a reject (counted: annotations in = used + filtered out; samples =
+kept + rejected).
+
+Scores of a backend (refineany3d.refine.backends):
+* DirAcc  - % of samples whose FIRST-step direction equals the target's.
+* FullAcc - % whose first-step action equals the target action (an ok target is right when the
+            direction is ok: <depth_ok> carries no magnitude).
+* DepthErr - after the refinement loop (T_max): mean |d - d*| / s_obj.
+plus the 7x7 action and 3x3 direction confusion matrices (rows = target, columns = predicted).
+
+    refineany3d bench refine3d --dataset F.json --image-root D --model PATH|BACKEND --out R.json [--seed S]
+
+The `evaluate` stage runs `evaluate_refine3d` for every backend on every configured split.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .actions import ALL_ACTIONS, SLOTS, Action, Direction
+from .config import FilterConfig, PerturbConfig
+from .errors import DataError
+from .geometry.box import Box3D
+from .io.atomic import atomic_write_json
+from .render import CropTransform, crop_image
+
+DIRECTION_ORDER = (Direction.CLOSER, Direction.OK, Direction.FARTHER)
+ACTION_LABELS = [a.tokens.replace("<depth_", "").replace("<step_", "").replace(">", "") for a in ALL_ACTIONS]
+TOKEN_TO_ACTION = {a.tokens: a for a in ALL_ACTIONS}
+
+
+# ---------------------------------------------------------------- metrics
+
+
+def first_step_metrics(pred: Sequence[Action], target: Sequence[Action]) -> dict:
+    """DirAcc / FullAcc (%) and confusion matrices of first-step actions against targets."""
+    if len(pred) != len(target):
+        raise ValueError(f"{len(pred)} predictions for {len(target)} targets")
+    n = len(target)
+    conf = np.zeros((7, 7), dtype=np.int64)
+    for p, t in zip(pred, target):
+        conf[t.index, p.index] += 1
+    d_index = {d: i for i, d in enumerate(DIRECTION_ORDER)}
+    conf_dir = np.zeros((3, 3), dtype=np.int64)
+    for p, t in zip(pred, target):
+        conf_dir[d_index[t.direction], d_index[p.direction]] += 1
+    return {"DirAcc": round(100.0 * float(np.trace(conf_dir)) / max(n, 1), 2),
+            "FullAcc": round(100.0 * float(np.trace(conf)) / max(n, 1), 2), "n": n,
+            "confusion_action": conf.tolist(), "confusion_direction": conf_dir.tolist()}
+
+
+def depth_error(final_depths: np.ndarray, gt_depths: np.ndarray, s_obj: np.ndarray) -> float:
+    """Mean |d - d*| / s_obj over samples."""
+    return float(np.mean(np.abs(np.asarray(final_depths) - np.asarray(gt_depths)) / np.asarray(s_obj)))
+
+
+# ---------------------------------------------------------------- test samples
+
+
+@dataclass
+class TestObject:
+    """One eligible GT annotation with its fixed crop."""
+
+    ann_id: int
+    gt: Box3D
+    K: np.ndarray  # (3, 3)
+    crop: np.ndarray  # (S, S, 3) RGB
+    transform: CropTransform
+    box2d: np.ndarray  # (4,) the 2D footprint the crop is built around (tight box when set)
+    category: str
+    image_size: tuple[int, int]
+
+
+@dataclass
+class TestSample:
+    obj: int  # index into TestSet.objects
+    slot: int
+    r: float
+    box: Box3D  # the perturbed box
+    target: Action
+
+
+@dataclass
+class TestSet:
+    objects: list[TestObject] = field(default_factory=list)
+    samples: list[TestSample] = field(default_factory=list)
+    accounting: dict = field(default_factory=dict)
+    rejects: list[dict] = field(default_factory=list)
+
+
+def eligible_annotations(dataset: str | Path, image_root: str | Path, filter_cfg: FilterConfig):
+    """The annotations that pass the training filter (a pyarrow table) and the filter's rejects."""
+    from .curation.filter import filter_files
+
+    result = filter_files([Path(dataset)], image_root, filter_cfg)
+    return result.kept, result.rejects
+
+
+def subset_rows(ann_ids: np.ndarray, max_objects: int, seed: int) -> np.ndarray:
+    """Row indices of at most max_objects annotations (seeded; all when 0), in input order."""
+    if not max_objects or len(ann_ids) <= max_objects:
+        return np.arange(len(ann_ids))
+    return np.sort(np.random.default_rng(seed).choice(len(ann_ids), max_objects, replace=False))
+
+
+def load_rgb(path: Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DataError(path, None, "cannot read image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[list[TestObject], list[dict]]:
+    """Fixed crops (the perturb stage's: around bbox2D_tight, else bbox2D_proj) of the chosen
+    annotations, each image read once; invalid annotations -> rejects."""
+    from .curation.perturb import annotation_geometry, crop_box
+
+    table = kept.take(rows).to_pylist()
+    by_image: dict[str, list[dict]] = {}
+    for row in table:
+        by_image.setdefault(str(Path(row["image_root"]) / row["file_path"]), []).append(row)
+    objects, rejects = [], []
+    for path, group in by_image.items():
+        image = load_rgb(Path(path))
+        for row in group:
+            try:
+                gt, K, t = annotation_geometry(row, perturb_cfg)
+            except ValueError as e:  # GeometryError is a ValueError
+                rejects.append({"ann_id": int(row["ann_id"]), "slot": -1, "reason": f"invalid annotation: {e}"})
+                continue
+            objects.append(TestObject(int(row["ann_id"]), gt, K, crop_image(image, t), t, crop_box(row),
+                                      row["category_name"], (int(row["width"]), int(row["height"]))))
+    return objects, rejects
+
+
+def perturb_object(obj: TestObject, seed: int, cfg: PerturbConfig) -> tuple[list[tuple[int, float, Box3D]], list[dict]]:
+    """One (slot, r, box) per slot with the perturb stage's own draw (RNG seeded by (seed, ann_id));
+    a slot without a valid draw in max_attempts -> a reject with the reason."""
+    from .curation.perturb import annotation_rng, draw_slot
+
+    rng = annotation_rng(seed, obj.ann_id)
+    out, rejects = [], []
+    for slot in SLOTS:
+        draw = draw_slot(slot, obj.gt, obj.K, obj.transform, rng, cfg)
+        if isinstance(draw, str):
+            rejects.append({"ann_id": obj.ann_id, "slot": slot.index, "reason": draw})
+        else:
+            out.append((slot.index, draw.r, draw.box))
+    return out, rejects
+
+
+def excluded_categories(entry: dict) -> set[str]:
+    """Category names a split entry leaves out: its `exclude_categories` list, where the word
+    "novel" stands for the dataset file's own novel categories (`synth.novel_categories`)."""
+    names = set(entry.get("exclude_categories", []))
+    if "novel" in names:
+        from .io.omni3d import read_json
+
+        names.discard("novel")
+        raw = read_json(entry["dataset"])
+        names |= set((raw.get("synth") or {}).get("novel_categories", []))
+    return names
+
+
+def drop_categories(kept, names: set[str]):
+    """The kept table without rows of these categories, and how many rows that removed."""
+    if not names:
+        return kept, 0
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    keep = pc.invert(pc.is_in(kept.column("category_name"), value_set=pa.array(sorted(names))))
+    out = kept.filter(keep)
+    return out, len(kept) - len(out)
+
+
+def build_test_set(entries: Sequence[dict], filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, seed: int = 0,
+                   max_objects: int = 0) -> TestSet:
+    """Test samples of one split from its datasets: [{dataset, image_root[, exclude_categories]}, ...]."""
+    ts = TestSet()
+    acc = Counter()
+    filtered = Counter()
+    for entry in entries:
+        kept, rejected = eligible_annotations(entry["dataset"], entry["image_root"], filter_cfg)
+        acc["annotations_in"] += len(kept) + len(rejected)
+        filtered.update(reason.split(" ")[0] for reason in rejected.column("reason").to_pylist())
+        kept, n_excluded = drop_categories(kept, excluded_categories(entry))
+        acc["excluded_category"] += n_excluded
+        rows = subset_rows(np.asarray(kept.column("ann_id").to_pylist()), max_objects, seed)
+        acc["eligible"] += len(kept)
+        base = len(ts.objects)
+        objects, rejected_objects = build_objects(kept, rows, perturb_cfg)
+        ts.objects += objects
+        ts.rejects += rejected_objects
+        for k, obj in enumerate(ts.objects[base:], start=base):
+            drawn, rej = perturb_object(obj, seed, perturb_cfg)
+            ts.samples += [TestSample(k, s, r, box, SLOTS[s].action) for s, r, box in drawn]
+            ts.rejects += rej
+    n_obj_rej = sum(1 for r in ts.rejects if r["slot"] < 0)
+    acc.update(objects=len(ts.objects), objects_rejected=n_obj_rej, samples=len(ts.samples),
+               samples_rejected=len(ts.rejects) - n_obj_rej)
+    ts.accounting = {**acc, "filtered_out": acc["annotations_in"] - acc["eligible"] - acc["excluded_category"],
+                     "not_sampled": acc["eligible"] - len(ts.objects) - n_obj_rej, "filter_reasons": dict(filtered)}
+    return ts
+
+
+# ---------------------------------------------------------------- scoring
+
+
+def refine_objects_of(ts: TestSet):
+    """RefineObjects of the samples (crops shared with their TestObject, not copied)."""
+    from .refine.loop import RefineObject
+
+    out = []
+    for s in ts.samples:
+        o = ts.objects[s.obj]
+        out.append(RefineObject(s.box, o.K, o.crop, o.transform, o.box2d, o.category, o.gt.depth, o.image_size))
+    return out
+
+
+def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progress: bool = False) -> dict:
+    """Run the loop on every sample: first-step metrics, DepthErr, per-slot accuracy, timing."""
+    from tqdm import tqdm
+
+    from .refine.loop import refine_objects
+
+    objs = refine_objects_of(ts)
+    results = []
+    t0 = time.perf_counter()
+    for i in tqdm(range(0, len(objs), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress):
+        results += refine_objects(objs[i:i + chunk], decider, t_max=t_max)
+    seconds = time.perf_counter() - t0
+    first = [TOKEN_TO_ACTION[r.tokens[0]] for r in results]
+    targets = [s.target for s in ts.samples]
+    m = first_step_metrics(first, targets)
+    m["DepthErr"] = round(depth_error([r.box.depth for r in results], [o.gt_depth for o in objs],
+                                      [ts.objects[s.obj].gt.s_obj for s in ts.samples]), 4) if results else float("nan")
+    m["per_slot_FullAcc"] = per_slot_accuracy(ts, first)
+    m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0
+    m["seconds"] = round(seconds, 2)
+    return m
+
+
+def per_slot_accuracy(ts: TestSet, first: Sequence[Action]) -> dict:
+    out = {}
+    for slot in SLOTS:
+        hits = [first[i] == s.target for i, s in enumerate(ts.samples) if s.slot == slot.index]
+        out[str(slot.index)] = round(100.0 * float(np.mean(hits)), 1) if hits else None
+    return out
+
+
+def headline(m: dict) -> dict:
+    """The four numbers of metrics/refine3d.json."""
+    return {"DirAcc": m["DirAcc"], "FullAcc": m["FullAcc"], "DepthErr": m["DepthErr"], "n": m["n"]}
+
+
+# ---------------------------------------------------------------- the CLI benchmark and the stage
+
+
+def run_refine3d(dataset: str | Path, image_root: str | Path, spec: str, out: str | Path, seed: int = 0, t_max: int = 2,
+                 max_objects: int = 0, threads: int = 2, filter_cfg: FilterConfig | None = None,
+                 perturb_cfg: PerturbConfig | None = None) -> dict:
+    """`refineany3d bench refine3d`: one backend on one dataset -> a JSON report."""
+    from .refine.backends import make_decider
+
+    decider = make_decider(spec, threads=threads, seed=seed)
+    ts = build_test_set([{"dataset": str(dataset), "image_root": str(image_root)}], filter_cfg or FilterConfig(),
+                        perturb_cfg or PerturbConfig(), seed, max_objects)
+    if not ts.samples:
+        raise DataError(dataset, None, f"no test samples: {ts.accounting}")
+    m = score_backend(ts, decider, t_max, progress=True)
+    report = {"benchmark": "refine3d", "backend": decider.name, "spec": spec, "dataset": str(dataset), "seed": seed,
+              "t_max": t_max, **m, "accounting": ts.accounting, "rejects": ts.rejects, "action_labels": ACTION_LABELS}
+    atomic_write_json(out, report, indent=2)
+    return report
+
+
+def add_bench(sub):
+    """`refineany3d bench ...`: returns the bench sub-parsers so other benchmarks can join."""
+    bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench", required=True)
+    b = bench.add_parser("refine3d", help="Refine3D: DirAcc / FullAcc / DepthErr of a backend on perturbed GT boxes")
+    b.add_argument("--dataset", type=Path, required=True, help="Omni3D dataset JSON whose GT boxes are perturbed")
+    b.add_argument("--image-root", type=Path, required=True)
+    b.add_argument("--model", required=True, help="model path (.onnx, .pt, run folder) or backend name")
+    b.add_argument("--out", type=Path, required=True)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--t-max", type=int, default=2)
+    b.add_argument("--max-objects", type=int, default=0, help="at most this many annotations (0 = all)")
+    b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--params", type=Path, help="take the filter / perturb thresholds from this params.yaml")
+    b.set_defaults(func=cli_refine3d)
+    return bench
+
+
+def cli_refine3d(args) -> str:
+    filter_cfg = perturb_cfg = None
+    if args.params:
+        from .config import Params
+
+        p = Params.from_yaml(args.params)
+        filter_cfg, perturb_cfg = p.filter, p.perturb
+    r = run_refine3d(args.dataset, args.image_root, args.model, args.out, args.seed, args.t_max, args.max_objects,
+                     args.threads, filter_cfg, perturb_cfg)
+    return (f"bench refine3d [{r['backend']}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "
+            f"DepthErr {r['DepthErr']:.3f}  n {r['n']} ({r['accounting']['objects']} objects, "
+            f"{r['accounting']['samples_rejected']} samples rejected) -> {args.out}")
+
+
+# ---------------------------------------------------------------- the evaluate stage's experiment
+
+
+def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list, list[str]]:
+    """Deciders of cfg.backends; an optional spec whose model file is missing is skipped (returned)."""
+    from .refine.backends import make_decider
+
+    deciders, skipped = [], []
+    for spec in cfg.backends:
+        if spec in optional and not Path(spec).exists():
+            skipped.append(spec)
+            continue
+        deciders.append(make_decider(spec, threads=cfg.threads, seed=cfg.seed))
+    return deciders, skipped
+
+
+def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, metrics_dir: str | Path = "metrics",
+                      plots_dir: str | Path = "plots", progress: bool = True) -> dict:
+    """Every backend on every split -> metrics/refine3d.json ({backend: {split: headline}}),
+    metrics/refine3d_confusion.json (matrices, per-slot accuracy, accounting) and one confusion
+    PNG per backend in plots_dir (confusion_<backend>.png)."""
+    table: dict[str, dict] = {}
+    detail: dict[str, dict] = {}
+    accounting, skipped = {}, []
+    for split, entries in cfg.splits.items():
+        ts = build_test_set(entries, filter_cfg, perturb_cfg, cfg.seed, cfg.max_objects)
+        accounting[split] = ts.accounting
+        if not ts.samples:
+            raise DataError(", ".join(e["dataset"] for e in entries), None, f"split {split}: no test samples {ts.accounting}")
+        deciders, skipped = make_backends(cfg, cfg.optional)  # fresh per split: the random backend restarts its seed
+        for dec in deciders:
+            m = score_backend(ts, dec, cfg.t_max, progress=progress)
+            table.setdefault(dec.name, {})[split] = headline(m)
+            detail.setdefault(dec.name, {})[split] = {k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr")}
+            if progress:
+                print(f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
+                      f"DepthErr {m['DepthErr']:.3f}  n {m['n']}")
+        del ts
+    metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
+    atomic_write_json(metrics_dir / "refine3d.json", table, indent=2)
+    atomic_write_json(metrics_dir / "refine3d_confusion.json", {
+        "note": BACKEND_NOTES, "action_labels": ACTION_LABELS, "direction_labels": ["closer", "ok", "farther"],
+        "rows": "target", "columns": "predicted", "seed": cfg.seed, "t_max": cfg.t_max, "accounting": accounting,
+        "skipped_backends": skipped, "backends": detail}, indent=2)
+    for name, per_split in detail.items():
+        plot_confusion(name, per_split, plots_dir / f"confusion_{name}.png")
+    return table
+
+
+BACKEND_NOTES = {
+    "decision-cnn-onnx": "small CNN decision model under onnxruntime: the paper's lightweight discriminative action "
+                         "classifier, the CPU STAND-IN for the VLM",
+    "decision-cnn-onnx-int8": "the same CNN stand-in, int8 dynamically quantised",
+    "decision-cnn-torch": "the same CNN stand-in under torch (checkpoint)",
+    "geometric-fit": "geometric projection fitting (paper App. A.1): 1-D search on the ray for the max 2D IoU "
+                     "between the projected cuboid envelope and the tight 2D box (GT here: an oracle input)",
+    "always-ok": "trivial baseline: never moves a box",
+    "random": "trivial baseline: uniform direction, then uniform magnitude (seeded)",
+}
+
+
+def plot_confusion(name: str, per_split: dict, path: Path) -> Path:
+    """A row-normalised 7x7 action confusion heatmap per split, counts written in the cells."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io.atomic import atomic_write_bytes
+
+    splits = list(per_split)
+    fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 4.4), squeeze=False)
+    for ax, split in zip(axes[0], splits):
+        conf = np.asarray(per_split[split]["confusion_action"], dtype=np.float64)  # (7, 7)
+        norm = conf / np.maximum(conf.sum(axis=1, keepdims=True), 1)
+        ax.imshow(norm, vmin=0, vmax=1, cmap="Blues")
+        for (i, j), v in np.ndenumerate(conf):
+            ax.text(j, i, int(v), ha="center", va="center", fontsize=7, color="white" if norm[i, j] > 0.5 else "black")
+        ax.set_xticks(range(7), ACTION_LABELS, rotation=60, fontsize=7)
+        ax.set_yticks(range(7), ACTION_LABELS, fontsize=7)
+        ax.set_title(f"{split} (n={per_split[split]['n']})", fontsize=9)
+        ax.set_xlabel("predicted", fontsize=8)
+        ax.set_ylabel("target", fontsize=8)
+    fig.suptitle(f"Refine3D first-step actions: {name}", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+__all__ = ["ACTION_LABELS", "TestSet", "add_bench", "build_test_set", "depth_error", "first_step_metrics",
+           "evaluate_refine3d", "run_refine3d", "score_backend"]

@@ -1,0 +1,76 @@
+"""Training samples: read from the perturb stage's table, rendered with the shared render function."""
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from refineany3d.config import DecisionAugmentConfig
+from refineany3d.curation.perturb import render_row as perturb_render_row
+from refineany3d.decision.data import RenderedSamples, jitter_crop, read_samples, render_row, split_by_annotation
+from refineany3d.errors import DataError
+from refineany3d.render import CropTransform
+
+
+def test_read_samples_keeps_every_row_and_valid_targets(kitti_samples):
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    assert len(t) == kitti_samples["n"] > 100
+    assert set(np.unique(t.slot)) == set(range(9))
+    assert np.all((t.direction == 0) == (t.magnitude == -1))
+    assert len(read_samples(kitti_samples["samples"], kitti_samples["crops"], splits=["train"])) == 0
+
+
+def test_unaugmented_render_is_the_perturb_stage_render(kitti_samples):
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    rows = pq.read_table(kitti_samples["samples"]).to_pylist()
+    for i in (0, 5, 40):
+        np.testing.assert_array_equal(render_row(t, i, None, None), perturb_render_row(rows[i], kitti_samples["crops"]))
+
+
+def test_split_holds_out_whole_annotations_deterministically():
+    ann = np.repeat(np.arange(50), 9)
+    tr, va = split_by_annotation(ann, 0.2, seed=3)
+    assert len(tr) + len(va) == len(ann) and not set(ann[tr]) & set(ann[va])
+    assert 3 <= len(set(ann[va])) <= 20
+    tr2, va2 = split_by_annotation(ann, 0.2, seed=3)
+    assert np.array_equal(va, va2) and not np.array_equal(va, split_by_annotation(ann, 0.2, seed=4)[1])
+
+
+def test_crop_jitter_keeps_the_crop_transform_consistent():
+    rng = np.random.default_rng(0)
+    crop = np.zeros((336, 336, 3), np.uint8)
+    crop[100:110, 200:210] = 255  # a bright square at crop px (200..209, 100..109)
+    t = CropTransform(50.0, 20.0, 1.3, 336)
+    warped, t2 = jitter_crop(crop, t, rng, 0.1)
+    uv_image = np.array([50.0 + 204.5 / 1.3, 20.0 + 104.5 / 1.3])  # image px of the square's centre
+    u, v = t2.to_crop(uv_image)
+    ys, xs = np.nonzero(warped[..., 0] > 128)
+    assert abs(xs.mean() - u) < 1.0 and abs(ys.mean() - v) < 1.0
+
+
+def test_dataset_items_and_augmentation_reproducibility(kitti_samples):
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    ds = RenderedSamples(t, 64, DecisionAugmentConfig(), seed=1)
+    x, d, m = ds[3]
+    assert x.shape == (3, 64, 64) and d == t.direction[3] + 1 and m == t.magnitude[3]
+    assert np.array_equal(ds[3][0].numpy(), x.numpy())
+    ds.set_epoch(1)
+    assert not np.array_equal(ds[3][0].numpy(), x.numpy())
+
+
+def test_bad_tables_are_errors_naming_the_file(tmp_path, kitti_samples):
+    with pytest.raises(DataError, match="not found"):
+        read_samples(tmp_path / "none.parquet")
+    table = pq.read_table(kitti_samples["samples"])
+    pq.write_table(table.drop(["K"]), tmp_path / "nok.parquet")
+    with pytest.raises(DataError, match=r"nok.parquet.*lacks columns \['K'\]"):
+        read_samples(tmp_path / "nok.parquet")
+    import pyarrow as pa
+
+    bad = table.set_column(table.column_names.index("target_magnitude"), "target_magnitude",
+                           pa.array([5] * table.num_rows, pa.int32()))
+    pq.write_table(bad, tmp_path / "bad.parquet")
+    with pytest.raises(DataError, match="invalid target"):
+        read_samples(tmp_path / "bad.parquet")
+    t = read_samples(kitti_samples["samples"], tmp_path)  # crops folder without the crops
+    with pytest.raises(DataError, match="cannot read"):
+        render_row(t, 0, None, None)

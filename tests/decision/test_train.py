@@ -1,0 +1,46 @@
+"""Training writes a reproducible run folder whose recorded validation scores are what the
+torch backend measures on the same (held-out, rendered) samples."""
+
+import json
+
+import numpy as np
+import pytest
+
+from refineany3d.config import DecisionConfig
+from refineany3d.decision.data import read_samples, render_row, split_by_annotation
+from refineany3d.decision.train import table_actions, train_decision
+from refineany3d.errors import DataError
+from refineany3d.refine.base import Query
+from refineany3d.refine.backends import TorchDecider
+from refineany3d.refine3d import first_step_metrics
+
+from conftest import TINY
+
+
+def test_run_folder_records_params_git_and_history(trained_model):
+    run = json.loads((trained_model["dir"] / "run.json").read_text())
+    assert (trained_model["dir"] / "decision.pt").is_file()
+    assert run["params"]["input_size"] == 64 and run["params"]["augment"]["hflip"] is True
+    assert len(run["git"]["sha"]) == 40 or run["git"]["sha"] == "unknown"
+    assert [h["epoch"] for h in run["history"]] == [1, 2]
+    assert run["train"]["samples"] + run["val"]["samples"] == trained_model["n"]
+    assert "stand-in for the VLM" in run["note"]
+
+
+def test_recorded_val_scores_match_the_torch_backend(trained_model):
+    t = read_samples(trained_model["samples"], trained_model["crops"], ["training"])
+    _, va = split_by_annotation(t.ann_id, TINY["val_fraction"], 0)
+    val = t.subset(va)
+    dummy = dict(box=None, K=None, transform=None)
+    queries = [Query(render_row(val, i, None, None), **dummy) for i in range(len(val))]
+    decisions = TorchDecider(trained_model["dir"]).decide(queries)
+    m = first_step_metrics([d.action for d in decisions], table_actions(val))
+    best = trained_model["run"]["best"]
+    assert (m["DirAcc"], m["FullAcc"], m["n"]) == (best["DirAcc"], best["FullAcc"], best["n"])
+    assert np.array_equal(m["confusion_action"], best["confusion_action"])
+
+
+def test_training_needs_samples_of_the_splits(kitti_samples, tmp_path):
+    with pytest.raises(DataError, match="no samples of splits"):
+        train_decision(DecisionConfig(**{**TINY, "splits": ["train"]}), kitti_samples["samples"], tmp_path,
+                       kitti_samples["crops"], progress=False)

@@ -1,0 +1,87 @@
+"""Refine3D metric definitions on hand-built cases, and the benchmark on the real KITTI frames."""
+
+import json
+
+import numpy as np
+import pytest
+
+from refineany3d.actions import ALL_ACTIONS, SLOTS
+from refineany3d.cli import main
+from refineany3d.config import FilterConfig, PerturbConfig, Refine3DConfig
+from refineany3d.io import kitti_root_to_omni3d, save_omni3d
+from refineany3d.refine.backends import make_decider
+from refineany3d.refine3d import build_test_set, depth_error, evaluate_refine3d, first_step_metrics, score_backend
+
+CS, CM, CL, FS, FM, FL, OK = ALL_ACTIONS
+
+
+def test_first_step_metrics_hand_built():
+    target = [CS, CM, FL, OK, OK]
+    pred = [CS, CL, FL, OK, FS]  # right, direction-only, right, right (ok needs no magnitude), wrong
+    m = first_step_metrics(pred, target)
+    assert (m["DirAcc"], m["FullAcc"], m["n"]) == (80.0, 60.0, 5)
+    conf = np.array(m["confusion_action"])
+    assert conf.sum() == 5 and conf[1, 2] == 1 and conf[6, 3] == 1 and np.trace(conf) == 3
+    assert np.array(m["confusion_direction"]).tolist() == [[2, 0, 0], [0, 1, 1], [0, 0, 1]]
+    assert depth_error([10.0, 12.0], [10.5, 12.0], [2.0, 1.0]) == pytest.approx(0.125)
+    with pytest.raises(ValueError):
+        first_step_metrics(pred, target[:2])
+
+
+@pytest.fixture(scope="module")
+def kitti(kitti_roots, tmp_path_factory):
+    d = tmp_path_factory.mktemp("kitti")
+    entries = []
+    for name, root in kitti_roots.items():
+        save_omni3d(kitti_root_to_omni3d(root, name=name), d / f"{name}.json")
+        entries.append({"dataset": str(d / f"{name}.json"), "image_root": str(root)})
+    return {"dir": d, "entries": entries}
+
+
+@pytest.fixture(scope="module")
+def test_set(kitti):
+    return build_test_set(kitti["entries"], FilterConfig(), PerturbConfig(), seed=0)
+
+
+def test_samples_are_stratified_and_accounted(test_set):
+    acc = test_set.accounting
+    assert acc["annotations_in"] == 41 and acc["annotations_in"] == acc["filtered_out"] + acc["eligible"]
+    assert acc["eligible"] == acc["objects"] + acc["objects_rejected"] + acc["not_sampled"]
+    assert acc["samples"] + acc["samples_rejected"] == 9 * acc["objects"] and acc["objects"] >= 4
+    per_slot = np.bincount([s.slot for s in test_set.samples], minlength=9)
+    assert per_slot.min() == per_slot.max() == acc["objects"]  # no rejects on these frames: one sample per slot
+    for s in test_set.samples:
+        gt = test_set.objects[s.obj].gt
+        assert s.target == SLOTS[s.slot].action
+        assert (s.box.depth - gt.depth) / gt.s_obj == pytest.approx(s.r)
+
+
+def test_oracle_is_perfect_and_always_ok_scores_the_share_of_ok(test_set):
+    m = score_backend(test_set, make_decider("oracle"))
+    assert (m["DirAcc"], m["FullAcc"], m["DepthErr"]) == (100.0, 100.0, 0.0)
+    m = score_backend(test_set, make_decider("always-ok"))
+    ok_share = 100.0 * np.mean([s.target == OK for s in test_set.samples])
+    assert m["DirAcc"] == m["FullAcc"] == pytest.approx(ok_share, abs=0.01) and m["mean_calls"] == 1
+    assert m["DepthErr"] == pytest.approx(np.mean([abs(s.r) for s in test_set.samples]), abs=1e-4)
+    r1, r2 = (score_backend(test_set, make_decider("random", seed=5)) for _ in range(2))
+    assert r1["confusion_action"] == r2["confusion_action"]
+
+
+def test_bench_cli_and_evaluate_stage_outputs(kitti, tmp_path):
+    e = kitti["entries"][0]
+    assert main(["bench", "refine3d", "--dataset", e["dataset"], "--image-root", e["image_root"], "--model", "geometric",
+                 "--out", str(tmp_path / "b.json"), "--seed", "1"]) == 0
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert b["backend"] == "geometric-fit" and b["n"] == 9 * b["accounting"]["objects"] and 0 <= b["DirAcc"] <= 100
+    cfg = Refine3DConfig(splits={"kitti_real": kitti["entries"], "pr653": kitti["entries"][:1]},
+                         backends=["always-ok", "geometric", "models/missing.int8.onnx"],
+                         optional=["models/missing.int8.onnx"])
+    table = evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "metrics", tmp_path / "plots", progress=False)
+    on_disk = json.loads((tmp_path / "metrics" / "refine3d.json").read_text())
+    assert on_disk == table and set(table) == {"always-ok", "geometric-fit"}
+    assert set(table["always-ok"]) == {"kitti_real", "pr653"}
+    assert set(table["always-ok"]["kitti_real"]) == {"DirAcc", "FullAcc", "DepthErr", "n"}
+    conf = json.loads((tmp_path / "metrics" / "refine3d_confusion.json").read_text())
+    assert conf["skipped_backends"] == ["models/missing.int8.onnx"] and len(conf["action_labels"]) == 7
+    assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["confusion_always-ok.png",
+                                                                          "confusion_geometric-fit.png"]
