@@ -134,6 +134,7 @@ decision:
   threads: 2                       # torch intra-op threads
   workers: 1                       # DataLoader processes decoding + rendering samples
   augment:
+    resample_r: true               # fresh r in the sample's slot at every render (same target)
     hflip: true                    # mirror the rendered sample
     color_jitter: 0.2              # saturation / contrast / brightness x U(0.8, 1.2)
     crop_jitter: 0.04              # zoom / shift the fixed crop by up to 4% before drawing the wireframe
@@ -246,3 +247,35 @@ vlm:
     grad_clip: 1.0
     unfreeze_vision: false         # the "No freeze vision" ablation
     max_steps: 0
+
+flows:
+  # Prefect orchestration (flows/pipeline.py, docs/orchestration.md); no DVC stage reads this
+  # section. `dvc repro` runs the same stage functions without Prefect.
+  runner: threads                  # shard fan-out of semantic_filter / perturb / cot: threads | dask (prefect-dask)
+  dask_address: ""                 # dask: a running scheduler, e.g. tcp://10.0.0.5:8786; "" = a LocalCluster
+  dask_workers: 2                  # LocalCluster worker processes (threads runner: pool size)
+  semantic_shards: 4               # semantic_filter shards (by image)
+  cot_shards: 4                    # cot shards (by annotation)
+  remote_retries: 3                # retries of the remote-model tasks (semantic filter, CoT, VLM refinement), transient errors only
+  remote_retry_delays_s: [10.0, 60.0, 300.0]   # before retry 1, 2, 3 (the last repeats)
+  stage_retries: 0                 # local stages: a deterministic failure fails again
+  flow_retries: 0                  # whole-flow retries; stages done earlier in the same run come from the per-run cache
+
+autolabel_job:
+  # The scheduled auto-labeling job (flows/autolabel.py): inbox images (+ <stem>.json sidecar with K
+  # and 2D boxes, or upstream predictions) -> auto-label -> refine -> outbox; ledger = SQLite (WAL).
+  inbox: runs/autolabel/inbox
+  outbox: runs/autolabel/outbox      # <stem>-<hash12>.json: refined Omni3D results per image
+  ledger: runs/autolabel/ledger.sqlite
+  work_dir: runs/autolabel/work
+  backend: models/decision.onnx      # refinement backend (make_decider spec), e.g. vllm:http://127.0.0.1:8000/v1
+  t_max: 2
+  threads: 2
+  priors_from: [data/omni3d/Omni3D/*_train.json]   # size priors of the lift (or autolabel.priors_file)
+  cron: "0 * * * *"                  # the deployment's schedule (every hour, minute 0)
+  timezone: UTC
+  lease_s: 3600.0                    # a claim this old is taken over even if its owner cannot be checked
+  max_attempts: 3                    # failures before an image stays `failed` (listed by --status)
+  retries: 2                         # Prefect retries of one image on transient errors (remote backend)
+  retry_delay_s: 30.0
+  max_items: 0                       # images per run at most; 0 = all new ones

@@ -4,7 +4,7 @@ flow from 1 to 2 workers. One JSON line per benchmark, also metrics/bench_<name>
 (bench_filter, bench_perturb, bench_perturb_dask). Data is synthetic and built here.
 
     .venv/bin/python benchmarks/curation.py [--only filter|perturb|dask] [--filter-n 200000]
-        [--perturb-images 200] [--per-image 4] [--dask-images 300]
+        [--perturb-images 1500] [--per-image 2] [--image-ext jpg|png] [--dask-images 300]
 
 Targets (issue 4): filter >= 50,000 annotations/s (in-memory, vectorised rules), perturb >= 1,000
 samples/s on 2 cores. The Dask number includes the LocalCluster start and Prefect's own
@@ -130,25 +130,37 @@ def _filter_json_no_image_check(path: Path, cfg: FilterConfig):
                             "SynthBench")], cfg)
 
 
-def perturb_input(tmp: Path, n_images: int, per_image: int, seed: int = 2) -> tuple[Path, int]:
-    """Images on disk (1242 x 375 PNG, KITTI-sized) + their annotations through the real filter."""
-    root = tmp / f"omni3d_{n_images}"
+def textured(rng: np.random.Generator) -> np.ndarray:
+    """A (H, W, 3) picture with gradients and filled rectangles (compresses like a rendered scene)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    img = np.stack([xx * 255 // (W - 1), yy * 255 // (H - 1), (xx + yy) % 256], -1).astype(np.uint8)
+    for _ in range(30):
+        x, y = int(rng.integers(0, W)), int(rng.integers(0, H))
+        color = tuple(int(c) for c in rng.integers(0, 255, 3))
+        cv2.rectangle(img, (x, y), (x + int(rng.integers(10, 200)), y + int(rng.integers(10, 120))), color, -1)
+    return img
+
+
+def perturb_input(tmp: Path, n_images: int, per_image: int, seed: int = 2, ext: str = "jpg") -> tuple[Path, int]:
+    """Images on disk (1242 x 375, .jpg like the embedded dataset or .png like KITTI) and their
+    annotations, through the real filter."""
+    root = tmp / f"omni3d_{n_images}_{ext}"
     ds = synthetic_annotations(n_images * per_image, n_images, seed=seed, in_view=True)
     rng = np.random.default_rng(seed)
-    base = cv2.resize(rng.integers(0, 255, (H // 8, W // 8, 3), dtype=np.uint8), (W, H))
     for im in ds.images:
+        im["file_path"] = im["file_path"].replace(".png", f".{ext}")
         path = root / im["file_path"]
         path.parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(path), np.roll(base, int(im["id"]) * 7, axis=1))
+        cv2.imwrite(str(path), textured(rng), [cv2.IMWRITE_JPEG_QUALITY, 95] if ext == "jpg" else [])
     json_path = save_omni3d(ds, root / "Omni3D" / "SynthBench_train.json")
     kept = filter_files([json_path], root, FilterConfig()).kept
-    return write_parquet(kept, tmp / f"annotations_{n_images}.parquet"), kept.num_rows
+    return write_parquet(kept, tmp / f"annotations_{n_images}_{ext}.parquet"), kept.num_rows
 
 
-def bench_perturb(tmp: Path, n_images: int, per_image: int) -> dict:
-    inp, n_ann = perturb_input(tmp, n_images, per_image)
+def bench_perturb(tmp: Path, n_images: int, per_image: int, ext: str) -> dict:
+    inp, n_ann = perturb_input(tmp, n_images, per_image, ext=ext)
     out: dict = {"benchmark": "perturb", "n_annotations": n_ann, "annotations_per_image": per_image,
-                 "image_size": [W, H], "cpu_count": os.cpu_count()}
+                 "image_size": [W, H], "image_format": ext, "cpu_count": os.cpu_count()}
     for name, cfg in (("workers1", PerturbConfig(workers=1, shard_size=64)),
                       ("workers2", PerturbConfig(workers=2, shard_size=64)),
                       ("workers2_render_samples", PerturbConfig(workers=2, shard_size=64, render_samples=True))):
@@ -208,8 +220,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", choices=["filter", "perturb", "dask"], default=None)
     ap.add_argument("--filter-n", type=int, default=200_000)
-    ap.add_argument("--perturb-images", type=int, default=200)
-    ap.add_argument("--per-image", type=int, default=4)
+    ap.add_argument("--perturb-images", type=int, default=1500)
+    ap.add_argument("--per-image", type=int, default=2, help="annotations per image before the filter")
+    ap.add_argument("--image-ext", choices=["jpg", "png"], default="jpg")
     ap.add_argument("--dask-images", type=int, default=300)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_curation_") as d:
@@ -217,7 +230,7 @@ def main() -> None:
         if args.only in (None, "filter"):
             emit(bench_filter(args.filter_n, tmp / "filter"), "filter")
         if args.only in (None, "perturb"):
-            emit(bench_perturb(tmp / "perturb", args.perturb_images, args.per_image), "perturb")
+            emit(bench_perturb(tmp / "perturb", args.perturb_images, args.per_image, args.image_ext), "perturb")
         if args.only in (None, "dask"):
             emit(bench_dask(tmp / "dask", args.dask_images, args.per_image), "perturb_dask")
 

@@ -9,7 +9,9 @@ The objects are random boxes (cars, people, furniture sizes; 4-40 m) in front of
 KITTI-like camera on a random-texture image, each with its fixed 336x336 crop, so the speed
 does not depend on any dataset being present. A backend whose model file is missing is skipped
 and listed. The CPU is shared with other jobs while this runs, so the numbers are noisy: the
-best of `--repeats` runs is reported.
+best of `--repeats` runs is reported, with the process CPU time of that run beside the wall time
+(`*_cpu_ms`: CPU seconds of all the process's threads per object, about threads x wall on an idle
+machine; less sensitive to the other jobs).
 """
 
 from __future__ import annotations
@@ -55,12 +57,13 @@ def random_objects(n: int, seed: int = 0) -> list[RefineObject]:
     return objs
 
 
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
+def best_of(fn, repeats: int) -> tuple[float, float]:
+    """(best wall seconds, process CPU seconds of that run): CPU time is less sensitive to other jobs."""
+    best = (float("inf"), float("inf"))
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
     return best
 
 
@@ -72,8 +75,10 @@ def bench_backend(decider, objs: list[RefineObject], batch: int, repeats: int) -
     decide = best_of(lambda: [decider.decide(queries[i:i + batch]) for i in range(0, n, batch)], repeats)
     results = []
     loop = best_of(lambda: results.__setitem__(slice(None), refine_objects(objs, decider, t_max=2)), repeats)
-    return {"render_ms": round(1000 * render / n, 3), "decide_ms": round(1000 * decide / n, 3),
-            "loop_ms": round(1000 * loop / n, 3), "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3)}
+    ms = lambda t: round(1000 * t / n, 3)  # noqa: E731
+    return {"render_ms": ms(render[0]), "decide_ms": ms(decide[0]), "loop_ms": ms(loop[0]),
+            "decide_cpu_ms": ms(decide[1]), "loop_cpu_ms": ms(loop[1]),
+            "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3)}
 
 
 def main() -> None:

@@ -8,6 +8,13 @@ Experiments:
   split in refine3d.splits (Standard, Novel Category, Novel Camera of the embedded synthetic data;
   the real KITTI frames, perturbed GT = sim-to-real) -> metrics/refine3d.json,
   metrics/refine3d_confusion.json, plots/refine3d/confusion_<backend>.png.
+* closed_set - the detector's test predictions refined by every experiments.backends backend:
+  Omni3D AP3D before / after, KITTI R40 of the street set, self-termination, the shift study
+  -> metrics/closed_set.json, plots/experiments/*.csv, plots/gallery/.
+* autolabel - AP3D of the detector trained on GT / auto-labels / refined auto-labels (stages
+  detect, autolabel, retrain) -> metrics/autolabel.json.
+* convergence - forced K = 0..4 AP3D curve and the self-termination shares -> metrics/convergence.json.
+* oracle - GT dims / rotation / depth and the auto-labeler's depth swapped in -> metrics/oracle.json.
 Add an experiment by appending (name, function) to EXPERIMENTS.
 """
 
@@ -28,8 +35,61 @@ def refine3d_experiment(params: Params, args: argparse.Namespace) -> str:
     return f"refine3d: {len(table)} backends x {len(params.refine3d.splits)} splits ({cells} cells) -> {args.metrics}/refine3d.json"
 
 
+def _detector_run(args: argparse.Namespace) -> dict | None:
+    import json
+
+    path = args.detector_model / "run.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def closed_set_experiment(params: Params, args: argparse.Namespace) -> str:
+    """(a) detector -> refine -> AP3D before / after per backend, KITTI R40, the shift study."""
+    from refineany3d.experiments.closed_set import run_closed_set
+
+    r = run_closed_set(params.experiments, args.detections, args.metrics, args.plots, _detector_run(args))
+    rows = [f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in r["backends"].values()]
+    return (f"closed_set: detector AP3D {r['before']['overall']['AP3D']} -> {'; '.join(rows)}"
+            f" -> {args.metrics}/closed_set.json")
+
+
+def autolabel_experiment(params: Params, args: argparse.Namespace) -> str:
+    """(b) the detector retrained on GT / auto-labels / refined auto-labels -> AP3D on test."""
+    from refineany3d.detector.train import expand_globs
+    from refineany3d.experiments.autolabel import run_autolabel_experiment
+
+    r = run_autolabel_experiment(params.experiments, args.detections, args.retrain, args.autolabels,
+                                 expand_globs(params.detector.train), params.autolabel.refine_backend, args.metrics)
+    ap = {k: v["ap3d"]["overall"]["AP3D"] for k, v in r["detectors"].items()}
+    return f"autolabel: AP3D trained on GT {ap['gt']}, auto-labels {ap['autolabel']}, refined {ap['refined_autolabel']}" \
+           f" -> {args.metrics}/autolabel.json"
+
+
+def convergence_experiment(params: Params, args: argparse.Namespace) -> str:
+    """(c) forced K = 0..4 -> AP3D; self-termination shares and mean calls."""
+    from refineany3d.experiments.convergence import run_convergence
+
+    r = run_convergence(params.experiments, args.detections, args.metrics, args.plots)
+    rows = [f"{b['backend']}: " + " ".join(f"K{c['K']} {c['AP3D']}" for c in b["curve"]) +
+            f", exits {b['self_termination']['exit_1st_call_pct']}/{b['self_termination']['exit_2nd_call_pct']}/"
+            f"{b['self_termination']['cap_pct']} %, {b['self_termination']['mean_calls']} calls"
+            for b in r["backends"].values()]
+    return f"convergence: {'; '.join(rows)} -> {args.metrics}/convergence.json"
+
+
+def oracle_experiment(params: Params, args: argparse.Namespace) -> str:
+    """(d) GT dims / rotation / depth, and the auto-labeler's depth, swapped into the predictions."""
+    from refineany3d.experiments.oracle import run_oracle
+
+    r = run_oracle(params.experiments, params.autolabel, args.detections, args.metrics)
+    return "oracle: " + ", ".join(f"{k} {v['AP3D']}" for k, v in r["rows"].items()) + f" -> {args.metrics}/oracle.json"
+
+
 EXPERIMENTS: list[tuple[str, Callable[[Params, argparse.Namespace], str]]] = [
     ("refine3d", refine3d_experiment),
+    ("closed_set", closed_set_experiment),
+    ("autolabel", autolabel_experiment),
+    ("convergence", convergence_experiment),
+    ("oracle", oracle_experiment),
 ]
 
 
@@ -38,6 +98,10 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--metrics", type=Path, default=Path("metrics"))
     ap.add_argument("--plots", type=Path, default=Path("plots"))
+    ap.add_argument("--detections", type=Path, default=Path("data/detections"), help="the detect stage's predictions")
+    ap.add_argument("--detector-model", type=Path, default=Path("models/detector"), help="the detect stage's model")
+    ap.add_argument("--autolabels", type=Path, default=Path("data/autolabels"), help="the autolabel stage's output")
+    ap.add_argument("--retrain", type=Path, default=Path("data/retrain"), help="the retrain stage's output")
     ap.add_argument("--only", nargs="+", choices=[name for name, _ in EXPERIMENTS], help="run only these experiments")
     args = ap.parse_args()
     params = Params.from_yaml(args.params)

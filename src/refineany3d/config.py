@@ -236,6 +236,9 @@ class SemanticFilterConfig:
 class DecisionAugmentConfig:
     """Training-time augmentations of the decision model (refineany3d.decision.data)."""
 
+    resample_r: bool = True
+    """Draw a fresh r uniformly in the sample's slot each time it is rendered (same target action; the
+    stored draw is kept when the new box is behind the camera or degenerate)."""
     hflip: bool = True
     """Mirror the rendered sample left-right (image and wireframe together: the depth error is unchanged)."""
     color_jitter: float = 0.2
@@ -778,8 +781,8 @@ class AutolabelConfig:
     """fit: the allocentric yaw whose projected envelope best matches the 2D box (IoU, mod pi); zero: facing the camera."""
     yaw_steps: int = 24
     """Yaw candidates over [0, pi) for yaw: fit."""
-    score: float = 1.0
-    """Score written on every auto-label when used as predictions."""
+    refine_backend: str = "models/decision.onnx"
+    """Backend that refines the training auto-labels in the `retrain` stage (a refine.backends spec)."""
     degrade: DegradeConfig = field(default_factory=DegradeConfig)
 
     def __post_init__(self) -> None:
@@ -808,8 +811,9 @@ class ExperimentsConfig:
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs)."""
     optional: list[str] = field(default_factory=lambda: ["models/decision_coupled.onnx", "vlm:models/refiner"])
     """Backends skipped (and reported as absent) when their model is not there."""
-    convergence_backend: str = "models/decision.onnx"
-    """The backend of the forced-K sweep and the self-termination shares."""
+    convergence_backends: list[str] = field(default_factory=lambda: ["models/decision.onnx",
+                                                                     "models/decision_coupled.onnx"])
+    """Backends of the forced-K sweep and the self-termination shares (optional ones may be absent)."""
     convergence_k: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
     t_max: int = 2
     kitti_dataset: str = "SynthStreet"
@@ -819,11 +823,17 @@ class ExperimentsConfig:
     """Pooled summary rows (name -> sub-dataset names), as Omni3D's In / Out rows."""
     oracle_match_iou: float = 0.5
     """Predictions without an ann_id are matched to GT by greedy 3D IoU at this threshold (paper App.)."""
+    gallery: int = 8
+    """Objects in the before/after gallery (red = input, green = refined): the biggest depth moves."""
+    gallery_backend: str = "models/decision.onnx"
+    """Whose refinements the gallery shows (one of backends)."""
     threads: int = 2
     chunk: int = 256
     """Objects refined together (one batched decide per step)."""
 
     def __post_init__(self) -> None:
+        if self.gallery < 0:
+            raise ValueError(f"experiments.gallery must be >= 0, got {self.gallery}")
         if not self.test or not self.backends:
             raise ValueError("experiments.test and experiments.backends must not be empty")
         if self.t_max < 1 or any(k < 0 for k in self.convergence_k) or self.threads < 1 or self.chunk < 1:
@@ -858,15 +868,96 @@ class CoupledConfig:
 class ReportConfig:
     """The report (stage `report`): reports/index.html, self-contained."""
 
-    gallery: int = 8
-    """Objects in the before/after gallery (red = input, green = refined), the biggest depth moves first."""
-    gallery_backend: str = "models/decision.onnx"
-    """Whose refinements the gallery shows."""
     title: str = "RefineAny3D on the embedded synthetic benchmark"
+    """The page title."""
+    max_categories: int = 30
+    """Categories in the per-category AP chart (most frequent test classes first)."""
 
     def __post_init__(self) -> None:
-        if self.gallery < 0:
-            raise ValueError(f"report.gallery must be >= 0, got {self.gallery}")
+        if self.max_categories < 1:
+            raise ValueError(f"report.max_categories must be >= 1, got {self.max_categories}")
+
+
+@dataclass
+class FlowsConfig:
+    """Prefect orchestration of the whole pipeline (flows/pipeline.py; docs/orchestration.md). No DVC
+    stage reads this section: `dvc repro` runs the same stage functions without Prefect."""
+
+    runner: str = "threads"
+    """Task runner of the shard fan-out (semantic_filter, perturb, cot): threads (Prefect's
+    ThreadPoolTaskRunner) or dask (prefect-dask's DaskTaskRunner)."""
+    dask_address: str = ""
+    """dask: address of a running scheduler (tcp://host:8786); "" = a LocalCluster of dask_workers."""
+    dask_workers: int = 2
+    """dask without an address: LocalCluster worker processes (1 thread each); threads: pool size."""
+    semantic_shards: int = 4
+    """Shards of the semantic_filter fan-out (images with crc32(path) % shards == k)."""
+    cot_shards: int = 4
+    """Shards of the cot fan-out (by annotation)."""
+    remote_retries: int = 3
+    """Retries of the tasks that call remote models (semantic filter, CoT, VLM refinement), taken
+    only on transient errors (server unreachable, timeouts, 429 / 5xx after the client's own retries)."""
+    remote_retry_delays_s: list[float] = field(default_factory=lambda: [10.0, 60.0, 300.0])
+    """Delay before retry 1, 2, ... (the last one repeats)."""
+    stage_retries: int = 0
+    """Retries of the local stages (a deterministic failure fails again: 0)."""
+    flow_retries: int = 0
+    """Whole-flow retries; stages that completed earlier in the same flow run are cached (per-run
+    cache), so a retry resumes at the failed stage."""
+
+    def __post_init__(self) -> None:
+        if self.runner not in ("threads", "dask"):
+            raise ValueError(f"flows.runner must be threads or dask, got {self.runner!r}")
+        if min(self.dask_workers, self.semantic_shards, self.cot_shards) < 1:
+            raise ValueError("flows.dask_workers, semantic_shards and cot_shards must be >= 1")
+        if min(self.remote_retries, self.stage_retries, self.flow_retries) < 0:
+            raise ValueError("flows.remote_retries, stage_retries and flow_retries must be >= 0")
+        if not self.remote_retry_delays_s or min(self.remote_retry_delays_s) < 0:
+            raise ValueError("flows.remote_retry_delays_s must be a non-empty list of delays >= 0")
+
+
+@dataclass
+class AutolabelJobConfig:
+    """The scheduled auto-labeling job (flows/autolabel.py; refineany3d.jobs): inbox -> auto-label
+    (refineany3d.autolabel, lift settings from the `autolabel` section) -> refine -> outbox, with a
+    SQLite ledger so no image is processed twice or lost (docs/orchestration.md)."""
+
+    inbox: str = "runs/autolabel/inbox"
+    """Folder of new images, each with a sidecar <stem>.json (K + 2D boxes, or upstream predictions)."""
+    outbox: str = "runs/autolabel/outbox"
+    """Refined Omni3D results JSON per image: <stem>-<hash12>.json."""
+    ledger: str = "runs/autolabel/ledger.sqlite"
+    """SQLite (WAL) ledger: one row per processed image content hash, plus an event log."""
+    work_dir: str = "runs/autolabel/work"
+    """Per-item scratch (the one-image dataset and auto-label JSONs)."""
+    backend: str = "models/decision.onnx"
+    """Refinement backend spec (refineany3d.refine.backends.make_decider), e.g. vllm:http://host:8000/v1."""
+    t_max: int = 2
+    threads: int = 2
+    priors_from: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_train.json"])
+    """Dataset JSONs whose per-category median dims are the lift's size priors (or autolabel.priors_file)."""
+    cron: str = "0 * * * *"
+    """Schedule of the deployment (`python -m flows.autolabel --serve`), evaluated in `timezone`."""
+    timezone: str = "UTC"
+    lease_s: float = 3600.0
+    """A claim older than this is taken over even when its owner cannot be checked (another host)."""
+    max_attempts: int = 3
+    """An image that failed this many times stays `failed` in the ledger (listed by --status) until reset."""
+    retries: int = 2
+    """Prefect retries of one image's task on transient errors (remote refinement backend)."""
+    retry_delay_s: float = 30.0
+    max_items: int = 0
+    """Images per run at most; 0 = all new ones."""
+
+    def __post_init__(self) -> None:
+        if not self.inbox or not self.outbox or not self.ledger or not self.backend:
+            raise ValueError("autolabel_job.inbox, outbox, ledger and backend must not be empty")
+        if len(self.cron.split()) != 5:
+            raise ValueError(f"autolabel_job.cron must have 5 fields (min hour day month weekday), got {self.cron!r}")
+        if self.t_max < 1 or self.threads < 1 or self.max_attempts < 1 or self.max_items < 0:
+            raise ValueError("autolabel_job.t_max, threads, max_attempts >= 1 and max_items >= 0")
+        if self.lease_s <= 0 or self.retries < 0 or self.retry_delay_s < 0:
+            raise ValueError("autolabel_job.lease_s > 0, retries >= 0, retry_delay_s >= 0")
 
 
 @dataclass
@@ -890,6 +981,8 @@ class Params:
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    flows: FlowsConfig = field(default_factory=FlowsConfig)
+    autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> "Params":

@@ -74,3 +74,17 @@ def test_bad_tables_are_errors_naming_the_file(tmp_path, kitti_samples):
     t = read_samples(kitti_samples["samples"], tmp_path)  # crops folder without the crops
     with pytest.raises(DataError, match="cannot read"):
         render_row(t, 0, None, None)
+
+
+def test_redrawn_perturbation_keeps_slot_target_and_ray(kitti_samples):
+    from refineany3d.actions import SLOTS, target_action
+    from refineany3d.decision.data import redraw_box
+
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    rng = np.random.default_rng(0)
+    for i in range(0, len(t), 7):
+        gt, box = t.gt_box(i), redraw_box(t, i, rng)
+        r = (box.depth - gt.depth) / gt.s_obj
+        assert target_action(r) == SLOTS[t.slot[i]].action
+        np.testing.assert_allclose(box.center / box.depth, gt.center / gt.depth, atol=1e-12)
+        np.testing.assert_allclose(t.box(i).depth - gt.depth, t.r[i] * gt.s_obj, atol=1e-9)

@@ -160,3 +160,16 @@ def test_objects_rest_on_the_ground_or_on_their_support():
                 assert sup.footprint.contains(obj.footprint)
                 on_support += 1
     assert on_support >= 2
+
+
+def test_objects_hidden_completely_by_other_objects_are_left_out_and_counted():
+    from refineany3d.synth.layout import drop_hidden
+
+    s = scene_with(lambda m: [(cuboid(4.0, 3.0, 1.0, m), [0.0, CAM_H - 1.5, 6.0], 0.0),
+                              (cuboid(1.0, 1.0, 1.0, m), [0.0, CAM_H - 0.5, 12.0], 0.0),
+                              (cuboid(1.0, 1.0, 1.0, m), [5.5, CAM_H - 0.5, 12.0], 0.0)])
+    drop_hidden(s)
+    assert s.hidden_dropped == 1 and len(s.objects) == 2
+    assert s.objects[1].box.center[0] == 5.5
+    anns = annotate(s, s.camera, render(s))
+    assert all(a["visibility"] > 0 for a in anns)

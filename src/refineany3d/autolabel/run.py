@@ -65,14 +65,14 @@ def image_depth(image: dict, image_root: Path, cfg: AutolabelConfig) -> tuple[np
     return degrade_depth(depth, image_rng(cfg.degrade.seed, int(image["id"])), cfg.degrade)
 
 
-def label_annotation(ann: dict, lifted: Lifted) -> dict:
+def label_annotation(ann: dict, lifted: Lifted, box2d: np.ndarray) -> dict:
     """The pseudo-label: the GT record's ids and 2D fields, the lifted 3D box."""
     keep = ("id", "image_id", "dataset_id", "category_id", "category_name", "bbox2D_tight", "bbox2D_proj",
             "bbox2D_trunc", "truncation", "visibility")
     out = {k: ann[k] for k in keep if k in ann}
     out.update(valid3D=True, behind_camera=False, **lifted.box.to_json(), depth=lifted.box.depth,
                autolabel={"labeler": LABELER, "surface_depth": lifted.surface_depth, "offset": lifted.offset,
-                          "score": lifted.score, "pixels": lifted.n_pixels})
+                          "score": lifted.score, "pixels": lifted.n_pixels, "box2d": [float(v) for v in box2d]})
     return out
 
 
@@ -98,7 +98,7 @@ def label_image(ds: Omni3DDataset, image: dict, anns: list[dict], image_root: Pa
         if lifted is None:
             rejects.append({"record": f"annotation {ann['id']}", "reason": "no valid depth in the box's central region"})
             continue
-        labels.append(label_annotation(ann, lifted))
+        labels.append(label_annotation(ann, lifted, b))
     return labels, rejects, scale
 
 
@@ -118,9 +118,8 @@ def write_outputs(ds: Omni3DDataset, labels: list[dict], out_dir: Path, name: st
     out = Omni3DDataset(dict(ds.info, autolabel=LABELER), ds.images, ds.categories, labels, dict(ds.extra))
     save_omni3d(out, out_dir / f"{name}.json")
     preds = [make_prediction(l["image_id"], l["category_id"], l["category_name"], annotation_box(l),
-                             l["autolabel"]["score"], np.asarray(l.get("bbox2D_tight") if l.get("bbox2D_tight", [-1])[0] != -1
-                                                                   else l["bbox2D_trunc"]),
-                             ann_id=l["id"], detector=LABELER) for l in labels]
+                             l["autolabel"]["score"], np.asarray(l["autolabel"]["box2d"]), ann_id=l["id"],
+                             detector=LABELER) for l in labels]
     save_results(preds, out_dir / f"{name}_results.json")
 
 
@@ -137,7 +136,7 @@ def autolabel_file(path: Path, image_root: Path, out_dir: Path, cfg: AutolabelCo
     write_outputs(ds, labels, out_dir, path.stem)
     reasons: dict[str, int] = {}
     for r in rejects:
-        key = r["reason"].split(" px")[0].rsplit(" ", 3)[0] if "px" in r["reason"] else r["reason"]
+        key = "2D box too small" if " px" in r["reason"] else r["reason"]
         reasons[key] = reasons.get(key, 0) + 1
     return {"annotations": len(ds.annotations), "labels": len(labels), "rejects": len(rejects),
             "reject_reasons": reasons, "reject_examples": rejects[:5],

@@ -10,7 +10,8 @@ The validation split holds out whole annotations (all 9 slots of an object land 
 chosen by a seeded hash of ann_id, so no object is seen in both.
 
 Augmentations (all before the wireframe is drawn, except the mirror, so the wireframe always
-stays the crisp green line the loop draws): crop jitter (zoom/shift the fixed crop with the
+stays the crisp green line the loop draws): a fresh r drawn in the sample's own slot every time
+(same target action, so one stored sample stands for its whole slot range), crop jitter (zoom/shift the fixed crop with the
 crop transform updated to match, black padding as `crop_image` pads), a down-and-up resample
 (low-resolution objects), brightness/contrast/saturation jitter, and a left-right mirror of the
 rendered sample.
@@ -27,13 +28,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import torch
 
-from ..config import DecisionAugmentConfig
+from ..actions import SLOTS, sample_ratio
+from ..config import DecisionAugmentConfig, PerturbConfig
 from ..errors import DataError
 from ..geometry.box import Box3D
-from ..render import CropTransform, render_sample
+from ..render import CropTransform, render_sample, wireframe_extent
 from .model import preprocess
 
-REQUIRED_COLUMNS = ("sample_id", "ann_id", "slot", "target_direction", "target_magnitude", "crop_path", "crop_x0",
+MIN_WIREFRAME_PX = PerturbConfig().min_wireframe_px
+REQUIRED_COLUMNS = ("sample_id", "ann_id", "slot", "r", "target_direction", "target_magnitude", "crop_path", "crop_x0",
                     "crop_y0", "crop_scale", "crop_size", "K", "center_cam", "dimensions", "R_cam", "split")
 
 
@@ -44,6 +47,7 @@ class SampleTable:
     sample_id: np.ndarray  # (N,) str
     ann_id: np.ndarray  # (N,) int64
     slot: np.ndarray  # (N,) int
+    r: np.ndarray  # (N,) the drawn shift ratio: depth = GT depth + r * s_obj
     direction: np.ndarray  # (N,) int in -1..1
     magnitude: np.ndarray  # (N,) int in -1..2
     crop_path: np.ndarray  # (N,) str, resolved against root
@@ -70,6 +74,11 @@ class SampleTable:
     def box(self, i: int) -> Box3D:
         return Box3D(self.center[i], self.dims[i], self.R[i])
 
+    def gt_box(self, i: int) -> Box3D:
+        """The unperturbed box: the sample's box moved back along its ray by r * s_obj."""
+        box = self.box(i)
+        return box.with_depth(box.depth - self.r[i] * box.s_obj)
+
     def crop_file(self, i: int) -> Path:
         p = Path(self.crop_path[i])
         return p if p.is_absolute() else self.root / p
@@ -88,7 +97,8 @@ def read_samples(path: str | Path, crops_root: str | Path | None = None, splits:
     col = {c: t.column(c).to_pylist() for c in REQUIRED_COLUMNS}
     table = SampleTable(
         np.asarray(col["sample_id"], dtype=object), np.asarray(col["ann_id"], dtype=np.int64),
-        np.asarray(col["slot"], dtype=np.int64), np.asarray(col["target_direction"], dtype=np.int64),
+        np.asarray(col["slot"], dtype=np.int64), np.asarray(col["r"], dtype=np.float64),
+        np.asarray(col["target_direction"], dtype=np.int64),
         np.asarray(col["target_magnitude"], dtype=np.int64), np.asarray(col["crop_path"], dtype=object),
         np.stack([np.asarray(col[k], dtype=np.float64) for k in ("crop_x0", "crop_y0", "crop_scale", "crop_size")], 1)
         if len(t) else np.zeros((0, 4)),
@@ -166,18 +176,36 @@ def color_jitter(crop: np.ndarray, rng: np.random.Generator, amount: float) -> n
     return cv2.addWeighted(x, con * bri, x, 0.0, (1.0 - con) * mean * bri)
 
 
+def redraw_box(t: SampleTable, i: int, rng: np.random.Generator, min_px: float = MIN_WIREFRAME_PX) -> Box3D:
+    """A fresh r in the sample's slot (same target action) applied to the GT box; the stored box
+    when the new one is behind the camera or its wireframe degenerate (the perturb stage's rules)."""
+    slot = SLOTS[int(t.slot[i])]
+    gt = t.gt_box(i)
+    r = sample_ratio(slot, rng)
+    if gt.depth + r * gt.s_obj <= 0:
+        return t.box(i)
+    box = gt.shifted_depth(r * gt.s_obj)
+    K = t.K[i].reshape(3, 3)
+    if box.is_behind() or max(wireframe_extent(t.transform(i), box, K)) < min_px:
+        return t.box(i)
+    return box
+
+
 def render_row(t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None) -> np.ndarray:
     """Sample i as the model sees it at 336 px: the crop with the perturbed box's wireframe."""
     transform = t.transform(i)
     crop = load_crop(t.crop_file(i), transform.size)
+    box = t.box(i)
     if aug is not None and rng is not None:
+        if aug.resample_r:
+            box = redraw_box(t, i, rng)
         if aug.crop_jitter > 0:
             crop, transform = jitter_crop(crop, transform, rng, aug.crop_jitter)
         if rng.random() < aug.blur_prob:
             crop = degrade(crop, rng)
         if aug.color_jitter > 0:
             crop = color_jitter(crop, rng, aug.color_jitter)
-    img = render_sample(crop, transform, t.box(i), t.K[i].reshape(3, 3))
+    img = render_sample(crop, transform, box, t.K[i].reshape(3, 3))
     if aug is not None and rng is not None and aug.hflip and rng.random() < 0.5:
         img = np.ascontiguousarray(img[:, ::-1])
     return img

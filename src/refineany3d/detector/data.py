@@ -5,8 +5,9 @@ for labelled data, its 3D targets.
 
 Where the 2D boxes come from:
 * labelled / GT mode: each annotation's own 2D box (`cfg.box2d_field`: tight -> bbox2D_tight,
-  trunc -> bbox2D_trunc, proj -> bbox2D_proj; an unset field falls back along tight -> trunc ->
-  proj) - the training labels, or the paper's "w/ GT 2D box" oracle setting at test time;
+  trunc -> bbox2D_trunc, proj -> bbox2D_proj; no fallback: an unset tight box marks an object
+  nobody can see, which gets no row) - the training labels, or the paper's "w/ GT 2D box"
+  oracle setting at test time (real Omni3D files without tight boxes: use trunc);
 * detections mode: an Omni3D results JSON of 2D detections (`bbox` XYWH, category_name, score).
 
 Each crop is cut ONCE per object with the shared `refineany3d.render` crop function, at a larger
@@ -29,9 +30,7 @@ from ..geometry.box import Box3D
 from ..io.omni3d import Omni3DDataset, annotation_box, load_omni3d, load_results
 from ..render import CropTransform, crop_image
 
-BOX_FIELDS = {"tight": ("bbox2D_tight", "bbox2D_trunc", "bbox2D_proj"),
-              "trunc": ("bbox2D_trunc", "bbox2D_proj", "bbox2D_tight"),
-              "proj": ("bbox2D_proj", "bbox2D_trunc", "bbox2D_tight")}
+BOX_FIELDS = {"tight": "bbox2D_tight", "trunc": "bbox2D_trunc", "proj": "bbox2D_proj"}
 CACHE_FACTOR = 1.25  # cached crop: margin and side x this, room for the box jitter
 N_GEOM = 10
 
@@ -69,11 +68,11 @@ def cache_size(crop_size: int) -> int:
 
 
 def annotation_box2d(ann: dict, mode: str) -> np.ndarray | None:
-    """The annotation's 2D box (xyxy) by the field preference of `mode`; None when none is set."""
-    for key in BOX_FIELDS[mode]:
-        b = ann.get(key)
-        if b is not None and list(b) != [-1, -1, -1, -1] and np.all(np.isfinite(b)):
-            return np.asarray(b, dtype=np.float64)
+    """The annotation's 2D box (xyxy) of field `mode` (no fallback: an unset tight box means the
+    object is not visible, and a 2D labeler would not have boxed it); None when unset."""
+    b = ann.get(BOX_FIELDS[mode])
+    if b is not None and list(b) != [-1, -1, -1, -1] and np.all(np.isfinite(b)):
+        return np.asarray(b, dtype=np.float64)
     return None
 
 
@@ -164,7 +163,7 @@ class _Builder:
 def usable_box(b: np.ndarray | None, image: dict, min_px: float) -> str:
     """'' when the clipped box is at least min_px on both sides, else the reason."""
     if b is None:
-        return "no 2D box set (bbox2D_tight / trunc / proj all unset)"
+        return "2D box field unset (not visible)"
     w, h = min(b[2], image["width"] - 1) - max(b[0], 0), min(b[3], image["height"] - 1) - max(b[1], 0)
     return "" if min(w, h) >= min_px else f"2D box {w:.1f} x {h:.1f} px inside the image < {min_px:g} px"
 

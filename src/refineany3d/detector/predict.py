@@ -79,4 +79,22 @@ def predict_files(model_path: str | Path, cfg: DetectorConfig, files: list[Path]
     return summary
 
 
-__all__ = ["MODEL_NAME", "predict_files", "predict_table"]
+__all__ = ["MODEL_NAME", "predict_files", "predict_table", "train_and_predict"]
+
+
+def train_and_predict(cfg: DetectorConfig, model_dir: str | Path, out_dir: str | Path, metrics_out: str | Path | None = None,
+                      progress: bool = True) -> dict:
+    """The `detect` stage: train on detector.train (GT labels), predict detector.predict files;
+    writes model_dir/{detector.pt, run.json}, out_dir/<file>.json and the metrics summary."""
+    from ..io.atomic import atomic_write_json
+    from .train import expand_globs, train_detector
+
+    run = train_detector(cfg, expand_globs(cfg.train), expand_globs(cfg.val) if cfg.val else [], cfg.image_root,
+                         model_dir, progress, labels="gt")
+    pred = predict_files(model_dir, cfg, expand_globs(cfg.predict), cfg.image_root, out_dir, progress)
+    record = {"model": MODEL_NAME, "labels": "gt", "boxes2d": cfg.boxes2d, "train": run["train"],
+              "parameters": run["parameters"], "final_val": run["final_val"], "train_seconds": run["seconds"],
+              "predictions": pred}
+    if metrics_out:
+        atomic_write_json(metrics_out, record, indent=1)
+    return record

@@ -17,7 +17,8 @@ Definitions (also in docs/synthetic.md):
     depth in the depth map, as a dense LiDAR return would); depth_error = -1 (not measured:
     the depth map is exact by construction).
 Objects never end up behind the camera (behind_camera false) and always have a valid 3D box
-(valid3D true); a fully occluded object is kept, with visibility 0 and a -1 tight box.
+(valid3D true). Objects other objects hide completely are left out of the scene beforehand
+(layout.drop_hidden); one hidden by the environment is kept, with visibility 0 and a -1 tight box.
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ from .presets import PRESETS, SynthError, resolve_preset
 
 
 def add_synth(sub) -> None:
+    """Register `refineany3d synth` on the CLI's subparsers."""
     s = sub.add_parser("synth", help="render the embedded synthetic Omni3D-format benchmark (docs/synthetic.md)")
     s.add_argument("--out", type=Path, required=True, help="dataset root: ROOT/Omni3D/<Name>_<split>.json + images")
     s.add_argument("--images", type=int, help="scenes per sub-dataset, all splits (default: the preset's)")
@@ -28,6 +29,7 @@ def add_synth(sub) -> None:
 
 
 def run_synth(args) -> str:
+    """Validate the arguments, generate, return the one-line summary."""
     from .writer import generate
 
     if args.images is not None and args.images < 0:

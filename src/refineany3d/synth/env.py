@@ -39,6 +39,8 @@ def quad_xz(b: MeshBuilder, x0, x1, z0, z1, y, mat) -> None:
 
 
 def sample_street_layout(rng: np.random.Generator) -> StreetLayout:
+    """Lane width 3.0-3.7 m, the camera's lane plus 0-1 lanes right and 0-2 oncoming lanes left,
+    parking strips (60 % / 50 %), sidewalks 2-4.5 m, urban (65 %) or rural."""
     lane_w = rng.uniform(3.0, 3.7)
     n_left, n_right = int(rng.integers(0, 3)), int(rng.integers(0, 2))
     lanes = [(0.0, 1)] + [(k * lane_w, 1) for k in range(1, n_right + 1)]
@@ -167,6 +169,7 @@ class RoomLayout:
 
 
 def sample_room_layout(rng: np.random.Generator) -> RoomLayout:
+    """Room 3.2-7 m wide (camera off-centre by up to 30 %), 3.5-7.5 m deep, 2.4-3 m high."""
     width = rng.uniform(3.2, 7.0)
     off = rng.uniform(-0.3, 0.3) * width
     return RoomLayout(width / 2 + off, width / 2 - off, rng.uniform(3.5, 7.5), rng.uniform(2.4, 3.0))
@@ -243,6 +246,7 @@ class TableLayout:
 
 
 def sample_table_layout(rng: np.random.Generator) -> TableLayout:
+    """Table 1-2 m wide, reaching 0.9-1.6 m ahead of the camera, 0.7-0.78 m high, walls behind it."""
     half = rng.uniform(0.5, 1.0)
     off = rng.uniform(-0.3, 0.3)
     z1 = rng.uniform(0.9, 1.6)

@@ -79,6 +79,7 @@ def palette_png(img_bgr: np.ndarray) -> bytes:
 
 
 def make_examples(out_dir: str | Path, seed: int = 0) -> list[Path]:
+    """Write the two pictures of every regime into out_dir; returns their paths."""
     out_dir = Path(out_dir)
     written = []
     for regime in REGIMES:

@@ -278,6 +278,7 @@ def acceptable(scene: Scene, region, obj: PlacedObject) -> bool:
 
 
 def in_region(scene: Scene, region, obj: PlacedObject) -> bool:
+    """Footprint inside its support's top, the room's floor or the table top (streets: anywhere)."""
     if obj.support >= 0:
         return scene.objects[obj.support].footprint.contains(obj.footprint, 0.01)
     if isinstance(region, RoomLayout):

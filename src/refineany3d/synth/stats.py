@@ -24,6 +24,7 @@ FIT_GRID = np.exp(np.linspace(-0.5, 0.5, 401))  # depth factors searched (about 
 
 
 def is_clean(ann: dict) -> bool:
+    """Fully visible, not truncated, with a tight box."""
     return ann["visibility"] >= 1.0 and ann["truncation"] <= 0.0 and ann["bbox2D_tight"][0] >= 0
 
 
@@ -47,6 +48,7 @@ def fit_depth(box: Box3D, K: np.ndarray, target_xyxy: np.ndarray, factors: np.nd
 
 
 def quantiles(x: list[float]) -> dict:
+    """n, mean, min, p05, p25, median, p75, max (4 decimals); {"n": 0} when empty."""
     if not x:
         return {"n": 0}
     a = np.asarray(x, dtype=np.float64)

@@ -76,14 +76,17 @@ class Task:
 
 
 def scene_seed(seed: int, regime: str, split: str, index: int) -> np.random.Generator:
+    """The generator of scene `index` of a split: independent of the order or process it runs in."""
     return np.random.default_rng(np.random.SeedSequence([seed, REGIMES.index(regime), SPLIT_CODE[split], index]))
 
 
 def dataset_id(regime: str, code: int) -> int:
+    """100 (regime index + 1) + code (train 0, val 1, test 2, novel camera 3 + k)."""
     return 100 * (REGIMES.index(regime) + 1) + code
 
 
 def encode_image(img: np.ndarray, fmt: str, quality: int) -> bytes:
+    """JPEG (quality) or PNG bytes of a BGR image; both encoders are deterministic."""
     if fmt == "jpg":
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
     else:
@@ -257,6 +260,7 @@ def assemble(tasks: list[Task], results, preset: Preset, seed: int, regimes) -> 
 
 
 def empty_dataset(regime: str, split: str, did: int, preset: Preset, seed: int) -> Omni3DDataset:
+    """A file with its info, categories (no novel ones in train) and the `synth` provenance key."""
     names = base_names(regime) + ([] if split == "train" else novel_names(regime))
     info = {"id": did, "source": NAMES[regime], "name": NAMES[regime], "split": split, "version": VERSION,
             "url": URL}

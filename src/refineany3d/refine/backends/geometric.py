@@ -21,7 +21,6 @@ import numpy as np
 
 from ...actions import target_action
 from ...geometry.box import Box3D
-from ...geometry.iou import iou_2d
 from ...geometry.project import NEAR_PLANE
 from ..base import Decision, Query
 
@@ -48,12 +47,15 @@ def envelopes_at(box: Box3D, K: np.ndarray, depths: np.ndarray, image_size: tupl
 
 def iou_at(box: Box3D, K: np.ndarray, box2d: np.ndarray, depths: np.ndarray, image_size) -> np.ndarray:
     """2D IoU (D,) of the target box with the envelope at each depth; -1 where not in front."""
-    env = envelopes_at(box, K, depths, image_size)
-    ok = ~np.isnan(env[:, 0])
-    iou = np.full(len(depths), -1.0)
-    if ok.any():
-        iou[ok] = iou_2d(env[ok], np.asarray(box2d, dtype=np.float64)[None])[:, 0]
-    return iou
+    env = envelopes_at(box, K, depths, image_size)  # (D, 4)
+    x1, y1, x2, y2 = (float(v) for v in box2d)
+    iw = np.clip(np.minimum(env[:, 2], x2) - np.maximum(env[:, 0], x1), 0.0, None)  # (D,)
+    ih = np.clip(np.minimum(env[:, 3], y2) - np.maximum(env[:, 1], y1), 0.0, None)
+    inter = iw * ih
+    union = (env[:, 2] - env[:, 0]) * (env[:, 3] - env[:, 1]) + (x2 - x1) * (y2 - y1) - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        iou = np.where(union > 0, inter / union, 0.0)
+    return np.where(np.isnan(env[:, 0]), -1.0, iou)  # same values as geometry.iou_2d, one target box
 
 
 def fit_depth(box: Box3D, K: np.ndarray, box2d: np.ndarray, image_size: tuple[int, int] | None = None,

@@ -1,0 +1,40 @@
+# The SMOKE profile: every stage of dvc.yaml (the tiny VLM included) on tiny sizes, in <= 5 min on
+# 2 cores. An overlay of params.yaml: only the keys below change (nested sections merge key by key,
+# lists and plain mappings replace). Run it with `make smoke` (= python -m flows.smoke: a scratch
+# copy in runs/smoke, `dvc repro` there, then every metrics file must exist and parse); see
+# docs/orchestration.md. Its numbers are a pipeline check, not results.
+
+data:
+  preset: tiny                     # 160 x 120 images
+  images: 20                       # scenes per sub-dataset (14 train / 2 val / 4 test, + 2 x 3 novel-camera)
+
+filter:
+  min_footprint_px: 8.0           # the paper's 32 px at 640 x 480, scaled to 160 x 120
+
+viz:
+  max_images: 2
+
+perturb:
+  shard_size: 64
+
+decision:
+  epochs: 1
+  max_samples: 256
+  input_size: 64
+
+export:
+  parity_samples: 8
+  eval_samples: 32
+
+refine3d:
+  max_objects: 16
+
+vlm:
+  batch_size: 4
+  max_cot_tokens: 24
+  eval_max_samples: 4
+  decode_batch_size: 4
+  stage1:
+    max_steps: 2
+  stage2:
+    max_steps: 2
