@@ -34,6 +34,7 @@ PAPER = {"baseline": 36.00, "oracle_dims": 35.91, "oracle_rotation": 36.22, "aut
 
 def replace(box: Box3D, gt: Box3D, what: str) -> Box3D:
     """The prediction box with the named attributes taken from the GT box."""
+    what = "dims_rotation_depth" if what == "all" else what
     dims = gt.dims if "dims" in what else box.dims
     R = gt.R if "rotation" in what else box.R
     out = Box3D(box.center, dims, R)
