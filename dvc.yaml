@@ -210,6 +210,101 @@ stages:
     metrics:
       - metrics/export.json:
           cache: false
+  detect:
+    cmd: python -m stages.detect --params params.yaml --model models/detector --out data/detections --metrics metrics/detector.json
+    deps:
+      - stages/detect.py
+      - src/refineany3d/detector
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - data/omni3d
+    params:
+      - detector
+    outs:
+      - models/detector
+      - data/detections
+    metrics:
+      - metrics/detector.json:
+          cache: false
+  autolabel:
+    cmd: python -m stages.autolabel --params params.yaml --out data/autolabels --metrics metrics/autolabel_labels.json
+    deps:
+      - stages/autolabel.py
+      - src/refineany3d/autolabel
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - data/omni3d
+    params:
+      - autolabel.inputs
+      - autolabel.image_root
+      - autolabel.priors_from
+      - autolabel.priors_file
+      - autolabel.depth_source
+      - autolabel.depth_dir
+      - autolabel.depth_png_scale
+      - autolabel.box2d_field
+      - autolabel.inner_fraction
+      - autolabel.surface_percentile
+      - autolabel.dims
+      - autolabel.yaw
+      - autolabel.yaw_steps
+      - autolabel.degrade
+    outs:
+      - data/autolabels
+    metrics:
+      - metrics/autolabel_labels.json:
+          cache: false
+  train_coupled:
+    cmd: python -m stages.train_coupled --params params.yaml --samples data/samples.parquet --crops data/crops --detections data/detections --out-samples data/samples_coupled.parquet --model models/decision_coupled --onnx models/decision_coupled.onnx --metrics metrics/coupled.json
+    deps:
+      - stages/train_coupled.py
+      - src/refineany3d/experiments/coupled.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/decision
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/crops
+      - data/detections
+      - data/omni3d
+    params:
+      - coupled
+      - decision
+      - export
+      - detector.val
+      - detector.image_root
+      - perturb.min_wireframe_px
+    outs:
+      - data/samples_coupled.parquet
+      - models/decision_coupled
+      - models/decision_coupled.onnx
+    metrics:
+      - metrics/coupled.json:
+          cache: false
+  retrain:
+    cmd: python -m stages.retrain --params params.yaml --autolabels data/autolabels --out data/retrain --models models/retrain
+    deps:
+      - stages/retrain.py
+      - src/refineany3d/detector
+      - src/refineany3d/refine
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - data/autolabels
+      - data/omni3d
+      - models/decision.onnx
+    params:
+      - detector
+      - autolabel.refine_backend
+      - experiments.test
+      - experiments.t_max
+    outs:
+      - data/retrain
+      - models/retrain
   evaluate:
     cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots
     deps:
@@ -228,6 +323,18 @@ stages:
       - data/kitti
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/detector
+      - src/refineany3d/autolabel
+      - src/refineany3d/io
+      - src/refineany3d/geometry
+      - data/detections
+      - data/autolabels
+      - data/retrain
+      - models/detector
+      - models/decision_coupled.onnx
+      - models/refiner
     params:
       - refine3d
       - filter.min_footprint_px
@@ -242,13 +349,45 @@ stages:
       - perturb.crop_margin
       - perturb.min_wireframe_px
       - perturb.max_attempts
+      - experiments
+      - autolabel.refine_backend
+      - autolabel.inner_fraction
+      - autolabel.surface_percentile
+      - autolabel.depth_source
+      - autolabel.depth_dir
+      - autolabel.depth_png_scale
+      - autolabel.degrade
+      - detector.train
     outs:
       - plots/refine3d
+      - plots/gallery:
+          cache: false
     metrics:
       - metrics/refine3d.json:
           cache: false
       - metrics/refine3d_confusion.json:
           cache: false
+      - metrics/closed_set.json:
+          cache: false
+      - metrics/autolabel.json:
+          cache: false
+      - metrics/convergence.json:
+          cache: false
+      - metrics/oracle.json:
+          cache: false
+    plots:
+      - plots/experiments/convergence.csv:
+          cache: false
+          x: K
+          y: AP3D
+      - plots/experiments/depth_error_vs_distance.csv:
+          cache: false
+          x: bin
+          y: err
+      - plots/experiments/per_category_ap.csv:
+          cache: false
+          x: category
+          y: AP3D
   train_stage1:
     cmd: python -m stages.train_stage1 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --out models/stage1 --metrics metrics/vlm_stage1.json
     deps:
@@ -334,4 +473,23 @@ stages:
       - models/refiner
     metrics:
       - metrics/vlm_export.json:
+          cache: false
+  report:
+    cmd: python -m stages.report --params params.yaml --metrics metrics --plots plots --out reports/index.html
+    deps:
+      - stages/report.py
+      - src/refineany3d/report
+      - metrics/closed_set.json
+      - metrics/autolabel.json
+      - metrics/convergence.json
+      - metrics/oracle.json
+      - metrics/detector.json
+      - metrics/coupled.json
+      - metrics/autolabel_labels.json
+      - metrics/refine3d.json
+      - plots/gallery
+    params:
+      - report
+    outs:
+      - reports/index.html:
           cache: false

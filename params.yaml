@@ -279,3 +279,97 @@ autolabel_job:
   retries: 2                         # Prefect retries of one image on transient errors (remote backend)
   retry_delay_s: 30.0
   max_items: 0                       # images per run at most; 0 = all new ones
+
+detector:
+  # The small monocular 3D detector (stages detect, retrain; refineany3d.detector): a CNN on the 2D
+  # box crop + focal-normalised box geometry + a category embedding -> log-depth, log-dims (vs the
+  # category's median), allocentric yaw + tilt, projected-centre offset (the 3D centre is
+  # back-projected with the image's own K). The upstream detector whose boxes get refined.
+  train: [data/omni3d/Omni3D/*_train.json]   # labelled dataset JSONs (retrain swaps in auto-labels)
+  val: [data/omni3d/Omni3D/*_val.json]       # GT, scored per epoch (reported only: the LAST epoch is kept)
+  predict: [data/omni3d/Omni3D/*_val.json, data/omni3d/Omni3D/*_test.json]   # one results JSON per file
+  image_root: data/omni3d
+  boxes2d: gt                      # gt = each annotation's own 2D box (the paper's "w/ GT 2D box") | path of 2D detections (results JSON)
+  box2d_field: tight               # tight (visible pixels; unset = not visible -> no box) | trunc | proj
+  crop_size: 48                    # CNN input side (multiple of 16)
+  crop_margin: 1.3                 # crop side = margin x the 2D box's longer side
+  width: [16, 32, 64, 96]          # channels: stem, three stride-2 stages
+  embed_dim: 16                    # category embedding (+ an 'unknown' row)
+  hidden: 192
+  epochs: 12
+  lr: 0.003                        # AdamW peak; 5% warm-up, cosine decay
+  weight_decay: 0.0001
+  batch_size: 128
+  box_jitter: 0.05                 # training 2D boxes shifted by U(-a, a) x size, scaled by exp(U(-a, a))
+  max_truncation: 0.5              # training labels more truncated than this are left out (counted)
+  min_box_px: 4.0                  # smaller 2D boxes get no prediction (counted)
+  max_train_objects: 0             # seeded cap; 0 = all
+  seed: 0
+  threads: 2
+
+autolabel:
+  # The auto-labeler (stage autolabel; refineany3d.autolabel): LabelAny3D / OVMono3D-GEO-style lifting
+  # of each GT 2D box with a depth map: surface depth (a low percentile of the box's central region)
+  # + the surface-to-centre offset of the category's prior size and the fitted orientation (support
+  # plane by RANSAC on the depth map, allocentric yaw by 2D-envelope IoU). Depth format: docs/custom_data.md.
+  inputs: [data/omni3d/Omni3D/*_train.json, data/omni3d/Omni3D/*_val.json, data/omni3d/Omni3D/*_test.json]
+  image_root: data/omni3d
+  priors_from: [data/omni3d/Omni3D/*_train.json]   # per-category median dims = the size priors (a stand-in for world-knowledge priors)
+  priors_file: ""                  # optional JSON {category: [w, h, l]} instead
+  depth_source: synthetic_degraded # synthetic_degraded (the exact synthetic map, degraded below) | files (a depth model's output)
+  depth_dir: ""                    # files: folder of <image stem>.png (uint16) / .npy (float metres); "" = each image's depth_path
+  depth_png_scale: 256.0           # PNG value per metre
+  box2d_field: tight               # which GT 2D box is lifted
+  inner_fraction: 0.5              # central region (fraction of width and height) the surface depth is read in
+  surface_percentile: 30.0         # low percentile: the object, not the background behind it
+  dims: prior                      # prior | fit (prior scaled so the projected cuboid matches the 2D box)
+  yaw: fit                         # fit (allocentric yaw by 2D IoU, mod pi) | zero
+  yaw_steps: 24
+  refine_backend: models/decision.onnx   # refines the training auto-labels in the retrain stage
+  degrade:                         # the synthetic depth made to look like a monocular depth foundation model's
+    scale_sigma: 0.10              # per-image global scale x exp(N(0, sigma))
+    far_bias: 0.04                 # x (1 + far_bias log(d / ref_depth)): range-dependent bias
+    ref_depth: 5.0
+    edge_blur_px: 7                # box filter across depth discontinuities (flying pixels at object edges)
+    edge_threshold: 0.05           # relative depth jump that marks an edge
+    noise_rel: 0.02                # spatially correlated multiplicative noise ...
+    noise_px: 5                    # ... over this many pixels
+    seed: 0                        # per-image RNG = (seed, image id)
+
+experiments:
+  # The downstream experiments of the evaluate stage (refineany3d.experiments): closed_set (a),
+  # autolabel (b), convergence (c), oracle (d) -> metrics/{closed_set,autolabel,convergence,oracle}.json.
+  test: [data/omni3d/Omni3D/*_test.json]   # GT test files, one per sub-dataset (Omni3D AP3D pooled over them)
+  image_root: data/omni3d
+  backends:                        # closed-set refiners, in table order
+    - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
+    - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
+    - geometric                    # geometric projection fitting (paper App. A.1)
+    - vlm-nocot:models/refiner     # the VLM (tiny random-init Qwen3-VL on CPU), without CoT for speed
+  optional: [models/decision_coupled.onnx, vlm-nocot:models/refiner]   # skipped (and reported) when absent
+  convergence_backends: [models/decision.onnx, models/decision_coupled.onnx]
+  convergence_k: [0, 1, 2, 3, 4]
+  t_max: 2
+  kitti_dataset: SynthStreet       # also scored with KITTI R40 (strict and loose overlaps)
+  groups:                          # pooled summary rows, as Omni3D's In / Out
+    Omni3D_Out: [SynthStreet]
+    Omni3D_In: [SynthRoom, SynthTabletop]
+  oracle_match_iou: 0.5            # predictions without ann_id: greedy 3D-IoU matching (paper App. Oracle Study)
+  gallery: 8                       # before/after crops in plots/gallery
+  gallery_backend: models/decision.onnx
+  threads: 2
+  chunk: 256                       # objects refined together
+
+coupled:
+  # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also
+  # takes one of the detector's val residuals (dims, yaw + tilt, projected position); target = the
+  # depth correction. Training / export use the decision / export sections.
+  dims: true
+  yaw: true                        # yaw and tilt
+  lateral: true                    # projected-centre offset at fixed depth
+  strength: 1.0                    # residual scale (0 = depth-only samples)
+  seed: 0
+
+report:
+  title: RefineAny3D on the embedded synthetic benchmark
+  max_categories: 30               # bars in the per-category AP chart

@@ -4,7 +4,7 @@ flow from 1 to 2 workers. One JSON line per benchmark, also metrics/bench_<name>
 (bench_filter, bench_perturb, bench_perturb_dask). Data is synthetic and built here.
 
     .venv/bin/python benchmarks/curation.py [--only filter|perturb|dask] [--filter-n 200000]
-        [--perturb-images 1500] [--per-image 2] [--image-ext jpg|png] [--dask-images 300]
+        [--perturb-images 1500] [--per-image 2] [--image-ext jpg|png] [--dask-images 1200]
 
 Targets (issue 4): filter >= 50,000 annotations/s (in-memory, vectorised rules), perturb >= 1,000
 samples/s on 2 cores. The Dask number includes the LocalCluster start and Prefect's own
@@ -188,7 +188,7 @@ def bench_dask(tmp: Path, n_images: int, per_image: int) -> dict:
     from flows.curation import perturb_flow
 
     inp, n_ann = perturb_input(tmp, n_images, per_image, seed=3)
-    params = asdict(PerturbConfig(shard_size=32))
+    params = asdict(PerturbConfig(shard_size=128))
     warm, _ = perturb_input(tmp, 4, 2, seed=4)
     perturb_flow(str(warm), str(tmp / "warm" / "crops"), str(tmp / "warm" / "s.parquet"), str(tmp / "warm" / "r.parquet"),
                  str(tmp / "warm" / "d.json"), None, params)  # starts the temporary Prefect server (not timed)
@@ -223,7 +223,7 @@ def main() -> None:
     ap.add_argument("--perturb-images", type=int, default=1500)
     ap.add_argument("--per-image", type=int, default=2, help="annotations per image before the filter")
     ap.add_argument("--image-ext", choices=["jpg", "png"], default="jpg")
-    ap.add_argument("--dask-images", type=int, default=300)
+    ap.add_argument("--dask-images", type=int, default=1200)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_curation_") as d:
         tmp = Path(d)

@@ -9,6 +9,7 @@
     refineany3d eval kitti --gt LABEL_DIR --pred RESULT_DIR [--split LIST] --out AP.json  KITTI AP
     refineany3d refine --pred P.json|DIR --dataset F --image-root D --model M --out P'.json|DIR   depth refinement
     refineany3d bench refine3d --dataset F --image-root D --model M --out R.json              Refine3D benchmark
+    refineany3d report [--summary]                                     reports/index.html / headline numbers
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .refine.predictions import add_refine
 from .refine3d import add_bench
 from .eval.cli import add_eval
 from .synth.cli import add_synth
+from .report import add_report
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bench(sub)
     add_eval(sub)
     add_synth(sub)
+    add_report(sub)
     return parser
 
 

@@ -35,7 +35,9 @@ DEPTH_BINS = {"SynthStreet": [0, 10, 20, 30, 45, 1e9], "SynthRoom": [0, 2, 3, 4,
 DEFAULT_BINS = [0, 2, 5, 10, 20, 40, 1e9]
 STAND_INS = {"decision-cnn": "small CNN decision model: the CPU stand-in for the VLM",
              "geometric-fit": "non-learned baseline (paper App. A.1), given the GT tight 2D box",
-             "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model"}
+             "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model",
+             "always-ok": "trivial baseline: never moves a box", "random": "trivial baseline: random actions",
+             "oracle": "reads the GT depth: a bookkeeping check, never a result"}
 
 
 def stand_in_note(name: str) -> str:
@@ -98,7 +100,8 @@ def improvement(before: np.ndarray, after: np.ndarray, gts: list[dict | None]) -
 
 
 def binned_errors(test: TestSet, preds: list[dict], gts: list[dict | None], depths: np.ndarray) -> dict:
-    """Mean |d - d*| / d* per GT-distance bin, per sub-dataset: {name: [{lo, hi, n, err}]}."""
+    """Median |d - d*| / d* per GT-distance bin, per sub-dataset: {name: [{lo, hi, n, err}]}
+    (the median: a few gross failures would dominate a mean)."""
     out: dict[str, list[dict]] = {}
     for k in range(len(test.datasets)):
         name = test.name_of(k)
@@ -110,7 +113,7 @@ def binned_errors(test: TestSet, preds: list[dict], gts: list[dict | None], dept
         for lo, hi in zip(bins[:-1], bins[1:]):
             m = (z >= lo) & (z < hi)
             rows.append({"lo": lo, "hi": hi if hi < 1e8 else None, "n": int(m.sum()),
-                         "err": round(float(e[m].mean()), 4) if m.any() else None})
+                         "err": round(float(np.median(e[m])), 4) if m.any() else None})
         out[name] = rows
     return out
 

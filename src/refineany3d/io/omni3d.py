@@ -18,7 +18,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..errors import DataError
-from ..geometry.box import Box3D
+from ..geometry.box import ROTATION_ATOL, Box3D, cuboid_corners
 from ..geometry.camera import Camera, check_intrinsics
 from .atomic import atomic_write_json
 
@@ -113,8 +113,42 @@ def load_omni3d(path: str | Path, image_root: str | Path | None = None, on_error
                        extra={k: v for k, v in raw.items() if k not in TOP_KEYS}, path=str(path))
     ds.images = _keep_valid(ds, raw["images"], "images", lambda r: check_image(r, image_root), on_error)
     known = {int(im["id"]) for im in ds.images}
-    ds.annotations = _keep_valid(ds, raw["annotations"], "annotations", lambda r: check_annotation(r, known), on_error)
+    fast_ok = batch_valid_3d(raw["annotations"])
+    ds.annotations = _keep_valid(ds, raw["annotations"], "annotations",
+                                 lambda r: check_annotation(r, known, skip_3d=id(r) in fast_ok), on_error)
     return ds
+
+
+def batch_valid_3d(records: list, rot_keys: tuple[str, ...] = ("R_cam",), corners_key: str = "bbox3D_cam",
+                   behind_key: str | None = "behind_camera") -> set[int]:
+    """ids (Python object ids) of the valid3D records whose 3D box passes every check, found
+    vectorised over all records at once. The rest are checked one by one by check_annotation,
+    which also writes the error message; the two paths apply the same rules."""
+    recs = [r for r in records if isinstance(r, dict) and r.get("valid3D", True)]
+    try:
+        c = np.asarray([r["center_cam"] for r in recs], dtype=np.float64).reshape(-1, 3)  # (N, 3)
+        d = np.asarray([r["dimensions"] for r in recs], dtype=np.float64).reshape(-1, 3)  # (N, 3)
+        R = np.asarray([_first_key(r, rot_keys) for r in recs], dtype=np.float64).reshape(-1, 3, 3)  # (N, 3, 3)
+        has = np.array([corners_key in r for r in recs], dtype=bool)
+        v = np.asarray([r.get(corners_key, [[0.0] * 3] * 8) for r in recs], dtype=np.float64).reshape(-1, 8, 3)
+    except (KeyError, TypeError, ValueError):
+        return set()  # ragged or missing fields: let the per-record path name them
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(c).all(1) & np.isfinite(d).all(1) & (d > 0).all(1) & np.isfinite(R).all((1, 2))
+        ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max((1, 2)) <= ROTATION_ATOL
+        ok &= ortho & (np.linalg.det(np.where(ok[:, None, None], R, np.eye(3))) > 0)
+        corners = cuboid_corners(c, np.where(ok[:, None], d, 1.0), np.where(ok[:, None, None], R, np.eye(3)))
+        ok &= ~has | (np.isfinite(v).all((1, 2)) & (np.abs(corners - v).max((1, 2)) <= CORNER_ATOL))
+    flagged = np.array([bool(behind_key and r.get(behind_key, False)) for r in recs], dtype=bool)
+    ok &= (c[:, 2] > 0) | flagged
+    return {id(r) for r, good in zip(recs, ok) if good}
+
+
+def _first_key(rec: dict, keys: tuple[str, ...]):
+    for k in keys:
+        if k in rec:
+            return rec[k]
+    raise KeyError(keys[0])
 
 
 def _keep_valid(ds: Omni3DDataset, records: Iterable[dict], kind: str, check, on_error: str) -> list[dict]:
@@ -144,15 +178,16 @@ def check_image(img: dict, image_root: str | Path | None) -> None:
         raise ValueError(f"image file {img['file_path']!r} not found under the image root")
 
 
-def check_annotation(ann: dict, image_ids: set[int]) -> None:
-    """Validate one annotation: ids, 2D boxes, and (when valid3D) a consistent 3D box in front."""
+def check_annotation(ann: dict, image_ids: set[int], skip_3d: bool = False) -> None:
+    """Validate one annotation: ids, 2D boxes, and (when valid3D) a consistent 3D box in front.
+    skip_3d: the 3D part was already checked vectorised (batch_valid_3d)."""
     if int(ann["image_id"]) not in image_ids:
         raise ValueError(f"image_id {ann['image_id']} is not in images")
     int(ann["category_id"]), str(ann["category_name"])
     for key in ("bbox2D_tight", "bbox2D_proj", "bbox2D_trunc"):
         if key in ann:
             check_finite(ann[key], key, (4,))
-    if not ann.get("valid3D", True):
+    if not ann.get("valid3D", True) or skip_3d:
         return
     box = annotation_box(ann)
     if "bbox3D_cam" in ann:
@@ -164,6 +199,9 @@ def check_annotation(ann: dict, image_ids: set[int]) -> None:
 
 
 def check_finite(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    if len(shape) == 1 and isinstance(value, list) and len(value) == shape[0] and \
+            all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+        return value  # fast path for the common plain-list case
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
@@ -186,12 +224,13 @@ def load_results(path: str | Path, on_error: str = "raise") -> tuple[list[dict],
     if not isinstance(raw, list):
         raise DataError(path, None, "an Omni3D results JSON is a list of predictions")
     kept, skipped = [], []
+    fast_ok = batch_valid_3d(raw, rot_keys=("pose", "R_cam"), corners_key="bbox3D", behind_key=None)
     for i, pred in enumerate(raw):
         where = f"prediction[{i}] (image_id {pred.get('image_id') if isinstance(pred, dict) else '?'})"
         try:
             if not isinstance(pred, dict):
                 raise ValueError(f"expected an object, got {type(pred).__name__}")
-            check_prediction(pred)
+            check_prediction(pred, skip_3d=id(pred) in fast_ok)
         except (ValueError, KeyError, TypeError) as e:
             reason = f"missing key {e}" if isinstance(e, KeyError) else str(e)
             if on_error == "raise":
@@ -202,12 +241,15 @@ def load_results(path: str | Path, on_error: str = "raise") -> tuple[list[dict],
     return kept, skipped
 
 
-def check_prediction(pred: dict) -> None:
+def check_prediction(pred: dict, skip_3d: bool = False) -> None:
+    """Validate one prediction; skip_3d: its 3D box was already checked by batch_valid_3d."""
     int(pred["image_id"]), int(pred["category_id"])
     score = float(pred["score"])
     if not math.isfinite(score):
         raise ValueError(f"score is not finite: {score}")
     check_finite(pred["bbox"], "bbox", (4,))
+    if skip_3d:
+        return
     box = prediction_box(pred)
     if box.depth <= 0:
         raise ValueError(f"predicted box centre is behind the camera (z = {box.depth:.3f})")

@@ -1,0 +1,365 @@
+"""The report (stage `report`, `refineany3d report`): one self-contained HTML page a person reads.
+
+    from refineany3d.report.build import build_report, summary_lines
+    build_report("metrics", "plots", "reports/index.html", title)
+
+It reads the experiments' metrics files (metrics/closed_set.json, autolabel.json,
+convergence.json, oracle.json, detector.json, coupled.json, autolabel_labels.json,
+refine3d.json when present) and the gallery (plots/gallery/), draws the figures with matplotlib
+(refineany3d.report.figures) and inlines every picture as base64, so the one file is the whole
+report. Every table names the backend that produced each number, with its stand-in note (the
+CNN decision model is the CPU stand-in for the VLM; the tiny VLM is "tiny random-init Qwen3-VL
+trained on CPU — not the paper's model"). A missing metrics file gives a section that says so.
+Sections (element ids): summary, provenance, detector, closed-set, shift, depth-error,
+per-category, convergence, autolabel, oracle, refine3d, gallery.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+from pathlib import Path
+
+from ..io.atomic import atomic_write_text
+from . import figures
+
+SECTIONS = ("summary", "provenance", "detector", "closed-set", "shift", "depth-error", "per-category", "convergence",
+            "autolabel", "oracle", "refine3d", "gallery")
+CSS = """body{font-family:system-ui,sans-serif;max-width:1150px;margin:24px auto;padding:0 16px;color:#222}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:4px;margin-top:2em}
+table{border-collapse:collapse;margin:8px 0;font-size:13px}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
+th{background:#f2f2f2}td.l,th.l{text-align:left}.pos{color:#0a7d00}.neg{color:#b00000}.note{color:#666;font-size:12px}
+.gallery{display:flex;flex-wrap:wrap;gap:10px}.gallery figure{margin:0;width:260px;font-size:12px}
+.gallery img{width:260px;border:1px solid #aaa}img.fig{max-width:100%}code{background:#f5f5f5;padding:0 3px}
+.missing{color:#b00000}"""
+
+
+def load(metrics_dir: Path, name: str) -> dict | None:
+    p = metrics_dir / name
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def esc(x) -> str:
+    return html.escape(str(x))
+
+
+def num(x, signed: bool = False) -> str:
+    if x is None:
+        return "–"
+    if signed:
+        cls = "pos" if x > 0 else "neg" if x < 0 else ""
+        return f'<span class="{cls}">{x:+.2f}</span>'
+    return f"{x:.2f}" if isinstance(x, float) else esc(x)
+
+
+def table(header: list[str], rows: list[list[str]], left: int = 1) -> str:
+    """An HTML table; the first `left` columns are left-aligned; cells are already HTML."""
+    th = "".join(f'<th class="{"l" if i < left else ""}">{esc(h)}</th>' for i, h in enumerate(header))
+    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{c}</td>' for i, c in enumerate(r)) + "</tr>"
+                   for r in rows)
+    return f"<table><tr>{th}</tr>{body}</table>"
+
+
+def img(data: bytes, alt: str, cls: str = "fig") -> str:
+    return f'<img class="{cls}" alt="{esc(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
+
+
+def section(sid: str, title: str, body: str) -> str:
+    return f'<section id="{sid}"><h2>{esc(title)}</h2>{body}</section>'
+
+
+def missing(name: str) -> str:
+    return f'<p class="missing">Not run: <code>{esc(name)}</code> is missing (run <code>dvc repro</code>).</p>'
+
+
+def backend_label(b: dict) -> str:
+    note = f'<br><span class="note">{esc(b["stand_in"])}</span>' if b.get("stand_in") else ""
+    return f"<b>{esc(b['backend'])}</b>{note}"
+
+
+# ---------------------------------------------------------------- sections
+
+
+def detector_section(det: dict | None) -> str:
+    if det is None:
+        return missing("metrics/detector.json")
+    v = det.get("final_val") or {}
+    rows = [["model", esc(det.get("model"))], ["training labels", esc(det.get("labels"))],
+            ["training objects (left out)", f"{det['train']['objects']} ({det['train']['rejects']})"],
+            ["parameters", esc(det.get("parameters"))], ["train time (s, shared 2-core CPU)", esc(det.get("train_seconds"))],
+            ["val median |z - z*| / z*", num(v.get("depth_rel_err_median"))],
+            ["val median dims |log ratio|", num(v.get("dims_log_err_median"))],
+            ["val median yaw error (deg, mod 180)", num(v.get("yaw_err_deg_median"))],
+            ["test-time 2D boxes", esc(det.get("boxes2d"))]]
+    return ("<p>The small monocular 3D detector of this project (refineany3d.detector): a CNN on the 2D box crop "
+            "+ focal-normalised box geometry + a category embedding, predicting log-depth, log-dims, the "
+            "allocentric yaw and tilt and the projected-centre offset. It is the upstream detector whose boxes are "
+            "refined (the paper uses MonoCoP / Cube R-CNN / DetAny3D).</p>" + table(["", ""], rows, 2))
+
+
+def ap_row(label: str, res: dict, datasets: list[str], base: dict | None = None) -> list[str]:
+    o = res["overall"]
+    cells = [label, num(o["AP3D"])]
+    if base is not None:
+        cells.append(num(round(o["AP3D"] - base["overall"]["AP3D"], 2) if o["AP3D"] is not None else None, True))
+    else:
+        cells.append("")
+    cells += [num(o[k]) for k in ("AP3D@15", "AP3D@25", "AP3D@50", "AP3D-N", "AP3D-M", "AP3D-F")]
+    cells += [num(res["per_dataset"].get(d, {}).get("AP3D")) for d in datasets]
+    return cells
+
+
+def kitti_cells(k: dict | None) -> list[str]:
+    out = []
+    for overlaps in ("strict", "loose"):
+        r = (k or {}).get(overlaps) or {}
+        out += [num(r.get(c, {}).get("3d_R40", {}).get("moderate")) for c in ("Car", "Pedestrian", "Cyclist")]
+    return out
+
+
+def closed_set_section(cs: dict | None) -> str:
+    if cs is None:
+        return missing("metrics/closed_set.json")
+    datasets = list(cs["before"]["per_dataset"])
+    head = ["predictions", "AP3D", "Δ", "@15", "@25", "@50", "near", "medium", "far"] + datasets
+    rows = [ap_row(f"detector ({cs['detector']['predictions']} boxes, GT 2D boxes)", cs["before"], datasets)]
+    rows += [ap_row(backend_label(b), b["after"], datasets, cs["before"]) for b in cs["backends"].values()]
+    krows = [["detector"] + kitti_cells(cs.get("kitti_before"))]
+    krows += [[backend_label(b)] + kitti_cells(b.get("kitti_after")) for b in cs["backends"].values()]
+    trows = [[backend_label(b), num(b["termination"]["exit_1st_call_pct"]), num(b["termination"]["exit_2nd_call_pct"]),
+              num(b["termination"]["cap_pct"]), num(b["termination"]["mean_calls"]), num(b["change"]["improved_pct"]),
+              num(b["change"]["worsened_pct"]), num(b["depth_after"].get("rel_err_median"))] for b in cs["backends"].values()]
+    skipped = "".join(f"<li><code>{esc(s['spec'])}</code>: {esc(s['reason'])}</li>" for s in cs.get("skipped_backends", []))
+    return ("<p>The detector's test predictions (all sub-datasets pooled, Omni3D AP3D protocol; "
+            "refineany3d.eval.omni3d) before and after depth refinement with T<sub>max</sub> = "
+            f"{cs['t_max']}. Only the depth moves, along each box's camera ray.</p>"
+            + table(head, rows) + "<h3>KITTI AP3D R40 (moderate) of the street set, via <code>convert to-kitti</code></h3>"
+            "<p class='note'>strict = the official overlaps (Car 0.7, Pedestrian / Cyclist 0.5); loose = 0.5 / 0.25.</p>"
+            + table(["predictions", "Car strict", "Ped. strict", "Cyc. strict", "Car loose", "Ped. loose", "Cyc. loose"], krows)
+            + "<h3>Self-termination and depth change</h3>"
+            + table(["backend", "exit 1st call %", "exit 2nd call %", "cap %", "mean calls", "improved %", "worsened %",
+                     "median |d-d*|/d* after"], trows)
+            + f"<p class='note'>Before refinement: median |d-d*|/d* = {num(cs['depth_before'].get('rel_err_median'))} "
+              f"over {cs['depth_before'].get('n')} matched boxes. Paper (VLM): exits 37.8 / 46.4 / 15.8 %, 1.62 calls.</p>"
+            + (f"<p>Skipped backends:</p><ul>{skipped}</ul>" if skipped else ""))
+
+
+def shift_section(cs: dict | None, coupled: dict | None) -> str:
+    if cs is None:
+        return missing("metrics/closed_set.json")
+    rows, panels = [], {}
+    for b in cs["backends"].values():
+        s = b["shift"]
+        rows.append([backend_label(b), num(s["depth_only_gt_boxes"]["DirAcc"]), num(s["detector_boxes"]["DirAcc"]),
+                     num(round(s["detector_boxes"]["DirAcc"] - s["depth_only_gt_boxes"]["DirAcc"], 2), True),
+                     num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]),
+                     esc(s["detector_boxes"]["n"])])
+        panels[f"{b['backend']}: depth-only"] = s["depth_only_gt_boxes"]["confusion_direction"]
+        panels[f"{b['backend']}: detector boxes"] = s["detector_boxes"]["confusion_direction"]
+    body = ("<p>Paper App. A.2 explains the classifier's failure by a distribution shift: it is trained on GT boxes "
+            "whose only error is depth, while a detector's boxes carry coupled errors in depth, dims, orientation "
+            "and position. Measured here on the same test objects, with the same depth errors: "
+            "<b>depth-only</b> = the GT box moved along its ray to the detector's depth; <b>detector boxes</b> = the "
+            "detector's own boxes. Label = the direction to the GT depth (target_action((d − d*) / s_obj)).</p>"
+            + table(["backend", "DirAcc depth-only", "DirAcc detector", "shift", "FullAcc depth-only", "FullAcc detector",
+                     "n"], rows))
+    if coupled is not None:
+        body += coupled_table(coupled)
+    return body + img(figures.confusion_figure(panels), "direction confusion matrices")
+
+
+def coupled_table(c: dict) -> str:
+    rows = [[esc(name), esc(r["n"]), num(r["depth_err_over_s_obj_median"]), num(r["depth_ok_share_pct"]),
+             num(r["dims_log_abs_median"]), num(r["yaw_abs_err_deg_median"]), num(r["tilt_err_deg_median"]),
+             num(r["offset_abs_median_box_units"])] for name, r in c["detector_residuals_val"].items()]
+    s = c["samples"]
+    return ("<h3>The coupled-perturbation decision model (closing the shift)</h3>"
+            f"<p>Same samples, same crops, same targets' definition; each sample's box also takes one of the detector's "
+            f"own val-split residuals (dims, yaw + tilt, projected position; target = the depth correction). "
+            f"{s['jittered']} of {s['samples']} samples jittered ({s['target_changed']} targets changed). "
+            f"Its own val DirAcc {num(c['train']['best']['DirAcc'])}, FullAcc {num(c['train']['best']['FullAcc'])}. "
+            "The detector's error spread on val (medians):</p>"
+            + table(["sub-dataset", "n", "|d-d*|/s_obj", "ok share %", "|log dims|", "yaw (deg)", "tilt (deg)",
+                     "offset (box units)"], rows))
+
+
+def depth_error_section(cs: dict | None) -> str:
+    if cs is None:
+        return missing("metrics/closed_set.json")
+    variants = {"detector": cs["depth_error_by_distance_before"],
+                **{b["backend"]: b["depth_error_by_distance"] for b in cs["backends"].values()}}
+    return "<p>Median relative depth error |d − d*| / d* of the matched test boxes per GT-distance bin.</p>" + \
+        img(figures.depth_error_figure(variants), "depth error vs distance")
+
+
+def per_category_section(cs: dict | None, max_categories: int) -> str:
+    if cs is None:
+        return missing("metrics/closed_set.json")
+    before = cs["before"]["per_category"]
+    order = [c for c, v in sorted(before.items(), key=lambda kv: -(kv[1] or 0)) if v is not None][:max_categories]
+    after = {b["backend"]: b["after"]["per_category"] for b in cs["backends"].values()}
+    return img(figures.per_category_figure(before, after, order), "per-category AP3D")
+
+
+def convergence_section(cv: dict | None) -> str:
+    if cv is None:
+        return missing("metrics/convergence.json")
+    curves = {b["backend"]: b["curve"] for b in cv["backends"].values()}
+    ks = cv["K"]
+    rows = [[backend_label(b)] + [num(c["AP3D"]) for c in b["curve"]] for b in cv["backends"].values()]
+    trows = [[backend_label(b), num(b["self_termination"]["exit_1st_call_pct"]),
+              num(b["self_termination"]["exit_2nd_call_pct"]), num(b["self_termination"]["cap_pct"]),
+              num(b["self_termination"]["mean_calls"])] for b in cv["backends"].values()]
+    p = cv["paper"]
+    trows.append([f"paper ({esc(p['source'])})", num(p["exit_1st_call_pct"]), num(p["exit_2nd_call_pct"]),
+                  num(p["cap_pct"]), num(p["mean_calls"])])
+    return ("<p>AP3D after exactly K steps (no self-termination; K = 0 is the detector), and the exits under "
+            f"self-termination with T<sub>max</sub> = {cv['t_max']}.</p>"
+            + img(figures.convergence_figure(curves), "convergence curve")
+            + table(["backend"] + [f"K={k}" for k in ks], rows)
+            + table(["backend", "exit 1st call %", "exit 2nd call %", "cap %", "mean calls"], trows))
+
+
+def autolabel_section(al: dict | None, labels: dict | None) -> str:
+    if al is None:
+        return missing("metrics/autolabel.json")
+    names = {"gt": "GT labels", "autolabel": "auto-labels", "refined_autolabel": "refined auto-labels"}
+    datasets = list(al["detectors"]["gt"]["ap3d"]["per_dataset"])
+    rows = [ap_row(f"detector trained on {names[k]}", v["ap3d"], datasets, al["detectors"]["gt"]["ap3d"] if k != "gt" else None)
+            for k, v in al["detectors"].items()]
+    q = al["label_quality_test"]
+    qrows = [ap_row("auto-labels (test) as predictions", q["autolabel"], datasets),
+             ap_row("refined auto-labels (test)", q["refined_autolabel"], datasets, q["autolabel"])]
+    e = al["label_depth_error_train"]
+    rb = al["refine_backend"]
+    body = (f"<p>Paper §5.4: the same detector recipe trained on GT labels, on the auto-labeler's pseudo-labels "
+            f"(2D boxes lifted with a depth map degraded like a depth foundation model) and on the pseudo-labels "
+            f"refined by <b>{esc(rb['backend'])}</b> <span class='note'>{esc(rb.get('stand_in', ''))}</span>; "
+            "AP3D on the test files.</p>"
+            + table(["training labels", "AP3D", "Δ vs GT", "@15", "@25", "@50", "near", "medium", "far"] + datasets, rows)
+            + "<h3>The pseudo-labels themselves</h3>"
+            + table(["labels", "AP3D", "Δ", "@15", "@25", "@50", "near", "medium", "far"] + datasets, qrows)
+            + f"<p>Training-label depth error (median |z − z*| / z*): auto-labels {num(e['autolabel']['rel_err_median'])}, "
+              f"refined {num(e['refined_autolabel']['rel_err_median'])} (n = {e['autolabel']['n']}).</p>")
+    if labels is not None:
+        body += f"<p class='note'>{esc(labels.get('note', ''))}; depth source: {esc(labels.get('depth_source'))}.</p>"
+    return body
+
+
+def oracle_section(orc: dict | None) -> str:
+    if orc is None:
+        return missing("metrics/oracle.json")
+    paper = orc["paper"]
+    names = {"baseline": "baseline (the detector)", "oracle_dims": "oracle dimensions", "oracle_rotation": "oracle rotation",
+             "oracle_dims_rotation": "oracle dims + rotation", "oracle_depth": "oracle depth (along the ray)",
+             "oracle_all": "oracle dims + rotation + depth", "autolabel_depth": "auto-labeler depth (foundation depth)"}
+    datasets = list(orc["rows"]["baseline"]["per_dataset"])
+    rows = [[esc(names.get(k, k)), num(v["AP3D"]), num(v.get("delta"), True) if k != "baseline" else "",
+             num(paper.get(k)) if k in paper else "–"] + [num(v["per_dataset"][d]["AP3D"]) for d in datasets]
+            for k, v in orc["rows"].items()]
+    return (f"<p>Each row replaces one attribute of the {orc['matched']} matched predictions (matching: "
+            f"{esc(orc['matching'])}); scores are untouched. Paper column: Cube R-CNN on Omni3D.</p>"
+            + table(["variant", "AP3D", "Δ", "paper AP3D"] + datasets, rows))
+
+
+def refine3d_section(r3: dict | None) -> str:
+    if r3 is None:
+        return missing("metrics/refine3d.json")
+    splits = sorted({s for v in r3.values() for s in v})
+    rows = [[esc(b)] + [f"{num(v[s]['DirAcc'])} / {num(v[s]['FullAcc'])} / {num(v[s]['DepthErr'])}" if s in v else "–"
+                        for s in splits] for b, v in r3.items()]
+    return ("<p>The Refine3D benchmark (paper §5.1; perturbed GT boxes): DirAcc / FullAcc / DepthErr per split.</p>"
+            + table(["backend"] + splits, rows))
+
+
+def gallery_section(plots_dir: Path) -> str:
+    meta = plots_dir / "gallery" / "gallery.json"
+    if not meta.is_file():
+        return missing("plots/gallery/gallery.json")
+    items = json.loads(meta.read_text())
+    figs = []
+    for it in items:
+        path = plots_dir / "gallery" / it["file"]
+        if not path.is_file():
+            continue
+        tokens = " → ".join(it["tokens"]) or "(no call)"
+        figs.append(f"<figure>{img(path.read_bytes(), it['file'], '')}<figcaption><b>{esc(it['category'])}</b> "
+                    f"[{esc(it['backend'])}]<br><code>{esc(tokens)}</code><br>depth {it['depth_in']:.2f} → "
+                    f"{it['depth_out']:.2f} m (GT {it['depth_gt']:.2f})</figcaption></figure>")
+    return ("<p>Object crops with the detector's box in <span style='color:#d00'>red</span> and the refined box in "
+            "<span style='color:#080'>green</span>, the emitted tokens per call, and the depths.</p>"
+            f"<div class='gallery'>{''.join(figs)}</div>")
+
+
+def provenance_section(cs: dict | None, cv: dict | None, al: dict | None) -> str:
+    seen = {}
+    for b in list((cs or {}).get("backends", {}).values()) + list((cv or {}).get("backends", {}).values()):
+        seen[b["backend"]] = b.get("stand_in", "")
+    if al:
+        seen[al["refine_backend"]["backend"]] = al["refine_backend"].get("stand_in", "")
+    rows = [[f"<b>{esc(k)}</b>", esc(v or "the method's model")] for k, v in seen.items()]
+    return ("<p>Which backend produced each number. Stand-ins are labelled in every table; the embedded data is the "
+            "synthetic Omni3D-format benchmark (docs/synthetic.md), not the paper's datasets.</p>"
+            + table(["backend", "what it is"], rows, 2))
+
+
+def summary_section(lines: list[str]) -> str:
+    return "<ul>" + "".join(f"<li>{esc(l)}</li>" for l in lines) + "</ul>"
+
+
+# ---------------------------------------------------------------- summary and the page
+
+
+def summary_lines(metrics_dir: str | Path) -> list[str]:
+    """The headline numbers, one line each (also printed by `refineany3d report --summary`)."""
+    m = Path(metrics_dir)
+    cs, al, cv, orc = (load(m, f) for f in ("closed_set.json", "autolabel.json", "convergence.json", "oracle.json"))
+    out = []
+    if cs:
+        out.append(f"closed-set AP3D: detector {cs['before']['overall']['AP3D']}; " + "; ".join(
+            f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in cs["backends"].values()))
+        out += [f"shift ({b['backend']}): DirAcc depth-only {b['shift']['depth_only_gt_boxes']['DirAcc']} vs detector boxes "
+                f"{b['shift']['detector_boxes']['DirAcc']}" for b in cs["backends"].values()]
+    if cv:
+        out += [f"convergence ({b['backend']}): " + " ".join(f"K{c['K']}={c['AP3D']}" for c in b["curve"])
+                + f"; exits 1st/2nd/cap {b['self_termination']['exit_1st_call_pct']}/"
+                  f"{b['self_termination']['exit_2nd_call_pct']}/{b['self_termination']['cap_pct']} %, "
+                  f"{b['self_termination']['mean_calls']} calls" for b in cv["backends"].values()]
+    if al:
+        out.append("auto-label retrain AP3D: " + ", ".join(f"{k} {v['ap3d']['overall']['AP3D']}" for k, v in al["detectors"].items()))
+    if orc:
+        out.append("oracle AP3D: " + ", ".join(f"{k} {v['AP3D']}" for k, v in orc["rows"].items()))
+    return out or ["no experiment metrics found in " + str(m)]
+
+
+def build_report(metrics_dir: str | Path, plots_dir: str | Path, out: str | Path, title: str,
+                 max_categories: int = 30) -> Path:
+    """Write the self-contained HTML report; returns its path."""
+    m, p = Path(metrics_dir), Path(plots_dir)
+    cs, al, cv, orc = (load(m, f) for f in ("closed_set.json", "autolabel.json", "convergence.json", "oracle.json"))
+    parts = {
+        "summary": ("Headline numbers", summary_section(summary_lines(m))),
+        "provenance": ("Which backend produced each number", provenance_section(cs, cv, al)),
+        "detector": ("The upstream detector", detector_section(load(m, "detector.json"))),
+        "closed-set": ("(a) Closed-set: refining the detector", closed_set_section(cs)),
+        "shift": ("The shift: depth-only vs coupled errors", shift_section(cs, load(m, "coupled.json"))),
+        "depth-error": ("Depth error vs distance", depth_error_section(cs)),
+        "per-category": ("Per-category AP3D", per_category_section(cs, max_categories)),
+        "convergence": ("(c) Convergence and self-termination", convergence_section(cv)),
+        "autolabel": ("(b) Auto-labels: retraining the detector", autolabel_section(al, load(m, "autolabel_labels.json"))),
+        "oracle": ("(d) Oracle study", oracle_section(orc)),
+        "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
+        "gallery": ("Gallery: before / after", gallery_section(p)),
+    }
+    nav = " · ".join(f'<a href="#{sid}">{esc(parts[sid][0])}</a>' for sid in SECTIONS)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    body = "".join(section(sid, *parts[sid]) for sid in SECTIONS)
+    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{esc(title)}</title>"
+            f"<style>{CSS}</style></head><body><h1>{esc(title)}</h1><p class='note'>Generated {stamp} from "
+            f"<code>{esc(m)}</code> and <code>{esc(p)}</code>.</p><nav>{nav}</nav>{body}</body></html>")
+    return atomic_write_text(out, page)
+
+
+__all__ = ["SECTIONS", "build_report", "summary_lines"]

@@ -1,0 +1,173 @@
+"""flows.pipeline: stage order from dvc.yaml, the transient-only retry policy, and two reliability
+checks on a real project (the repo's own stage commands on a tiny synthetic dataset):
+a flow killed in the middle of `perturb` and rerun gives byte-identical outputs to the DVC stage
+commands run without Prefect; a remote-model task whose server fails twice is retried and the
+flow completes."""
+
+from __future__ import annotations
+
+import hashlib
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from flowkit import PY, REPO, flow_env
+from flows.pipeline import (FAN_OUT_STAGES, REMOTE_STAGES, Stage, StageFailed, is_transient, order_stages,
+                            read_stages, run_pipeline, select)
+from refineany3d.curation.judges import JudgeUnavailable
+from refineany3d.errors import DataError
+
+sys.path.insert(0, str(REPO / "tests" / "curation"))
+from chat_server import ChatServer  # noqa: E402
+
+STAGES = ("filter", "semantic_filter", "perturb")
+# Written only by one side: the run record has a timestamp, the shard folder is the flow's work dir.
+NOT_COMPARED = ("data/semantic_run.json", "data/semantic_shards")
+
+
+def test_stages_run_after_the_stages_whose_outputs_they_read():
+    stages = read_stages(REPO / "dvc.yaml")
+    names = [s.name for s in stages]
+    assert set(names) == set(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"])
+    for i, s in enumerate(stages):
+        for later in stages[i + 1:]:
+            assert not any(d == o or d.startswith(o.rstrip("/") + "/") for d in s.deps for o in later.outs), \
+                f"{s.name} reads an output of {later.name}, which runs after it"
+    assert names.index("semantic_filter") < names.index("perturb") < names.index("cot")
+
+
+def test_a_dependency_cycle_and_an_unknown_stage_are_errors():
+    a = Stage("a", "stages.a", (), deps=("x",), outs=("y",))
+    b = Stage("b", "stages.b", (), deps=("y",), outs=("x",))
+    with pytest.raises(ValueError, match="cycle"):
+        order_stages([a, b])
+    with pytest.raises(ValueError, match="unknown stage 'nope'"):
+        select(read_stages(REPO / "dvc.yaml"), only=["nope"])
+    assert [s.name for s in select(read_stages(REPO / "dvc.yaml"), start="filter", stop="perturb")] == list(STAGES)
+
+
+def test_only_transient_errors_are_retried():
+    assert is_transient(JudgeUnavailable("3 requests got no answer"))
+    assert is_transient(StageFailed("semantic_filter", 3)) and not is_transient(StageFailed("export", 1))
+    assert is_transient(ConnectionRefusedError()) and is_transient(TimeoutError())
+    assert not is_transient(DataError("x.json", "images[0]", "bad K")) and not is_transient(ValueError("bad"))
+    try:
+        try:
+            raise ConnectionResetError("peer went away")
+        except ConnectionResetError as e:
+            raise RuntimeError("judge failed") from e
+    except RuntimeError as wrapped:
+        assert is_transient(wrapped)
+    assert set(FAN_OUT_STAGES) >= {"semantic_filter", "cot"} and {"semantic_filter", "cot"} <= set(REMOTE_STAGES)
+
+
+# ---------------------------------------------------------------- a tiny project
+
+
+def deep_update(base: dict, over: dict) -> dict:
+    for k, v in over.items():
+        base[k] = deep_update(dict(base.get(k) or {}), v) if isinstance(v, dict) else v
+    return base
+
+
+def make_project(root: Path, synth: Path, stages=STAGES, **over) -> Path:
+    """dvc.yaml = the repo's stages (same commands); params = the repo's, pointed at the tiny data."""
+    root.mkdir(parents=True, exist_ok=True)
+    dvc = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    (root / "dvc.yaml").write_text(yaml.safe_dump({"stages": {k: dvc[k] for k in stages}}, sort_keys=False))
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    inputs = [str(synth / "Omni3D" / f"SynthStreet_{split}.json") for split in ("train", "val", "test")]
+    deep_update(params, {"filter": {"inputs": inputs, "image_root": str(synth), "min_footprint_px": 6.0,
+                                    "min_iou_tight_proj": 0.5, "max_truncation": 0.3, "min_visibility": 0.5},
+                         "perturb": {"shard_size": 1},
+                         "flows": {"dask_workers": 1, "semantic_shards": 1, "remote_retry_delays_s": [0.0]}})
+    (root / "params.yaml").write_text(yaml.safe_dump(deep_update(params, over), sort_keys=False))
+    return root
+
+
+def run_dvc_commands(root: Path, stages=STAGES) -> None:
+    """What `dvc repro` runs: each stage's cmd, in order, without Prefect."""
+    dvc = yaml.safe_load((root / "dvc.yaml").read_text())["stages"]
+    for name in stages:
+        cmd = shlex.split(dvc[name]["cmd"])
+        subprocess.run([PY, *cmd[1:]], cwd=root, check=True, env=flow_env("http://unused"), capture_output=True)
+
+
+def digests(root: Path) -> dict[str, str]:
+    out = {}
+    for p in sorted((root / "data").rglob("*")) + sorted((root / "metrics").rglob("*")):
+        rel = str(p.relative_to(root))
+        if p.is_file() and not rel.startswith(NOT_COMPARED):
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def pipeline_cmd() -> list[str]:
+    return [PY, "-m", "flows.pipeline", "--params", "params.yaml", "--dvc", "dvc.yaml"]
+
+
+def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(synth_street, prefect_server,
+                                                                                  tmp_path):
+    ref = make_project(tmp_path / "ref", synth_street)
+    run_dvc_commands(ref)
+    n_shards = len(list((ref / "data" / "crops").glob("*/_manifest.json")))
+    assert n_shards >= 8
+    flow = make_project(tmp_path / "flow", synth_street)
+    proc = subprocess.Popen(pipeline_cmd(), cwd=flow, env=flow_env(prefect_server), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    t_end = time.time() + 180
+    while not list((flow / "data" / "crops").glob("*/_manifest.json")) and proc.poll() is None and time.time() < t_end:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(list((flow / "data" / "crops").glob("*/_manifest.json")))
+    assert proc.returncode == -signal.SIGKILL and 1 <= done < n_shards, "the kill must land inside perturb"
+    assert not (flow / "data" / "samples.parquet").exists()
+    rerun = subprocess.run(pipeline_cmd(), cwd=flow, env=flow_env(prefect_server), capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert "pipeline [threads]: 3 stages" in rerun.stdout
+    a, b = digests(ref), digests(flow)
+    assert a.keys() == b.keys() and any(k.endswith(".jpg") for k in a)
+    assert [k for k in a if a[k] != b[k]] == []
+
+
+class DownThenUp(ChatServer):
+    """An OpenAI-compatible judge server that answers HTTP 500 to its first `fail_first` requests."""
+
+    def __init__(self, fail_first: int) -> None:
+        super().__init__()
+        self.fail_first, self.n = fail_first, 0
+
+    def next_action(self, category: str) -> str:
+        with self.lock:
+            self.n += 1
+            return "500" if self.n <= self.fail_first else "ok"
+
+
+def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_street, use_server, tmp_path):
+    import pyarrow.parquet as pq
+
+    root = make_project(tmp_path / "p", synth_street, stages=("filter", "semantic_filter"))
+    run_dvc_commands(root, stages=("filter",))
+    rows = pq.read_metadata(root / "data" / "annotations.parquet").num_rows
+    with DownThenUp(fail_first=2 * rows) as server:
+        deep_update_file(root / "params.yaml", {"semantic_filter": {
+            "backend": "openai", "base_url": server.base_url, "max_retries": 0, "timeout_s": 10.0,
+            "chunk_size": 1024, "concurrency": 2}})
+        state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"), only=["semantic_filter"])
+    assert state.is_completed(), state.message
+    assert server.n == 3 * rows  # attempt 1 and 2: every row got a 500; attempt 3: every row answered
+    judged = pq.read_table(root / "data" / "judged.parquet")
+    rejects = pq.read_table(root / "data" / "rejects_semantic.parquet")
+    assert judged.num_rows + rejects.num_rows == rows
+    assert set(judged.column("judge_backend").to_pylist()) == {"openai-compat"}
+
+
+def deep_update_file(path: Path, over: dict) -> None:
+    path.write_text(yaml.safe_dump(deep_update(yaml.safe_load(path.read_text()), over), sort_keys=False))
