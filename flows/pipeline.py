@@ -270,7 +270,8 @@ def fan_out_perturb(stage: Stage, ctx: Context) -> dict:
     m = merge_task(sum(t.num_rows for t in shards), len(shards), crops, stage.arg("--out", "data/samples.parquet"),
                    stage.arg("--rejects", "data/rejects_perturb.parquet"),
                    stage.arg("--metrics", "metrics/perturb_distribution.json"), stage.arg("--plot"), params)
-    return {"n_samples": m["n_samples"], "shards": len(summaries), "shards_skipped": sum(s["skipped"] for s in summaries)}
+    return {"n_samples": m["n_samples"], "shards": len(summaries), "shards_skipped": sum(s["skipped"] for s in summaries),
+            "workers": sorted({s["worker"] for s in summaries})}
 
 
 def fan_out_cot(stage: Stage, ctx: Context) -> dict:

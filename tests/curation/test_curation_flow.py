@@ -83,10 +83,7 @@ def test_dask_local_cluster_with_two_workers_equals_the_default_runner(kept_parq
 
 
 def test_filter_task_equals_run_filter(tmp_path):
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from conftest import build_tiny_omni3d
+    from .conftest import build_tiny_omni3d
 
     d = build_tiny_omni3d(tmp_path / "omni3d")
     params = asdict(FilterConfig(inputs=[str(f) for f in d["files"]], image_root=str(d["root"])))

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from conftest import TINY_EXPECTED, car_box, flat_annotation, image_record, make_annotation, textured_image, write_dataset
+from .conftest import TINY_EXPECTED, car_box, flat_annotation, image_record, make_annotation, textured_image, write_dataset
 
 from refineany3d.config import FilterConfig, Params
 from refineany3d.curation.filter import ANNOTATION_SCHEMA, REJECT_SCHEMA, RULE_KEYS, filter_files, run_filter

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from chat_server import ChatServer, judgment_dict
+from .chat_server import ChatServer, judgment_dict
 from refineany3d.categories import OMNI3D_50_NAMES
 from refineany3d.curation.judges import (CLOSED_SET, CachedJudge, HeuristicJudge, Judgment,
                                          MalformedAnswer, OpenAICompatJudge, ResponseCache, ServerConfigError,

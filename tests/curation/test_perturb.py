@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from conftest import image_record, make_annotation, textured_image, write_dataset
+from .conftest import image_record, make_annotation, textured_image, write_dataset
 
 from refineany3d.actions import SLOTS, target_action
 from refineany3d.config import FilterConfig, Params, PerturbConfig

@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from chat_server import ChatServer, judgment_dict
+from .chat_server import ChatServer, judgment_dict
 from refineany3d.config import Params, SemanticFilterConfig
 from refineany3d.curation.judges import JudgeUnavailable, prompt_hash
 from refineany3d.curation.semantic import (JUDGMENT_SCHEMA, Outputs, judge_shard, merge_shards, read_annotations,

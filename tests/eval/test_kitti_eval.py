@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from kitti_parity_case import write_parity_case
+from .kitti_parity_case import write_parity_case
 from refineany3d.cli import main
 from refineany3d.errors import DataError
 from refineany3d.eval.kitti import (KittiEvalParams, KittiRows, clean_data, evaluate_kitti, evaluate_kitti_folders,

@@ -7,7 +7,9 @@ flow completes."""
 from __future__ import annotations
 
 import hashlib
+import json
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -100,11 +102,17 @@ def run_dvc_commands(root: Path, stages=STAGES) -> None:
 
 
 def digests(root: Path) -> dict[str, str]:
+    """sha256 of every output file. A shard manifest is compared without its input `fingerprint`:
+    perturb hashes the Arrow IPC bytes of the shard's slice, which differ when the stage's process
+    pool pickled the slice (reported; the files the manifest lists are compared by content)."""
     out = {}
     for p in sorted((root / "data").rglob("*")) + sorted((root / "metrics").rglob("*")):
         rel = str(p.relative_to(root))
         if p.is_file() and not rel.startswith(NOT_COMPARED):
-            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+            data = p.read_bytes()
+            if p.name == "_manifest.json":
+                data = json.dumps({k: v for k, v in json.loads(data).items() if k != "fingerprint"}).encode()
+            out[rel] = hashlib.sha256(data).hexdigest()
     return out
 
 
@@ -112,10 +120,17 @@ def pipeline_cmd() -> list[str]:
     return [PY, "-m", "flows.pipeline", "--params", "params.yaml", "--dvc", "dvc.yaml"]
 
 
-def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(synth_street, prefect_server,
-                                                                                  tmp_path):
-    ref = make_project(tmp_path / "ref", synth_street)
+@pytest.fixture(scope="module")
+def reference(synth_street, tmp_path_factory) -> Path:
+    """The uninterrupted run: the three stage commands, as `dvc repro` runs them (no Prefect)."""
+    ref = make_project(tmp_path_factory.mktemp("reference"), synth_street)
     run_dvc_commands(ref)
+    return ref
+
+
+def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(synth_street, reference,
+                                                                                  prefect_server, tmp_path):
+    ref = reference
     n_shards = len(list((ref / "data" / "crops").glob("*/_manifest.json")))
     assert n_shards >= 8
     flow = make_project(tmp_path / "flow", synth_street)
@@ -135,6 +150,26 @@ def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(s
     a, b = digests(ref), digests(flow)
     assert a.keys() == b.keys() and any(k.endswith(".jpg") for k in a)
     assert [k for k in a if a[k] != b[k]] == []
+
+
+def test_perturb_shards_fan_out_on_a_two_worker_dask_cluster(synth_street, reference, use_server, tmp_path):
+    from distributed import LocalCluster
+
+    from refineany3d.config import FlowsConfig
+
+    root = make_project(tmp_path / "dask", synth_street, stages=("perturb",))
+    (root / "data").mkdir()
+    shutil.copy(reference / "data" / "judged.parquet", root / "data" / "judged.parquet")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        cfg = FlowsConfig(runner="dask", dask_address=cluster.scheduler_address)
+        state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"), cfg=cfg)
+        assert state.is_completed(), state.message
+        assert "perturb_shard_task" in cluster.scheduler.task_prefixes
+        (summary,) = state.result()
+        assert summary["workers"] == sorted(cluster.scheduler.workers)  # both workers ran shards
+    a, b = digests(reference), digests(root)
+    assert [k for k in b if not k.startswith("data/judged")] and all(a[k] == b[k] for k in b)
+    assert {k for k in a if k.startswith("data/crops") or k == "data/samples.parquet"} <= b.keys()
 
 
 class DownThenUp(ChatServer):
@@ -162,7 +197,8 @@ def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_
             "chunk_size": 1024, "concurrency": 2}})
         state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"), only=["semantic_filter"])
     assert state.is_completed(), state.message
-    assert server.n == 3 * rows  # attempt 1 and 2: every row got a 500; attempt 3: every row answered
+    assert server.n >= 3 * rows  # attempts 1 and 2: every row got a 500; attempt 3: every row answered
+    assert shard_run_counts(state.state_details.flow_run_id) == [3]  # the shard task ran 3 times
     judged = pq.read_table(root / "data" / "judged.parquet")
     rejects = pq.read_table(root / "data" / "rejects_semantic.parquet")
     assert judged.num_rows + rejects.num_rows == rows
@@ -171,3 +207,18 @@ def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_
 
 def deep_update_file(path: Path, over: dict) -> None:
     path.write_text(yaml.safe_dump(deep_update(yaml.safe_load(path.read_text()), over), sort_keys=False))
+
+
+def shard_run_counts(flow_run_id, timeout: float = 30.0) -> list[int]:
+    """run_count of the semantic shard task runs of a flow run (from the Prefect server)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+
+    t_end = time.time() + timeout
+    with get_client(sync_client=True) as client:
+        while True:
+            runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])))
+            counts = [r.run_count for r in runs if r.name.startswith("judge_shard_task") and r.state.is_completed()]
+            if counts or time.time() > t_end:
+                return counts
+            time.sleep(0.5)

@@ -80,10 +80,11 @@ def edge_mask(depth: np.ndarray, threshold: float, width: int) -> np.ndarray:
 
 
 def smooth_field(shape: tuple[int, int], rng: np.random.Generator, px: int) -> np.ndarray:
-    """Gaussian noise blurred over ~px pixels and rescaled to unit standard deviation."""
-    n = rng.standard_normal(shape).astype(np.float32)
-    if px > 1:
-        n = cv2.GaussianBlur(n, (0, 0), sigmaX=px / 2.0)
+    """Unit-variance noise correlated over ~px pixels: a coarse Gaussian grid (one value per px
+    pixels) upsampled bicubically, rescaled to standard deviation 1."""
+    h, w = shape
+    coarse = rng.standard_normal((max(2, h // max(px, 1) + 1), max(2, w // max(px, 1) + 1))).astype(np.float32)
+    n = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC) if px > 1 else rng.standard_normal(shape).astype(np.float32)
     return n / max(float(n.std()), 1e-6)
 
 

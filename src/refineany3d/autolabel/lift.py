@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..detector.encoding import rotation_from
+from ..detector.encoding import ray_frame, rotation_from
 from ..geometry.box import Box3D, cuboid_corners
 from ..geometry.camera import Camera
 from ..geometry.project import NEAR_PLANE
@@ -109,6 +109,14 @@ def candidate_envelopes(camera: Camera, centers: np.ndarray, dims: np.ndarray, R
     return env
 
 
+def rotations_about(down: np.ndarray, alphas: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """rotation_from(down, a, center) for every a (A,) at once: (A, 3, 3)."""
+    g = down / np.linalg.norm(down)
+    side, fwd = ray_frame(center, g)
+    x = np.cos(alphas)[:, None] * side[None] + np.sin(alphas)[:, None] * fwd[None]  # (A, 3)
+    return np.stack([x, np.broadcast_to(g, x.shape), np.cross(x, g)], axis=2)
+
+
 def fit_shape(camera: Camera, box2d: np.ndarray, z_surface: float, prior: np.ndarray, down: np.ndarray,
               yaw_steps: int, fit_yaw: bool, fit_dims: bool) -> tuple[Box3D, float]:
     """The (yaw, dims scale) whose projected envelope (clipped to the image) best matches box2d,
@@ -118,7 +126,7 @@ def fit_shape(camera: Camera, box2d: np.ndarray, z_surface: float, prior: np.nda
     probe = ray * z_surface / ray[2]
     alphas = np.arange(yaw_steps) * np.pi / yaw_steps if fit_yaw else np.zeros(1)
     scales = DIMS_SCALES if fit_dims else np.ones(1)
-    Rs = np.array([rotation_from(down, float(a), probe) for a in alphas])  # (A, 3, 3)
+    Rs = rotations_about(down, alphas, probe)  # (A, 3, 3)
     R = np.repeat(Rs, len(scales), axis=0)  # (C, 3, 3)
     dims = np.tile(prior[None] * scales[:, None], (len(alphas), 1))  # (C, 3)
     extent = dims[:, [2, 1, 0]]  # along local x (l), y (h), z (w)
@@ -131,8 +139,8 @@ def fit_shape(camera: Camera, box2d: np.ndarray, z_surface: float, prior: np.nda
     return Box3D(centers[k], dims[k], R[k]), float(off[k])
 
 
-def fit_down(depth: np.ndarray, camera: Camera, rng: np.random.Generator, iters: int = 200,
-             lower_fraction: float = 0.5, max_points: int = 4000) -> np.ndarray:
+def fit_down(depth: np.ndarray, camera: Camera, rng: np.random.Generator, iters: int = 128,
+             lower_fraction: float = 0.5, max_points: int = 2000) -> np.ndarray:
     """The support plane's downward normal (3,) from the lower part of the depth map (RANSAC,
     inlier band 2% of the depth); DEFAULT_DOWN when too few points or no near-horizontal plane."""
     h, w = depth.shape

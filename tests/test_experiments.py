@@ -1,0 +1,188 @@
+"""The downstream experiments (refineany3d.experiments) end to end on a tiny generated synthetic
+set, with real backends (geometric fitting, always-ok, random) and predictions made from the GT
+boxes with known errors, so every number has an expected value or direction."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from refineany3d.config import AutolabelConfig, CoupledConfig, ExperimentsConfig, FilterConfig, PerturbConfig
+from refineany3d.detector.encoding import rotation_from
+from refineany3d.geometry import Box3D
+from refineany3d.io import annotation_box, load_omni3d, make_prediction, save_results
+
+GROUPS = {"Omni3D_Out": ["SynthStreet"], "Omni3D_In": ["SynthRoom"]}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    from refineany3d.synth import generate, resolve_preset
+
+    root = tmp_path_factory.mktemp("synth_exp")
+    generate(root, resolve_preset("tiny"), seed=11, workers=1, regimes=("street", "room"), progress=False)
+    return root
+
+
+def noisy_predictions(ds_path: Path, seed: int, depth_only: bool = False) -> list[dict]:
+    """A prediction per visible GT box: depth x (1 + N(0, 0.12)); unless depth_only, also dims and yaw."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for ann in load_omni3d(ds_path).annotations:
+        box = annotation_box(ann)
+        if box is None or ann["bbox2D_tight"][0] < 0:
+            continue
+        b = box.with_depth(box.depth * (1 + rng.normal(0, 0.12)))
+        if not depth_only:
+            R = rotation_from(box.R[:, 1], rng.normal(0, 0.2), b.center) @ np.eye(3)
+            b = Box3D(b.center, box.dims * np.exp(rng.normal(0, 0.1, 3)), R)
+        out.append(make_prediction(ann["image_id"], ann["category_id"], ann["category_name"], b, float(rng.uniform(0.2, 1)),
+                                   np.asarray(ann["bbox2D_tight"]), ann_id=ann["id"], detector="test-noise"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def setup(tiny, tmp_path_factory) -> dict:
+    work = tmp_path_factory.mktemp("exp")
+    det = work / "detections"
+    for f in sorted((tiny / "Omni3D").glob("*_test.json")) + sorted((tiny / "Omni3D").glob("*_val.json")):
+        save_results(noisy_predictions(f, 1), det / f.name)
+    cfg = ExperimentsConfig(test=[str(tiny / "Omni3D/*_test.json")], image_root=str(tiny), backends=["geometric", "always-ok"],
+                            optional=["models/missing.onnx"], convergence_backends=["random", "always-ok"], groups=GROUPS,
+                            gallery=3, gallery_backend="geometric", chunk=16)
+    return {"work": work, "det": det, "cfg": cfg, "metrics": work / "metrics", "plots": work / "plots"}
+
+
+@pytest.fixture(scope="module")
+def closed(setup) -> dict:
+    from refineany3d.experiments.closed_set import run_closed_set
+
+    return run_closed_set(setup["cfg"], setup["det"], setup["metrics"], setup["plots"], progress=False)
+
+
+def test_closed_set_before_after_and_bookkeeping(closed, setup):
+    before = closed["before"]["overall"]["AP3D"]
+    assert 0 < before < 100 and set(closed["before"]["per_dataset"]) == {"SynthStreet", "SynthRoom"}
+    ok = closed["backends"]["always-ok"]
+    assert ok["after"]["overall"] == closed["before"]["overall"] and ok["delta"]["AP3D"] == 0
+    assert ok["termination"]["exit_1st_call_pct"] == 100 and ok["termination"]["mean_calls"] == 1
+    geo = closed["backends"]["geometric"]
+    t = geo["termination"]
+    assert t["exit_1st_call_pct"] + t["exit_2nd_call_pct"] + t["exit_later_pct"] + t["cap_pct"] == pytest.approx(100, abs=0.2)
+    assert geo["stand_in"] and geo["change"]["improved_pct"] + geo["change"]["worsened_pct"] + geo["change"]["unchanged_pct"] \
+        == pytest.approx(100, abs=0.2)
+    assert closed["kitti_before"]["loose"]["Car"]["3d_R40"]["moderate"] is not None
+    for name in ("depth_only_gt_boxes", "detector_boxes"):
+        assert sum(map(sum, geo["shift"][name]["confusion_direction"])) == geo["shift"][name]["n"] > 0
+    assert json.loads((setup["metrics"] / "closed_set.json").read_text())["backends"].keys() == closed["backends"].keys()
+
+
+def test_closed_set_writes_plot_data_and_gallery(closed, setup):
+    csv = (setup["plots"] / "experiments" / "depth_error_vs_distance.csv").read_text().splitlines()
+    assert csv[0] == "dataset,bin,variant,err,n" and any(",detector," in r for r in csv)
+    assert (setup["plots"] / "experiments" / "per_category_ap.csv").is_file()
+    items = json.loads((setup["plots"] / "gallery" / "gallery.json").read_text())
+    assert 0 < len(items) <= 3 and all((setup["plots"] / "gallery" / it["file"]).is_file() for it in items)
+    assert all(it["tokens"] for it in items)
+
+
+def test_a_missing_optional_backend_is_reported_not_fatal(tmp_path, setup):
+    from refineany3d.experiments.closed_set import make_backends
+
+    built, skipped = make_backends(["always-ok", "models/missing.onnx"], ["models/missing.onnx"], 1)
+    assert [s for s, _ in built] == ["always-ok"] and skipped[0]["spec"] == "models/missing.onnx"
+    with pytest.raises(Exception):
+        make_backends(["models/missing.onnx"], [], 1)
+
+
+def test_convergence_curve_and_self_termination(setup):
+    from refineany3d.experiments.convergence import run_convergence
+
+    r = run_convergence(setup["cfg"], setup["det"], setup["metrics"], setup["plots"], progress=False)
+    ok, rnd = r["backends"]["always-ok"], r["backends"]["random"]
+    assert [c["K"] for c in ok["curve"]] == [0, 1, 2, 3, 4]
+    assert len({c["AP3D"] for c in ok["curve"]}) == 1  # never moves
+    assert ok["self_termination"]["exit_1st_call_pct"] == 100
+    st = rnd["self_termination"]
+    assert 1.0 <= st["mean_calls"] <= 2.0 and st["exit_1st_call_pct"] + st["exit_2nd_call_pct"] + st["cap_pct"] == \
+        pytest.approx(100, abs=0.2)
+    assert rnd["curve"][0]["AP3D"] == ok["curve"][0]["AP3D"]  # K = 0 is the input
+    assert (setup["plots"] / "experiments" / "convergence.csv").read_text().startswith("K,backend,AP3D")
+
+
+def test_oracle_depth_fixes_depth_only_errors(tiny, setup, tmp_path):
+    from refineany3d.experiments.oracle import run_oracle
+
+    det = tmp_path / "det"
+    for f in sorted((tiny / "Omni3D").glob("*_test.json")):
+        save_results(noisy_predictions(f, 2, depth_only=True), det / f.name)
+    r = run_oracle(setup["cfg"], AutolabelConfig(image_root=str(tiny)), det, tmp_path)
+    rows = r["rows"]
+    assert rows["oracle_depth"]["AP3D"] == pytest.approx(100.0, abs=0.01)  # depth was the only error
+    assert rows["oracle_all"]["AP3D"] == pytest.approx(100.0, abs=0.01)
+    assert rows["baseline"]["AP3D"] < 100 and rows["oracle_dims"]["AP3D"] == pytest.approx(rows["baseline"]["AP3D"], abs=0.01)
+    assert rows["autolabel_depth"]["AP3D"] is not None and r["matched"] == r["predictions"]
+
+
+def test_autolabel_experiment_rows(tiny, setup, tmp_path):
+    from refineany3d.autolabel.run import autolabel_files
+    from refineany3d.experiments.autolabel import run_autolabel_experiment
+
+    test_files = sorted((tiny / "Omni3D").glob("*_test.json"))
+    train_files = sorted((tiny / "Omni3D").glob("*_train.json"))
+    al = tmp_path / "autolabels"
+    autolabel_files(AutolabelConfig(image_root=str(tiny)), test_files + train_files, train_files, tiny, al, progress=False)
+    retrain = tmp_path / "retrain"
+    for sub in ("detections_autolabel", "detections_refined"):
+        shutil.copytree(setup["det"], retrain / sub)
+    shutil.copytree(al, retrain / "autolabels_refined")
+    r = run_autolabel_experiment(setup["cfg"], setup["det"], retrain, al, train_files, "always-ok", tmp_path)
+    ap = {k: v["ap3d"]["overall"]["AP3D"] for k, v in r["detectors"].items()}
+    assert ap["gt"] == ap["autolabel"] == ap["refined_autolabel"]  # the same predictions in all three folders
+    q = r["label_quality_test"]
+    assert q["autolabel"]["overall"] == q["refined_autolabel"]["overall"]  # always-ok refines nothing
+    assert r["label_depth_error_train"]["autolabel"]["n"] > 0
+
+
+def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup, tmp_path):
+    from refineany3d.actions import target_action
+    from refineany3d.curation.filter import filter_files, write_parquet
+    from refineany3d.curation.perturb import run_perturb
+    from refineany3d.experiments.coupled import build_coupled_samples
+
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    loose = FilterConfig(min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0,
+                         max_geom_truncation=1.0)
+    write_parquet(filter_files(train, tiny, loose).kept, tmp_path / "ann.parquet")
+    run_perturb(tmp_path / "ann.parquet", tmp_path / "crops", tmp_path / "samples.parquet", tmp_path / "rej.parquet",
+                tmp_path / "p.json", None, PerturbConfig(shard_size=64), progress=False)
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    r = build_coupled_samples(tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "c.parquet", CoupledConfig())
+    src, out = pq.read_table(tmp_path / "samples.parquet"), pq.read_table(tmp_path / "c.parquet")
+    assert out.schema == src.schema and out.num_rows == src.num_rows == r["counts"]["samples"]
+    assert r["counts"]["jittered"] > 0 and r["residuals"]
+    o = out.to_pydict()
+    for i in range(out.num_rows):
+        tgt = target_action((o["depth"][i] - o["gt_depth"][i]) / o["s_obj"][i])
+        assert tgt.tokens == o["target_tokens"][i]
+    zero = build_coupled_samples(tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "z.parquet",
+                                 CoupledConfig(strength=0.0))
+    z = pq.read_table(tmp_path / "z.parquet").to_pydict()
+    s = src.to_pydict()
+    np.testing.assert_allclose(z["center_cam"], s["center_cam"], atol=1e-9)
+    np.testing.assert_allclose(z["dimensions"], s["dimensions"], atol=1e-12)
+    assert zero["counts"]["target_changed"] == 0
+
+
+def test_report_from_the_experiment_outputs_has_every_section(closed, setup, tmp_path):
+    from refineany3d.report.build import SECTIONS, build_report
+
+    html = build_report(setup["metrics"], setup["plots"], tmp_path / "index.html", "t").read_text()
+    for sid in SECTIONS:
+        assert f'id="{sid}"' in html
+    assert html.count("data:image/png;base64,") >= 4 and "geometric-fit" in html
