@@ -37,9 +37,18 @@ demo: venv
 	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_mmdet3d.json --image-root $(REAL)/kitti_reconstructed_from_mmdet3d \
 		--pred $(DEMO)/kitti_mmdet3d_pred.json --out $(DEMO)/viz
 	@echo "demo: wireframe pictures in $(DEMO)/viz"
+	@# Headline numbers of the downstream experiments (metrics/*.json of `dvc repro`) and the report's path.
+	$(VENV)/bin/refineany3d report --summary
 
 test: venv
 	$(PY) -m pytest -q
+
+# The smoke profile (params_smoke.yaml): every dvc.yaml stage on tiny sizes, `dvc repro` in a
+# scratch copy of this checkout (runs/smoke/repo), then every metrics file must exist and parse.
+# A second run is a no-op unless code or params changed; SMOKE_ARGS=--fresh starts over.
+.PHONY: smoke
+smoke: venv
+	$(PY) -m flows.smoke $(SMOKE_ARGS)
 
 bench: venv
 	$(PY) benchmarks/geometry.py

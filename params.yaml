@@ -120,6 +120,8 @@ decision:
   input_size: 128                  # the 336 px render is downscaled (INTER_AREA) to this; the VLM sees 336
   width: [32, 48, 96]              # channels: stem, then two stride-2 stages (final map input_size / 16)
   patch: 4                         # stem: 4x4 stride-4 patchify conv (2 = 3x3 stride-2, needs 4 widths)
+  coords: true                     # CoordConv: x, y coordinate input channels
+  global_pool: true                # global max + mean of the last map beside the flattened map
   hidden: 128                      # shared fully connected layer before the direction / magnitude heads
   epochs: 8
   lr: 0.002                        # AdamW peak; 5% linear warm-up, cosine decay
@@ -127,6 +129,8 @@ decision:
   batch_size: 64
   label_smoothing: 0.05
   magnitude_weight: 1.0            # magnitude loss (non-ok targets only) vs direction loss
+  ratio_weight: 1.0                # auxiliary smooth-L1 regression of r (training-only head)
+  calibrate: true                  # fold logit biases fitted on the validation split into the heads
   seed: 0
   val_fraction: 0.1                # share of annotations held out (all 9 slots of an object together)
   splits: [train]                  # samples.parquet splits used; not val: it holds novel categories

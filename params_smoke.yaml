@@ -38,3 +38,11 @@ vlm:
     max_steps: 2
   stage2:
     max_steps: 2
+
+detector:
+  epochs: 1
+  max_train_objects: 256
+
+experiments:
+  convergence_k: [0, 1, 2]
+  gallery: 2

@@ -49,13 +49,13 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Iterator
 
 import yaml
 
 import flows  # noqa: F401  (sets the Prefect environment before prefect is imported)
 from prefect import flow, task
-from prefect.cache_policies import INPUTS, NO_CACHE, RUN_ID, TASK_SOURCE
+from prefect.cache_policies import INPUTS, RUN_ID, TASK_SOURCE
 
 from refineany3d.config import FlowsConfig, Params
 

@@ -30,7 +30,6 @@ import sys
 import time
 from dataclasses import fields, is_dataclass
 from pathlib import Path
-from typing import Any
 
 import yaml
 

@@ -47,3 +47,26 @@ def test_unknown_and_invalid_keys_are_errors():
         Params.from_dict({"nonsense": {}})
     with pytest.raises(ValueError, match="cam_offset"):
         KittiConfig(cam_offset="p3")
+
+
+# ---------------------------------------------------------------- the smoke profile (params_smoke.yaml)
+
+
+def smoke_params():
+    from flows.smoke import profile_params
+
+    return Params.from_dict(profile_params(REPO / "params.yaml", REPO / "params_smoke.yaml"))
+
+
+def test_smoke_profile_overlays_params_yaml_and_loads_into_dataclasses():
+    smoke = smoke_params()
+    assert smoke.data.preset == "tiny"
+    assert smoke.vlm.model == "tiny" and smoke.vlm.stage1.max_steps > 0 and smoke.vlm.stage2.max_steps > 0
+
+
+@pytest.mark.parametrize("stage, key", dvc_param_keys())
+def test_every_dvc_params_key_exists_in_the_smoke_profile(stage, key):
+    obj = smoke_params()
+    for part in key.split("."):
+        assert hasattr(obj, part), f"dvc.yaml stage {stage}: params key {key!r} missing with params_smoke.yaml"
+        obj = getattr(obj, part)

@@ -150,7 +150,7 @@ def test_autolabel_experiment_rows(tiny, setup, tmp_path):
 
 
 def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup, tmp_path):
-    from refineany3d.actions import target_action
+    from refineany3d.actions import SLOTS, target_action
     from refineany3d.curation.filter import filter_files, write_parquet
     from refineany3d.curation.perturb import run_perturb
     from refineany3d.experiments.coupled import build_coupled_samples
@@ -169,7 +169,15 @@ def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup,
     o = out.to_pydict()
     for i in range(out.num_rows):
         tgt = target_action((o["depth"][i] - o["gt_depth"][i]) / o["s_obj"][i])
-        assert tgt.tokens == o["target_tokens"][i]
+        assert tgt.tokens == o["target_tokens"][i] == SLOTS[o["slot"][i]].action.tokens
+        assert o["r"][i] == pytest.approx((o["depth"][i] - o["gt_depth"][i]) / o["s_obj"][i])
+    from refineany3d.config import DecisionAugmentConfig
+    from refineany3d.decision.data import read_samples, render_row
+
+    t = read_samples(tmp_path / "c.parquet", tmp_path / "crops")  # the decision model's own reader
+    for i in range(min(len(t), 27)):
+        assert t.gt_box(i).depth == pytest.approx(o["gt_depth"][i], rel=1e-6)
+        assert render_row(t, i, DecisionAugmentConfig(), np.random.default_rng(i)).shape == (336, 336, 3)
     zero = build_coupled_samples(tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "z.parquet",
                                  CoupledConfig(strength=0.0))
     z = pq.read_table(tmp_path / "z.parquet").to_pydict()

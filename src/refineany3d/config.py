@@ -268,6 +268,10 @@ class DecisionConfig:
     """Channels of the stem and of each following stride-2 stage (the final map is input_size / 16 square)."""
     patch: int = 4
     """Stem: 4 = a 4x4 stride-4 patchify conv (cheap to train on a CPU), 2 = a 3x3 stride-2 conv."""
+    coords: bool = True
+    """Two constant coordinate input channels (x, y in [-1, 1], CoordConv)."""
+    global_pool: bool = True
+    """Feed the global max and mean of the last conv map to the hidden layer besides the flattened map."""
     hidden: int = 128
     """Width of the shared fully connected layer before the two heads."""
     epochs: int = 8
@@ -282,6 +286,11 @@ class DecisionConfig:
     """Label smoothing of both cross-entropy losses."""
     magnitude_weight: float = 1.0
     """Weight of the magnitude loss (computed on non-ok targets only) against the direction loss."""
+    ratio_weight: float = 1.0
+    """Weight of the auxiliary smooth-L1 regression of the shift ratio r (a training-only head; 0 = off)."""
+    calibrate: bool = True
+    """After training, fit additive logit biases of both heads on the validation split (grid search) and
+    fold them into the heads: corrects a systematic lean toward one direction / magnitude."""
     seed: int = 0
     """Seeds the weights, the sample order, the augmentations and the validation split."""
     val_fraction: float = 0.1
@@ -311,8 +320,8 @@ class DecisionConfig:
         for name in ("hidden", "epochs", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"decision.{name} must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0 or self.weight_decay < 0 or not 0 <= self.label_smoothing < 1 or self.magnitude_weight < 0:
-            raise ValueError("decision.lr must be > 0, weight_decay >= 0, label_smoothing in [0, 1), magnitude_weight >= 0")
+        if self.lr <= 0 or self.weight_decay < 0 or not 0 <= self.label_smoothing < 1 or min(self.magnitude_weight, self.ratio_weight) < 0:
+            raise ValueError("decision.lr must be > 0, weight_decay >= 0, label_smoothing in [0, 1), magnitude/ratio_weight >= 0")
         if self.max_samples < 0 or self.workers < 0:
             raise ValueError("decision.max_samples and decision.workers must be >= 0")
         if not self.splits:

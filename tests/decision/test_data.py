@@ -50,8 +50,11 @@ def test_crop_jitter_keeps_the_crop_transform_consistent():
 def test_dataset_items_and_augmentation_reproducibility(kitti_samples):
     t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
     ds = RenderedSamples(t, 64, DecisionAugmentConfig(), seed=1)
-    x, d, m = ds[3]
+    x, d, m, r = ds[3]
     assert x.shape == (3, 64, 64) and d == t.direction[3] + 1 and m == t.magnitude[3]
+    from refineany3d.actions import SLOTS, target_action
+
+    assert target_action(float(r)) == SLOTS[t.slot[3]].action  # the re-drawn r stays in the slot
     assert np.array_equal(ds[3][0].numpy(), x.numpy())
     ds.set_epoch(1)
     assert not np.array_equal(ds[3][0].numpy(), x.numpy())

@@ -25,6 +25,9 @@ def test_run_folder_records_params_git_and_history(trained_model):
     assert [h["epoch"] for h in run["history"]] == [1, 2]
     assert run["train"]["samples"] + run["val"]["samples"] == trained_model["n"]
     assert "stand-in for the VLM" in run["note"]
+    cal = run["best"]["calibration"]  # fitted on the validation split: it can only raise DirAcc + FullAcc there
+    assert cal["after"]["DirAcc"] + cal["after"]["FullAcc"] >= cal["before"]["DirAcc"] + cal["before"]["FullAcc"]
+    assert (cal["after"]["DirAcc"], cal["after"]["FullAcc"]) == (run["best"]["DirAcc"], run["best"]["FullAcc"])
 
 
 def test_recorded_val_scores_match_the_torch_backend(trained_model):

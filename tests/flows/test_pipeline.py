@@ -173,16 +173,16 @@ def test_perturb_shards_fan_out_on_a_two_worker_dask_cluster(synth_street, refer
 
 
 class DownThenUp(ChatServer):
-    """An OpenAI-compatible judge server that answers HTTP 500 to its first `fail_first` requests."""
+    """An OpenAI-compatible judge server that answers `status` (500) to its first `fail_first` requests."""
 
-    def __init__(self, fail_first: int) -> None:
+    def __init__(self, fail_first: int, status: str = "500") -> None:
         super().__init__()
-        self.fail_first, self.n = fail_first, 0
+        self.fail_first, self.status, self.n = fail_first, status, 0
 
     def next_action(self, category: str) -> str:
         with self.lock:
             self.n += 1
-            return "500" if self.n <= self.fail_first else "ok"
+            return self.status if self.n <= self.fail_first else "ok"
 
 
 def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_street, use_server, tmp_path):
@@ -198,7 +198,7 @@ def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_
         state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"), only=["semantic_filter"])
     assert state.is_completed(), state.message
     assert server.n >= 3 * rows  # attempts 1 and 2: every row got a 500; attempt 3: every row answered
-    assert shard_run_counts(state.state_details.flow_run_id) == [3]  # the shard task ran 3 times
+    assert task_runs(state.state_details.flow_run_id, "judge_shard_task", 1) == [("Completed", 3)]  # ran 3 times
     judged = pq.read_table(root / "data" / "judged.parquet")
     rejects = pq.read_table(root / "data" / "rejects_semantic.parquet")
     assert judged.num_rows + rejects.num_rows == rows
@@ -209,16 +209,39 @@ def deep_update_file(path: Path, over: dict) -> None:
     path.write_text(yaml.safe_dump(deep_update(yaml.safe_load(path.read_text()), over), sort_keys=False))
 
 
-def shard_run_counts(flow_run_id, timeout: float = 30.0) -> list[int]:
-    """run_count of the semantic shard task runs of a flow run (from the Prefect server)."""
+def task_runs(flow_run_id, prefix: str, n: int, timeout: float = 30.0) -> list[tuple[str, int]]:
+    """(state name, run_count) of the task runs named prefix* of a flow run, in start order; waits
+    until n of them are final (the server ingests task runs asynchronously)."""
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+    from prefect.client.schemas.sorting import TaskRunSort
 
     t_end = time.time() + timeout
     with get_client(sync_client=True) as client:
         while True:
-            runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])))
-            counts = [r.run_count for r in runs if r.name.startswith("judge_shard_task") and r.state.is_completed()]
-            if counts or time.time() > t_end:
-                return counts
+            runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])),
+                                         sort=TaskRunSort.EXPECTED_START_TIME_ASC)
+            got = [(r.state.name, r.run_count) for r in runs if r.name.startswith(prefix) and r.state.is_final()]
+            if len(got) >= n or time.time() > t_end:
+                return got
             time.sleep(0.5)
+
+
+def test_a_config_error_is_not_retried_and_a_flow_retry_takes_finished_stages_from_the_run_cache(
+        synth_street, use_server, tmp_path):
+    import pyarrow.parquet as pq
+
+    root = make_project(tmp_path / "p", synth_street, stages=("filter", "semantic_filter"))
+    run_dvc_commands(root, stages=("filter",))
+    rows = pq.read_metadata(root / "data" / "annotations.parquet").num_rows
+    with DownThenUp(fail_first=1, status="400") as server:  # 400: the server refuses (e.g. a wrong model name)
+        deep_update_file(root / "params.yaml", {
+            "semantic_filter": {"backend": "openai", "base_url": server.base_url, "max_retries": 0,
+                                "chunk_size": 1024, "concurrency": 1},
+            "flows": {"flow_retries": 1}})
+        state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"))
+    assert state.is_completed(), state.message
+    assert server.n > rows  # the flow retry judged every row
+    runs = state.state_details.flow_run_id
+    assert task_runs(runs, "judge_shard_task", 2) == [("Failed", 1), ("Completed", 1)]  # no task retry on a 400
+    assert task_runs(runs, "stage-", 2) == [("Completed", 1), ("Cached", 1)]  # filter: run once, then the run cache

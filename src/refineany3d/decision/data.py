@@ -191,14 +191,13 @@ def redraw_box(t: SampleTable, i: int, rng: np.random.Generator, min_px: float =
     return box
 
 
-def render_row(t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None) -> np.ndarray:
-    """Sample i as the model sees it at 336 px: the crop with the perturbed box's wireframe."""
+def render_row(t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None,
+               box: Box3D | None = None) -> np.ndarray:
+    """Sample i as the model sees it at 336 px: the crop with the (given, else stored) box's wireframe."""
     transform = t.transform(i)
     crop = load_crop(t.crop_file(i), transform.size)
-    box = t.box(i)
+    box = t.box(i) if box is None else box
     if aug is not None and rng is not None:
-        if aug.resample_r:
-            box = redraw_box(t, i, rng)
         if aug.crop_jitter > 0:
             crop, transform = jitter_crop(crop, transform, rng, aug.crop_jitter)
         if rng.random() < aug.blur_prob:
@@ -212,7 +211,7 @@ def render_row(t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: n
 
 
 class RenderedSamples(torch.utils.data.Dataset):
-    """(image (3, S, S) float32, direction index 0..2, magnitude index 0..2 or -1) per sample.
+    """(image (3, S, S) float32, direction index 0..2, magnitude index 0..2 or -1, shift ratio r) per sample.
 
     With `augment`, item i of epoch e draws its augmentation from RNG (seed, e, i): call
     set_epoch(e) before each epoch (DataLoader workers are re-created per epoch, so they see it).
@@ -228,10 +227,15 @@ class RenderedSamples(torch.utils.data.Dataset):
         return len(self.table)
 
     def __getitem__(self, i: int):
-        rng = np.random.default_rng([self.seed, self.epoch, int(i)]) if self.augment is not None else None
-        img = render_row(self.table, int(i), self.augment, rng)
-        x = torch.from_numpy(preprocess([img], self.size)[0])
-        return x, int(self.table.direction[i]) + 1, int(self.table.magnitude[i])
+        t, i = self.table, int(i)
+        rng = np.random.default_rng([self.seed, self.epoch, i]) if self.augment is not None else None
+        box, r = t.box(i), float(t.r[i])
+        if rng is not None and self.augment.resample_r:
+            box = redraw_box(t, i, rng)
+            gt = t.gt_box(i)
+            r = (box.depth - gt.depth) / gt.s_obj
+        x = torch.from_numpy(preprocess([render_row(t, i, self.augment, rng, box)], self.size)[0])
+        return x, int(t.direction[i]) + 1, int(t.magnitude[i]), np.float32(r)
 
 
 __all__ = ["REQUIRED_COLUMNS", "RenderedSamples", "SampleTable", "color_jitter", "degrade", "jitter_crop",

@@ -11,7 +11,12 @@ Architecture: a stem (default a 4x4 stride-4 "patchify" conv, so no full-resolut
 has to be trained on a 2-core CPU) and stride-2 stages of two 3x3 conv-BN-ReLU each, down to an
 (S/16) x (S/16) map, a 1x1 conv to 32 channels, then the spatial map is FLATTENED (not pooled: the task is where the
 wireframe's edges lie relative to the object's and the crop frame) into a shared hidden layer
-and the two linear heads. Input normalisation lives inside the module, so the ONNX graph takes
+and the two linear heads; the hidden layer also gets the global max and mean of the last map
+(extremes: where the wireframe's outermost edges are), and the input gets two constant
+coordinate channels (CoordConv), so positions relative to the crop frame are easy to read. A
+third, training-only head regresses the shift ratio r (denser
+supervision of "how far off" than the three magnitude buckets); it is not part of the exported
+graph and never decides. Input normalisation lives inside the module, so the ONNX graph takes
 float32 RGB in [0, 1], (B, 3, S, S).
 
 A checkpoint (`decision.pt`) is a plain dict {format, arch, state_dict, ...}, loadable with
@@ -49,6 +54,8 @@ class Arch:
     width: tuple[int, ...] = (32, 48, 96)
     hidden: int = 128
     patch: int = 4  # stem: a patch x patch conv with stride patch (4: patchify; 2: a 3x3 stride-2 conv)
+    coords: bool = True  # two constant input channels: the pixel's x and y in [-1, 1] (CoordConv)
+    global_pool: bool = True  # also feed the global max and mean of the last conv map to the hidden layer
 
     def __post_init__(self) -> None:
         if self.patch not in (2, 4) or len(self.width) < 2 or self.input_size % self.downsample:
@@ -69,7 +76,8 @@ class Arch:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Arch":
-        return cls(int(d["input_size"]), tuple(int(w) for w in d["width"]), int(d["hidden"]), int(d.get("patch", 2)))
+        return cls(int(d["input_size"]), tuple(int(w) for w in d["width"]), int(d["hidden"]), int(d.get("patch", 2)),
+                   bool(d.get("coords", False)), bool(d.get("global_pool", False)))
 
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequential:
@@ -81,7 +89,7 @@ def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequ
 def stem(arch: Arch) -> nn.Sequential:
     """patch 4: a 4x4 stride-4 'patchify' conv (no full-resolution maps: cheap to train on a CPU);
     patch 2: a 3x3 stride-2 conv."""
-    return conv_bn_relu(3, arch.width[0], arch.patch, 4 if arch.patch == 4 else 3)
+    return conv_bn_relu(5 if arch.coords else 3, arch.width[0], arch.patch, 4 if arch.patch == 4 else 3)
 
 
 class DecisionCNN(nn.Module):
@@ -93,17 +101,37 @@ class DecisionCNN(nn.Module):
         layers = [stem(arch)]
         for c_in, c_out in zip(arch.width, arch.width[1:]):
             layers += [conv_bn_relu(c_in, c_out, 2), conv_bn_relu(c_out, c_out, 1)]
-        self.features = nn.Sequential(*layers, nn.Conv2d(arch.width[-1], HEAD_CHANNELS, 1), nn.ReLU(inplace=True))
-        self.hidden = nn.Sequential(nn.Flatten(), nn.Linear(HEAD_CHANNELS * arch.cells, arch.hidden), nn.ReLU(inplace=True),
-                                    nn.Dropout(0.1))
+        self.features = nn.Sequential(*layers)
+        self.reduce = nn.Sequential(nn.Conv2d(arch.width[-1], HEAD_CHANNELS, 1), nn.ReLU(inplace=True), nn.Flatten())
+        n_in = HEAD_CHANNELS * arch.cells + (2 * arch.width[-1] if arch.global_pool else 0)
+        self.hidden = nn.Sequential(nn.Linear(n_in, arch.hidden), nn.ReLU(inplace=True), nn.Dropout(0.1))
         self.direction = nn.Linear(arch.hidden, 3)
         self.magnitude = nn.Linear(arch.hidden, 3)
+        self.ratio = nn.Linear(arch.hidden, 1)  # training-only auxiliary head: regresses r (not exported)
         self.register_buffer("mean", torch.tensor(MEAN).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor(STD).view(1, 3, 1, 1))
+        side = torch.linspace(-1.0, 1.0, arch.input_size)
+        grid = torch.stack([side.view(1, -1).expand(arch.input_size, -1), side.view(-1, 1).expand(-1, arch.input_size)])
+        self.register_buffer("grid", grid.unsqueeze(0).contiguous(), persistent=False)  # (1, 2, S, S): x, y
+
+    def embed(self, x: torch.Tensor) -> torch.Tensor:
+        x = (x - self.mean) / self.std
+        if self.arch.coords:
+            x = torch.cat([x, self.grid.expand(x.shape[0], -1, -1, -1)], dim=1)  # (B, 5, S, S)
+        f = self.features(x)  # (B, C, S/16, S/16)
+        parts = [self.reduce(f)]
+        if self.arch.global_pool:
+            parts += [f.amax(dim=(2, 3)), f.mean(dim=(2, 3))]
+        return self.hidden(torch.cat(parts, dim=1))  # (B, hidden)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.hidden(self.features((x - self.mean) / self.std))  # (B, hidden)
+        h = self.embed(x)
         return self.direction(h), self.magnitude(h)
+
+    def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The two heads plus the auxiliary shift-ratio regression (B,)."""
+        h = self.embed(x)
+        return self.direction(h), self.magnitude(h), self.ratio(h)[:, 0]
 
 
 def preprocess(images: Sequence[np.ndarray], size: int) -> np.ndarray:
@@ -169,11 +197,12 @@ def count_macs(arch: Arch) -> int:
     """Multiply-accumulates of one forward pass (convs + linears), for the docs and run.json."""
     k = 16 if arch.patch == 4 else 9
     side = arch.input_size // arch.patch
-    macs = 3 * arch.width[0] * k * side * side
+    macs = (5 if arch.coords else 3) * arch.width[0] * k * side * side
     for c_in, c_out in zip(arch.width, arch.width[1:]):
         side //= 2
         macs += (c_in + c_out) * c_out * 9 * side * side
-    macs += arch.width[-1] * HEAD_CHANNELS * arch.cells + HEAD_CHANNELS * arch.cells * arch.hidden + arch.hidden * 6
+    n_in = HEAD_CHANNELS * arch.cells + (2 * arch.width[-1] if arch.global_pool else 0)
+    macs += arch.width[-1] * HEAD_CHANNELS * arch.cells + n_in * arch.hidden + arch.hidden * 6
     return int(macs)
 
 

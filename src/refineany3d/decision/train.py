@@ -4,9 +4,10 @@
 
 Samples are rendered on the fly (refineany3d.decision.data); the loss is cross-entropy on the
 direction head plus cross-entropy on the magnitude head over non-ok targets (the VLM's two
-tokens); AdamW with linear warm-up (5% of steps) and cosine decay. After every epoch the
+tokens), plus a smooth-L1 regression of the shift ratio r by an auxiliary training-only head; AdamW with linear warm-up (5% of steps) and cosine decay. After every epoch the
 validation split (held-out annotations) is scored with the Refine3D first-step metrics
-(DirAcc, FullAcc); the best epoch's weights are kept. The run folder gets `decision.pt` and
+(DirAcc, FullAcc); the best epoch's weights are kept, and (decision.calibrate) additive logit
+biases fitted on the validation split are folded into the heads (`calibrate`). The run folder gets `decision.pt` and
 `run.json` (params, git SHA, data counts, per-epoch history, timings).
 """
 
@@ -75,8 +76,8 @@ def loss_fn(cfg: DecisionConfig):
     ce_dir = nn.CrossEntropyLoss(label_smoothing=cfg.label_smoothing)
     ce_mag = nn.CrossEntropyLoss(ignore_index=-1, label_smoothing=cfg.label_smoothing)
 
-    def f(dir_logits, mag_logits, d, m):
-        loss = ce_dir(dir_logits, d)
+    def f(dir_logits, mag_logits, ratio, d, m, r):
+        loss = ce_dir(dir_logits, d) + cfg.ratio_weight * nn.functional.smooth_l1_loss(ratio, r, beta=0.1)
         if (m >= 0).any():
             loss = loss + cfg.magnitude_weight * ce_mag(mag_logits, m)
         return loss
@@ -88,9 +89,8 @@ def train_epoch(model, loader, opt, sched, loss, bar) -> float:
     """One pass; returns the mean training loss."""
     model.train()
     total, n = 0.0, 0
-    for x, d, m in loader:
-        dl, ml = model(x)
-        value = loss(dl, ml, d, m)
+    for x, d, m, r in loader:
+        value = loss(*model.forward_train(x), d, m, r)
         opt.zero_grad(set_to_none=True)
         value.backward()
         opt.step()
@@ -106,7 +106,7 @@ def predict(model: DecisionCNN, loader) -> tuple[np.ndarray, np.ndarray]:
     """Head logits (N, 3), (N, 3) over a loader, in order."""
     model.eval()
     dirs, mags = [], []
-    for x, _, _ in loader:
+    for x, *_ in loader:
         dl, ml = model(x)
         dirs.append(dl.numpy())
         mags.append(ml.numpy())
@@ -123,6 +123,39 @@ def evaluate(model: DecisionCNN, ds: RenderedSamples, loader) -> dict:
     """First-step DirAcc / FullAcc (+ confusion) of the model on a sample set."""
     dl, ml = predict(model, loader)
     return first_step_metrics(decode(dl, ml), table_actions(ds.table))
+
+
+CALIBRATION_GRID = np.round(np.arange(-2.0, 2.0001, 0.2), 2)
+
+
+def calibrate(model: DecisionCNN, ds: RenderedSamples, loader) -> dict:
+    """Additive logit biases fitted on the validation split and folded into the heads: the
+    direction head's (closer, farther) offsets (ok fixed at 0) maximising DirAcc + FullAcc, then
+    the magnitude head's (small, large) offsets (medium fixed) maximising FullAcc. A grid search
+    (step 0.2 in [-2, 2]); it corrects a systematic lean of the heads, it cannot add skill."""
+    dl, ml = predict(model, loader)
+    targets = table_actions(ds.table)
+    td = np.array([int(a.direction) + 1 for a in targets])  # (N,)
+    tm = np.array([int(a.magnitude) for a in targets])  # (N,) -1 for ok
+
+    def score(bd, bm):
+        pd = np.argmax(dl + bd, axis=1)
+        pm = np.argmax(ml + bm, axis=1)
+        full = (pd == td) & ((td == 1) | (pm == tm))
+        return float(np.mean(pd == td) + np.mean(full))
+
+    zero = np.zeros(3)
+    bd = max(([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
+             key=lambda v: (score(np.array(v), zero), -abs(v[0]) - abs(v[2])))
+    bm = max(([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
+             key=lambda v: (score(np.array(bd), np.array(v)), -abs(v[0]) - abs(v[2])))
+    before = evaluate(model, ds, loader)
+    with torch.no_grad():
+        model.direction.bias += torch.tensor(bd, dtype=torch.float32)
+        model.magnitude.bias += torch.tensor(bm, dtype=torch.float32)
+    after = evaluate(model, ds, loader)
+    return {"direction_bias": [float(v) for v in bd], "magnitude_bias": [float(v) for v in bm],
+            "before": {k: before[k] for k in ("DirAcc", "FullAcc")}, "after": {k: after[k] for k in ("DirAcc", "FullAcc")}}
 
 
 def data_counts(t: SampleTable, idx: np.ndarray) -> dict:
@@ -152,7 +185,7 @@ def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path
     torch.manual_seed(cfg.seed)
     samples, out_dir = Path(samples), Path(out_dir)
     table, tr, va = prepare(cfg, samples, Path(crops_root) if crops_root else None)
-    arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch)
+    arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch, cfg.coords, cfg.global_pool)
     model = DecisionCNN(arch)
     train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed)
     val_ds = RenderedSamples(table.subset(va), cfg.input_size)
@@ -177,6 +210,9 @@ def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path
             best, best_state = {**val, "epoch": epoch + 1}, {k: v.clone() for k, v in model.state_dict().items()}
     bar.close()
     model.load_state_dict(best_state)
+    if cfg.calibrate:
+        cal = calibrate(model, val_ds, val_dl)
+        best = {**best, **evaluate(model, val_ds, val_dl), "calibration": cal}
     run = run_record(cfg, samples, table, tr, va, arch, history, best, time.perf_counter() - t_start)
     save_checkpoint(model, out_dir / "decision.pt", {"note": STAND_IN_NOTE, "val": {k: best[k] for k in ("DirAcc", "FullAcc")},
                                                      "epoch": best["epoch"], "git": run["git"],
@@ -193,7 +229,8 @@ def run_record(cfg, samples, table, tr, va, arch, history, best, seconds) -> dic
         "samples": str(samples), "train": data_counts(table, tr), "val": data_counts(table, va),
         "arch": arch.to_dict(), "parameters": int(sum(p.numel() for p in DecisionCNN(arch).parameters())),
         "macs_per_sample": count_macs(arch), "history": history,
-        "best": {k: best[k] for k in ("epoch", "DirAcc", "FullAcc", "n", "confusion_action", "confusion_direction")},
+        "best": {k: best[k] for k in ("epoch", "DirAcc", "FullAcc", "n", "confusion_action", "confusion_direction",
+                                      "calibration") if k in best},
         "seconds": round(seconds, 1), "torch": torch.__version__, "threads": cfg.threads,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "timing_note": "wall-clock on a CPU shared with other jobs: noisy",

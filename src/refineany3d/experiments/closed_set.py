@@ -28,7 +28,7 @@ from ..actions import ALL_ACTIONS, target_action
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..io.omni3d import annotation_box, prediction_box
 from ..refine3d import TOKEN_TO_ACTION, first_step_metrics
-from .common import TestSet, ap3d, kitti_ap, matched_gt, refine_all, refined_predictions, with_box
+from .common import TestSet, ap3d, evaluated_only, kitti_ap, matched_gt, refine_all, refined_predictions, with_box
 
 DEPTH_BINS = {"SynthStreet": [0, 10, 20, 30, 45, 1e9], "SynthRoom": [0, 2, 3, 4, 5.5, 1e9],
               "SynthTabletop": [0, 0.45, 0.6, 0.75, 0.9, 1e9]}
@@ -187,11 +187,13 @@ def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir:
     metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
     test = TestSet.load(expand_globs(cfg.test), cfg.image_root)
     preds = load_predictions(test, Path(det_dir))
-    gts = matched_gt(test, preds, cfg.oracle_match_iou)
+    gts = evaluated_only(preds, matched_gt(test, preds, cfg.oracle_match_iou))
     before_d = np.array([prediction_box(p).depth for p in preds])
     record = {"experiment": "closed_set", "protocol": "Omni3D AP3D (refineany3d.eval.omni3d); KITTI R40 via convert to-kitti",
               "detector": {"name": (preds[0].get("detector") if preds else None), "predictions": len(preds),
-                           "matched": sum(g is not None for g in gts), "boxes2d": "GT 2D boxes (the paper's w/ GT 2D box setting)",
+                           "matched": sum(g is not None for g in gts), "matched_note": "per-object statistics are over "
+                           "predictions matched to a GT box of an evaluated (Omni3D-50) class",
+                           "boxes2d": "GT 2D boxes (the paper's w/ GT 2D box setting)",
                            "train": (detector_run or {}).get("train")},
               "test_files": [str(f) for f in test.files], "t_max": cfg.t_max,
               "before": ap3d(test, preds, cfg.groups),
@@ -237,6 +239,8 @@ def write_gallery(test: TestSet, preds: list[dict], gts, backend: str, results, 
     from ..render import CROP_MARGIN, CropTransform, crop_image, render_sample
 
     items = []
+    for old in folder.glob("*.png") if folder.is_dir() else []:  # a previous run's pictures
+        old.unlink()
     for k, i in enumerate(gallery_picks(preds, gts, results, n)):
         p, r = preds[i], results[i]
         image = test.images[int(p["image_id"])]

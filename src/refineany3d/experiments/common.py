@@ -148,6 +148,16 @@ def matched_gt(test: TestSet, preds: list[dict], iou_threshold: float = 0.5) -> 
     return out
 
 
+def evaluated_only(preds: list[dict], gts: list[dict | None]) -> list[dict | None]:
+    """The matches of predictions whose class is an evaluated Omni3D class (the 50 of AP3D), None
+    for the others (e.g. the synthetic sets' novel classes), so every per-object statistic is
+    over the same objects the AP3D counts."""
+    from ..categories import OMNI3D_50_NAMES
+
+    names = set(OMNI3D_50_NAMES)
+    return [g if g is not None and p.get("category_name") in names else None for p, g in zip(preds, gts)]
+
+
 def greedy_match(test: TestSet, preds: list[dict], image_id: int, idx: list[int], thr: float, out: list) -> None:
     from ..geometry.iou import box3d_iou
 
@@ -233,5 +243,5 @@ def read_json(path: str | Path):
     return json.loads(Path(path).read_text())
 
 
-__all__ = ["SUMMARY_KEYS", "TestSet", "ap3d", "greedy_match", "kitti_ap", "matched_gt", "read_json", "refine_all",
+__all__ = ["SUMMARY_KEYS", "TestSet", "ap3d", "evaluated_only", "greedy_match", "kitti_ap", "matched_gt", "read_json", "refine_all",
            "refined_predictions", "with_box"]

@@ -11,7 +11,10 @@ sub-dataset (matched by ann_id, so the joint distribution of the errors is kept)
 * R'     = the GT down axis turned by the detector's tilt error, allocentric yaw + its yaw error
 * centre = back-projected at the SAME depth d through the GT projected centre shifted by the
            detector's offset error (projected centre difference, in units of the 2D box size)
-* target = target_action((d - d*) / s_obj'), the depth correction, with s_obj' of the new box.
+* target = target_action(r'), r' = (d - d*) / s_obj' with s_obj' of the new box (the depth
+           correction); `r`, `delta_z` and `slot` are rewritten to match, so the trainer's
+           fresh draw of r in the sample's slot (decision.augment.resample_r) keeps the coupled
+           box's dims / orientation / ray and the target's action.
 `coupled.strength` scales every residual (0 = the depth-only samples); `coupled.dims / yaw /
 lateral` switch the parts. A jittered box that ends behind the camera or degenerate keeps the
 depth-only box (counted). The table has the samples.parquet schema, so the decision model's own
@@ -34,7 +37,7 @@ from ..geometry.camera import Camera
 from ..io.atomic import atomic_write_json
 from ..io.omni3d import annotation_box, prediction_box
 from ..render import CropTransform, wireframe_extent
-from .common import TestSet, matched_gt
+from .common import TestSet, evaluated_only, matched_gt
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -71,9 +74,9 @@ def residual_of(pred: dict, gt: dict, K: np.ndarray) -> dict:
 
 
 def detector_residuals(val: TestSet, preds: list[dict]) -> dict[str, list[dict]]:
-    """Residuals of the matched val predictions, per sub-dataset name."""
+    """Residuals of the matched val predictions of evaluated classes, per sub-dataset name."""
     out: dict[str, list[dict]] = {}
-    for p, g in zip(preds, matched_gt(val, preds)):
+    for p, g in zip(preds, evaluated_only(preds, matched_gt(val, preds))):
         if g is None:
             continue
         k = val.owner[int(p["image_id"])]
@@ -132,6 +135,17 @@ def projected_size(box: Box3D, K: np.ndarray) -> np.ndarray:
     return np.maximum(uv.max(0) - uv.min(0), 1.0)
 
 
+def slot_of(r: float) -> int:
+    """The perturbation slot whose range holds r (so the trainer's fresh draw in the sample's slot,
+    `augment.resample_r`, keeps its target): 6 for r = 0, 7 / 8 for the ok bands, else the
+    slot of target_action(r) (slots 0-5 are the six actions in ALL_ACTIONS order)."""
+    if r == 0.0:
+        return 6
+    if abs(r) < 0.10:
+        return 7 if r > 0 else 8
+    return target_action(r).index
+
+
 def coupled_rows(table, residuals: dict[str, list[dict]], cfg: CoupledConfig, min_wire_px: float) -> tuple[dict, dict]:
     """New (center, dims, R, target) columns of every sample row, and counts."""
     cols = table.to_pydict()
@@ -155,11 +169,13 @@ def coupled_rows(table, residuals: dict[str, list[dict]], cfg: CoupledConfig, mi
         except GeometryError:
             counts["kept_depth_only"] += 1
             continue
-        action = target_action((new.depth - float(cols["gt_depth"][i])) / new.s_obj)
+        r = (new.depth - float(cols["gt_depth"][i])) / new.s_obj
+        action = target_action(r)
         counts["target_changed"] += int(action.tokens != cols["target_tokens"][i])
         cols["center_cam"][i], cols["dimensions"][i], cols["R_cam"][i] = new.center.tolist(), new.dims.tolist(), new.R.reshape(9).tolist()
         cols["target_direction"][i], cols["target_magnitude"][i] = int(action.direction), int(action.magnitude)
         cols["target_tokens"][i], cols["depth"][i], cols["s_obj"][i] = action.tokens, new.depth, new.s_obj
+        cols["r"][i], cols["delta_z"][i], cols["slot"][i] = r, r * new.s_obj, slot_of(r)
         counts["jittered"] += 1
     return cols, counts
 

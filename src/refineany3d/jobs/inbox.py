@@ -1,7 +1,8 @@
 """The auto-labeling job's unit of work: one inbox image -> refined 3D labels in the outbox.
 
-Inbox layout (docs/orchestration.md, "The inbox"): an image `<stem>.jpg|.jpeg|.png` and a sidecar
-`<stem>.json`, written LAST (by rename) so a half-copied image is never picked up:
+Inbox layout (docs/orchestration.md, "The inbox"): an image `<stem>.jpg|.jpeg|.png` (a stem not
+ending in `_depth`), its depth map `<stem>_depth.png|.npy` when its boxes are to be auto-labeled,
+and a sidecar `<stem>.json`, written LAST (by rename) so a half-copied image is never picked up:
 
     {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],            the image's intrinsics (required)
      "depth": "<stem>_depth.png",                           a depth model's map (relative to the inbox;
@@ -32,10 +33,11 @@ import numpy as np
 from ..categories import categories_json, category_id
 from ..config import AutolabelConfig
 from ..errors import DataError
-from ..io.omni3d import UNSET_BOX2D, Omni3DDataset, annotation_box, load_results, prediction_box, read_json, \
+from ..io.omni3d import UNSET_BOX2D, Omni3DDataset, load_results, prediction_box, read_json, \
     save_omni3d, save_results
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+DEPTH_SUFFIX = "_depth"  # <stem>_depth.png / .npy: a depth map, never an image of its own
 JOB = "autolabel-job"
 
 
@@ -70,7 +72,7 @@ def sidecar_depth(inbox: Path, sidecar: Path) -> Path | None:
 
 def scan_inbox(inbox: str | Path) -> tuple[list[InboxItem], list[str]]:
     """(items in name order, images still waiting for their sidecar). A file a sidecar names as its
-    depth map is not an image of its own."""
+    depth map, or named <anything>_depth.<ext>, is not an image of its own."""
     inbox = Path(inbox)
     items, waiting = [], []
     if not inbox.is_dir():
@@ -78,7 +80,7 @@ def scan_inbox(inbox: str | Path) -> tuple[list[InboxItem], list[str]]:
     depths = {d for d in (sidecar_depth(inbox, j) for j in inbox.glob("*.json")) if d is not None}
     for image in sorted(p for p in inbox.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()):
         sidecar = image.with_suffix(".json")
-        if image in depths:
+        if image in depths or image.stem.endswith(DEPTH_SUFFIX):
             continue
         if not sidecar.is_file():
             waiting.append(image.name)

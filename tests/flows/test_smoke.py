@@ -1,0 +1,32 @@
+"""flows.smoke: the params overlay (nested config sections merge, plain values replace, unknown
+keys are errors) and the scratch sync (source files only; the checkout's dvc.lock stays out)."""
+
+from __future__ import annotations
+
+import pytest
+
+from flowkit import REPO
+from flows.smoke import apply_overlay, metrics_files, source_files
+
+
+def test_overlay_merges_sections_and_replaces_values():
+    base = {"vlm": {"model": "tiny", "stage1": {"lr": 0.005, "max_steps": 0}}, "kitti": {"roots": {"a": "x", "b": "y"}}}
+    out = apply_overlay(base, {"vlm": {"stage1": {"max_steps": 2}}, "kitti": {"roots": {"a": "z"}}})
+    assert out["vlm"] == {"model": "tiny", "stage1": {"lr": 0.005, "max_steps": 2}}  # a config section: merged
+    assert out["kitti"]["roots"] == {"a": "z"}  # a plain mapping value: replaced whole
+    assert base["vlm"]["stage1"]["max_steps"] == 0  # the base is not modified
+
+
+def test_an_unknown_overlay_key_is_an_error():
+    with pytest.raises(ValueError, match=r"params\.vlm\.stage1\.max_stepz: not a key"):
+        apply_overlay({}, {"vlm": {"stage1": {"max_stepz": 2}}})
+    with pytest.raises(ValueError, match="params.nonsense"):
+        apply_overlay({}, {"nonsense": {}})
+
+
+def test_the_scratch_gets_source_files_but_not_the_lock_or_outputs():
+    names = source_files(REPO)
+    assert "dvc.yaml" in names and "flows/pipeline.py" in names and "params_smoke.yaml" in names
+    assert "dvc.lock" not in names and "params.yaml" not in names  # the scratch has its own
+    assert not [n for n in names if n.startswith(("data/", "models/", ".venv/", "runs/"))]
+    assert metrics_files(REPO)  # the smoke run checks each of these
