@@ -5,8 +5,6 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 REAL ?= ../shared/data/real
 DEMO ?= runs/demo
-# The embedded synthetic dataset's preset, size, seed and workers: params.yaml section `data`.
-SYNTH_ARGS = $(shell $(PY) -c 'from refineany3d.config import Params; d = Params.from_yaml("params.yaml").data; print(f"--preset {d.preset} --images {d.images} --seed {d.seed} --workers {d.workers}")')
 
 .PHONY: demo test venv bench clean
 
@@ -18,27 +16,22 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-# Until the embedded pipeline lands, the demo converts the real KITTI frames to Omni3D JSON
-# and draws GT (solid) and Point-GNN predictions (dashed) as wireframes.
+# The main job on the embedded default: the whole DVC pipeline (synthetic data -> filter ->
+# semantic filter -> perturb -> CoT -> decision model + tiny VLM -> export -> detect / autolabel
+# -> refine -> retrain -> evaluate -> report) at the demo size of params_smoke.yaml, in a scratch
+# copy under $(DEMO)/pipeline (your checkout's data/ and dvc.lock stay untouched), then the
+# headline numbers and the report's path, then wireframes of the real KITTI frames.
+# The full-size default is `dvc repro` in the checkout (params.yaml; hours on 2 CPU cores).
 demo: venv
-	$(VENV)/bin/refineany3d synth --out $(DEMO)/omni3d $(SYNTH_ARGS)
-	for name in SynthStreet SynthRoom SynthTabletop; do \
-		$(VENV)/bin/refineany3d viz --dataset $(DEMO)/omni3d/Omni3D/$${name}_test.json --image-root $(DEMO)/omni3d \
-			--out $(DEMO)/viz_synth --max-images 4 || exit 1; done
+	$(PY) -m flows.smoke --dir $(DEMO)/pipeline
+	cd $(DEMO)/pipeline/repo && $(CURDIR)/$(VENV)/bin/refineany3d report --summary
 	@test -d $(REAL) || { echo "demo: real data folder $(REAL) not found (set REAL=...)"; exit 2; }
 	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_openpcdet_pr653/data/kitti --out $(DEMO)/kitti_pr653.json
-	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_reconstructed_from_mmdet3d --out $(DEMO)/kitti_mmdet3d.json
 	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \
 		--dataset $(DEMO)/kitti_pr653.json --out $(DEMO)/kitti_pr653_pred.json --only-dataset-frames
-	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \
-		--dataset $(DEMO)/kitti_mmdet3d.json --out $(DEMO)/kitti_mmdet3d_pred.json --only-dataset-frames
 	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_pr653.json --image-root $(REAL)/kitti_openpcdet_pr653/data/kitti \
 		--pred $(DEMO)/kitti_pr653_pred.json --out $(DEMO)/viz
-	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_mmdet3d.json --image-root $(REAL)/kitti_reconstructed_from_mmdet3d \
-		--pred $(DEMO)/kitti_mmdet3d_pred.json --out $(DEMO)/viz
-	@echo "demo: wireframe pictures in $(DEMO)/viz"
-	@# Headline numbers of the downstream experiments (metrics/*.json of `dvc repro`) and the report's path.
-	$(VENV)/bin/refineany3d report --summary
+	@echo "demo: report $(DEMO)/pipeline/repo/reports/index.html; KITTI wireframes in $(DEMO)/viz"
 
 test: venv
 	$(PY) -m pytest -q
@@ -52,9 +45,15 @@ smoke: venv
 
 bench: venv
 	$(PY) benchmarks/geometry.py
+	$(PY) benchmarks/synth.py
 	$(PY) benchmarks/curation.py
+	$(PY) benchmarks/bench_semantic.py
+	$(PY) benchmarks/cot.py
+	$(PY) benchmarks/eval.py
+	$(PY) benchmarks/refine.py
 	$(PY) benchmarks/vlm.py
 	$(PY) benchmarks/gpu_vlm.py
+	$(PY) benchmarks/pipeline.py
 
 clean:
 	rm -rf $(DEMO) data plots

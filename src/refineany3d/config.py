@@ -832,6 +832,8 @@ class ExperimentsConfig:
     """Pooled summary rows (name -> sub-dataset names), as Omni3D's In / Out rows."""
     oracle_match_iou: float = 0.5
     """Predictions without an ann_id are matched to GT by greedy 3D IoU at this threshold (paper App.)."""
+    gate_models: list[str] = field(default_factory=lambda: ["models/decision.onnx", "models/decision_coupled.onnx"])
+    """CNN models whose abstention gate is calibrated on val (stage calibrate_gate; backend "gated:<model>")."""
     gallery: int = 8
     """Objects in the before/after gallery (red = input, green = refined): the biggest depth moves."""
     gallery_backend: str = "models/decision.onnx"

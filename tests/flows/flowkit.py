@@ -13,6 +13,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
+N_IMAGES = 3  # images in the auto-labeling job's inbox fixture
 
 
 def free_port() -> int:

@@ -13,15 +13,12 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
-from flowkit import PY, REPO, flow_env
 from refineany3d.io import load_omni3d
-from refineany3d.jobs.inbox import drop_into_inbox, output_path, scan_inbox
+from refineany3d.jobs.inbox import output_path, scan_inbox
 from refineany3d.jobs.ledger import Ledger, new_owner
 
-N_IMAGES = 3
-
+from .flowkit import N_IMAGES, PY, REPO, flow_env
 
 # ---------------------------------------------------------------- the ledger
 
@@ -85,20 +82,6 @@ def test_two_processes_never_claim_the_same_item(tmp_path):
 
 
 # ---------------------------------------------------------------- the flow on a real inbox
-
-
-@pytest.fixture
-def job(synth_street, tmp_path) -> dict:
-    """An inbox with N_IMAGES synthetic test images, and a params file whose job points at it."""
-    inbox = tmp_path / "inbox"
-    names = drop_into_inbox(synth_street / "Omni3D" / "SynthStreet_test.json", synth_street, inbox, limit=N_IMAGES)
-    params = yaml.safe_load((REPO / "params.yaml").read_text())
-    params["autolabel_job"].update(inbox=str(inbox), outbox=str(tmp_path / "outbox"),
-                                   ledger=str(tmp_path / "ledger.sqlite"), work_dir=str(tmp_path / "work"),
-                                   backend="geometric", priors_from=[str(synth_street / "Omni3D" / "SynthStreet_train.json")])
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
-    return {"params": tmp_path / "params.yaml", "names": names, **{k: Path(v) for k, v in params["autolabel_job"].items()
-                                                                   if k in ("inbox", "outbox", "ledger")}}
 
 
 def run_job(job: dict, api_url: str, **env: str) -> subprocess.CompletedProcess:

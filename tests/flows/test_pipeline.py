@@ -12,21 +12,19 @@ import shlex
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-from flowkit import PY, REPO, flow_env
 from flows.pipeline import (FAN_OUT_STAGES, REMOTE_STAGES, Stage, StageFailed, is_transient, order_stages,
                             read_stages, run_pipeline, select)
 from refineany3d.curation.judges import JudgeUnavailable
 from refineany3d.errors import DataError
 
-sys.path.insert(0, str(REPO / "tests" / "curation"))
-from chat_server import ChatServer  # noqa: E402
+from ..curation.chat_server import ChatServer
+from .flowkit import PY, REPO, flow_env
 
 STAGES = ("filter", "semantic_filter", "perturb")
 # Written only by one side: the run record has a timestamp, the shard folder is the flow's work dir.

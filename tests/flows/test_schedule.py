@@ -11,8 +11,7 @@ import time
 
 import pytest
 
-from flowkit import PY, REPO, flow_env
-from test_autolabel import N_IMAGES, job  # noqa: F401  (the inbox fixture)
+from .flowkit import N_IMAGES, PY, REPO, flow_env
 
 pytestmark = pytest.mark.slow
 
@@ -28,7 +27,7 @@ def completed_runs(deployment: str) -> list:
             flow_run_filter=FlowRunFilter(state=FlowRunFilterState(type=FlowRunFilterStateType(any_=["COMPLETED"]))))
 
 
-def test_the_served_deployment_runs_on_its_schedule(job, use_server):  # noqa: F811
+def test_the_served_deployment_runs_on_its_schedule(job, use_server):
     serve = subprocess.Popen([PY, "-m", "flows.autolabel", "--serve", "--interval", "5", "--params", str(job["params"])],
                              cwd=REPO, env=flow_env(use_server, PREFECT_RUNNER_POLL_FREQUENCY="2"),
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from flowkit import REPO
+from .flowkit import REPO
 from flows.smoke import apply_overlay, metrics_files, source_files
 
 

@@ -38,20 +38,23 @@ STAND_INS = {"decision-cnn": "small CNN decision model: the CPU stand-in for the
              "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model",
              "always-ok": "trivial baseline: never moves a box", "random": "trivial baseline: random actions",
              "oracle": "reads the GT depth: a bookkeeping check, never a result"}
+GATE_NOTE = "; moves only when p(direction) >= tau, tau calibrated on the val split"
 
 
 def stand_in_note(name: str) -> str:
     """What a backend is, for every table that shows its numbers ('' for the real VLM)."""
+    gate = GATE_NOTE if "+gate" in name else ""
     for key, note in STAND_INS.items():
         if name.startswith(key):
-            return note
-    return ""
+            return note + gate
+    return gate.lstrip("; ")
 
 
 def make_backends(specs: list[str], optional: list[str], threads: int) -> tuple[list[tuple[str, object]], list[dict]]:
     """(spec, decider) of every backend that can be built; the optional ones whose model is
     missing are returned as skipped with the reason (a missing required one raises)."""
     from ..refine.backends import make_decider
+    from . import gate  # noqa: F401 - registers the "gated:<model>" backend
 
     out, skipped = [], []
     for spec in specs:

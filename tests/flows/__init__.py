@@ -1,0 +1,1 @@
+"""Orchestration tests: flows/, the autolabel job, the smoke profile, DVC locking."""
