@@ -285,6 +285,34 @@ stages:
     metrics:
       - metrics/coupled.json:
           cache: false
+  calibrate_gate:
+    cmd: python -m stages.calibrate_gate --params params.yaml --detections data/detections --metrics metrics/gate.json
+    deps:
+      - stages/calibrate_gate.py
+      - src/refineany3d/experiments/gate.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine
+      - src/refineany3d/eval
+      - data/detections
+      - data/omni3d
+      - models/decision.onnx
+      - models/decision_coupled.onnx
+    params:
+      - experiments.gate_models
+      - experiments.groups
+      - experiments.t_max
+      - experiments.chunk
+      - experiments.threads
+      - detector.val
+      - detector.image_root
+    outs:
+      - models/decision.onnx.gate.json:
+          cache: false
+      - models/decision_coupled.onnx.gate.json:
+          cache: false
+    metrics:
+      - metrics/gate.json:
+          cache: false
   retrain:
     cmd: python -m stages.retrain --params params.yaml --autolabels data/autolabels --out data/retrain --models models/retrain
     deps:
@@ -334,6 +362,8 @@ stages:
       - data/retrain
       - models/detector
       - models/decision_coupled.onnx
+      - models/decision.onnx.gate.json
+      - models/decision_coupled.onnx.gate.json
       - models/refiner
     params:
       - refine3d
@@ -485,6 +515,7 @@ stages:
       - metrics/oracle.json
       - metrics/detector.json
       - metrics/coupled.json
+      - metrics/gate.json
       - metrics/autolabel_labels.json
       - metrics/refine3d.json
       - plots/gallery

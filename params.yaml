@@ -123,8 +123,8 @@ decision:
   coords: true                     # CoordConv: x, y coordinate input channels
   global_pool: true                # global max + mean of the last map beside the flattened map
   hidden: 128                      # shared fully connected layer before the direction / magnitude heads
-  epochs: 8
-  lr: 0.002                        # AdamW peak; 5% linear warm-up, cosine decay
+  epochs: 5
+  lr: 0.001                        # AdamW peak; 5% linear warm-up, cosine decay
   weight_decay: 0.0001
   batch_size: 64
   label_smoothing: 0.05
@@ -141,7 +141,7 @@ decision:
     resample_r: true               # fresh r in the sample's slot at every render (same target)
     hflip: true                    # mirror the rendered sample
     color_jitter: 0.2              # saturation / contrast / brightness x U(0.8, 1.2)
-    crop_jitter: 0.04              # zoom / shift the fixed crop by up to 4% before drawing the wireframe
+    crop_jitter: 0.0               # zoom / shift the fixed crop by up to this before drawing (0.04 cost ~9 DirAcc)
     blur_prob: 0.2                 # down-and-up resample of the crop (small objects)
 
 export:
@@ -190,7 +190,10 @@ refine3d:
     - geometric
     - always-ok
     - random
-  optional: [models/decision.int8.onnx]   # skipped (and reported) when absent
+    - vlm-nocot:models/refiner     # the VLM path (tiny random-init Qwen3-VL on CPU), Action tokens without the CoT
+  optional: [models/decision.int8.onnx, vlm-nocot:models/refiner]   # skipped (and reported) when absent
+  backend_max_objects:             # slow backends: at most this many objects per split (seeded; all 9 slots each)
+    vlm-nocot:models/refiner: 48
   seed: 0                          # perturbation ratios (per annotation) and the random backend
   t_max: 2
   max_objects: 0                   # annotations per split at most (seeded subset); 0 = all
@@ -300,7 +303,7 @@ detector:
   width: [16, 32, 64, 96]          # channels: stem, three stride-2 stages
   embed_dim: 16                    # category embedding (+ an 'unknown' row)
   hidden: 192
-  epochs: 12
+  epochs: 10
   lr: 0.003                        # AdamW peak; 5% warm-up, cosine decay
   weight_decay: 0.0001
   batch_size: 128
@@ -348,9 +351,11 @@ experiments:
   backends:                        # closed-set refiners, in table order
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
+    - gated:models/decision.onnx   # ... behind the abstention gate calibrated on val (stage calibrate_gate)
+    - gated:models/decision_coupled.onnx
     - geometric                    # geometric projection fitting (paper App. A.1)
     - vlm-nocot:models/refiner     # the VLM (tiny random-init Qwen3-VL on CPU), without CoT for speed
-  optional: [models/decision_coupled.onnx, vlm-nocot:models/refiner]   # skipped (and reported) when absent
+  optional: [vlm-nocot:models/refiner]   # skipped (and reported) when absent
   convergence_backends: [models/decision.onnx, models/decision_coupled.onnx]
   convergence_k: [0, 1, 2, 3, 4]
   t_max: 2
@@ -359,6 +364,7 @@ experiments:
     Omni3D_Out: [SynthStreet]
     Omni3D_In: [SynthRoom, SynthTabletop]
   oracle_match_iou: 0.5            # predictions without ann_id: greedy 3D-IoU matching (paper App. Oracle Study)
+  gate_models: [models/decision.onnx, models/decision_coupled.onnx]   # abstention gates calibrated on val (stage calibrate_gate)
   gallery: 8                       # before/after crops in plots/gallery
   gallery_backend: models/decision.onnx
   threads: 2

@@ -28,6 +28,8 @@ export:
 
 refine3d:
   max_objects: 16
+  backend_max_objects:
+    vlm-nocot:models/refiner: 3
 
 vlm:
   batch_size: 4

@@ -194,3 +194,31 @@ def test_report_from_the_experiment_outputs_has_every_section(closed, setup, tmp
     for sid in SECTIONS:
         assert f'id="{sid}"' in html
     assert html.count("data:image/png;base64,") >= 4 and "geometric-fit" in html
+
+
+def test_the_gate_abstains_below_tau_and_is_calibrated_on_val(tiny, setup, tmp_path):
+    """A real (random-init) CNN decision model behind the gate: tau 0 = its own decisions,
+    tau 1.01 = never moves; calibration writes the sidecar the "gated:" backend reads."""
+    import torch
+
+    from refineany3d.decision.model import Arch, DecisionCNN, save_checkpoint
+    from refineany3d.experiments.common import TestSet, refine_all
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.gate import GatedDecider, calibrate_models, gate_path
+    from refineany3d.refine.backends import make_decider
+
+    torch.manual_seed(0)
+    save_checkpoint(DecisionCNN(Arch(input_size=64, width=(8, 16, 16))), tmp_path / "m" / "decision.pt")
+    inner = make_decider(str(tmp_path / "m"))
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])[:20]
+    own = refine_all(test, preds, inner, 1)
+    assert [r.tokens for r in refine_all(test, preds, GatedDecider(inner, 0.0), 1)] == [r.tokens for r in own]
+    assert all(r.tokens == ["<depth_ok>"] for r in refine_all(test, preds, GatedDecider(inner, 1.01), 1))
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    out = calibrate_models([str(tmp_path / "m")], val, tiny, setup["det"], GROUPS, 2, 16, tmp_path / "gate.json",
+                           grid=(0.0, 0.6, 1.01))
+    rec = out[str(tmp_path / "m")]
+    assert rec["val_AP3D_best"] >= rec["val_AP3D_detector"] == rec["val_AP3D_by_tau"]["1.01"]  # never worse on val
+    gated = make_decider(f"gated:{tmp_path / 'm'}")
+    assert gated.tau == rec["tau"] and gate_path(tmp_path / "m").is_file() and "+gate" in gated.name

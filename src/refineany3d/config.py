@@ -243,10 +243,11 @@ class DecisionAugmentConfig:
     """Mirror the rendered sample left-right (image and wireframe together: the depth error is unchanged)."""
     color_jitter: float = 0.2
     """Brightness / contrast / saturation jitter amplitude (0 = off), applied to the rendered picture."""
-    crop_jitter: float = 0.04
+    crop_jitter: float = 0.0
     """Re-crop the fixed crop by up to this fraction (zoom and shift) before the wireframe is drawn, so
-    the model does not learn the exact crop frame of the GT 2D box (inference crops come from a
-    detector's 2D box)."""
+    the model leans less on the exact crop frame of the GT 2D box (inference crops come from a
+    detector's 2D box). Off by default: on the Refine3D crops (exact GT boxes) 0.04 cost about 9
+    DirAcc points in a measured dev run."""
     blur_prob: float = 0.2
     """Probability of a down-and-up resample (a low-resolution object) of the crop."""
 
@@ -274,9 +275,9 @@ class DecisionConfig:
     """Feed the global max and mean of the last conv map to the hidden layer besides the flattened map."""
     hidden: int = 128
     """Width of the shared fully connected layer before the two heads."""
-    epochs: int = 8
+    epochs: int = 5
     """Passes over the training samples."""
-    lr: float = 2e-3
+    lr: float = 1e-3
     """Peak AdamW learning rate (linear warm-up over the first 5% of steps, then cosine to 0)."""
     weight_decay: float = 1e-4
     """AdamW weight decay."""
@@ -392,6 +393,10 @@ class Refine3DConfig:
     """Backend specs (refineany3d.refine.backends.make_decider), in table order."""
     optional: list[str] = field(default_factory=lambda: ["models/decision.int8.onnx"])
     """Specs of backends that may be absent (e.g. the int8 model when export.int8 is off): skipped and reported."""
+    backend_max_objects: dict[str, int] = field(default_factory=dict)
+    """spec -> score that backend on at most this many objects per split (a seeded subset, all 9 slots of
+    each; 0 = all): for slow backends such as the VLM on CPU. The cap is recorded per split in
+    metrics/refine3d_confusion.json and n in metrics/refine3d.json says how many samples were scored."""
     seed: int = 0
     """Seeds the perturbation ratios (per annotation) and the random backend."""
     t_max: int = 2
@@ -411,6 +416,9 @@ class Refine3DConfig:
             raise ValueError("refine3d.backends must not be empty")
         if self.t_max < 1 or self.threads < 1 or self.max_objects < 0:
             raise ValueError("refine3d.t_max and refine3d.threads must be >= 1, max_objects >= 0")
+        bad = {k: v for k, v in self.backend_max_objects.items() if k not in self.backends or int(v) < 0}
+        if bad:
+            raise ValueError(f"refine3d.backend_max_objects: {bad} (keys must be refine3d.backends specs, values >= 0)")
 
 
 @dataclass
@@ -697,7 +705,7 @@ class DetectorConfig:
     """Category embedding size."""
     hidden: int = 192
     """Width of the two fully connected layers."""
-    epochs: int = 12
+    epochs: int = 10
     lr: float = 0.003
     """AdamW peak learning rate; 5% linear warm-up, cosine decay."""
     weight_decay: float = 0.0001
@@ -815,10 +823,12 @@ class ExperimentsConfig:
     test: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_test.json"])
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
-    backends: list[str] = field(default_factory=lambda: ["models/decision.onnx", "models/decision_coupled.onnx",
-                                                         "geometric", "vlm:models/refiner"])
-    """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs)."""
-    optional: list[str] = field(default_factory=lambda: ["models/decision_coupled.onnx", "vlm:models/refiner"])
+    backends: list[str] = field(default_factory=lambda: [
+        "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
+        "gated:models/decision_coupled.onnx", "geometric", "vlm-nocot:models/refiner"])
+    """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
+    gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.experiments.gate)."""
+    optional: list[str] = field(default_factory=lambda: ["vlm-nocot:models/refiner"])
     """Backends skipped (and reported as absent) when their model is not there."""
     convergence_backends: list[str] = field(default_factory=lambda: ["models/decision.onnx",
                                                                      "models/decision_coupled.onnx"])

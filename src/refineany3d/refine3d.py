@@ -39,7 +39,8 @@ from .io.atomic import atomic_write_json
 from .render import CropTransform, crop_image
 
 DIRECTION_ORDER = (Direction.CLOSER, Direction.OK, Direction.FARTHER)
-ACTION_LABELS = [a.tokens.replace("<depth_", "").replace("<step_", "").replace(">", "") for a in ALL_ACTIONS]
+ACTION_LABELS = [a.direction.name.lower() + ("" if a.direction is Direction.OK else "/" + a.magnitude.name.lower())
+                 for a in ALL_ACTIONS]  # closer/small ... farther/large, ok
 TOKEN_TO_ACTION = {a.tokens: a for a in ALL_ACTIONS}
 
 
@@ -325,17 +326,34 @@ def cli_refine3d(args) -> str:
 # ---------------------------------------------------------------- the evaluate stage's experiment
 
 
-def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list, list[str]]:
-    """Deciders of cfg.backends; an optional spec whose model file is missing is skipped (returned)."""
+def spec_model_path(spec: str) -> Path:
+    """The model file or folder a backend spec names ("vlm-nocot:models/refiner" -> models/refiner)."""
+    if ":" in spec and not Path(spec).exists() and "://" not in spec:
+        return Path(spec.split(":", 1)[1])
+    return Path(spec)
+
+
+def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
+    """(spec, decider) of cfg.backends; an optional spec whose model is missing is skipped (returned)."""
     from .refine.backends import make_decider
 
     deciders, skipped = [], []
     for spec in cfg.backends:
-        if spec in optional and not Path(spec).exists():
+        if spec in optional and not spec_model_path(spec).exists():
             skipped.append(spec)
             continue
-        deciders.append(make_decider(spec, threads=cfg.threads, seed=cfg.seed))
+        deciders.append((spec, make_decider(spec, threads=cfg.threads, seed=cfg.seed)))
     return deciders, skipped
+
+
+def object_subset(ts: TestSet, max_objects: int, seed: int) -> TestSet:
+    """The samples of at most max_objects of the split's objects (seeded; every slot of each), so a
+    slow backend (the VLM on CPU) is scored on a stratified subset; the full set when 0 or smaller."""
+    if not max_objects or len(ts.objects) <= max_objects:
+        return ts
+    keep = set(np.random.default_rng(seed).choice(len(ts.objects), max_objects, replace=False).tolist())
+    return TestSet(ts.objects, [s for s in ts.samples if s.obj in keep],
+                   {**ts.accounting, "scored_objects": len(keep)}, ts.rejects)
 
 
 def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, metrics_dir: str | Path = "metrics",
@@ -352,10 +370,12 @@ def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig,
         if not ts.samples:
             raise DataError(", ".join(e["dataset"] for e in entries), None, f"split {split}: no test samples {ts.accounting}")
         deciders, skipped = make_backends(cfg, cfg.optional)  # fresh per split: the random backend restarts its seed
-        for dec in deciders:
-            m = score_backend(ts, dec, cfg.t_max, progress=progress)
+        for spec, dec in deciders:
+            cap = cfg.backend_max_objects.get(spec, 0)
+            m = score_backend(object_subset(ts, cap, cfg.seed), dec, cfg.t_max, progress=progress)
             table.setdefault(dec.name, {})[split] = headline(m)
             detail.setdefault(dec.name, {})[split] = {k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr")}
+            detail[dec.name][split].update(spec=spec, max_objects=cap or None)
             if progress:
                 print(f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
                       f"DepthErr {m['DepthErr']:.3f}  n {m['n']}")
@@ -380,6 +400,9 @@ BACKEND_NOTES = {
                      "between the projected cuboid envelope and the tight 2D box (GT here: an oracle input)",
     "always-ok": "trivial baseline: never moves a box",
     "random": "trivial baseline: uniform direction, then uniform magnitude (seeded)",
+    "vlm-tiny": "the RefineAny3D VLM path on a TINY RANDOM-INIT Qwen3-VL trained on CPU (not the paper's model; "
+                "its accuracy says nothing about the paper's), scored on refine3d.backend_max_objects objects per split",
+    "vlm": "the RefineAny3D VLM (a Qwen3-VL checkpoint), constrained decoding",
 }
 
 
@@ -395,7 +418,7 @@ def plot_confusion(name: str, per_split: dict, path: Path) -> Path:
     from .io.atomic import atomic_write_bytes
 
     splits = list(per_split)
-    fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 4.8), squeeze=False)
     for ax, split in zip(axes[0], splits):
         conf = np.asarray(per_split[split]["confusion_action"], dtype=np.float64)  # (7, 7)
         norm = conf / np.maximum(conf.sum(axis=1, keepdims=True), 1)

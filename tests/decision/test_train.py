@@ -14,7 +14,7 @@ from refineany3d.refine.base import Query
 from refineany3d.refine.backends import TorchDecider
 from refineany3d.refine3d import first_step_metrics
 
-from conftest import TINY
+from .conftest import TINY
 
 
 def test_run_folder_records_params_git_and_history(trained_model):

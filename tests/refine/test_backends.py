@@ -122,3 +122,14 @@ def test_loop_invariants_under_every_backend(name, model_paths):
                     assert d1 == pytest.approx(d0 + a.depth_delta(o.box.s_obj))
                 if a.direction is Direction.OK and name != "oracle":
                     assert d1 == d0
+
+
+def test_fit_iou_is_the_geometry_iou():
+    from refineany3d.geometry import iou_2d
+    from refineany3d.refine.backends.geometric import envelopes_at, iou_at
+
+    gt = gt_boxes()[0]
+    depths = gt.depth * np.geomspace(0.3, 3.0, 50)
+    target = projected_envelope(gt, CAM) + [3.0, -2.0, 1.0, 4.0]
+    env = envelopes_at(gt, K, depths, None)
+    np.testing.assert_allclose(iou_at(gt, K, target, depths, None), iou_2d(env, target[None])[:, 0], atol=1e-12)

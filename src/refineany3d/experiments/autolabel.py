@@ -15,7 +15,7 @@ import numpy as np
 
 from ..io.atomic import atomic_write_json
 from ..io.omni3d import annotation_box, load_omni3d, load_results
-from .closed_set import load_predictions, make_backends, stand_in_note
+from .closed_set import display_name, load_predictions, make_backends, stand_in_note
 from .common import TestSet, ap3d, kitti_ap, refine_all, refined_predictions
 
 PAPER = {"GT": [32.06, 23.98, 20.64], "LabelAny3D": [13.57, 11.78, 10.27], "refined": [15.76, 14.15, 10.99],
@@ -60,7 +60,7 @@ def run_autolabel_experiment(cfg, det_dir: Path, retrain_dir: Path, autolabel_di
     (spec, decider), = make_backends([backend], [], cfg.threads)[0]
     refined = refined_predictions(labels, refine_all(test, labels, decider, cfg.t_max, None, cfg.chunk, progress),
                                   decider.name)
-    record = {"experiment": "autolabel", "refine_backend": {"spec": spec, "backend": decider.name,
+    record = {"experiment": "autolabel", "refine_backend": {"spec": spec, "backend": display_name(spec, decider),
                                                             "stand_in": stand_in_note(decider.name)},
               "detectors": rows,
               "label_quality_test": {"autolabel": ap3d(test, labels, cfg.groups), "refined_autolabel": ap3d(test, refined, cfg.groups)},

@@ -10,8 +10,9 @@ when present) it records
   s_obj, the share improved / worsened) and binned by GT distance (for the plot);
 * the SHIFT: first-step DirAcc / FullAcc on the detector's own boxes, label = the direction to
   the GT depth (target_action((d - d*) / s_obj)), next to the same on depth-only errors: the GT
-  box moved along its ray to the detector's depth (same depth error, GT dims / yaw / position).
-  The gap is the distribution shift from depth-only training perturbations to coupled errors.
+  box moved along its ray to the detector's depth (same depth error, GT dims / yaw / position),
+  and the AP3D of those depth-only boxes before / after the same refinement. The gap is the
+  distribution shift from depth-only training perturbations to coupled errors.
 A gallery of before / after crops (red = input box, green = refined, with the emitted tokens) is
 written for one backend. Output: metrics/closed_set.json, plots/experiments/*.csv, plots/gallery/.
 """
@@ -48,6 +49,15 @@ def stand_in_note(name: str) -> str:
         if name.startswith(key):
             return note + gate
     return gate.lstrip("; ")
+
+
+def display_name(spec: str, decider) -> str:
+    """The backend's name, plus its model file when the spec names one (two CNN models share a
+    Decider.name): 'decision-cnn-onnx (decision_coupled.onnx)'."""
+    target = spec.split(":", 1)[1] if ":" in spec and not Path(spec).exists() else spec
+    if "/" in target or Path(target).suffix in (".onnx", ".pt"):
+        return f"{decider.name} ({Path(target).name})"
+    return decider.name
 
 
 def make_backends(specs: list[str], optional: list[str], threads: int) -> tuple[list[tuple[str, object]], list[dict]]:
@@ -152,14 +162,17 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
     before_d = np.array([prediction_box(p).depth for p in preds])
     after_d = np.array([r.box.depth for r in results])
     dep_preds, dep_gts = depth_only_predictions(preds, gts)
-    dep_results = refine_all(test, dep_preds, decider, 1, None, cfg.chunk, progress)
-    row = {"spec": spec, "backend": decider.name, "stand_in": stand_in_note(decider.name),
+    dep_results = refine_all(test, dep_preds, decider, cfg.t_max, None, cfg.chunk, progress)
+    dep_refined = refined_predictions(dep_preds, dep_results, decider.name)
+    row = {"spec": spec, "backend": display_name(spec, decider), "stand_in": stand_in_note(decider.name),
            "after": ap3d(test, refined, cfg.groups),
            "kitti_after": {o: kitti_ap(test, cfg.kitti_dataset, refined, workdir, o) for o in ("strict", "loose")},
            "termination": termination(results), "depth_after": depth_stats(preds, gts, after_d),
            "change": improvement(before_d, after_d, gts), "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
            "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
-                     "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results])},
+                     "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
+                     "depth_only_ap3d": {"before": ap3d(test, dep_preds, cfg.groups)["overall"],
+                                         "after": ap3d(test, dep_refined, cfg.groups)["overall"]}},
            "seconds": round(seconds, 1)}
     return row, results
 
@@ -211,7 +224,7 @@ def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir:
         row["delta"] = delta(row["after"], record["before"])
         record["backends"][spec] = row
         if spec == cfg.gallery_backend:
-            gallery_results = (decider.name, results)
+            gallery_results = (display_name(spec, decider), results)
     if gallery_results is not None:
         record["gallery"] = write_gallery(test, preds, gts, *gallery_results, plots_dir / "gallery", cfg.gallery)
     atomic_write_json(metrics_dir / "closed_set.json", record, indent=1)
@@ -282,4 +295,4 @@ def write_plot_data(record: dict, folder: Path) -> None:
     atomic_write_text(folder / "per_category_ap.csv", "\n".join(cats) + "\n")
 
 
-__all__ = ["make_backends", "run_closed_set", "shift_metrics", "termination"]
+__all__ = ["display_name", "make_backends", "run_closed_set", "shift_metrics", "termination"]

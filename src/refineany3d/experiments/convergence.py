@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..io.atomic import atomic_write_json, atomic_write_text
-from .closed_set import load_predictions, make_backends, stand_in_note, termination
+from .closed_set import display_name, load_predictions, make_backends, stand_in_note, termination
 from .common import TestSet, ap3d, refine_all, refined_predictions
 
 PAPER = {"exit_1st_call_pct": 37.8, "exit_2nd_call_pct": 46.4, "cap_pct": 15.8, "mean_calls": 1.62,
@@ -42,11 +42,11 @@ def run_convergence(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir
               "predictions": len(preds), "skipped_backends": skipped, "backends": {}}
     for spec, decider in backends:
         selfterm = refine_all(test, preds, decider, cfg.t_max, None, cfg.chunk, progress)
-        record["backends"][spec] = {"backend": decider.name, "stand_in": stand_in_note(decider.name),
+        record["backends"][spec] = {"backend": display_name(spec, decider), "stand_in": stand_in_note(decider.name),
                                     "curve": sweep(test, preds, decider, cfg.convergence_k, cfg, progress),
                                     "self_termination": termination(selfterm)}
     atomic_write_json(Path(metrics_dir) / "convergence.json", record, indent=1)
-    rows = ["K,backend,AP3D"] + [f"{c['K']},{b['backend']},{'' if c['AP3D'] is None else c['AP3D']}"
+    rows = ["K,backend,AP3D"] + [f"{c['K']},{b['backend'].replace(',', ';')},{'' if c['AP3D'] is None else c['AP3D']}"
                                   for b in record["backends"].values() for c in b["curve"]]
     atomic_write_text(Path(plots_dir) / "experiments" / "convergence.csv", "\n".join(rows) + "\n")
     return record

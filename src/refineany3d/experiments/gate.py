@@ -90,7 +90,8 @@ def calibrate_gate(model: str, val, preds: list[dict], groups: dict, t_max: int 
 
 
 def calibrate_models(models: list[str], val_files: list[Path], image_root: str | Path, det_dir: str | Path, groups: dict,
-                     t_max: int, chunk: int, metrics_out: str | Path | None = None, threads: int = 2) -> dict:
+                     t_max: int, chunk: int, metrics_out: str | Path | None = None, threads: int = 2,
+                     grid: Sequence[float] = GRID) -> dict:
     """The `calibrate_gate` stage: a gate per model -> <model>.gate.json (+ a metrics summary)."""
     from ..io.atomic import atomic_write_json
     from .closed_set import load_predictions
@@ -100,7 +101,7 @@ def calibrate_models(models: list[str], val_files: list[Path], image_root: str |
     preds = load_predictions(val, Path(det_dir))
     out = {}
     for model in models:
-        rec = calibrate_gate(model, val, preds, groups, t_max, chunk, threads=threads)
+        rec = calibrate_gate(model, val, preds, groups, t_max, chunk, grid, threads)
         atomic_write_json(gate_path(model), rec, indent=1)
         out[model] = rec
     if metrics_out:

@@ -89,14 +89,14 @@ def detector_section(det: dict | None) -> str:
     rows = [["model", esc(det.get("model"))], ["training labels", esc(det.get("labels"))],
             ["training objects (left out)", f"{det['train']['objects']} ({det['train']['rejects']})"],
             ["parameters", esc(det.get("parameters"))], ["train time (s, shared 2-core CPU)", esc(det.get("train_seconds"))],
-            ["val median |z - z*| / z*", num(v.get("depth_rel_err_median"))],
-            ["val median dims |log ratio|", num(v.get("dims_log_err_median"))],
+            ["val median |z - z*| / z*", esc(v.get("depth_rel_err_median"))],
+            ["val median dims |log ratio|", esc(v.get("dims_log_err_median"))],
             ["val median yaw error (deg, mod 180)", num(v.get("yaw_err_deg_median"))],
             ["test-time 2D boxes", esc(det.get("boxes2d"))]]
     return ("<p>The small monocular 3D detector of this project (refineany3d.detector): a CNN on the 2D box crop "
             "+ focal-normalised box geometry + a category embedding, predicting log-depth, log-dims, the "
             "allocentric yaw and tilt and the projected-centre offset. It is the upstream detector whose boxes are "
-            "refined (the paper uses MonoCoP / Cube R-CNN / DetAny3D).</p>" + table(["", ""], rows, 2))
+            "refined (the paper uses MonoCoP / Cube R-CNN / DetAny3D).</p>" + table(["quantity", "value"], rows, 2))
 
 
 def ap_row(label: str, res: dict, datasets: list[str], base: dict | None = None) -> list[str]:
@@ -146,15 +146,18 @@ def closed_set_section(cs: dict | None) -> str:
             + (f"<p>Skipped backends:</p><ul>{skipped}</ul>" if skipped else ""))
 
 
-def shift_section(cs: dict | None, coupled: dict | None) -> str:
+def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = None) -> str:
     if cs is None:
         return missing("metrics/closed_set.json")
     rows, panels = [], {}
     for b in cs["backends"].values():
         s = b["shift"]
+        dep = s.get("depth_only_ap3d", {})
+        dep_ap = (f"{num(dep['before']['AP3D'])} → {num(dep['after']['AP3D'])}" if dep else "–")
         rows.append([backend_label(b), num(s["depth_only_gt_boxes"]["DirAcc"]), num(s["detector_boxes"]["DirAcc"]),
                      num(round(s["detector_boxes"]["DirAcc"] - s["depth_only_gt_boxes"]["DirAcc"], 2), True),
-                     num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]),
+                     num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]), dep_ap,
+                     f"{num(cs['before']['overall']['AP3D'])} → {num(b['after']['overall']['AP3D'])}",
                      esc(s["detector_boxes"]["n"])])
         panels[f"{b['backend']}: depth-only"] = s["depth_only_gt_boxes"]["confusion_direction"]
         panels[f"{b['backend']}: detector boxes"] = s["detector_boxes"]["confusion_direction"]
@@ -164,10 +167,24 @@ def shift_section(cs: dict | None, coupled: dict | None) -> str:
             "<b>depth-only</b> = the GT box moved along its ray to the detector's depth; <b>detector boxes</b> = the "
             "detector's own boxes. Label = the direction to the GT depth (target_action((d − d*) / s_obj)).</p>"
             + table(["backend", "DirAcc depth-only", "DirAcc detector", "shift", "FullAcc depth-only", "FullAcc detector",
-                     "n"], rows))
+                     "AP3D depth-only: before → after", "AP3D detector: before → after", "n"], rows)
+            + "<p class='note'>The depth-only AP3D columns refine the GT boxes placed at the detector's depths (the "
+              "matched, evaluated objects only): what the same refiner does when depth is the only error.</p>")
     if coupled is not None:
         body += coupled_table(coupled)
+    if gate is not None:
+        body += gate_table(gate)
     return body + img(figures.confusion_figure(panels), "direction confusion matrices")
+
+
+def gate_table(gate: dict) -> str:
+    taus = sorted({t for r in gate.values() for t in r["val_AP3D_by_tau"]}, key=float)
+    rows = [[f"<b>{esc(r['backend'])}</b>", num(r["tau"]), num(r["val_AP3D_detector"])]
+            + [num(r["val_AP3D_by_tau"].get(t)) for t in taus] for r in gate.values()]
+    return ("<h3>The abstention gate (calibrated on the val split)</h3><p>A move is kept only when the model gives "
+            "its direction a probability >= tau, else <code>&lt;depth_ok&gt;</code>; tau is the value with the best "
+            "val AP3D (1.01 = never move). Val AP3D by tau:</p>"
+            + table(["model", "tau", "val AP3D detector"] + [f"tau {t}" for t in taus], rows))
 
 
 def coupled_table(c: dict) -> str:
@@ -267,10 +284,18 @@ def oracle_section(orc: dict | None) -> str:
 def refine3d_section(r3: dict | None) -> str:
     if r3 is None:
         return missing("metrics/refine3d.json")
-    splits = sorted({s for v in r3.values() for s in v})
-    rows = [[esc(b)] + [f"{num(v[s]['DirAcc'])} / {num(v[s]['FullAcc'])} / {num(v[s]['DepthErr'])}" if s in v else "–"
-                        for s in splits] for b, v in r3.items()]
-    return ("<p>The Refine3D benchmark (paper §5.1; perturbed GT boxes): DirAcc / FullAcc / DepthErr per split.</p>"
+    from ..experiments.closed_set import stand_in_note
+
+    splits = list(dict.fromkeys(s for v in r3.values() for s in v))
+    rows = [[backend_label({"backend": b, "stand_in": stand_in_note(b)})]
+            + [f"{num(v[s]['DirAcc'])} / {num(v[s]['FullAcc'])} / {num(v[s]['DepthErr'])}"
+               f"<br><span class='note'>n {esc(v[s]['n'])}</span>" if s in v else "–" for s in splits]
+            for b, v in r3.items()]
+    return ("<p>The Refine3D benchmark (paper §5.1; perturbed GT boxes, 9 slots per object): DirAcc / FullAcc "
+            "(first step, %) / DepthErr (after the loop, mean |d − d*| / s_obj) per split; n = scored samples "
+            "(slow backends are scored on a seeded subset of objects, <code>refine3d.backend_max_objects</code>). "
+            "The CNN rows are the STAND-IN for the VLM; a <code>vlm-tiny</code> row is the real VLM code path on a "
+            "tiny random-init Qwen3-VL trained on CPU, not the paper's model.</p>"
             + table(["backend"] + splits, rows))
 
 
@@ -344,7 +369,8 @@ def build_report(metrics_dir: str | Path, plots_dir: str | Path, out: str | Path
         "provenance": ("Which backend produced each number", provenance_section(cs, cv, al)),
         "detector": ("The upstream detector", detector_section(load(m, "detector.json"))),
         "closed-set": ("(a) Closed-set: refining the detector", closed_set_section(cs)),
-        "shift": ("The shift: depth-only vs coupled errors", shift_section(cs, load(m, "coupled.json"))),
+        "shift": ("The shift: depth-only vs coupled errors",
+                  shift_section(cs, load(m, "coupled.json"), load(m, "gate.json"))),
         "depth-error": ("Depth error vs distance", depth_error_section(cs)),
         "per-category": ("Per-category AP3D", per_category_section(cs, max_categories)),
         "convergence": ("(c) Convergence and self-termination", convergence_section(cv)),

@@ -44,8 +44,12 @@ def convergence_figure(backends: dict[str, list[dict]], paper: list[tuple[int, f
 def confusion_figure(panels: dict[str, list[list[int]]]) -> bytes:
     """panels: title -> 3x3 counts (rows = target direction, columns = predicted)."""
     n = max(len(panels), 1)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.1), squeeze=False)
-    for ax, (title, conf) in zip(axes[0], panels.items()):
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    for ax, (title, conf) in zip(axes.flat, panels.items()):
         m = np.asarray(conf, dtype=float)
         rows = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
         ax.imshow(rows, cmap="Blues", vmin=0, vmax=1)
@@ -57,7 +61,8 @@ def confusion_figure(panels: dict[str, list[list[int]]]) -> bytes:
         ax.set_yticks(range(3), DIRECTIONS, fontsize=7)
         ax.set_xlabel("predicted", fontsize=8)
         ax.set_ylabel("target", fontsize=8)
-        ax.set_title(title, fontsize=8)
+        ax.set_title(title, fontsize=7)
+    fig.tight_layout()
     return png(fig)
 
 
@@ -78,7 +83,8 @@ def depth_error_figure(variants: dict[str, dict[str, list[dict]]]) -> bytes:
         ax.set_ylabel("median |d - d*| / d*", fontsize=8)
         ax.set_title(ds, fontsize=9)
         ax.grid(alpha=0.3, axis="y")
-    axes[0][0].legend(fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=7, bbox_to_anchor=(0.5, -0.12))
     return png(fig)
 
 
