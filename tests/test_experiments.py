@@ -79,6 +79,8 @@ def test_closed_set_before_after_and_bookkeeping(closed, setup):
     assert closed["kitti_before"]["loose"]["Car"]["3d_R40"]["moderate"] is not None
     for name in ("depth_only_gt_boxes", "detector_boxes"):
         assert sum(map(sum, geo["shift"][name]["confusion_direction"])) == geo["shift"][name]["n"] > 0
+    dom = geo["shift"]["detector_boxes_by_domain"]  # every matched detector box in exactly one part
+    assert dom["in_training_domain"]["n"] + dom["occluded_truncated_or_small"]["n"] == geo["shift"]["detector_boxes"]["n"]
     assert json.loads((setup["metrics"] / "closed_set.json").read_text())["backends"].keys() == closed["backends"].keys()
 
 

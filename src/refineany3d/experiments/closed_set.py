@@ -143,6 +143,29 @@ def shift_metrics(preds: list[dict], gts: list[dict | None], first_tokens: list[
     return m
 
 
+def is_clean(gt: dict, cfg=None) -> bool:
+    """The GT object lies in the training filter's domain (paper thresholds, FilterConfig): visible
+    >= 0.8, truncated <= 0.05, tight 2D box >= 32 px a side. Used to split the shift study only."""
+    from ..config import FilterConfig
+
+    cfg = cfg or FilterConfig()
+    t = gt.get("bbox2D_tight") or [-1, -1, -1, -1]
+    vis, trunc = float(gt.get("visibility", -1)), float(gt.get("truncation", -1))
+    return ((vis < 0 or vis >= cfg.min_visibility) and trunc <= cfg.max_truncation
+            and min(t[2] - t[0], t[3] - t[1]) >= cfg.min_footprint_px)
+
+
+def shift_by_domain(preds: list[dict], gts: list[dict | None], first_tokens: list[str]) -> dict:
+    """shift_metrics of the detector boxes split by whether the GT object passes the training filter
+    (an occluded / truncated object's crop frames only its visible part, unlike any training crop)."""
+    out = {}
+    for name, want in (("in_training_domain", True), ("occluded_truncated_or_small", False)):
+        idx = [i for i, g in enumerate(gts) if g is not None and is_clean(g) == want]
+        m = shift_metrics([preds[i] for i in idx], [gts[i] for i in idx], [first_tokens[i] for i in idx])
+        out[name] = {k: m[k] for k in ("DirAcc", "FullAcc", "n", "confusion_direction")}
+    return out
+
+
 def depth_only_predictions(preds: list[dict], gts: list[dict | None]) -> tuple[list[dict], list[dict]]:
     """GT boxes moved along their ray to the detector's depth (the same depth error, nothing else)."""
     out, kept = [], []
@@ -171,6 +194,7 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
            "change": improvement(before_d, after_d, gts), "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
            "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
                      "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
+                     "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
                      "depth_only_ap3d": {"before": ap3d(test, dep_preds, cfg.groups)["overall"],
                                          "after": ap3d(test, dep_refined, cfg.groups)["overall"]}},
            "seconds": round(seconds, 1)}

@@ -153,9 +153,12 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
     for b in cs["backends"].values():
         s = b["shift"]
         dep = s.get("depth_only_ap3d", {})
+        dom = s.get("detector_boxes_by_domain", {})
+        dom_cells = [num(dom[k]["DirAcc"]) + f"<br><span class='note'>n {esc(dom[k]['n'])}</span>" if k in dom else "–"
+                     for k in ("in_training_domain", "occluded_truncated_or_small")]
         dep_ap = (f"{num(dep['before']['AP3D'])} → {num(dep['after']['AP3D'])}" if dep else "–")
         rows.append([backend_label(b), num(s["depth_only_gt_boxes"]["DirAcc"]), num(s["detector_boxes"]["DirAcc"]),
-                     num(round(s["detector_boxes"]["DirAcc"] - s["depth_only_gt_boxes"]["DirAcc"], 2), True),
+                     num(round(s["detector_boxes"]["DirAcc"] - s["depth_only_gt_boxes"]["DirAcc"], 2), True), *dom_cells,
                      num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]), dep_ap,
                      f"{num(cs['before']['overall']['AP3D'])} → {num(b['after']['overall']['AP3D'])}",
                      esc(s["detector_boxes"]["n"])])
@@ -166,10 +169,14 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
             "and position. Measured here on the same test objects, with the same depth errors: "
             "<b>depth-only</b> = the GT box moved along its ray to the detector's depth; <b>detector boxes</b> = the "
             "detector's own boxes. Label = the direction to the GT depth (target_action((d − d*) / s_obj)).</p>"
-            + table(["backend", "DirAcc depth-only", "DirAcc detector", "shift", "FullAcc depth-only", "FullAcc detector",
+            + table(["backend", "DirAcc depth-only", "DirAcc detector", "shift", "DirAcc detector, in training domain",
+                     "DirAcc detector, occluded / truncated / small", "FullAcc depth-only", "FullAcc detector",
                      "AP3D depth-only: before → after", "AP3D detector: before → after", "n"], rows)
             + "<p class='note'>The depth-only AP3D columns refine the GT boxes placed at the detector's depths (the "
-              "matched, evaluated objects only): what the same refiner does when depth is the only error.</p>")
+              "matched, evaluated objects only): what the same refiner does when depth is the only error. "
+              "<b>In training domain</b> = the GT object passes the training filter (visibility >= 0.8, truncation "
+              "<= 0.05, 2D box >= 32 px): an occluded or truncated object's crop frames only its visible part, "
+              "which no training crop does.</p>")
     if coupled is not None:
         body += coupled_table(coupled)
     if gate is not None:
@@ -179,7 +186,7 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
 
 def gate_table(gate: dict) -> str:
     taus = sorted({t for r in gate.values() for t in r["val_AP3D_by_tau"]}, key=float)
-    rows = [[f"<b>{esc(r['backend'])}</b>", num(r["tau"]), num(r["val_AP3D_detector"])]
+    rows = [[f"<b>{esc(r['backend'])}</b> ({esc(Path(r['model']).name)})", num(r["tau"]), num(r["val_AP3D_detector"])]
             + [num(r["val_AP3D_by_tau"].get(t)) for t in taus] for r in gate.values()]
     return ("<h3>The abstention gate (calibrated on the val split)</h3><p>A move is kept only when the model gives "
             "its direction a probability >= tau, else <code>&lt;depth_ok&gt;</code>; tau is the value with the best "
