@@ -79,6 +79,9 @@ def test_closed_set_before_after_and_bookkeeping(closed, setup):
     assert closed["kitti_before"]["loose"]["Car"]["3d_R40"]["moderate"] is not None
     for name in ("depth_only_gt_boxes", "detector_boxes"):
         assert sum(map(sum, geo["shift"][name]["confusion_direction"])) == geo["shift"][name]["n"] > 0
+    factors = geo["shift"]["error_factors"]
+    assert list(factors)[0] == "depth only" and len({f["n"] for f in factors.values()}) == 1
+    assert factors["all (the detector's box)"]["n"] == geo["shift"]["detector_boxes_by_domain"]["in_training_domain"]["n"]
     dom = geo["shift"]["detector_boxes_by_domain"]  # every matched detector box in exactly one part
     assert dom["in_training_domain"]["n"] + dom["occluded_truncated_or_small"]["n"] == geo["shift"]["detector_boxes"]["n"]
     assert json.loads((setup["metrics"] / "closed_set.json").read_text())["backends"].keys() == closed["backends"].keys()
@@ -224,3 +227,21 @@ def test_the_gate_abstains_below_tau_and_is_calibrated_on_val(tiny, setup, tmp_p
     assert rec["val_AP3D_best"] >= rec["val_AP3D_detector"] == rec["val_AP3D_by_tau"]["1.01"]  # never worse on val
     gated = make_decider(f"gated:{tmp_path / 'm'}")
     assert gated.tau == rec["tau"] and gate_path(tmp_path / "m").is_file() and "+gate" in gated.name
+
+
+def test_factor_boxes_interpolate_between_the_gt_box_and_the_detector_box():
+    from refineany3d.experiments.closed_set import factor_box
+    from refineany3d.geometry.box import Box3D
+
+    R = np.eye(3)
+    gt = {"center_cam": [1.0, 0.5, 10.0], "dimensions": [2.0, 1.5, 4.0], "R_cam": R.tolist()}
+    c, s = np.cos(0.3), np.sin(0.3)
+    pose = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    pred = {"center_cam": [1.4, 0.6, 12.0], "dimensions": [2.2, 1.4, 4.5], "pose": pose}
+    none = factor_box(pred, gt, False, False, False)
+    assert none.depth == pytest.approx(12.0) and np.allclose(none.center / 12.0, np.array(gt["center_cam"]) / 10.0)
+    assert np.allclose(none.dims, gt["dimensions"]) and np.allclose(none.R, R)
+    full = factor_box(pred, gt, True, True, True)
+    ref = Box3D(pred["center_cam"], pred["dimensions"], np.array(pose))
+    assert np.allclose(full.corners(), ref.corners())
+    assert np.allclose(factor_box(pred, gt, True, False, False).dims, pred["dimensions"])

@@ -166,6 +166,35 @@ def shift_by_domain(preds: list[dict], gts: list[dict | None], first_tokens: lis
     return out
 
 
+FACTORS = {"depth only": (False, False, False), "+ dims": (True, False, False), "+ rotation": (False, True, False),
+           "+ lateral position": (False, False, True), "+ dims + rotation": (True, True, False),
+           "all (the detector's box)": (True, True, True)}
+
+
+def factor_box(pred: dict, gt: dict, dims: bool, rot: bool, lateral: bool):
+    """The GT box at the detector's depth (on the GT ray) with some of the detector's errors put back:
+    its dims, its rotation, its centre (= its own ray: the lateral / projected-position error)."""
+    from ..geometry.box import Box3D
+
+    b, g = prediction_box(pred), annotation_box(gt)
+    center = b.center if lateral else g.center * (b.depth / g.depth)
+    return Box3D(center, b.dims if dims else g.dims, b.R if rot else g.R)
+
+
+def error_factor_study(test: TestSet, preds: list[dict], gts: list[dict | None], decider, chunk: int = 256) -> dict:
+    """Which of the detector's errors hides the depth cue: first-step DirAcc / FullAcc (label = the
+    direction to the GT depth) on the in-training-domain matched objects, starting from depth-only
+    boxes and adding the detector's dims / rotation / lateral error one at a time."""
+    pairs = [(p, g) for p, g in zip(preds, gts) if g is not None and is_clean(g)]
+    out = {}
+    for name, flags in FACTORS.items():
+        ps = [with_box(p, factor_box(p, g, *flags)) for p, g in pairs]
+        res = refine_all(test, ps, decider, 1, None, chunk)
+        m = shift_metrics(ps, [g for _, g in pairs], [r.tokens[0] for r in res])
+        out[name] = {k: m[k] for k in ("DirAcc", "FullAcc", "n")}
+    return out
+
+
 def depth_only_predictions(preds: list[dict], gts: list[dict | None]) -> tuple[list[dict], list[dict]]:
     """GT boxes moved along their ray to the detector's depth (the same depth error, nothing else)."""
     out, kept = [], []
@@ -195,6 +224,7 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
            "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
                      "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
                      "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
+                     "error_factors": error_factor_study(test, preds, gts, decider, cfg.chunk),
                      "depth_only_ap3d": {"before": ap3d(test, dep_preds, cfg.groups)["overall"],
                                          "after": ap3d(test, dep_refined, cfg.groups)["overall"]}},
            "seconds": round(seconds, 1)}

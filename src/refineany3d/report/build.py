@@ -177,11 +177,31 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
               "<b>In training domain</b> = the GT object passes the training filter (visibility >= 0.8, truncation "
               "<= 0.05, 2D box >= 32 px): an occluded or truncated object's crop frames only its visible part, "
               "which no training crop does.</p>")
+    body += factor_table(cs)
     if coupled is not None:
         body += coupled_table(coupled)
     if gate is not None:
         body += gate_table(gate)
     return body + img(figures.confusion_figure(panels), "direction confusion matrices")
+
+
+def factor_table(cs: dict) -> str:
+    """Which detector error hides the depth cue (closed_set.json shift.error_factors)."""
+    rows, names = [], []
+    for b in cs["backends"].values():
+        f = b["shift"].get("error_factors")
+        if not f:
+            continue
+        names = names or list(f)
+        rows.append([backend_label(b)] + [f"{num(f[k]['DirAcc'])} / {num(f[k]['FullAcc'])}" for k in names])
+    if not rows:
+        return ""
+    n = next(iter(cs["backends"].values()))["shift"]["error_factors"][names[0]]["n"]
+    return ("<h3>Which of the detector's errors hides the depth cue</h3><p>First-step DirAcc / FullAcc on the "
+            f"{esc(n)} matched objects inside the training domain: the GT box placed at the detector's depth (on its "
+            "own ray), then the detector's dims, rotation or projected position put back one at a time. Label = "
+            "the direction to the GT depth. A dims error of a few percent looks, in the crop, like a depth error "
+            "of the same size.</p>" + table(["backend"] + [esc(k) for k in names], rows))
 
 
 def gate_table(gate: dict) -> str:
