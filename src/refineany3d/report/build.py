@@ -201,7 +201,7 @@ def factor_table(cs: dict) -> str:
             f"{esc(n)} matched objects inside the training domain: the GT box placed at the detector's depth (on its "
             "own ray), then the detector's dims, rotation or projected position put back one at a time. Label = "
             "the direction to the GT depth. A dims error of a few percent looks, in the crop, like a depth error "
-            "of the same size.</p>" + table(["backend"] + [esc(k) for k in names], rows))
+            "of the same size.</p>" + table(["backend"] + names, rows))
 
 
 def gate_table(gate: dict) -> str:
