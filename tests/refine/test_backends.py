@@ -133,3 +133,12 @@ def test_fit_iou_is_the_geometry_iou():
     target = projected_envelope(gt, CAM) + [3.0, -2.0, 1.0, 4.0]
     env = envelopes_at(gt, K, depths, None)
     np.testing.assert_allclose(iou_at(gt, K, target, depths, None), iou_2d(env, target[None])[:, 0], atol=1e-12)
+
+
+def test_gated_spec_is_registered_and_needs_its_calibration(tmp_path):
+    from refineany3d.errors import DataError
+    from refineany3d.refine.backends import BACKENDS
+
+    assert "gated" in BACKENDS
+    with pytest.raises(DataError, match="calibrate_gate"):
+        make_decider(f"gated:{tmp_path / 'm.onnx'}")

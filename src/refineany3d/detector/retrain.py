@@ -46,7 +46,6 @@ def refined_dataset(labels: Omni3DDataset, refined: list[dict]) -> tuple[Omni3DD
 def refine_labels(autolabel_dir: Path, train_files: list[Path], image_root: Path, backend: str, out_dir: Path,
                   t_max: int, threads: int, progress: bool) -> dict:
     """Refine the auto-labels of each training file; writes the refined dataset JSONs."""
-    from ..experiments import gate  # noqa: F401 - registers the "gated:<model>" backend
     from ..refine.predictions import refine_predictions
 
     summary = {}

@@ -64,7 +64,6 @@ def make_backends(specs: list[str], optional: list[str], threads: int) -> tuple[
     """(spec, decider) of every backend that can be built; the optional ones whose model is
     missing are returned as skipped with the reason (a missing required one raises)."""
     from ..refine.backends import make_decider
-    from . import gate  # noqa: F401 - registers the "gated:<model>" backend
 
     out, skipped = [], []
     for spec in specs:

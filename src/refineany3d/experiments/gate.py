@@ -13,7 +13,7 @@ so the calibrated gate cannot do worse than the detector on val.
 
     make_decider("gated:models/decision_coupled.onnx")   # reads models/decision_coupled.onnx.gate.json
 
-The backend registers itself under the name "gated" when this module is imported.
+refineany3d.refine.backends registers the name "gated" (imported from here on first use).
 """
 
 from __future__ import annotations
@@ -108,14 +108,5 @@ def calibrate_models(models: list[str], val_files: list[Path], image_root: str |
         atomic_write_json(metrics_out, out, indent=1)
     return out
 
-
-def register() -> None:
-    from ..refine.backends import BACKENDS, register_backend
-
-    if "gated" not in BACKENDS:
-        register_backend("gated", make_gated)
-
-
-register()
 
 __all__ = ["GRID", "GatedDecider", "calibrate_gate", "calibrate_models", "gate_path", "make_gated"]

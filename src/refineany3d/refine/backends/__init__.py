@@ -76,3 +76,13 @@ def _vlm_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider:
 
 for _name in ("vlm", "vlm-nocot", "vllm", "vllm-nocot"):
     register_backend(_name, _vlm_factory)
+
+
+# "gated:MODEL": a CNN decision model behind its val-calibrated abstention gate (MODEL.gate.json,
+# stage calibrate_gate; refineany3d.experiments.gate), imported on first use.
+def _gated_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider:
+    from ...experiments.gate import make_gated
+    return make_gated(spec, threads=threads)
+
+
+register_backend("gated", _gated_factory)
