@@ -326,16 +326,9 @@ def cli_refine3d(args) -> str:
 # ---------------------------------------------------------------- the evaluate stage's experiment
 
 
-def spec_model_path(spec: str) -> Path:
-    """The model file or folder a backend spec names ("vlm-nocot:models/refiner" -> models/refiner)."""
-    if ":" in spec and not Path(spec).exists() and "://" not in spec:
-        return Path(spec.split(":", 1)[1])
-    return Path(spec)
-
-
 def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
     """(spec, decider) of cfg.backends; an optional spec whose model is missing is skipped (returned)."""
-    from .refine.backends import make_decider
+    from .refine.backends import make_decider, spec_model_path
 
     deciders, skipped = [], []
     for spec in cfg.backends:

@@ -54,9 +54,11 @@ def stand_in_note(name: str) -> str:
 def display_name(spec: str, decider) -> str:
     """The backend's name, plus its model file when the spec names one (two CNN models share a
     Decider.name): 'decision-cnn-onnx (decision_coupled.onnx)'."""
-    target = spec.split(":", 1)[1] if ":" in spec and not Path(spec).exists() else spec
-    if "/" in target or Path(target).suffix in (".onnx", ".pt"):
-        return f"{decider.name} ({Path(target).name})"
+    from ..refine.backends import spec_model_path
+
+    target = spec_model_path(spec)
+    if len(target.parts) > 1 or target.suffix in (".onnx", ".pt"):
+        return f"{decider.name} ({target.name})"
     return decider.name
 
 
@@ -175,9 +177,8 @@ def factor_box(pred: dict, gt: dict, dims: bool, rot: bool, lateral: bool):
     its dims, its rotation, its centre (= its own ray: the lateral / projected-position error)."""
     from ..geometry.box import Box3D
 
-    b, g = prediction_box(pred), annotation_box(gt)
-    center = b.center if lateral else g.center * (b.depth / g.depth)
-    return Box3D(center, b.dims if dims else g.dims, b.R if rot else g.R)
+    b, g = prediction_box(pred), annotation_box(gt).with_depth(prediction_box(pred).depth)
+    return Box3D(b.center if lateral else g.center, b.dims if dims else g.dims, b.R if rot else g.R)
 
 
 def error_factor_study(test: TestSet, preds: list[dict], gts: list[dict | None], decider, chunk: int = 256) -> dict:
@@ -200,7 +201,7 @@ def depth_only_predictions(preds: list[dict], gts: list[dict | None]) -> tuple[l
     for p, g in zip(preds, gts):
         if g is None:
             continue
-        out.append(with_box(p, annotation_box(g).with_depth(prediction_box(p).depth)))
+        out.append(with_box(p, factor_box(p, g, False, False, False)))
         kept.append(g)
     return out, kept
 

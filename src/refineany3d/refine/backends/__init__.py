@@ -47,10 +47,20 @@ def register_backend(name: str, factory: Factory) -> None:
     BACKENDS[name] = factory
 
 
+def has_prefix(spec: str) -> bool:
+    """'name:arg' (e.g. 'vlm-nocot:models/refiner', 'gated:models/decision.onnx'), not a plain path."""
+    return ":" in spec and not Path(spec).exists()
+
+
+def spec_model_path(spec: str) -> Path:
+    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner."""
+    return Path(spec.split(":", 1)[1]) if has_prefix(spec) else Path(spec)
+
+
 def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
     """A backend from a name ('geometric', 'always-ok', 'random', 'oracle', 'name:arg') or a
     model path (*.onnx -> onnxruntime; *.pt or a folder with decision.pt -> torch)."""
-    name = spec.split(":", 1)[0] if ":" in spec and not Path(spec).exists() else spec
+    name = spec.split(":", 1)[0] if has_prefix(spec) else spec
     if name in BACKENDS:
         return BACKENDS[name](spec, threads=threads, seed=seed)
     path = Path(spec)
@@ -64,7 +74,7 @@ def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
 
 
 __all__ = ["AlwaysOkDecider", "BACKENDS", "BackendError", "GeometricFitDecider", "OnnxDecider", "OracleDecider", "RandomDecider",
-           "TorchDecider", "fit_depth", "make_decider", "register_backend"]
+           "TorchDecider", "fit_depth", "has_prefix", "make_decider", "register_backend", "spec_model_path"]
 
 
 # The VLM backends of refineany3d.vlm.backend ("vlm:PATH", "vlm-nocot:PATH",
