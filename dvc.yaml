@@ -313,6 +313,52 @@ stages:
     metrics:
       - metrics/gate.json:
           cache: false
+  calibrate_fusion:
+    cmd: python -m stages.calibrate_fusion --params params.yaml --detections data/detections --out models/fusion.json --metrics metrics/fusion.json
+    deps:
+      - stages/calibrate_fusion.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/eval
+      - src/refineany3d/config.py
+      - data/detections
+      - data/omni3d
+    params:
+      - scene
+      - detector.val
+      - detector.train
+      - detector.image_root
+      - experiments.groups
+    outs:
+      - models/fusion.json:
+          cache: false
+    metrics:
+      - metrics/fusion.json:
+          cache: false
+  ceilings:
+    cmd: python -m stages.ceilings --params params.yaml --detections data/detections --fusion models/fusion.json --metrics metrics/ceilings.json
+    deps:
+      - stages/ceilings.py
+      - src/refineany3d/experiments/ceilings.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/backends/geometric.py
+      - src/refineany3d/eval
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+    params:
+      - detector.val
+      - detector.image_root
+      - experiments.test
+      - experiments.groups
+    metrics:
+      - metrics/ceilings.json:
+          cache: false
   retrain:
     cmd: python -m stages.retrain --params params.yaml --autolabels data/autolabels --out data/retrain --models models/retrain
     deps:
@@ -364,9 +410,12 @@ stages:
       - models/decision_coupled.onnx
       - models/decision.onnx.gate.json
       - models/decision_coupled.onnx.gate.json
+      - models/fusion.json
       - models/refiner
     params:
       - refine3d
+      - scene.n_boot
+      - scene.seed
       - filter.min_footprint_px
       - filter.max_truncation
       - filter.min_visibility
@@ -516,6 +565,8 @@ stages:
       - metrics/detector.json
       - metrics/coupled.json
       - metrics/gate.json
+      - metrics/fusion.json
+      - metrics/ceilings.json
       - metrics/autolabel_labels.json
       - metrics/refine3d.json
       - plots/gallery

@@ -349,6 +349,7 @@ experiments:
   test: [data/omni3d/Omni3D/*_test.json]   # GT test files, one per sub-dataset (Omni3D AP3D pooled over them)
   image_root: data/omni3d
   backends:                        # closed-set refiners, in table order
+    - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
     - gated:models/decision.onnx   # ... behind the abstention gate calibrated on val (stage calibrate_gate)
@@ -369,6 +370,19 @@ experiments:
   gallery_backend: models/decision.onnx
   threads: 2
   chunk: 256                       # objects refined together
+
+scene:
+  # The scene-fusion refiner (stages calibrate_fusion, ceilings; refineany3d.refine.scene / fusion):
+  # per image, the ground plane fitted from the detector's own boxes (leave-one-out) gives each box a
+  # size-independent second depth; fused with the detector's by inverse variance. Priors (camera
+  # height / pitch / roll) are fitted on the train split's GT; sds, biases, shrink and margin on val.
+  priors:                          # fixed priors of datasets without training images (by info.name)
+    KITTI: {height: 1.65, height_sd: 0.1, pitch: 0.0, pitch_sd: 0.02, roll_sd: 0.01}
+  default: ""                      # calibration for an unknown dataset ("" = never move there)
+  shrinks: [0.5, 0.75, 1.0]        # share of the fused move made (chosen per dataset on val AP3D)
+  margins: [0.0, 0.01, 0.02, 0.04] # minimum |log d_f / d| for a move (chosen per dataset on val AP3D)
+  n_boot: 500                      # paired image-bootstrap replicates (val check, closed-set CIs)
+  seed: 0
 
 coupled:
   # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also

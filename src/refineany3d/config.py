@@ -824,7 +824,7 @@ class ExperimentsConfig:
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
     backends: list[str] = field(default_factory=lambda: [
-        "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
+        "fusion:models/fusion.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
         "gated:models/decision_coupled.onnx", "geometric", "vlm-nocot:models/refiner"])
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
     gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.experiments.gate)."""
@@ -982,6 +982,38 @@ class AutolabelJobConfig:
 
 
 @dataclass
+class SceneConfig:
+    """The scene-fusion refiner (stages calibrate_fusion, ceilings; refineany3d.refine.scene /
+    fusion): the ground plane of each image, fitted from the detector's boxes, as a second opinion
+    on depth. Priors come from the train split's GT; everything else is calibrated on val."""
+
+    priors: dict[str, dict] = field(default_factory=lambda: {
+        "KITTI": {"height": 1.65, "height_sd": 0.1, "pitch": 0.0, "pitch_sd": 0.02, "roll_sd": 0.01}})
+    """Fixed ground priors (camera height m, pitch / roll rad) of datasets with no training images
+    (by info.name); a dataset with train GT gets its prior fitted there instead."""
+    default: str = ""
+    """The calibration used for a dataset the model does not know ("" = never move there)."""
+    shrinks: list[float] = field(default_factory=lambda: [0.5, 0.75, 1.0])
+    """Grid of the share of the fused move that is made (chosen per dataset on val AP3D)."""
+    margins: list[float] = field(default_factory=lambda: [0.0, 0.01, 0.02, 0.04])
+    """Grid of the minimum |log d_f / d| for a move (chosen per dataset on val AP3D)."""
+    n_boot: int = 500
+    """Paired image-bootstrap replicates of the CIs (val selection check, closed-set CIs)."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.shrinks or any(not 0 < s <= 1.5 for s in self.shrinks):
+            raise ValueError(f"scene.shrinks must be non-empty values in (0, 1.5], got {self.shrinks}")
+        if not self.margins or any(m < 0 for m in self.margins):
+            raise ValueError(f"scene.margins must be non-empty values >= 0, got {self.margins}")
+        if self.n_boot < 10:
+            raise ValueError(f"scene.n_boot must be >= 10, got {self.n_boot}")
+        for name, p in self.priors.items():
+            if not isinstance(p, dict) or float(p.get("height", 0)) <= 0:
+                raise ValueError(f"scene.priors.{name} needs a positive height, got {p}")
+
+
+@dataclass
 class Params:
     """All sections of params.yaml."""
 
@@ -1001,6 +1033,7 @@ class Params:
     autolabel: AutolabelConfig = field(default_factory=AutolabelConfig)
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     flows: FlowsConfig = field(default_factory=FlowsConfig)
     autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)

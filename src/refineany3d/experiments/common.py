@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import DataError
 from ..geometry.box import Box3D
 from ..io.omni3d import Omni3DDataset, annotation_box, load_omni3d, prediction_box
-from ..refine.loop import RefineResult, refine_objects
+from ..refine.loop import RefineResult, prepare_image, refine_objects
 
 
 @dataclass
@@ -200,7 +200,9 @@ def refine_all(test: TestSet, preds: list[dict], decider, t_max: int = 2, forced
     for image_id, group in by_image.items():
         image = test.images[image_id]
         rgb = load_rgb(test.image_root / image["file_path"])
-        objs = objects_of_image(image, rgb, test.camera(image_id), group, records, "<predictions>")
+        objs = objects_of_image(image, rgb, test.camera(image_id), group, records, "<predictions>",
+                                test.name_of(test.owner[image_id]))
+        prepare_image(decider, objs)
         pending += [(i, o) for (i, _), o in zip(group, objs)]
         if len(pending) >= chunk:
             _flush(pending, decider, t_max, forced_steps, results, bar)

@@ -35,6 +35,9 @@ class Query:
     category: str = ""
     gt_depth: float | None = None  # only the oracle backend may read this
     image_size: tuple[int, int] | None = None  # (width, height) of the original image, when known
+    score: float | None = None  # the upstream detector's confidence, when known
+    dataset: str = ""  # the sub-dataset's name, when known
+    plan: float | None = None  # a scene-aware backend's own target depth (set by its prepare_image)
 
 
 @dataclass(frozen=True)

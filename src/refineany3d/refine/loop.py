@@ -35,6 +35,9 @@ class RefineObject:
     category: str = ""
     gt_depth: float | None = None
     image_size: tuple[int, int] | None = None  # (width, height) of the original image
+    score: float | None = None  # the upstream detector's confidence, when it gave one
+    dataset: str = ""  # the sub-dataset's name (info.name of its dataset file), for per-dataset calibrations
+    plan: float | None = None  # a scene-aware backend's target depth, set by its prepare_image()
 
 
 @dataclass
@@ -68,7 +71,16 @@ def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int
 def make_query(obj: RefineObject, box: Box3D) -> Query:
     """Render the current box on the object's fixed crop."""
     image = render_sample(obj.crop, obj.transform, box, obj.K)
-    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size)
+    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size, obj.score,
+                 obj.dataset, obj.plan)
+
+
+def prepare_image(decider: Decider, objects: Sequence[RefineObject]) -> None:
+    """Let a scene-aware backend see all objects of ONE image before the loop (the scene-fusion
+    backend fits the ground plane from them and sets each object's `plan`); others ignore it."""
+    hook = getattr(decider, "prepare_image", None)
+    if hook is not None and objects:
+        hook(objects)
 
 
 def apply_decisions(objects: Sequence[RefineObject], results: list[RefineResult], active: list[int],

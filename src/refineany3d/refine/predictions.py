@@ -43,7 +43,7 @@ from ..io.convert import image_cam_offset, kitti_result_to_prediction
 from ..io.kitti import box3d_to_kitti_fields, check_kitti_object, parse_label_line
 from ..io.omni3d import Omni3DDataset, load_omni3d, load_results, prediction_box, read_json, save_results
 from ..render import CROP_MARGIN, CROP_SIZE, CropTransform, crop_image
-from .loop import RefineObject, RefineResult, refine_objects
+from .loop import RefineObject, RefineResult, prepare_image, refine_objects
 
 RED, GREEN = (0, 0, 255), (0, 255, 0)  # BGR, for the before/after pictures
 KITTI_LOC = slice(11, 14)  # tokens of location x y z in a KITTI row
@@ -180,6 +180,11 @@ def prediction_box2d(pred: dict, box: Box3D, camera: Camera) -> np.ndarray:
     return env
 
 
+def dataset_name(ds: Omni3DDataset) -> str:
+    """The sub-dataset's name (info.name, else the file's stem): the key of per-dataset calibrations."""
+    return str((ds.info or {}).get("name") or Path(str(ds.path or "")).stem)
+
+
 def load_rgb(path: Path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
@@ -188,8 +193,9 @@ def load_rgb(path: Path) -> np.ndarray:
 
 
 def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[tuple[int, dict]],
-                     records: list[str], source: str) -> list[RefineObject]:
-    """A RefineObject per prediction of one image (crop built once, around its 2D box)."""
+                     records: list[str], source: str, dataset: str = "") -> list[RefineObject]:
+    """A RefineObject per prediction of one image (crop built once, around its 2D box); only
+    non-GT fields of the prediction reach it (box, 2D box, category, score)."""
     objs = []
     for i, p in preds:
         box = prediction_box(p)
@@ -198,8 +204,10 @@ def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[t
         except ValueError as e:
             raise DataError(source, records[i], str(e)) from None
         t = CropTransform.around_box(box2d, CROP_MARGIN, CROP_SIZE)
+        score = p.get("score")
         objs.append(RefineObject(box, camera.K, crop_image(rgb, t), t, box2d, p.get("category_name", ""),
-                                 image_size=(camera.width, camera.height)))
+                                 image_size=(camera.width, camera.height),
+                                 score=None if score is None else float(score), dataset=dataset))
     return objs
 
 
@@ -289,7 +297,8 @@ def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | 
     for image_id, preds in by_image.items():
         image = images[image_id]
         rgb = load_rgb(Path(image_root) / image["file_path"])
-        objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred))
+        objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds))
+        prepare_image(decider, objs)
         pending += [(i, o) for (i, _), o in zip(preds, objs)]
         if len(pending) >= chunk:
             flush(pending, decider, t_max, results, bar)

@@ -96,3 +96,13 @@ def _gated_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider:
 
 
 register_backend("gated", _gated_factory)
+
+
+# "fusion:CALIBRATION.json": the non-visual scene-fusion backend (detector depth x ground plane,
+# refineany3d.refine.fusion; stage calibrate_fusion), imported on first use.
+def _fusion_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider:
+    from .fusion import make_fusion
+    return make_fusion(spec, threads=threads)
+
+
+register_backend("fusion", _fusion_factory)

@@ -1,0 +1,61 @@
+"""`fusion:CALIBRATION.json`: the scene-fusion backend (refineany3d.refine.fusion), non-visual.
+
+Before the loop, `prepare_image(objects)` sees every object of one image, fits the ground plane
+from their boxes (leave-one-out) and sets each object's `plan` (its fused target depth, or None).
+`decide` then answers the move to the plan as the action token of that move with Decision.depth
+set (like geometric fitting), and <depth_ok> once the box is there or when there is no plan.
+Objects without a score, a 2D box or a dataset calibration simply get no plan.
+
+    make_decider("fusion:models/fusion.json")
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ...actions import ALL_ACTIONS, target_action
+from ..base import Decision, Query
+from ..fusion import FusionModel, target_depths
+
+OK = ALL_ACTIONS[6]
+
+
+class FusionDecider:
+    """Moves each box to its fused (detector x ground-plane) depth once, then answers ok."""
+
+    name = "scene-fusion"
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.model = FusionModel.load(self.path)
+
+    def prepare_image(self, objects: Sequence) -> None:
+        """Set obj.plan for the objects of ONE image (all of one dataset)."""
+        first = objects[0]
+        cal = self.model.for_dataset(first.dataset)
+        usable = [o for o in objects if o.box2d is not None and o.image_size is not None]
+        plans = target_depths(cal, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
+                              [o.score for o in usable], np.asarray(first.K), first.image_size) if usable else []
+        for o in objects:
+            o.plan = None
+        for o, d in zip(usable, plans):
+            o.plan = d
+
+    def decide(self, queries: Sequence[Query]) -> list[Decision]:
+        out = []
+        for q in queries:
+            if q.plan is None or abs(q.box.depth - q.plan) <= 1e-6 * q.plan:
+                out.append(Decision(OK))
+            else:
+                out.append(Decision(target_action((q.box.depth - q.plan) / q.box.s_obj), depth=q.plan))
+        return out
+
+
+def make_fusion(spec: str, threads: int = 2, **_) -> FusionDecider:
+    return FusionDecider(spec.split(":", 1)[1])
+
+
+__all__ = ["FusionDecider", "make_fusion"]
