@@ -313,6 +313,24 @@ stages:
     metrics:
       - metrics/gate.json:
           cache: false
+  crossfit:
+    cmd: python -m stages.crossfit --params params.yaml --out data/crossfit --metrics metrics/crossfit.json
+    deps:
+      - stages/crossfit.py
+      - src/refineany3d/detector
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - data/omni3d
+    params:
+      - detector
+      - scene.crossfit_folds
+      - scene.crossfit_seed
+    outs:
+      - data/crossfit
+    metrics:
+      - metrics/crossfit.json:
+          cache: false
   calibrate_fusion:
     cmd: python -m stages.calibrate_fusion --params params.yaml --detections data/detections --out models/fusion.json --metrics metrics/fusion.json
     deps:
@@ -326,7 +344,12 @@ stages:
       - data/detections
       - data/omni3d
     params:
-      - scene
+      - scene.priors
+      - scene.default
+      - scene.shrinks
+      - scene.margins
+      - scene.n_boot
+      - scene.seed
       - detector.val
       - detector.train
       - detector.image_root
@@ -336,6 +359,38 @@ stages:
           cache: false
     metrics:
       - metrics/fusion.json:
+          cache: false
+  train_regressor:
+    cmd: python -m stages.train_regressor --params params.yaml --crossfit data/crossfit --detections data/detections --fusion models/fusion.json --out models/scene_regressor.json --metrics metrics/scene_regressor.json
+    deps:
+      - stages/train_regressor.py
+      - src/refineany3d/experiments/scene_regressor.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/backends/geometric.py
+      - src/refineany3d/eval
+      - data/crossfit
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+    params:
+      - scene.ridges
+      - scene.shrinks
+      - scene.margins
+      - scene.n_boot
+      - scene.seed
+      - detector.train
+      - detector.val
+      - detector.image_root
+      - experiments.groups
+    outs:
+      - models/scene_regressor.json:
+          cache: false
+    metrics:
+      - metrics/scene_regressor.json:
           cache: false
   ceilings:
     cmd: python -m stages.ceilings --params params.yaml --detections data/detections --fusion models/fusion.json --metrics metrics/ceilings.json
@@ -411,6 +466,7 @@ stages:
       - models/decision.onnx.gate.json
       - models/decision_coupled.onnx.gate.json
       - models/fusion.json
+      - models/scene_regressor.json
       - models/refiner
     params:
       - refine3d
@@ -566,6 +622,7 @@ stages:
       - metrics/coupled.json
       - metrics/gate.json
       - metrics/fusion.json
+      - metrics/scene_regressor.json
       - metrics/ceilings.json
       - metrics/autolabel_labels.json
       - metrics/refine3d.json

@@ -349,6 +349,7 @@ experiments:
   test: [data/omni3d/Omni3D/*_test.json]   # GT test files, one per sub-dataset (Omni3D AP3D pooled over them)
   image_root: data/omni3d
   backends:                        # closed-set refiners, in table order
+    - regressor:models/scene_regressor.json   # scene regressor on cross-fitted detector boxes (stage train_regressor), non-visual
     - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
@@ -383,6 +384,9 @@ scene:
   margins: [0.0, 0.01, 0.02, 0.04] # minimum |log d_f / d| for a move (chosen per dataset on val AP3D)
   n_boot: 500                      # paired image-bootstrap replicates (val check, closed-set CIs)
   seed: 0
+  crossfit_folds: 4                # stage crossfit: K detectors, each predicts the train fold it never saw
+  crossfit_seed: 0
+  ridges: [1.0, 10.0, 100.0, 1000.0]   # stage train_regressor: ridge strengths (chosen per dataset by val MSE)
 
 coupled:
   # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also

@@ -48,3 +48,8 @@ detector:
 experiments:
   convergence_k: [0, 1, 2]
   gallery: 2
+
+scene:
+  n_boot: 20
+  shrinks: [0.5, 1.0]
+  margins: [0.0, 0.02]

@@ -7,7 +7,8 @@ move, all steps). Prints one JSON line and writes metrics/bench_refine.json.
 
 The objects are random boxes (cars, people, furniture sizes; 4-40 m) in front of a 1242x375
 KITTI-like camera on a random-texture image, each with its fixed 336x336 crop, so the speed
-does not depend on any dataset being present. A backend whose model file is missing is skipped
+does not depend on any dataset being present. The whole-loop time includes a scene-aware
+backend's per-image preparation (scene fusion: the leave-one-out ground fit, 10 objects an image). A backend whose model file is missing is skipped
 and listed. The CPU is shared with other jobs while this runs, so the numbers are noisy: the
 best of `--repeats` runs is reported, with the process CPU time of that run beside the wall time
 (`*_cpu_ms`: CPU seconds of all the process's threads per object, about threads x wall on an idle
@@ -28,14 +29,15 @@ import numpy as np
 
 from refineany3d.geometry import Box3D, Camera, projected_envelope, rotation_y
 from refineany3d.io.atomic import atomic_write_json
-from refineany3d.refine.backends import make_decider
-from refineany3d.refine.loop import RefineObject, make_query, refine_objects
+from refineany3d.refine.backends import make_decider, spec_model_path
+from refineany3d.refine.loop import RefineObject, make_query, prepare_image, refine_objects
 from refineany3d.render import CropTransform, crop_image
 
 K = np.array([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
 W, H = 1242, 375
-DEFAULT_BACKENDS = ["models/decision.onnx", "models/decision.int8.onnx", "models/decision", "geometric", "always-ok",
-                    "random"]
+DEFAULT_BACKENDS = ["fusion:models/fusion.json", "models/decision.onnx", "models/decision.int8.onnx", "models/decision",
+                    "geometric", "always-ok", "random"]
+PER_IMAGE = 10  # objects per "image" for a scene-aware backend's per-image preparation (the ground fit)
 
 
 def random_objects(n: int, seed: int = 0) -> list[RefineObject]:
@@ -53,7 +55,7 @@ def random_objects(n: int, seed: int = 0) -> list[RefineObject]:
             continue
         t = CropTransform.around_box(env)
         gt = box.shifted_depth(rng.uniform(-0.8, 0.8) * box.s_obj)
-        objs.append(RefineObject(box, K, crop_image(image, t), t, env, "car", gt.depth, (W, H)))
+        objs.append(RefineObject(box, K, crop_image(image, t), t, env, "car", None, (W, H), score=0.9, dataset="KITTI"))
     return objs
 
 
@@ -74,7 +76,13 @@ def bench_backend(decider, objs: list[RefineObject], batch: int, repeats: int) -
     render = best_of(lambda: [make_query(o, o.box) for o in objs], repeats)
     decide = best_of(lambda: [decider.decide(queries[i:i + batch]) for i in range(0, n, batch)], repeats)
     results = []
-    loop = best_of(lambda: results.__setitem__(slice(None), refine_objects(objs, decider, t_max=2)), repeats)
+
+    def whole_loop():
+        for i in range(0, n, PER_IMAGE):  # the scene fit of each image, for a backend that has one
+            prepare_image(decider, objs[i:i + PER_IMAGE])
+        results[:] = refine_objects(objs, decider, t_max=2)
+
+    loop = best_of(whole_loop, repeats)
     ms = lambda t: round(1000 * t / n, 3)  # noqa: E731
     return {"render_ms": ms(render[0]), "decide_ms": ms(decide[0]), "loop_ms": ms(loop[0]),
             "decide_cpu_ms": ms(decide[1]), "loop_cpu_ms": ms(loop[1]),
@@ -96,7 +104,7 @@ def main() -> None:
     objs = random_objects(args.objects)
     per_backend, skipped = {}, []
     for spec in args.backends:
-        if spec not in ("geometric", "always-ok", "random", "oracle") and not Path(spec).exists():
+        if spec not in ("geometric", "always-ok", "random", "oracle") and not spec_model_path(spec).exists():
             skipped.append(spec)
             continue
         decider = make_decider(spec, threads=args.threads)

@@ -46,7 +46,8 @@ def closed_set_experiment(params: Params, args: argparse.Namespace) -> str:
     """(a) detector -> refine -> AP3D before / after per backend, KITTI R40, the shift study."""
     from refineany3d.experiments.closed_set import run_closed_set
 
-    r = run_closed_set(params.experiments, args.detections, args.metrics, args.plots, _detector_run(args))
+    r = run_closed_set(params.experiments, args.detections, args.metrics, args.plots, _detector_run(args),
+                       n_boot=params.scene.n_boot, seed=params.scene.seed)
     rows = [f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in r["backends"].values()]
     return (f"closed_set: detector AP3D {r['before']['overall']['AP3D']} -> {'; '.join(rows)}"
             f" -> {args.metrics}/closed_set.json")

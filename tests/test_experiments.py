@@ -245,3 +245,140 @@ def test_factor_boxes_interpolate_between_the_gt_box_and_the_detector_box():
     ref = Box3D(pred["center_cam"], pred["dimensions"], np.array(pose))
     assert np.allclose(full.corners(), ref.corners())
     assert np.allclose(factor_box(pred, gt, True, False, False).dims, pred["dimensions"])
+
+
+def test_paired_bootstrap_is_zero_for_no_change_and_matches_the_evaluator(tiny, setup):
+    from refineany3d.eval.bootstrap import paired_bootstrap
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, ap3d
+
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])
+    same = paired_bootstrap(test.datasets, preds, preds, 20, 0)
+    assert same["overall"] == {"delta": 0.0, "lo": 0.0, "hi": 0.0, "p_le_0": 1.0}
+    worse = [dict(p, center_cam=[c * 1.3 for c in p["center_cam"]], bbox3D=[[c * 1.3 for c in v] for v in p["bbox3D"]],
+                  depth=p["depth"] * 1.3) for p in preds]
+    ci = paired_bootstrap(test.datasets, preds, worse, 50, 0)
+    expected = ap3d(test, worse)["overall"]["AP3D"] - ap3d(test, preds)["overall"]["AP3D"]
+    assert ci["overall"]["delta"] == pytest.approx(expected, abs=0.02)
+    assert ci["overall"]["lo"] <= ci["overall"]["delta"] <= ci["overall"]["hi"] and ci["overall"]["delta"] < 0
+
+
+@pytest.fixture(scope="module")
+def fusion(tiny, setup) -> dict:
+    from refineany3d.experiments.scene_fusion import calibrate_fusion
+    from refineany3d.io.atomic import atomic_write_json
+
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    model, record = calibrate_fusion(val, train, tiny, setup["det"], GROUPS, {"KITTI": {"height": 1.65, "height_sd": 0.1}},
+                                     [0.5, 1.0], [0.0, 0.02], 20, 0)
+    path = setup["work"] / "fusion.json"
+    atomic_write_json(path, model.to_json())
+    return {"model": model, "record": record, "path": path}
+
+
+def test_fusion_is_calibrated_on_val_with_priors_from_train(fusion):
+    rec, model = fusion["record"], fusion["model"]
+    assert rec["selection"]["configurations_tried"] == 4
+    assert set(rec["selection"]["chosen"]) <= {"SynthStreet", "SynthRoom"} and "KITTI" in model.datasets
+    street = rec["priors"]["SynthStreet"]
+    assert 1.2 < street["height"] < 2.0  # the synthetic street camera stands 1.45-1.8 m high
+    for name, c in rec["selection"]["chosen"].items():  # never worse than the detector on val
+        assert c.get("never_move") or c["val_AP3D"] >= c["val_AP3D_detector"]
+        assert c["val_delta_ci"]["lo"] <= c["val_delta_ci"]["hi"]
+
+
+def test_the_fusion_backend_moves_only_depth_and_never_reads_gt(tiny, setup, fusion):
+    """Scores, dims and yaw never change; the refiner receives no GT-only field (same result with
+    and without gt_depth); the second call answers ok."""
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all, refined_predictions
+    from refineany3d.refine.backends import make_decider
+    from refineany3d.refine.loop import RefineObject
+
+    dec = make_decider(f"fusion:{fusion['path']}")
+    for name, cal in fusion["model"].datasets.items():  # force moves, to exercise them
+        cal.margin = 0.0
+    dec.model = fusion["model"]
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])
+    seen = []
+    orig = dec.prepare_image
+
+    def spy(objects):
+        seen.extend(objects)
+        assert all(isinstance(o, RefineObject) and o.gt_depth is None for o in objects)
+        orig(objects)
+
+    dec.prepare_image = spy
+    res = refine_all(test, preds, dec, 2)
+    assert len(seen) == len(preds) and any(r.box.depth != r.depths[0] for r in res)
+    for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):
+        assert q["score"] == p["score"] and q["dimensions"] == p["dimensions"] and np.allclose(q["pose"], p["pose"])
+        if r.box.depth != r.depths[0]:
+            assert r.tokens[-1] == "<depth_ok>" and r.tokens[0] != "<depth_ok>"
+        else:
+            assert r.tokens == ["<depth_ok>"]
+
+
+def test_ceilings_bound_the_refiners(tiny, setup, fusion):
+    from refineany3d.experiments.ceilings import run_ceilings
+
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    test = sorted((tiny / "Omni3D").glob("*_test.json"))
+    r = run_ceilings(val, test, tiny, setup["det"], GROUPS, fusion["path"])
+    rows = r["test"]["rows"]
+    assert rows["a_gt_depth_on_ray"]["AP3D"] >= rows["detector"]["AP3D"]
+    assert rows["a_gt_depth_on_ray"]["AP3D"] >= rows["d_scene_fusion"]["AP3D"] - 1e-6
+    assert set(rows) >= {"b_perfect_visual_judge", "c_shrunk_visual_judge", "d_scene_fusion_oracle_plane"}
+    e = r["test"]["errors"]["SynthStreet"]
+    assert e["yaw_err_median_mod90_deg"] <= e["yaw_err_median_mod180_deg"] <= e["yaw_err_median_deg"]
+    assert -1 <= e["corr_depth_err_size_err"] <= 1
+
+
+def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_it(tiny, tmp_path):
+    from refineany3d.config import DetectorConfig
+    from refineany3d.detector.crossfit import crossfit_predictions, fold_of_images
+
+    folds = fold_of_images(range(10), 4, 0)
+    assert sorted(np.bincount(list(folds.values()))) == [2, 2, 3, 3]  # balanced
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    cfg = DetectorConfig(train=[str(f) for f in train], val=[], predict=[str(f) for f in train], image_root=str(tiny), epochs=1,
+                         max_train_objects=64, batch_size=32)
+    r = crossfit_predictions(cfg, train, tiny, 2, 0, tmp_path / "cf", progress=False)
+    for f in train:
+        ds = load_omni3d(f)
+        preds = json.loads((tmp_path / "cf" / f.name).read_text())
+        assert {p["image_id"] for p in preds} <= {im["id"] for im in ds.images}
+        assert len(preds) == r["predictions"][f.name] > 0
+        for k in range(2):  # the fold-k detector was trained without the fold-k images
+            held = {im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "held" / f.name).read_text())["images"]}
+            trained = {im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "train" / f.name).read_text())["images"]}
+            assert held and not held & trained and held | trained == {im["id"] for im in ds.images}
+
+
+def test_the_scene_regressor_trains_on_train_boxes_and_is_selected_on_val(tiny, setup, fusion, tmp_path):
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all
+    from refineany3d.experiments.scene_regressor import train_regressor
+    from refineany3d.io.atomic import atomic_write_json
+    from refineany3d.refine.backends import make_decider
+
+    cf = tmp_path / "cf"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:  # stand-in for the cross-fitted boxes: the same noise model as the val / test ones
+        save_results(noisy_predictions(f, 5), cf / f.name)
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    model, rec = train_regressor(train, val, tiny, cf, setup["det"], fusion["path"], GROUPS, [1.0, 100.0], [1.0], [0.0, 0.02],
+                                 20, 0)
+    assert rec["selection"]["configurations_tried"] == 2 * len(model.datasets) + 2
+    for name, st in rec["datasets"].items():
+        assert "skipped" in st or (st["train_objects"] >= 50 and len(st["weights"]) == 14)
+    path = tmp_path / "reg.json"
+    atomic_write_json(path, model.to_json())
+    dec = make_decider(f"regressor:{path}")
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])
+    res = refine_all(test, preds, dec, 2)
+    assert all(r.n_calls <= 2 for r in res) and dec.name == "scene-regressor"

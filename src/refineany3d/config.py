@@ -824,7 +824,7 @@ class ExperimentsConfig:
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
     backends: list[str] = field(default_factory=lambda: [
-        "fusion:models/fusion.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
+        "regressor:models/scene_regressor.json", "fusion:models/fusion.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
         "gated:models/decision_coupled.onnx", "geometric", "vlm-nocot:models/refiner"])
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
     gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.experiments.gate)."""
@@ -1000,6 +1000,13 @@ class SceneConfig:
     n_boot: int = 500
     """Paired image-bootstrap replicates of the CIs (val selection check, closed-set CIs)."""
     seed: int = 0
+    crossfit_folds: int = 4
+    """K of the cross-fitted detectors on the train split (stage crossfit): each train object gets a
+    box from a detector trained on the other K - 1 folds."""
+    crossfit_seed: int = 0
+    """Seed of the fold assignment and of the fold detectors' initialisation."""
+    ridges: list[float] = field(default_factory=lambda: [1.0, 10.0, 100.0, 1000.0])
+    """Ridge strengths of the scene regressor (stage train_regressor), chosen per dataset by val MSE."""
 
     def __post_init__(self) -> None:
         if not self.shrinks or any(not 0 < s <= 1.5 for s in self.shrinks):
@@ -1008,6 +1015,10 @@ class SceneConfig:
             raise ValueError(f"scene.margins must be non-empty values >= 0, got {self.margins}")
         if self.n_boot < 10:
             raise ValueError(f"scene.n_boot must be >= 10, got {self.n_boot}")
+        if not self.ridges or any(r < 0 for r in self.ridges):
+            raise ValueError(f"scene.ridges must be non-empty values >= 0, got {self.ridges}")
+        if self.crossfit_folds < 2:
+            raise ValueError(f"scene.crossfit_folds must be >= 2, got {self.crossfit_folds}")
         for name, p in self.priors.items():
             if not isinstance(p, dict) or float(p.get("height", 0)) <= 0:
                 raise ValueError(f"scene.priors.{name} needs a positive height, got {p}")

@@ -38,7 +38,8 @@ STAND_INS = {"decision-cnn": "small CNN decision model: the CPU stand-in for the
              "geometric-fit": "non-learned baseline (paper App. A.1), given the GT tight 2D box",
              "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model",
              "always-ok": "trivial baseline: never moves a box", "random": "trivial baseline: random actions",
-             "oracle": "reads the GT depth: a bookkeeping check, never a result"}
+             "oracle": "reads the GT depth: a bookkeeping check, never a result",
+             "scene-fusion": "non-visual: the detector's depth fused with the ground plane fitted from its own boxes"}
 GATE_NOTE = "; moves only when p(direction) >= tau, tau calibrated on the val split"
 
 
@@ -206,7 +207,27 @@ def depth_only_predictions(preds: list[dict], gts: list[dict | None]) -> tuple[l
     return out, kept
 
 
-def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, workdir: Path, progress: bool) -> tuple[dict, list]:
+def iou_change(preds: list[dict], after: list, gts: list[dict | None]) -> dict:
+    """Per matched box: the 3D IoU with its GT before / after; shares improved / worsened / unchanged."""
+    from ..geometry.iou import box3d_iou
+
+    idx = [i for i, g in enumerate(gts) if g is not None]
+    if not idx:
+        return {"n": 0}
+    iou = lambda b, g: float(box3d_iou(b.corners()[None], annotation_box(g).corners()[None])[0, 0])  # noqa: E731
+    before = np.array([iou(prediction_box(preds[i]), gts[i]) for i in idx])
+    now = np.array([iou(after[i], gts[i]) for i in idx])
+    d = now - before
+    return {"n": len(idx), "mean_iou_before": round(float(before.mean()), 4), "mean_iou_after": round(float(now.mean()), 4),
+            "mean_delta_iou": round(float(d.mean()), 4), "improved_pct": round(100 * float(np.mean(d > 1e-9)), 1),
+            "worsened_pct": round(100 * float(np.mean(d < -1e-9)), 1),
+            "unchanged_pct": round(100 * float(np.mean(np.abs(d) <= 1e-9)), 1)}
+
+
+def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, workdir: Path, progress: bool,
+                n_boot: int = 200, seed: int = 0) -> tuple[dict, list]:
+    from ..eval.bootstrap import paired_bootstrap
+
     t0 = time.perf_counter()
     results = refine_all(test, preds, decider, cfg.t_max, None, cfg.chunk, progress)
     refined = refined_predictions(preds, results, decider.name)
@@ -220,7 +241,10 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
            "after": ap3d(test, refined, cfg.groups),
            "kitti_after": {o: kitti_ap(test, cfg.kitti_dataset, refined, workdir, o) for o in ("strict", "loose")},
            "termination": termination(results), "depth_after": depth_stats(preds, gts, after_d),
-           "change": improvement(before_d, after_d, gts), "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
+           "change": improvement(before_d, after_d, gts), "iou_change": iou_change(preds, [r.box for r in results], gts),
+           "delta_ci": paired_bootstrap(test.datasets, preds, refined, n_boot, seed,
+                                        names=[test.name_of(k) for k in range(len(test.datasets))]),
+           "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
            "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
                      "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
                      "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
@@ -250,7 +274,7 @@ def load_predictions(test: TestSet, det_dir: Path) -> list[dict]:
 
 
 def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir: str | Path, detector_run: dict | None = None,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, n_boot: int = 200, seed: int = 0) -> dict:
     """Experiment (a); writes metrics/closed_set.json, plot CSVs and the gallery; returns the record."""
     from ..detector.train import expand_globs
 
@@ -274,7 +298,7 @@ def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir:
     record["skipped_backends"] = skipped
     gallery_results = None
     for spec, decider in backends:
-        row, results = run_backend(test, preds, gts, spec, decider, cfg, metrics_dir, progress)
+        row, results = run_backend(test, preds, gts, spec, decider, cfg, metrics_dir, progress, n_boot, seed)
         row["delta"] = delta(row["after"], record["before"])
         record["backends"][spec] = row
         if spec == cfg.gallery_backend:

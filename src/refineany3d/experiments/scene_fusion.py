@@ -8,7 +8,9 @@ calibrate_fusion (issue 12, items 3, 4, 6): per sub-dataset,
   tilt sd, each ground opinion's bias and floor (moment matching of the robust spread), the
   detector-score scale, then `shrink` and `margin` chosen by val AP3D on a grid; a dataset whose
   best configuration's paired-bootstrap lower bound of val ΔAP3D is < 0 gets margin = never.
-  Every configuration tried is counted. The test split is never read.
+  Every configuration tried is counted. The test split is never read. A dataset with a prior
+  but no val predictions (KITTI by default) is written with margin = never: do no harm until a
+  user calibrates on their own val split.
 
 ceilings (item 1): AP3D on val and test after (a) the GT depth on each detector box's own ray;
 (b) a perfect visual judge: the depth on that ray at which the detector's box projects onto the
@@ -202,8 +204,9 @@ def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], ima
             continue
         model.datasets[name], stats["datasets"][name] = calibrate_dataset(val, preds, gts, idx, priors[name])
     for name, p in priors.items():
-        if name not in model.datasets:
-            model.datasets[name] = DatasetFusion(p, margin=0.0)  # a params prior with no val data: defaults
+        if name not in model.datasets:  # a params prior with no val data to calibrate on: never moves
+            model.datasets[name] = DatasetFusion(p, margin=NEVER)
+            stats["datasets"].setdefault(name, {"never_move": "no val predictions to calibrate on (prior only)"})
     base = ap3d(val, preds, groups)
     grid = select_configuration(val, preds, model, groups, shrinks, margins, base)
     for name, choice in grid["chosen"].items():

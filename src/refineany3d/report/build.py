@@ -25,7 +25,7 @@ from pathlib import Path
 from ..io.atomic import atomic_write_text
 from . import figures
 
-SECTIONS = ("summary", "provenance", "detector", "closed-set", "shift", "depth-error", "per-category", "convergence",
+SECTIONS = ("summary", "provenance", "detector", "ceilings", "closed-set", "shift", "depth-error", "per-category", "convergence",
             "autolabel", "oracle", "refine3d", "gallery")
 CSS = """body{font-family:system-ui,sans-serif;max-width:1150px;margin:24px auto;padding:0 16px;color:#222}
 h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:4px;margin-top:2em}
@@ -135,7 +135,8 @@ def closed_set_section(cs: dict | None) -> str:
     return ("<p>The detector's test predictions (all sub-datasets pooled, Omni3D AP3D protocol; "
             "refineany3d.eval.omni3d) before and after depth refinement with T<sub>max</sub> = "
             f"{cs['t_max']}. Only the depth moves, along each box's camera ray.</p>"
-            + table(head, rows) + "<h3>KITTI AP3D R40 (moderate) of the street set, via <code>convert to-kitti</code></h3>"
+            + table(head, rows) + (ci_table(cs) if any("delta_ci" in b for b in cs["backends"].values()) else "")
+            + "<h3>KITTI AP3D R40 (moderate) of the street set, via <code>convert to-kitti</code></h3>"
             "<p class='note'>strict = the official overlaps (Car 0.7, Pedestrian / Cyclist 0.5); loose = 0.5 / 0.25.</p>"
             + table(["predictions", "Car strict", "Ped. strict", "Cyc. strict", "Car loose", "Ped. loose", "Cyc. loose"], krows)
             + "<h3>Self-termination and depth change</h3>"
@@ -144,6 +145,62 @@ def closed_set_section(cs: dict | None) -> str:
             + f"<p class='note'>Before refinement: median |d-d*|/d* = {num(cs['depth_before'].get('rel_err_median'))} "
               f"over {cs['depth_before'].get('n')} matched boxes. Paper (VLM): exits 37.8 / 46.4 / 15.8 %, 1.62 calls.</p>"
             + (f"<p>Skipped backends:</p><ul>{skipped}</ul>" if skipped else ""))
+
+
+CEILING_LABELS = {"detector": "detector (no refinement)", "a_gt_depth_on_ray": "(a) GT depth on the box's own ray",
+                  "b_perfect_visual_judge": "(b) perfect visual judge (wireframe fitted to the GT projection)",
+                  "c_shrunk_visual_judge": "(c) (b)'s move x w (val-optimal)",
+                  "d_scene_fusion": "(d) scene fusion, plane fitted from the detector's boxes (the backend)",
+                  "d_scene_fusion_oracle_plane": "(d') scene fusion, plane fitted to the GT boxes (oracle)"}
+
+
+def ceilings_section(ce: dict | None, fu: dict | None) -> str:
+    """What depth-only refinement could reach (metrics/ceilings.json) and the fusion's val calibration."""
+    if ce is None:
+        return missing("metrics/ceilings.json")
+    datasets = list(ce["test"]["rows"]["detector"]["per_dataset"])
+    rows = []
+    for key, label in CEILING_LABELS.items():
+        if key in ce["test"]["rows"]:
+            v, t = ce["val"]["rows"][key], ce["test"]["rows"][key]
+            rows.append([label, num(v["AP3D"]), num(t["AP3D"])] + [num(t["per_dataset"].get(d)) for d in datasets])
+    erows = [[n, str(e["n"]), num(e["corr_depth_err_size_err"]), num(e["depth_log_err_rms"]), num(e["size_log_err_rms"]),
+              num(e["yaw_err_median_deg"]), num(e["yaw_err_median_mod180_deg"]), num(e["yaw_err_median_mod90_deg"])]
+             for n, e in ce["test"]["errors"].items()]
+    out = ("<p>Geometry only, no model: the AP3D each kind of depth-only refiner of the detector's boxes could reach "
+           f"(w = {num(ce['test']['w'])}, fitted on val).</p>"
+           + table(["refiner", "val AP3D", "test AP3D"] + [f"test {d}" for d in datasets], rows)
+           + "<h3>The detector's errors as a refiner meets them (test)</h3>"
+           + table(["sub-dataset", "n", "corr(depth err, size err)", "log-depth RMS", "log-size RMS", "yaw err median",
+                    "mod 180°", "mod 90°"], erows)
+           + "<p class='note'>A yaw error that folds away mod 180° / 90° is the symmetric part (front / back, a square "
+             "footprint): it draws nearly the same wireframe.</p>")
+    if fu:
+        crows = [[n, num(c.get("shrink")), "never" if c.get("never_move") else num(c.get("margin")),
+                  num(c.get("val_AP3D_detector")), num(c.get("val_AP3D")),
+                  num((c.get("val_delta_ci") or {}).get("lo")), num((c.get("val_delta_ci") or {}).get("hi"))]
+                 for n, c in fu["selection"]["chosen"].items()]
+        out += ("<h3>Scene fusion: the val calibration</h3>"
+                + table(["sub-dataset", "shrink", "margin", "val AP3D detector", "val AP3D fused", "val Δ CI lo", "hi"], crows)
+                + f"<p class='note'>{fu['selection']['configurations_tried']} configurations tried on val; the test split "
+                  "is scored once, in the closed-set table.</p>")
+    return out
+
+
+def ci_table(cs: dict) -> str:
+    """Paired image-bootstrap 95 % CIs of each backend's ΔAP3D, and its effect on 3D IoU."""
+    datasets = list(cs["before"]["per_dataset"])
+    rows = []
+    for b in cs["backends"].values():
+        ci, io = b.get("delta_ci") or {}, b.get("iou_change") or {}
+        cell = lambda k: (f"{num(ci[k]['delta'], True)} [{num(ci[k]['lo'], True)}, {num(ci[k]['hi'], True)}]"  # noqa: E731
+                          if ci.get(k) else "")
+        rows.append([backend_label(b), cell("overall")] + [cell(d) for d in datasets]
+                    + [num(io.get("mean_delta_iou"), True), num(io.get("improved_pct")), num(io.get("worsened_pct")),
+                       num(io.get("unchanged_pct"))])
+    return ("<h3>ΔAP3D with paired image-bootstrap 95 % CIs, and the change of 3D IoU with GT</h3>"
+            + table(["backend", "Δ overall [CI]"] + [f"Δ {d}" for d in datasets]
+                    + ["mean ΔIoU", "IoU up %", "IoU down %", "unchanged %"], rows))
 
 
 def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = None) -> str:
@@ -395,6 +452,8 @@ def build_report(metrics_dir: str | Path, plots_dir: str | Path, out: str | Path
         "summary": ("Headline numbers", summary_section(summary_lines(m))),
         "provenance": ("Which backend produced each number", provenance_section(cs, cv, al)),
         "detector": ("The upstream detector", detector_section(load(m, "detector.json"))),
+        "ceilings": ("Ceilings: what depth-only refinement could reach", ceilings_section(load(m, "ceilings.json"),
+                                                                                          load(m, "fusion.json"))),
         "closed-set": ("(a) Closed-set: refining the detector", closed_set_section(cs)),
         "shift": ("The shift: depth-only vs coupled errors",
                   shift_section(cs, load(m, "coupled.json"), load(m, "gate.json"))),

@@ -106,3 +106,13 @@ def _fusion_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider
 
 
 register_backend("fusion", _fusion_factory)
+
+
+# "regressor:MODEL.json": the scene regressor trained on cross-fitted detector boxes
+# (refineany3d.refine.regressor; stage train_regressor), imported on first use.
+def _regressor_factory(spec: str, threads: int = 2, seed: int = 0, **kw) -> Decider:
+    from .fusion import make_regressor
+    return make_regressor(spec, threads=threads)
+
+
+register_backend("regressor", _regressor_factory)

@@ -1,4 +1,5 @@
-"""`fusion:CALIBRATION.json`: the scene-fusion backend (refineany3d.refine.fusion), non-visual.
+"""`fusion:CALIBRATION.json` and `regressor:MODEL.json`: the scene-aware, non-visual backends
+(refineany3d.refine.fusion, refineany3d.refine.regressor).
 
 Before the loop, `prepare_image(objects)` sees every object of one image, fits the ground plane
 from their boxes (leave-one-out) and sets each object's `plan` (its fused target depth, or None).
@@ -23,22 +24,20 @@ from ..fusion import FusionModel, target_depths
 OK = ALL_ACTIONS[6]
 
 
-class FusionDecider:
-    """Moves each box to its fused (detector x ground-plane) depth once, then answers ok."""
+class PlanDecider:
+    """A scene-aware backend: plans each object's target depth per image, then moves there once."""
 
-    name = "scene-fusion"
+    name = "scene-plan"
 
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.model = FusionModel.load(self.path)
+    def plan_image(self, dataset: str, boxes, boxes2d, scores, K, image_size) -> list[float | None]:
+        raise NotImplementedError  # pragma: no cover - interface
 
     def prepare_image(self, objects: Sequence) -> None:
         """Set obj.plan for the objects of ONE image (all of one dataset)."""
         first = objects[0]
-        cal = self.model.for_dataset(first.dataset)
         usable = [o for o in objects if o.box2d is not None and o.image_size is not None]
-        plans = target_depths(cal, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
-                              [o.score for o in usable], np.asarray(first.K), first.image_size) if usable else []
+        plans = self.plan_image(first.dataset, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
+                                [o.score for o in usable], np.asarray(first.K), first.image_size) if usable else []
         for o in objects:
             o.plan = None
         for o, d in zip(usable, plans):
@@ -54,8 +53,42 @@ class FusionDecider:
         return out
 
 
+class FusionDecider(PlanDecider):
+    """Moves each box to its fused (detector x ground-plane) depth once, then answers ok."""
+
+    name = "scene-fusion"
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.model = FusionModel.load(self.path)
+
+    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size):
+        return target_depths(self.model.for_dataset(dataset), boxes, boxes2d, scores, K, image_size)
+
+
+class RegressorDecider(PlanDecider):
+    """Moves each box by the scene regressor's predicted correction (refine.regressor) once."""
+
+    name = "scene-regressor"
+
+    def __init__(self, path: str | Path):
+        from ..regressor import RegressorModel
+
+        self.path = Path(path)
+        self.model = RegressorModel.load(self.path)
+
+    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size):
+        from ..regressor import regressor_targets
+
+        return regressor_targets(self.model, dataset, boxes, boxes2d, scores, K, image_size)
+
+
 def make_fusion(spec: str, threads: int = 2, **_) -> FusionDecider:
     return FusionDecider(spec.split(":", 1)[1])
 
 
-__all__ = ["FusionDecider", "make_fusion"]
+def make_regressor(spec: str, threads: int = 2, **_) -> RegressorDecider:
+    return RegressorDecider(spec.split(":", 1)[1])
+
+
+__all__ = ["FusionDecider", "PlanDecider", "RegressorDecider", "make_fusion", "make_regressor"]
