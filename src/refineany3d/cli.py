@@ -10,15 +10,24 @@
     refineany3d refine --pred P.json|DIR --dataset F --image-root D --model M --out P'.json|DIR   depth refinement
     refineany3d bench refine3d --dataset F --image-root D --model M --out R.json              Refine3D benchmark
     refineany3d report [--summary]                                     reports/index.html / headline numbers
+
+Exit status: 0 done; 2 bad input or arguments (the message names the file and the record, or
+the argument); 130 interrupted (Ctrl-C); 1 an internal error (a bug: one line, and the traceback
+with REFINEANY3D_DEBUG=1). No output path may be an input (refineany3d.cliargs). Messages show
+URLs with their password redacted.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import pickle
+import signal
 import sys
 from pathlib import Path
 
-from .errors import RefineAny3DError
+from .cliargs import check_paths, positive_int
+from .errors import RefineAny3DError, redact_url
 from .refine.predictions import add_refine
 from .refine3d import add_bench
 from .eval.cli import add_eval
@@ -73,7 +82,7 @@ def add_viz(sub) -> None:
     v.add_argument("--pred", type=Path)
     v.add_argument("--out", type=Path, required=True)
     v.add_argument("--min-score", type=float, default=0.0)
-    v.add_argument("--max-images", type=int)
+    v.add_argument("--max-images", type=positive_int)
     v.set_defaults(func=run_viz)
 
 
@@ -113,14 +122,49 @@ def run_viz(args) -> str:
     return f"viz: {len(written)} pictures -> {args.out}"
 
 
+# Errors on user input: the project's own (DataError names file and record), and what the
+# standard library and readers raise on a bad file or value (not found, a folder for a file,
+# undecodable bytes, a bad pickle). They end in exit 2 with one line, never a traceback.
+USER_ERRORS = (RefineAny3DError, OSError, ValueError, EOFError, pickle.UnpicklingError)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    prog = "refineany3d " + " ".join(str(getattr(args, k)) for k in ("command", "what", "bench")
+                                     if getattr(args, k, None))
     try:
+        check_paths(args)
         print(args.func(args))
-    except RefineAny3DError as e:
-        print(f"refineany3d {args.command}: error: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the shutdown
+        print(f"{prog}: interrupted", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # the interpreter's own shutdown can report an interrupt that reached a native library
+        # (numba, OpenCV) as death by SIGINT; the command's files are already cleaned up, so leave now
+        os._exit(130)
+    except USER_ERRORS as e:
+        if os.environ.get("REFINEANY3D_DEBUG"):
+            raise
+        print(f"{prog}: error: {redact_url(error_text(e))}", file=sys.stderr)
         return 2
+    except Exception as e:  # noqa: BLE001 - a bug: one line instead of a traceback, unless asked for
+        if os.environ.get("REFINEANY3D_DEBUG"):
+            raise
+        print(f"{prog}: internal error (a bug, please report it; REFINEANY3D_DEBUG=1 shows the traceback): "
+              f"{type(e).__name__}: {redact_url(e)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def error_text(e: BaseException) -> str:
+    """The message of an error; for one the project did not raise itself, with its kind (and the
+    file an OSError names instead), e.g. `x.json: No such file or directory`."""
+    if isinstance(e, RefineAny3DError):
+        return str(e)
+    if isinstance(e, OSError) and e.filename is not None:
+        return f"{e.filename}: {e.strerror or type(e).__name__}"
+    return f"{type(e).__name__}: {e}"
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ from typing import Sequence
 import numpy as np
 
 from .actions import ALL_ACTIONS, SLOTS, Action, Direction
+from .cliargs import non_negative_int, positive_int
 from .config import FilterConfig, PerturbConfig
 from .errors import DataError
 from .geometry.box import Box3D
@@ -301,21 +302,40 @@ def add_bench(sub):
     b.add_argument("--model", required=True, help="model path (.onnx, .pt, run folder) or backend name")
     b.add_argument("--out", type=Path, required=True)
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--t-max", type=int, default=2)
-    b.add_argument("--max-objects", type=int, default=0, help="at most this many annotations (0 = all)")
-    b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--t-max", type=positive_int, default=2)
+    b.add_argument("--max-objects", type=non_negative_int, default=0, help="at most this many annotations (0 = all)")
+    b.add_argument("--threads", type=positive_int, default=2)
     b.add_argument("--params", type=Path, help="take the filter / perturb thresholds from this params.yaml")
     b.set_defaults(func=cli_refine3d)
     return bench
 
 
+def read_params(path: Path) -> tuple[FilterConfig, PerturbConfig]:
+    """The filter / perturb sections of a params.yaml; a DataError naming the file when it is
+    missing, not YAML, or not a valid params file."""
+    import yaml
+
+    from .config import Params
+
+    if not path.is_file():
+        raise DataError(path, None, "params file not found")
+    try:
+        p = Params.from_yaml(path)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1} column {mark.column + 1}" if mark is not None else None
+        raise DataError(path, where, f"not valid YAML: {getattr(e, 'problem', None) or e}") from None
+    except UnicodeDecodeError:
+        raise DataError(path, None, "not a UTF-8 text file") from None
+    except (ValueError, TypeError, KeyError, AttributeError) as e:
+        raise DataError(path, None, f"not a valid params file: {e}") from None
+    return p.filter, p.perturb
+
+
 def cli_refine3d(args) -> str:
     filter_cfg = perturb_cfg = None
     if args.params:
-        from .config import Params
-
-        p = Params.from_yaml(args.params)
-        filter_cfg, perturb_cfg = p.filter, p.perturb
+        filter_cfg, perturb_cfg = read_params(args.params)
     r = run_refine3d(args.dataset, args.image_root, args.model, args.out, args.seed, args.t_max, args.max_objects,
                      args.threads, filter_cfg, perturb_cfg)
     return (f"bench refine3d [{r['backend']}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "

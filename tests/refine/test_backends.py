@@ -47,8 +47,18 @@ def test_geometric_fit_recovers_gt_depth_from_its_own_envelope(r):
         obj = make_obj(gt, r)
         assert fit_depth(obj.box, K, projected_envelope(gt, CAM)) == pytest.approx(gt.depth, rel=2e-4)
         dec = GeometricFitDecider().decide([make_query(obj, obj.box)])[0]
-        assert dec.depth == pytest.approx(gt.depth, rel=2e-4)
-        assert dec.action == target_action((obj.box.depth - dec.depth) / gt.s_obj)
+        assert dec.action == target_action((obj.box.depth - gt.depth) / gt.s_obj)
+        if dec.action.direction is Direction.OK:  # within the ok band: the depth is left as it is
+            assert dec.depth is None
+        else:
+            assert dec.depth == pytest.approx(gt.depth, rel=2e-4)
+
+
+def test_geometric_ok_step_leaves_the_depth():
+    gt = gt_boxes()[0]
+    obj = make_obj(gt, 0.05)  # 0.05 s_obj too far: inside the ok band
+    res = refine_objects([obj], GeometricFitDecider(), t_max=2)[0]
+    assert res.tokens == ["<depth_ok>"] and res.box.depth == obj.box.depth == res.depths[0]
 
 
 def test_geometric_refiner_jumps_then_says_ok_and_needs_a_2d_box():

@@ -28,8 +28,24 @@ def rows(folder: Path) -> dict[str, list[list[str]]]:
     return {p.stem: [ln.split() for ln in p.read_text().splitlines() if ln.strip()] for p in sorted(folder.glob("*.txt"))}
 
 
+def too_far_copy(src: Path, dest: Path, scale: float = 1.25) -> Path:
+    """The result folder with every box's location pushed 25% farther: Point-GNN's (LiDAR) depths
+    are close enough that geometric fitting answers <depth_ok>, which leaves them where they are."""
+    dest.mkdir()
+    for p in sorted(src.glob("*.txt")):
+        lines = []
+        for ln in p.read_text().splitlines():
+            t = ln.split()
+            if t and t[0] != "DontCare":
+                t[11:14] = [f"{float(v) * scale:.2f}" for v in t[11:14]]
+            lines.append(" ".join(t) + "\n")
+        (dest / p.name).write_text("".join(lines))
+    return dest
+
+
 def test_kitti_folder_in_kitti_folder_out(pr653, pointgnn_dir, tmp_path, capsys):
     out = tmp_path / "refined"
+    pointgnn_dir = too_far_copy(pointgnn_dir, tmp_path / "pointgnn_far")
     rc = main(["refine", "--pred", str(pointgnn_dir), "--dataset", str(pr653["dataset"]), "--image-root", str(pr653["root"]),
                "--model", "geometric", "--out", str(out), "--trace", str(tmp_path / "trace.parquet"), "--viz", str(tmp_path / "viz")])
     assert rc == 0

@@ -185,11 +185,18 @@ def load_model(path: str | Path) -> tuple[DecisionCNN, dict]:
     p = resolve_checkpoint(path)
     if not p.is_file():
         raise DataError(p, None, "decision model checkpoint not found")
-    ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - UnpicklingError, RuntimeError (not a zip), EOFError, ...
+        raise DataError(p, None, f"not a readable torch checkpoint ({type(e).__name__}: "
+                                 f"{str(e).strip().splitlines()[0][:160] if str(e).strip() else 'no detail'})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise DataError(p, None, f"not a decision model checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
-    model = DecisionCNN(Arch.from_dict(ckpt["arch"]))
-    model.load_state_dict(ckpt["state_dict"])
+    try:
+        model = DecisionCNN(Arch.from_dict(ckpt["arch"]))
+        model.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise DataError(p, None, f"decision model checkpoint does not match its architecture: {e}") from None
     return model.eval(), ckpt
 
 

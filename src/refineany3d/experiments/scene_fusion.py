@@ -148,22 +148,35 @@ def calibrate_dataset(test: TestSet, preds: list[dict], gts: list[dict | None], 
     stats = {"n_matched": len(m), "det_rel_sd": round(rel, 4), "det_scale": round(det_scale, 4),
              "tilt_sd_deg": round(float(np.degrees(prior.tilt_sd)), 3)}
     for name in ("row", "center"):
-        pairs = [(getattr(hints[i], name), getattr(hints[i], f"{name}_sd"), zz) for i, zz in zip(m, z)
-                 if hints.get(i) is not None and getattr(hints[i], name) is not None]
+        pairs = [(getattr(hints[i], name), getattr(hints[i], f"{name}_sd"), zz, preds[i].get("category_name", ""))
+                 for i, zz in zip(m, z) if hints.get(i) is not None and getattr(hints[i], name) is not None]
         if len(pairs) < 10:
             setattr(cal, f"use_{name}", False)
             stats[name] = {"n": len(pairs)}
             continue
-        r = np.array([np.log(g / zz) for g, _, zz in pairs])
-        sd = np.array([s for _, s, _ in pairs])
-        bias, spread = float(np.median(r)), robust_sd(r)
+        r = np.array([np.log(g / zz) for g, _, zz, _ in pairs])
+        sd = np.array([s for _, s, _, _ in pairs])
+        bias = float(np.median(r))
+        by_cat = category_biases(r, [c for *_, c in pairs], bias)
+        resid = r - np.array([by_cat.get(c, bias) for *_, c in pairs])
+        spread = robust_sd(resid)
         floor = float(np.sqrt(max(spread ** 2 - np.median(sd) ** 2, 0.01 ** 2)))
         setattr(cal, f"{name}_bias", bias)
+        setattr(cal, f"{name}_bias_by_category", by_cat)
         setattr(cal, f"{name}_floor", floor)
         stats[name] = {"n": len(pairs), "bias": round(bias, 4), "robust_sd": round(spread, 4),
                        "median_fit_sd": round(float(np.median(sd)), 4), "floor": round(floor, 4),
                        "coverage": round(len(pairs) / max(len(m), 1), 3)}
     return cal, stats
+
+
+def category_biases(r: np.ndarray, cats: list[str], overall: float, prior_count: float = 20.0) -> dict[str, float]:
+    """Median log ratio per category, shrunk towards the dataset's by its count (n / (n + 20))."""
+    out = {}
+    for c in sorted(set(cats)):
+        x = r[[k for k, cc in enumerate(cats) if cc == c]]
+        out[c] = float((len(x) * np.median(x) + prior_count * overall) / (len(x) + prior_count))
+    return out
 
 
 # ---------------------------------------------------------------- applying a calibration
@@ -176,7 +189,8 @@ def fused_predictions(test: TestSet, preds: list[dict], model: FusionModel) -> t
         cal = model.for_dataset(test.name_of(test.owner[image_id]))
         cam = test.camera(image_id)
         targets = target_depths(cal, [prediction_box(preds[i]) for i in rows], [xyxy(preds[i]) for i in rows],
-                                [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height))
+                                [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height),
+                                categories=[preds[i].get("category_name", "") for i in rows])
         for i, t in zip(rows, targets):
             if t is not None:
                 out[i] = with_box(preds[i], prediction_box(preds[i]).with_depth(t))

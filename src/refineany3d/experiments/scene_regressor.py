@@ -40,7 +40,8 @@ def feature_table(test: TestSet, preds: list[dict], fusion: FusionModel) -> tupl
             continue
         cam = test.camera(image_id)
         X[rows] = image_features(cal, [prediction_box(preds[i]) for i in rows], [xyxy(preds[i]) for i in rows],
-                                 [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height))
+                                 [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height),
+                                 [preds[i].get("category_name", "") for i in rows])
     return X, names
 
 

@@ -67,6 +67,20 @@ def find_image(root: Path, split: str, stem: str) -> Path:
     raise DataError(root / split / "image_2" / f"{stem}.png", f"frame {stem}", "image not found for this label file")
 
 
+def label_path_of(root: Path, split: str, stem: str) -> Path:
+    return root / split / "label_2" / f"{stem}.txt"
+
+
+def image_size(path: Path, record: str) -> tuple[int, int]:
+    """(width, height) from the image file's header; a file that is not an image (a text file
+    named .png, an empty file) raises a DataError naming it."""
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (OSError, ValueError) as e:  # PIL.UnidentifiedImageError is an OSError
+        raise DataError(path, record, f"not a readable image ({type(e).__name__})") from None
+
+
 def convert_frame(root: Path, split: str, stem: str, cam_offset: str, dataset_id: int,
                   image_id_offset: int) -> tuple[dict, list[dict]]:
     """The image record and the annotations of one KITTI frame."""
@@ -75,10 +89,17 @@ def convert_frame(root: Path, split: str, stem: str, cam_offset: str, dataset_id
     if not calib_path.is_file():
         raise DataError(calib_path, f"frame {stem}", "calib file not found for this label file")
     calib = read_calib_file(calib_path)
-    with Image.open(image_path) as im:
-        width, height = im.size
-    camera = Camera(calib.K, width, height)
-    delta = calib.cam_offset(cam_offset)
+    width, height = image_size(image_path, f"frame {stem}")
+    try:
+        camera = Camera(calib.K, width, height)
+        delta = calib.cam_offset(cam_offset)
+    except GeometryError as e:
+        raise DataError(calib_path, "P2", f"P2[:, :3] is not a camera matrix: {e}") from None
+    except np.linalg.LinAlgError:
+        raise DataError(calib_path, "P2", "P2[:, :3] is singular (not a camera matrix)") from None
+    if not stem.isdigit():
+        raise DataError(label_path_of(root, split, stem), f"frame {stem}",
+                        "KITTI frames are named by number (NNNNNN.txt): the image id is the number")
     image_id = image_id_offset + int(stem)
     image = {"id": image_id, "dataset_id": dataset_id, "width": width, "height": height,
              "file_path": image_path.relative_to(root).as_posix(), "K": camera.K.tolist(),
@@ -170,17 +191,47 @@ def kitti_result_to_prediction(obj: KittiObject, image: dict, delta: np.ndarray)
                            kitti_type=obj.type)
 
 
+def result_files(result_dir: str | Path) -> list[Path]:
+    """The NNNNNN.txt files of a KITTI result folder; a missing folder, a file, or a folder
+    without any .txt is a DataError (a mistyped path must not read as "no detections")."""
+    result_dir = Path(result_dir)
+    if not result_dir.exists():
+        raise DataError(result_dir, None, "result folder not found")
+    if not result_dir.is_dir():
+        raise DataError(result_dir, None, "not a folder (a KITTI result folder holds one NNNNNN.txt per frame)")
+    files = sorted(result_dir.glob("*.txt"))
+    if not files:
+        raise DataError(result_dir, None, "no KITTI result files (*.txt)")
+    return files
+
+
+def result_row_prediction(obj: KittiObject, image: dict, path: Path, lineno: int) -> dict:
+    """The prediction of one non-DontCare result row, with the checks every reader applies:
+    positive sizes, and a box centre in front of the camera (z > 0)."""
+    check_kitti_object(obj, path, lineno)
+    try:
+        p = kitti_result_to_prediction(obj, image, image_cam_offset(image))
+    except ValueError as e:  # GeometryError
+        raise DataError(path, f"line {lineno} ({obj.type})", str(e)) from None
+    if p["center_cam"][2] <= 0:
+        raise DataError(path, f"line {lineno} ({obj.type})",
+                        f"box centre is behind the camera (z = {p['center_cam'][2]:.3f})")
+    return p
+
+
 def kitti_results_dir_to_predictions(result_dir: str | Path, ds: Omni3DDataset,
                                      only_dataset_frames: bool = False) -> tuple[list[dict], list[str]]:
     """Read a KITTI result folder (NNNNNN.txt per frame) against a converted dataset's images.
 
     A result file whose frame is not in the dataset is an error, or, with only_dataset_frames,
-    left out and returned in the second list so the caller reports it.
+    left out and returned in the second list so the caller reports it. A DontCare row is not a
+    prediction: an error naming file and line.
     """
-    result_dir = Path(result_dir)
-    by_stem = {Path(im["file_path"]).stem: im for im in ds.images}
+    from .omni3d import images_by_stem
+
+    by_stem = images_by_stem(ds)
     preds, other_frames = [], []
-    for path in sorted(result_dir.glob("*.txt")):
+    for path in result_files(result_dir):
         image = by_stem.get(path.stem)
         if image is None:
             if not only_dataset_frames:
@@ -188,11 +239,14 @@ def kitti_results_dir_to_predictions(result_dir: str | Path, ds: Omni3DDataset,
             other_frames.append(path.stem)
             continue
         for i, obj in enumerate(read_label_file(path)):
-            check_kitti_object(obj, path, i + 1)
-            preds.append(kitti_result_to_prediction(obj, image, image_cam_offset(image)))
+            if obj.is_dontcare:
+                raise DataError(path, f"line {i + 1} (DontCare)", "a DontCare row is not a prediction; "
+                                "result files hold detections only")
+            preds.append(result_row_prediction(obj, image, path, i + 1))
     return preds, other_frames
 
 
 __all__ = ["KITTI_TO_OMNI3D", "OCCLUDED_TO_VISIBILITY", "annotation_to_kitti", "image_cam_offset",
            "kitti_object_to_annotation", "kitti_result_to_prediction", "kitti_results_dir_to_predictions",
+           "result_files", "result_row_prediction",
            "kitti_root_to_omni3d", "prediction_to_kitti", "visibility_to_occluded"]

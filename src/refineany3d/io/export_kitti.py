@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import DataError
 from .convert import OMNI3D_TO_KITTI, annotation_to_kitti, image_cam_offset, prediction_to_kitti
 from .kitti import KittiObject, write_label_file
-from .omni3d import load_omni3d, load_results
+from .omni3d import images_by_stem, load_omni3d, load_results
 
 
 def kitti_type_of(pred: dict) -> str:
@@ -19,16 +20,22 @@ def kitti_type_of(pred: dict) -> str:
 
 
 def write_kitti_folder(dataset_path: str | Path, out_dir: str | Path, pred_path: str | Path | None = None) -> tuple[int, int]:
-    """Write NNNNNN.txt per image (named by the image file's stem); returns (files, rows)."""
+    """Write NNNNNN.txt per image (named by the image file's stem); returns (files, rows).
+    Two images with the same stem, or a prediction of an image the dataset does not have, are a
+    DataError before anything is written."""
     ds = load_omni3d(dataset_path)
+    images_by_stem(ds)  # one file per image: stems must be unique
     rows: dict[int, list[KittiObject]] = {int(im["id"]): [] for im in ds.images}
     images = ds.image_by_id()
     if pred_path is None:
         for ann in ds.annotations:
             rows[int(ann["image_id"])].append(annotation_to_kitti(ann, image_cam_offset(images[int(ann["image_id"])])))
     else:
-        for pred in load_results(pred_path)[0]:
-            image = images[int(pred["image_id"])]
+        for i, pred in enumerate(load_results(pred_path)[0]):
+            image = images.get(int(pred["image_id"]))
+            if image is None:
+                raise DataError(pred_path, f"prediction[{i}] (image_id {pred['image_id']})",
+                                f"image_id {pred['image_id']} is not in the dataset {dataset_path}")
             rows[int(image["id"])].append(prediction_to_kitti(pred, ds.camera(image), image_cam_offset(image), kitti_type_of(pred)))
     for image_id, objs in rows.items():
         write_label_file(Path(out_dir) / f"{Path(images[image_id]['file_path']).stem}.txt", objs)

@@ -91,8 +91,16 @@ def parse_label_line(line: str, path: str | Path = "<label>", lineno: int = 0) -
 def read_label_file(path: str | Path) -> list[KittiObject]:
     """All objects of a label_2 or result file (blank lines are allowed, e.g. an empty result)."""
     path = Path(path)
-    lines = path.read_text().splitlines()
+    lines = read_text_lines(path)
     return [parse_label_line(ln, path, i + 1) for i, ln in enumerate(lines) if ln.strip()]
+
+
+def read_text_lines(path: Path) -> list[str]:
+    """The lines of a KITTI text file; a binary (non-UTF-8) file is a DataError naming it."""
+    try:
+        return path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as e:
+        raise DataError(path, f"byte {e.start}", "not a text file (a binary file where a KITTI .txt goes?)") from None
 
 
 def write_label_file(path: str | Path, objects: list[KittiObject]) -> None:
@@ -133,7 +141,7 @@ def read_calib_file(path: str | Path) -> KittiCalib:
     """Parse `key: values` rows; P2 is required, the others are read when present."""
     path = Path(path)
     calib = KittiCalib()
-    for i, line in enumerate(path.read_text().splitlines()):
+    for i, line in enumerate(read_text_lines(path)):
         if not line.strip():
             continue
         key, _, rest = line.partition(":")

@@ -94,6 +94,10 @@ def read_json(path: str | Path) -> Any:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise DataError(path, None, "file not found") from None
+    except IsADirectoryError:
+        raise DataError(path, None, "is a folder, not a JSON file") from None
+    except UnicodeDecodeError as e:
+        raise DataError(path, f"byte {e.start}", "not a UTF-8 text file (a binary file given as JSON?)") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
@@ -111,12 +115,54 @@ def load_omni3d(path: str | Path, image_root: str | Path | None = None, on_error
     info = info[0] if isinstance(info, list) and info else info
     ds = Omni3DDataset(info=info, images=[], categories=list(raw.get("categories", [])), annotations=[],
                        extra={k: v for k, v in raw.items() if k not in TOP_KEYS}, path=str(path))
-    ds.images = _keep_valid(ds, raw["images"], "images", lambda r: check_image(r, image_root), on_error)
+    if not isinstance(raw["images"], list) or not isinstance(raw["annotations"], list):
+        raise DataError(path, None, "'images' and 'annotations' must be lists")
+    image_seen: dict[int, int] = {}
+    ds.images = _keep_valid(ds, raw["images"], "images",
+                            lambda r, i: (check_image(r, image_root), unique_id(r["id"], i, image_seen, "images")),
+                            on_error)
     known = {int(im["id"]) for im in ds.images}
     fast_ok = batch_valid_3d(raw["annotations"])
+    ann_seen: dict[int, int] = {}
     ds.annotations = _keep_valid(ds, raw["annotations"], "annotations",
-                                 lambda r: check_annotation(r, known, skip_3d=id(r) in fast_ok), on_error)
+                                 lambda r, i: (check_annotation(r, known, skip_3d=id(r) in fast_ok),
+                                               unique_id(r["id"], i, ann_seen, "annotations") if "id" in r else None),
+                                 on_error)
     return ds
+
+
+def as_id(value: Any, name: str = "id") -> int:
+    """An integer id (an int, or a float with an integral value); a string, bool or fraction raises."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+    if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return int(value)
+
+
+def unique_id(value: Any, index: int, seen: dict[int, int], kind: str) -> None:
+    """Record an id; a second record with the same id raises, naming the first."""
+    key = as_id(value)
+    if key in seen:
+        raise ValueError(f"duplicate id {key} (also {kind}[{seen[key]}]): each record needs its own id")
+    seen[key] = index
+
+
+def images_by_stem(ds: "Omni3DDataset") -> dict[str, dict]:
+    """{file stem: image}, for readers and writers that match KITTI files (NNNNNN.txt) to images
+    by stem; two images with the same stem raise a DataError naming both (one file would
+    silently take the other's rows)."""
+    out: dict[str, dict] = {}
+    where: dict[str, int] = {}
+    for i, im in enumerate(ds.images):
+        stem = Path(im["file_path"]).stem
+        if stem in out:
+            j = where[stem]
+            raise DataError(ds.path, f"images[{i}] (id {im['id']})",
+                            f"file stem {stem!r} is also the stem of images[{j}] (id {out[stem]['id']}, "
+                            f"{out[stem]['file_path']}); KITTI files are named by stem, so each image needs its own")
+        out[stem], where[stem] = im, i
+    return out
 
 
 def batch_valid_3d(records: list, rot_keys: tuple[str, ...] = ("R_cam",), corners_key: str = "bbox3D_cam",
@@ -158,7 +204,7 @@ def _keep_valid(ds: Omni3DDataset, records: Iterable[dict], kind: str, check, on
         try:
             if not isinstance(rec, dict):
                 raise ValueError(f"expected an object, got {type(rec).__name__}")
-            check(rec)
+            check(rec, i)
         except (ValueError, KeyError, TypeError) as e:
             reason = f"missing key {e}" if isinstance(e, KeyError) else str(e)
             if on_error == "raise":
@@ -171,7 +217,7 @@ def _keep_valid(ds: Omni3DDataset, records: Iterable[dict], kind: str, check, on
 
 def check_image(img: dict, image_root: str | Path | None) -> None:
     """Validate (and normalise file_path of) one image record in place."""
-    int(img["id"])
+    as_id(img["id"])
     check_intrinsics(np.asarray(img["K"], dtype=np.float64), img["width"], img["height"])
     img["file_path"] = normalise_file_path(img["file_path"])
     if image_root is not None and not (Path(image_root) / img["file_path"]).is_file():
@@ -181,7 +227,7 @@ def check_image(img: dict, image_root: str | Path | None) -> None:
 def check_annotation(ann: dict, image_ids: set[int], skip_3d: bool = False) -> None:
     """Validate one annotation: ids, 2D boxes, and (when valid3D) a consistent 3D box in front.
     skip_3d: the 3D part was already checked vectorised (batch_valid_3d)."""
-    if int(ann["image_id"]) not in image_ids:
+    if as_id(ann["image_id"], "image_id") not in image_ids:
         raise ValueError(f"image_id {ann['image_id']} is not in images")
     int(ann["category_id"]), str(ann["category_name"])
     for key in ("bbox2D_tight", "bbox2D_proj", "bbox2D_trunc"):
@@ -243,7 +289,7 @@ def load_results(path: str | Path, on_error: str = "raise") -> tuple[list[dict],
 
 def check_prediction(pred: dict, skip_3d: bool = False) -> None:
     """Validate one prediction; skip_3d: its 3D box was already checked by batch_valid_3d."""
-    int(pred["image_id"]), int(pred["category_id"])
+    as_id(pred["image_id"], "image_id"), as_id(pred["category_id"], "category_id")
     score = float(pred["score"])
     if not math.isfinite(score):
         raise ValueError(f"score is not finite: {score}")
@@ -278,7 +324,8 @@ def save_results(preds: list[dict], path: str | Path) -> Path:
 
 
 __all__ = [
-    "Omni3DDataset", "Skipped", "annotation_box", "check_annotation", "check_image", "load_omni3d",
+    "Omni3DDataset", "Skipped", "annotation_box", "as_id", "check_annotation", "check_image", "images_by_stem",
+    "load_omni3d",
     "load_results", "make_prediction", "normalise_file_path", "prediction_box", "read_json",
     "save_omni3d", "save_results",
 ]

@@ -50,6 +50,8 @@ class DatasetFusion:
     center_floor: float = 0.05
     use_row: bool = True
     use_center: bool = True
+    row_bias_by_category: dict[str, float] = field(default_factory=dict)  # shrunk to row_bias by count
+    center_bias_by_category: dict[str, float] = field(default_factory=dict)
     shrink: float = 1.0  # the move actually made = shrink x the fused move
     margin: float = 0.0  # minimum |log d_f - log d| for a move; inf = never move
     rel_sd: float = 0.07  # the detector's relative depth sd used to weight the plane fit
@@ -60,18 +62,20 @@ class DatasetFusion:
         b = -np.log(min(score, 1.0 - 1e-9))
         return float(np.hypot(self.det_scale * np.sqrt(2.0) * b, self.det_floor))
 
-    def opinions(self, hint: GroundHint | None) -> list[tuple[float, float]]:
-        """(log depth, sd) of each ground opinion, bias-corrected."""
+    def opinions(self, hint: GroundHint | None, category: str = "") -> list[tuple[float, float]]:
+        """(log depth, sd) of each ground opinion, bias-corrected (per category where calibrated)."""
         out = []
         if hint is not None and self.use_row and hint.row is not None:
-            out.append((np.log(hint.row) - self.row_bias, float(np.hypot(hint.row_sd, self.row_floor))))
+            bias = self.row_bias_by_category.get(category, self.row_bias)
+            out.append((np.log(hint.row) - bias, float(np.hypot(hint.row_sd, self.row_floor))))
         if hint is not None and self.use_center and hint.center is not None:
-            out.append((np.log(hint.center) - self.center_bias, float(np.hypot(hint.center_sd, self.center_floor))))
+            bias = self.center_bias_by_category.get(category, self.center_bias)
+            out.append((np.log(hint.center) - bias, float(np.hypot(hint.center_sd, self.center_floor))))
         return out
 
-    def fused_log_move(self, depth: float, score: float | None, hint: GroundHint | None) -> float:
+    def fused_log_move(self, depth: float, score: float | None, hint: GroundHint | None, category: str = "") -> float:
         """shrink x log(d_f / d), d_f the inverse-variance mean of the detector and the ground (0 without one)."""
-        ops = self.opinions(hint)
+        ops = self.opinions(hint, category)
         if not ops:
             return 0.0
         sd = self.det_sd(score)
@@ -130,15 +134,17 @@ def image_hints(cal: DatasetFusion, boxes: Sequence[Box3D], boxes2d: Sequence[np
 
 def target_depths(cal: DatasetFusion | None, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray],
                   scores: Sequence[float | None], K: np.ndarray, image_size: tuple[int, int],
-                  hints: list[GroundHint | None] | None = None) -> list[float | None]:
+                  hints: list[GroundHint | None] | None = None,
+                  categories: Sequence[str] | None = None) -> list[float | None]:
     """The depth each box of ONE image moves to (None = no move: no hint, under the margin, or
     inside the ok band)."""
     if cal is None or cal.margin == NEVER or not boxes:
         return [None] * len(boxes)
     hints = image_hints(cal, boxes, boxes2d, K, image_size) if hints is None else hints
+    categories = [""] * len(boxes) if categories is None else categories
     out: list[float | None] = []
-    for box, score, hint in zip(boxes, scores, hints):
-        move = cal.fused_log_move(box.depth, score, hint)
+    for box, score, hint, cat in zip(boxes, scores, hints, categories):
+        move = cal.fused_log_move(box.depth, score, hint, cat)
         d = box.depth * float(np.exp(move))
         keep = abs(move) > cal.margin and abs(d - box.depth) >= OK_BAND * box.s_obj
         out.append(d if keep else None)

@@ -34,14 +34,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..cliargs import positive_int
 from ..errors import DataError
 from ..geometry.box import Box3D
 from ..geometry.camera import Camera
 from ..geometry.project import truncated_envelope
 from ..io.atomic import atomic_write_bytes, atomic_write_text
-from ..io.convert import image_cam_offset, kitti_result_to_prediction
-from ..io.kitti import box3d_to_kitti_fields, check_kitti_object, parse_label_line
-from ..io.omni3d import Omni3DDataset, load_omni3d, load_results, prediction_box, read_json, save_results
+from ..io.convert import image_cam_offset, result_files, result_row_prediction
+from ..io.kitti import box3d_to_kitti_fields, parse_label_line, read_text_lines
+from ..io.omni3d import (Omni3DDataset, as_id, images_by_stem, load_omni3d, load_results, prediction_box, read_json,
+                         save_results)
 from ..render import CROP_MARGIN, CROP_SIZE, CropTransform, crop_image
 from .loop import RefineObject, RefineResult, prepare_image, refine_objects
 
@@ -78,8 +80,14 @@ def load_dataset(path: str | Path, image_root: str | Path) -> tuple[Omni3DDatase
     for i, im in enumerate(raw["images"]):
         if not isinstance(im, dict) or "id" not in im or "file_path" not in im:
             raise DataError(path, f"images[{i}]", "image record needs 'id' and 'file_path'")
-        source[int(im["id"])] = "dataset" if im.get("K") is not None else "default"
-        if source[int(im["id"])] == "default":
+        try:
+            image_id = as_id(im["id"])
+        except ValueError as e:
+            raise DataError(path, f"images[{i}] (id {im['id']!r})", str(e)) from None
+        if image_id in source:  # load_omni3d would say so too, after the default K is filled in
+            raise DataError(path, f"images[{i}] (id {image_id})", f"duplicate id {image_id}: each image needs its own id")
+        source[image_id] = "dataset" if im.get("K") is not None else "default"
+        if source[image_id] == "default":
             if "width" not in im or "height" not in im:
                 im["width"], im["height"] = image_size_of(Path(image_root) / im["file_path"])
             im["K"] = default_intrinsics(int(im["width"]), int(im["height"])).tolist()
@@ -128,12 +136,9 @@ def read_predictions(pred: str | Path, ds: Omni3DDataset) -> PredictionSet:
 
 
 def read_kitti_folder(folder: Path, ds: Omni3DDataset) -> PredictionSet:
-    by_stem = {Path(im["file_path"]).stem: im for im in ds.images}
+    by_stem = images_by_stem(ds)
     out = PredictionSet("kitti", [], [])
-    files = sorted(folder.glob("*.txt"))
-    if not files:
-        raise DataError(folder, None, "no KITTI result files (*.txt)")
-    for path in files:
+    for path in result_files(folder):
         image = by_stem.get(path.stem)
         if image is None:
             out.other_frames.append(path.stem)
@@ -144,20 +149,14 @@ def read_kitti_folder(folder: Path, ds: Omni3DDataset) -> PredictionSet:
 
 def read_kitti_file(path: Path, image: dict, out: PredictionSet) -> KittiFile:
     kf = KittiFile(path.stem, [], [])
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in read_text_lines(path) if ln.strip()]
     for lineno, line in enumerate(lines, start=1):
         obj = parse_label_line(line, path, lineno)
         kf.rows.append(line.split())
         if obj.is_dontcare:
             kf.pred_index.append(None)
             continue
-        check_kitti_object(obj, path, lineno)
-        try:
-            p = kitti_result_to_prediction(obj, image, image_cam_offset(image))
-        except ValueError as e:
-            raise DataError(path, f"line {lineno}", str(e)) from None
-        if p["center_cam"][2] <= 0:
-            raise DataError(path, f"line {lineno}", f"box centre is behind the camera (z = {p['center_cam'][2]:.3f})")
+        p = result_row_prediction(obj, image, path, lineno)
         kf.pred_index.append(len(out.preds))
         out.preds.append(p)
         out.records.append(f"{path.name}:{lineno}")
@@ -185,10 +184,16 @@ def dataset_name(ds: Omni3DDataset) -> str:
     return str((ds.info or {}).get("name") or Path(str(ds.path or "")).stem)
 
 
-def load_rgb(path: Path) -> np.ndarray:
+def load_rgb(path: Path, image: dict | None = None, dataset: str = "") -> np.ndarray:
+    """The image as RGB; with its dataset record, the file's size must be the record's width x
+    height (K and every 2D box are in those pixels)."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise DataError(path, None, "cannot read image")
+    if image is not None and (img.shape[1], img.shape[0]) != (int(image["width"]), int(image["height"])):
+        raise DataError(dataset or path, f"image id {image['id']} ({image['file_path']})",
+                        f"the file is {img.shape[1]}x{img.shape[0]} but the dataset says "
+                        f"{image['width']}x{image['height']} (width x height)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
@@ -224,7 +229,7 @@ def refined_record(pred: dict, res: RefineResult, backend: str, k_source: str) -
 
 def write_kitti(folder: Path, ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset) -> int:
     """Rewrite each result file with the refined locations; returns the rows written."""
-    by_stem = {Path(im["file_path"]).stem: im for im in ds.images}
+    by_stem = images_by_stem(ds)
     n = 0
     for kf in ps.kitti_files:
         delta = image_cam_offset(by_stem[kf.stem])
@@ -293,17 +298,16 @@ def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | 
         by_image.setdefault(int(p["image_id"]), []).append((i, p))
     results: list[RefineResult | None] = [None] * len(ps.preds)
     pending: list[tuple[int, RefineObject]] = []
-    bar = tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress)
-    for image_id, preds in by_image.items():
-        image = images[image_id]
-        rgb = load_rgb(Path(image_root) / image["file_path"])
-        objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds))
-        prepare_image(decider, objs)
-        pending += [(i, o) for (i, _), o in zip(preds, objs)]
-        if len(pending) >= chunk:
-            flush(pending, decider, t_max, results, bar)
-    flush(pending, decider, t_max, results, bar)
-    bar.close()
+    with tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress) as bar:
+        for image_id, preds in by_image.items():  # (closed on an error too: the message starts its own line)
+            image = images[image_id]
+            rgb = load_rgb(Path(image_root) / image["file_path"], image, str(dataset))
+            objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds))
+            prepare_image(decider, objs)
+            pending += [(i, o) for (i, _), o in zip(preds, objs)]
+            if len(pending) >= chunk:
+                flush(pending, decider, t_max, results, bar)
+        flush(pending, decider, t_max, results, bar)
     summary = write_outputs(ps, results, ds, k_source, decider.name, out, trace)
     if viz:
         summary["pictures"] = write_pictures(Path(viz), ps, results, ds, Path(image_root))
@@ -358,11 +362,11 @@ def add_refine(sub) -> None:
     r.add_argument("--dataset", type=Path, required=True, help="Omni3D dataset JSON with the images (and their K)")
     r.add_argument("--image-root", type=Path, required=True)
     r.add_argument("--model", required=True, help="model path (.onnx, .pt, run folder) or backend name")
-    r.add_argument("--t-max", type=int, default=2)
+    r.add_argument("--t-max", type=positive_int, default=2)
     r.add_argument("--out", type=Path, required=True, help="results JSON (Omni3D input) or folder (KITTI input)")
     r.add_argument("--trace", type=Path, help="Parquet: per object tokens and depth per step")
     r.add_argument("--viz", type=Path, help="folder for before/after pictures (red = input, green = refined)")
-    r.add_argument("--threads", type=int, default=2)
+    r.add_argument("--threads", type=positive_int, default=2)
     r.set_defaults(func=run_refine_cli)
 
 

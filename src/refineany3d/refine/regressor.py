@@ -35,20 +35,22 @@ FEATURES = ("bias", "fused_move", "row_available", "row_log_diff", "row_sd", "ce
 
 
 def features(box: Box3D, box2d: np.ndarray, score: float | None, K: np.ndarray, image_size: tuple[int, int],
-             hint: GroundHint | None, cal: DatasetFusion) -> np.ndarray:
+             hint: GroundHint | None, cal: DatasetFusion, category: str = "") -> np.ndarray:
     """(F,) the numeric features of one detector box (order: FEATURES)."""
     d = box.depth
     unit = replace(cal, shrink=1.0)
     row = hint is not None and hint.row is not None and cal.use_row
     ctr = hint is not None and hint.center is not None and cal.use_center
+    rb = cal.row_bias_by_category.get(category, cal.row_bias)
+    cb = cal.center_bias_by_category.get(category, cal.center_bias)
     b = -np.log(min(max(score, 1e-9), 1 - 1e-9)) if score is not None else 0.5
     fit = fit_depth(box, K, box2d, image_size, steps=96)
     w, h = image_size
     border = float(box2d[0] <= 1.5 or box2d[1] <= 1.5 or box2d[2] >= w - 2.5 or box2d[3] >= h - 2.5)
     return np.array([
-        1.0, unit.fused_log_move(d, score, hint),
-        float(row), np.log(hint.row / d) - cal.row_bias if row else 0.0, hint.row_sd if row else 0.0,
-        float(ctr), np.log(hint.center / d) - cal.center_bias if ctr else 0.0, hint.center_sd if ctr else 0.0,
+        1.0, unit.fused_log_move(d, score, hint, category),
+        float(row), np.log(hint.row / d) - rb if row else 0.0, hint.row_sd if row else 0.0,
+        float(ctr), np.log(hint.center / d) - cb if ctr else 0.0, min(hint.center_sd, 1.0) if ctr else 0.0,
         b, np.log(d / box.s_obj), np.log(fit / d), border,
         np.log1p(hint.chi2_dof) if hint is not None else 0.0, 1.0 / (1 + (hint.n_boxes if hint is not None else 0)),
     ])
@@ -97,19 +99,22 @@ class RegressorModel:
         return cls(FusionModel.from_json(raw["fusion"], path), out, raw.get("info", {}))
 
 
-def image_features(cal: DatasetFusion, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], scores, K, image_size):
+def image_features(cal: DatasetFusion, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], scores, K, image_size,
+                   categories: Sequence[str] | None = None):
     """(N, F) features of one image's boxes (the leave-one-out ground hints computed here)."""
     hints = image_hints(cal, boxes, boxes2d, K, image_size)
-    return np.array([features(b, b2, s, K, image_size, h, cal) for b, b2, s, h in zip(boxes, boxes2d, scores, hints)])
+    categories = [""] * len(boxes) if categories is None else categories
+    return np.array([features(b, b2, s, K, image_size, h, cal, c)
+                     for b, b2, s, h, c in zip(boxes, boxes2d, scores, hints, categories)])
 
 
 def regressor_targets(model: RegressorModel, dataset: str, boxes: Sequence[Box3D], boxes2d, scores, K,
-                      image_size) -> list[float | None]:
+                      image_size, categories: Sequence[str] | None = None) -> list[float | None]:
     """The depth each box of ONE image moves to (None = no move)."""
     cal, reg = model.fusion.for_dataset(dataset), model.datasets.get(dataset)
     if cal is None or reg is None or reg.margin == NEVER or not boxes:
         return [None] * len(boxes)
-    pred = reg.predict(image_features(cal, boxes, boxes2d, scores, K, image_size))  # (N,)
+    pred = reg.predict(image_features(cal, boxes, boxes2d, scores, K, image_size, categories))  # (N,)
     out: list[float | None] = []
     for box, t in zip(boxes, pred):
         d = box.depth * float(np.exp(reg.shrink * t))

@@ -17,7 +17,8 @@ docs/refinement.md). Per image, from the DETECTOR's boxes only (never GT):
    that corner has G's depth (no size in it; a 2D box cut by the image's bottom edge, or a row at
    or above the horizon, gives none). `center`: the box moves along its own ray until its bottom
    face lies on the plane (uses the detector's height, not the 2D box);
-4. their log-depth sds: the fit's covariance (inflated by chi2 / dof when the boxes disagree, so an
+4. their log-depth sds (`center` also carries the box's own size error, which explodes for an
+   object about as tall as the camera height): the fit's covariance (inflated by chi2 / dof when the boxes disagree, so an
    inconsistent frame gets no weight) propagated through a numerical Jacobian, plus 1 px of
    bottom-row noise.
 
@@ -41,6 +42,7 @@ GN_ITERS = 6  # Gauss-Newton / IRLS iterations
 ROBUST_C = 2.5  # Cauchy scale of the bottom residuals, in sds
 MIN_RAY_DOWN = 1e-3  # n . ray below this: the bottom row is at or above the horizon
 ROW_NOISE_PX = 1.0
+DIMS_SD = 0.07  # relative sd of a detector's object size: the `center` depth's own error term
 
 
 @dataclass(frozen=True)
@@ -230,6 +232,10 @@ def hint_from_fit(box: Box3D, box2d: np.ndarray | None, K: np.ndarray, fit: Grou
         row_sd = None if row_sd is None or d_row is None else float(np.hypot(row_sd, np.log(d_row / row)))
     ctr = center_ground_depth(box, *x)
     ctr_sd = propagated_log_sd(lambda p, r, h: center_ground_depth(box, p, r, h), x, fit.cov, ctr) if ctr else None
+    if ctr_sd is not None:  # the box's own size error: z ~ (h - n.o) / n.c, o the bottom face's offset
+        n = fit.normal
+        below = float(n @ lowest_corner(box, n).mean(axis=0))
+        ctr_sd = float(np.hypot(ctr_sd, DIMS_SD * abs(below) / max(fit.height - below, 1e-6)))
     row, ctr = (row if row_sd is not None else None), (ctr if ctr_sd is not None else None)
     if row is None and ctr is None:
         return None

@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..categories import categories_json
-from ..io.atomic import atomic_write_bytes, atomic_write_json
+from ..io.atomic import atomic_write_bytes, atomic_write_json, remove_temp_files
 from ..io.omni3d import Omni3DDataset, save_omni3d
 from .annotate import annotate
 from .catalog import REGIMES, base_names, novel_names
@@ -223,7 +223,11 @@ def generate(root: str | Path, preset: Preset, seed: int = 0, workers: int = 2,
     warm_up()
     tasks = plan(preset, seed, root, tuple(regimes))
     t0 = time.perf_counter()
-    results = run_tasks(tasks, workers, progress)
+    try:
+        results = run_tasks(tasks, workers, progress)
+    except BaseException:  # Ctrl-C or a failed worker: the pool terminated its processes mid-write
+        remove_temp_files(root)  # their atomic writes' temp files; finished images stay
+        raise
     summary = SynthSummary(str(root), n_rendered=len(tasks), seconds=time.perf_counter() - t0)
     datasets = assemble(tasks, results, preset, seed, tuple(regimes))
     for name, ds in datasets.items():

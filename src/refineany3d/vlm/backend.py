@@ -45,6 +45,7 @@ import numpy as np
 import torch
 
 from ..actions import ALL_ACTIONS
+from ..errors import DataError, RefineAny3DError, redact_url
 from ..refine.base import Decision, Query
 from .prompt import NO_COT_PREFILL, prepare_image
 from .runtime import CONTRACT_FILE, VLMRuntime
@@ -54,11 +55,11 @@ log = logging.getLogger(__name__)
 RETRY_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504})
 
 
-class VLLMUnavailable(RuntimeError):
+class VLLMUnavailable(RefineAny3DError, RuntimeError):
     """The server gave no answer after all retries."""
 
 
-class ServerConfigError(RuntimeError):
+class ServerConfigError(RefineAny3DError, RuntimeError):
     """A 4xx a retry cannot fix (wrong model name, bad request)."""
 
 
@@ -68,7 +69,13 @@ class VLMDecider:
     def __init__(self, model_dir: str | Path, use_cot: bool | None = None, max_cot_tokens: int | None = None,
                  batch_size: int = 16, device: str = "auto", dtype: str = "auto", attn: str = "auto") -> None:
         """use_cot None = the folder's default (the contract's infer_use_cot)."""
-        self.rt = VLMRuntime.load(model_dir, device=device, dtype=dtype, attn=attn)
+        if not Path(model_dir).is_dir():
+            raise DataError(model_dir, None, "VLM folder not found (vlm:DIR names an exported refiner or a run folder)")
+        try:
+            self.rt = VLMRuntime.load(model_dir, device=device, dtype=dtype, attn=attn)
+        except (OSError, ValueError, KeyError) as e:  # no contract / run.json, no weights, a broken config
+            msg = str(e).strip().splitlines()[0][:300] if str(e).strip() else type(e).__name__
+            raise DataError(model_dir, None, f"not a loadable RefineAny3D VLM folder: {msg}") from None
         use_cot = bool(self.rt.description["use_cot"]) if use_cot is None else use_cot
         self.use_cot, self.max_cot_tokens, self.batch_size = use_cot, max_cot_tokens, batch_size
         kind = "vlm-tiny" if self.rt.label else "vlm"  # the tiny CPU model is named as such in every metrics file
@@ -105,9 +112,15 @@ def read_contract(contract: str | Path | None) -> dict:
         scheme = get_scheme("factored")
         return {"scheme": scheme.name, "instruction": scheme.instruction, "image_side": 320, "max_cot_tokens": 160,
                 "label": ""}
+    from ..io.omni3d import read_json
+
     path = Path(contract)
     path = path / CONTRACT_FILE if path.is_dir() else path
-    return json.loads(path.read_text())
+    c = read_json(path)  # DataError naming the file when missing or not JSON
+    missing = [k for k in ("scheme", "instruction") if not isinstance(c, dict) or k not in c]
+    if missing:
+        raise DataError(path, None, f"not an exported refiner's {CONTRACT_FILE}: no {', '.join(missing)}")
+    return c
 
 
 class VLLMDecider:
@@ -120,6 +133,7 @@ class VLLMDecider:
         self.contract = read_contract(contract)
         self.scheme = get_scheme(self.contract["scheme"])
         self.base_url, self.model, self.use_cot = base_url.rstrip("/"), model, use_cot
+        self.shown_url = redact_url(self.base_url)  # what messages, metrics and repr show: no password
         budget = self.contract.get("max_cot_tokens", 160) if max_cot_tokens is None else max_cot_tokens
         self.max_cot_tokens = int(budget)
         self.timeout_s, self.max_retries, self.backoff_s = float(timeout_s), int(max_retries), float(backoff_s)
@@ -132,13 +146,13 @@ class VLLMDecider:
         self.stats = {"requests": 0, "retries": 0, "malformed": 0, "fallback_ok": 0}
 
     def __repr__(self) -> str:
-        return f"VLLMDecider(base_url={self.base_url!r}, model={self.model!r})"
+        return f"VLLMDecider(base_url={self.shown_url!r}, model={self.model!r})"
 
     def close(self) -> None:
         self._client.close()
 
     def describe(self) -> dict:
-        return {"backend": "vllm", "name": self.name, "base_url": self.base_url, "model": self.model,
+        return {"backend": "vllm", "name": self.name, "base_url": self.shown_url, "model": self.model,
                 "scheme": self.scheme.name, "use_cot": self.use_cot, "timeout_s": self.timeout_s,
                 "max_retries": self.max_retries, "label": self.contract.get("label", ""), "stand_in": False,
                 **self.stats}
@@ -182,14 +196,14 @@ class VLLMDecider:
             try:
                 return self.post_once(body)
             except (httpx.TransportError, _Retryable) as exc:
-                last = f"{type(exc).__name__}: {exc}"
+                last = redact_url(f"{type(exc).__name__}: {exc}")
                 if attempt == self.max_retries:
                     break
                 self.stats["retries"] += 1
                 delay = min(self.backoff_s * 2 ** attempt, 30.0) * (0.75 + 0.5 * random.random())
                 log.info("vllm: try %d failed (%s); retrying in %.2f s", attempt + 1, last, delay)
                 time.sleep(delay)
-        raise VLLMUnavailable(f"{self.base_url}: no answer after {self.max_retries + 1} tries: {last}")
+        raise VLLMUnavailable(f"{self.shown_url}: no answer after {self.max_retries + 1} tries: {last}")
 
     def post_once(self, body: dict) -> str:
         self.stats["requests"] += 1
@@ -197,7 +211,7 @@ class VLLMDecider:
         if resp.status_code in RETRY_STATUS:
             raise _Retryable(f"HTTP {resp.status_code}")
         if resp.status_code >= 400:
-            raise ServerConfigError(f"{self.base_url}: HTTP {resp.status_code}: {resp.text[:300]}")
+            raise ServerConfigError(f"{self.shown_url}: HTTP {resp.status_code}: {resp.text[:300]}")
         try:
             return resp.json()["choices"][0]["message"]["content"] or ""
         except (ValueError, KeyError, IndexError, TypeError) as exc:

@@ -13,7 +13,6 @@ from typing import Sequence
 
 import numpy as np
 
-from ...decision.model import decode, preprocess
 from ...errors import DataError
 from ..base import Decision, Query
 
@@ -28,6 +27,8 @@ class _CNNDecider:
         raise NotImplementedError
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
+        from ...decision.model import decode, preprocess  # torch: imported only when a CNN backend runs
+
         actions = []
         for i in range(0, len(queries), self.batch_size):
             x = preprocess([q.image for q in queries[i:i + self.batch_size]], self.input_size)  # (B, 3, S, S)
@@ -46,10 +47,14 @@ class OnnxDecider(_CNNDecider):
             raise DataError(self.path, None, "ONNX decision model not found (run the export stage)")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads, opts.inter_op_num_threads = threads, 1
-        self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
-        meta = self.session.get_modelmeta().custom_metadata_map
-        shape = self.session.get_inputs()[0].shape  # ['batch', 3, S, S]
-        self.input_size = int(meta.get("input_size", shape[-1]))
+        try:
+            self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+            meta = self.session.get_modelmeta().custom_metadata_map
+            shape = self.session.get_inputs()[0].shape  # ['batch', 3, S, S]
+            self.input_size = int(meta.get("input_size", shape[-1]))
+        except Exception as e:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / Fail / ... share no base class
+            first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+            raise DataError(self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}") from None
         self.input_name = self.session.get_inputs()[0].name
         self.batch_size = batch_size
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"

@@ -29,7 +29,7 @@ class PlanDecider:
 
     name = "scene-plan"
 
-    def plan_image(self, dataset: str, boxes, boxes2d, scores, K, image_size) -> list[float | None]:
+    def plan_image(self, dataset: str, boxes, boxes2d, scores, K, image_size, categories) -> list[float | None]:
         raise NotImplementedError  # pragma: no cover - interface
 
     def prepare_image(self, objects: Sequence) -> None:
@@ -37,7 +37,8 @@ class PlanDecider:
         first = objects[0]
         usable = [o for o in objects if o.box2d is not None and o.image_size is not None]
         plans = self.plan_image(first.dataset, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
-                                [o.score for o in usable], np.asarray(first.K), first.image_size) if usable else []
+                                [o.score for o in usable], np.asarray(first.K), first.image_size,
+                                [o.category for o in usable]) if usable else []
         for o in objects:
             o.plan = None
         for o, d in zip(usable, plans):
@@ -62,8 +63,9 @@ class FusionDecider(PlanDecider):
         self.path = Path(path)
         self.model = FusionModel.load(self.path)
 
-    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size):
-        return target_depths(self.model.for_dataset(dataset), boxes, boxes2d, scores, K, image_size)
+    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size, categories):
+        return target_depths(self.model.for_dataset(dataset), boxes, boxes2d, scores, K, image_size,
+                             categories=categories)
 
 
 class RegressorDecider(PlanDecider):
@@ -77,10 +79,10 @@ class RegressorDecider(PlanDecider):
         self.path = Path(path)
         self.model = RegressorModel.load(self.path)
 
-    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size):
+    def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size, categories):
         from ..regressor import regressor_targets
 
-        return regressor_targets(self.model, dataset, boxes, boxes2d, scores, K, image_size)
+        return regressor_targets(self.model, dataset, boxes, boxes2d, scores, K, image_size, categories)
 
 
 def make_fusion(spec: str, threads: int = 2, **_) -> FusionDecider:

@@ -4,7 +4,9 @@ A one-dimensional search along the box's camera ray (dimensions, yaw and the ray
 for the depth whose projected cuboid's axis-aligned envelope best matches the object's tight 2D
 box by 2D IoU. As a refiner it commits to its argmax at once (Decision.depth = d_fit); its
 action for the first-step metrics is the slot action of the move, target_action((d - d_fit) /
-s_obj). A second call on the fitted box finds the same argmax and answers ok.
+s_obj). When that action is <depth_ok> (the fit is within the ok band) the depth is left as it
+is (Decision.depth None), so the trace's ok and the written box agree. A second call on the
+fitted box finds the same argmax and answers ok.
 
 The search: `steps` depths log-spaced over [lo, hi] x the current depth (candidates with a
 corner at or behind the near plane score -1), then a finer log grid between the best one's
@@ -19,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ...actions import target_action
+from ...actions import Direction, target_action
 from ...geometry.box import Box3D
 from ...geometry.project import NEAR_PLANE
 from ..base import Decision, Query
@@ -86,5 +88,7 @@ class GeometricFitDecider:
             if q.box2d is None:
                 raise ValueError("geometric fitting needs the object's 2D box (Query.box2d), which this query lacks")
             d_fit = fit_depth(q.box, q.K, q.box2d, q.image_size, self.lo, self.hi, self.steps)
-            out.append(Decision(target_action((q.box.depth - d_fit) / q.box.s_obj), depth=d_fit))
+            action = target_action((q.box.depth - d_fit) / q.box.s_obj)
+            # <depth_ok> means "leave it": the depth stays (the trace and the output rows agree)
+            out.append(Decision(action) if action.direction is Direction.OK else Decision(action, depth=d_fit))
         return out
