@@ -421,14 +421,23 @@ def summary_section(lines: list[str]) -> str:
 # ---------------------------------------------------------------- summary and the page
 
 
+def ci_text(b: dict) -> str:
+    ci = (b.get("delta_ci") or {}).get("overall")
+    return f", 95% CI [{ci['lo']:+.2f}, {ci['hi']:+.2f}]" if ci and ci.get("lo") is not None else ""
+
+
 def summary_lines(metrics_dir: str | Path) -> list[str]:
     """The headline numbers, one line each (also printed by `refineany3d report --summary`)."""
     m = Path(metrics_dir)
     cs, al, cv, orc = (load(m, f) for f in ("closed_set.json", "autolabel.json", "convergence.json", "oracle.json"))
     out = []
+    ce = load(m, "ceilings.json")
+    if ce:
+        out.append("ceilings (test AP3D): " + ", ".join(f"{k} {v['AP3D']}" for k, v in ce["test"]["rows"].items()))
     if cs:
         out.append(f"closed-set AP3D: detector {cs['before']['overall']['AP3D']}; " + "; ".join(
-            f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in cs["backends"].values()))
+            f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f}{ci_text(b)})"
+            for b in cs["backends"].values()))
         out += [f"shift ({b['backend']}): DirAcc depth-only {b['shift']['depth_only_gt_boxes']['DirAcc']} vs detector boxes "
                 f"{b['shift']['detector_boxes']['DirAcc']}" for b in cs["backends"].values()]
     if cv:
