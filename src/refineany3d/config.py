@@ -824,7 +824,7 @@ class ExperimentsConfig:
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
     backends: list[str] = field(default_factory=lambda: [
-        "regressor:models/scene_regressor.json", "fusion:models/fusion.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
+        "fusion:models/fusion.json", "regressor:models/scene_regressor.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
         "gated:models/decision_coupled.onnx", "geometric", "vlm-nocot:models/refiner"])
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
     gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.experiments.gate)."""
