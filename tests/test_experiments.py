@@ -282,6 +282,7 @@ def test_fusion_is_calibrated_on_val_with_priors_from_train(fusion):
     rec, model = fusion["record"], fusion["model"]
     assert rec["selection"]["configurations_tried"] == 4
     assert set(rec["selection"]["chosen"]) <= {"SynthStreet", "SynthRoom"} and "KITTI" in model.datasets
+    assert model.datasets["KITTI"].margin == float("inf")  # a prior-only dataset never moves (the grid leaves it alone)
     street = rec["priors"]["SynthStreet"]
     assert 1.2 < street["height"] < 2.0  # the synthetic street camera stands 1.45-1.8 m high
     for name, c in rec["selection"]["chosen"].items():  # never worse than the detector on val

@@ -247,9 +247,10 @@ def select_configuration(val: TestSet, preds, model: FusionModel, groups, shrink
     """Val AP3D of every (shrink, margin) with all datasets at once; the best per dataset (ties:
     the larger margin, then the smaller shrink, i.e. the more cautious)."""
     scores = {}
+    tuned = [model.datasets[n] for n in base["per_dataset"] if n in model.datasets]  # never a prior-only one
     for s in shrinks:
         for mg in margins:
-            for cal in model.datasets.values():
+            for cal in tuned:
                 cal.shrink, cal.margin = s, mg
             after, _ = fused_predictions(val, preds, model)
             scores[(s, mg)] = ap3d(val, after, groups)["per_dataset"]
