@@ -97,7 +97,9 @@ def test_ctrl_c_exits_130_without_a_traceback_or_temp_files(tmp_path):
     """SIGINT while synth renders: exit 130, one line, and no orphan .tmp under its output."""
     out = tmp_path / "synth"
     p = subprocess.Popen(CLI + ["synth", "--out", str(out), "--preset", "tiny", "--images", "40", "--workers", "1",
-                                "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # a background job (nohup, CI runners) inherits SIGINT ignored: restore it for the child
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while not out.is_dir() and time.monotonic() < deadline and p.poll() is None:

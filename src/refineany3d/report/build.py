@@ -167,8 +167,11 @@ def ceilings_section(ce: dict | None, fu: dict | None) -> str:
     erows = [[n, str(e["n"]), num(e["corr_depth_err_size_err"]), num(e["depth_log_err_rms"]), num(e["size_log_err_rms"]),
               num(e["yaw_err_median_deg"]), num(e["yaw_err_median_mod180_deg"]), num(e["yaw_err_median_mod90_deg"])]
              for n, e in ce["test"]["errors"].items()]
+    from .figures import ceilings_figure
+
     out = ("<p>Geometry only, no model: the AP3D each kind of depth-only refiner of the detector's boxes could reach "
            f"(w = {num(ce['test']['w'])}, fitted on val).</p>"
+           + img(ceilings_figure(ce["test"]["rows"], CEILING_LABELS), "ceilings: test AP3D per sub-dataset")
            + table(["refiner", "val AP3D", "test AP3D"] + [f"test {d}" for d in datasets], rows)
            + "<h3>The detector's errors as a refiner meets them (test)</h3>"
            + table(["sub-dataset", "n", "corr(depth err, size err)", "log-depth RMS", "log-size RMS", "yaw err median",

@@ -104,3 +104,22 @@ def per_category_figure(before: dict[str, float | None], after: dict[str, dict[s
 
 
 __all__ = ["confusion_figure", "convergence_figure", "depth_error_figure", "per_category_figure"]
+
+
+def ceilings_figure(rows: dict[str, dict], labels: dict[str, str]) -> bytes:
+    """Test AP3D of each ceiling row (metrics/ceilings.json test.rows), per sub-dataset and overall."""
+    names = [k for k in labels if k in rows]
+    datasets = list(rows[names[0]]["per_dataset"]) + ["overall"]
+    fig, ax = plt.subplots(figsize=(7.5, 3.4))
+    width = 0.8 / max(len(names), 1)
+    x = np.arange(len(datasets))
+    for j, k in enumerate(names):
+        vals = [rows[k]["per_dataset"].get(d) for d in datasets[:-1]] + [rows[k]["AP3D"]]
+        ax.bar(x + (j - (len(names) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
+               label=labels[k])
+    ax.set_xticks(x, datasets)
+    ax.set_ylabel("test AP3D")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title("What depth-only refinement of the detector's boxes could reach", fontsize=10)
+    return png(fig)
