@@ -306,10 +306,8 @@ stages:
       - detector.val
       - detector.image_root
     outs:
-      - models/decision.onnx.gate.json:
-          cache: false
-      - models/decision_coupled.onnx.gate.json:
-          cache: false
+      - models/decision.onnx.gate.json
+      - models/decision_coupled.onnx.gate.json
     metrics:
       - metrics/gate.json:
           cache: false
@@ -355,8 +353,7 @@ stages:
       - detector.image_root
       - experiments.groups
     outs:
-      - models/fusion.json:
-          cache: false
+      - models/fusion.json
     metrics:
       - metrics/fusion.json:
           cache: false
@@ -387,8 +384,7 @@ stages:
       - detector.image_root
       - experiments.groups
     outs:
-      - models/scene_regressor.json:
-          cache: false
+      - models/scene_regressor.json
     metrics:
       - metrics/scene_regressor.json:
           cache: false
@@ -495,8 +491,7 @@ stages:
       - detector.train
     outs:
       - plots/refine3d
-      - plots/gallery:
-          cache: false
+      - plots/gallery
     metrics:
       - metrics/refine3d.json:
           cache: false

@@ -108,153 +108,254 @@ def down_axis(box: Box3D) -> np.ndarray:
     return u if u[1] >= 0 else -u
 
 
+@dataclass(frozen=True)
+class BoxArrays:
+    """The boxes of one image as arrays, built once: every fit and hint below is vectorised over
+    boxes, leave-one-out fits and Jacobian steps (no per-box Python in the hot path)."""
+
+    offs: np.ndarray  # (N, 8, 3) corners minus centre
+    centers: np.ndarray  # (N, 3)
+    ups: np.ndarray  # (N, 3) down axes
+    ang: np.ndarray  # (N, 2) (pitch, roll) each up axis votes for
+
+    @classmethod
+    def of(cls, boxes: Sequence[Box3D]) -> "BoxArrays":
+        centers = np.array([b.center for b in boxes], dtype=np.float64).reshape(-1, 3)
+        offs = np.array([b.corners() for b in boxes], dtype=np.float64).reshape(-1, 8, 3) - centers[:, None]
+        ups = np.array([down_axis(b) for b in boxes], dtype=np.float64).reshape(-1, 3)
+        ang = np.array([angles_of(u) for u in ups], dtype=np.float64).reshape(-1, 2)
+        return cls(offs, centers, ups, ang)
+
+    def __len__(self) -> int:
+        return len(self.centers)
+
+
+def normals_of(x: np.ndarray) -> np.ndarray:
+    """(M, 3) down normals of parameter rows x (M, >= 2) = (pitch, roll, ...)."""
+    p, r = x[:, 0], x[:, 1]
+    return np.stack([-np.sin(r), np.cos(r) * np.cos(p), np.cos(r) * np.sin(p)], axis=1)
+
+
+def bottom_offsets(offs: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(M, N, 4, 3) the 4 corner offsets of each box farthest along each normal n (M, 3)."""
+    proj = np.einsum("nkc,mc->mnk", offs, n)  # (M, N, 8)
+    idx = np.argsort(proj, axis=-1)[..., -4:]  # (M, N, 4)
+    return offs[np.arange(offs.shape[0])[None, :, None], idx]
+
+
 def lowest_corner(box: Box3D, n: np.ndarray) -> np.ndarray:
     """Offsets (4, 3) from the centre of the box's bottom face corners (farthest along n)."""
-    off = box.corners() - box.center  # (8, 3)
-    return off[np.argsort(off @ n)[-4:]]
+    a = BoxArrays.of([box])
+    return bottom_offsets(a.offs, np.asarray(n, dtype=np.float64)[None])[0, 0]
 
 
 def bottom_points(boxes: Sequence[Box3D], n: np.ndarray) -> np.ndarray:
     """(N, 3) the centre of each box's bottom face at the box's own depth."""
-    return np.array([b.center + lowest_corner(b, n).mean(axis=0) for b in boxes]).reshape(-1, 3)
+    a = BoxArrays.of(boxes)
+    return a.centers + bottom_offsets(a.offs, np.asarray(n, dtype=np.float64)[None])[0].mean(axis=1)
 
 
 def fit_ground(boxes: Sequence[Box3D], prior: GroundPrior, rel_sd: float | Sequence[float] = 0.07) -> GroundFit:
     """Robust MAP plane from the boxes (may be empty: the prior alone)."""
-    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(boxes),))
-    ups = np.array([down_axis(b) for b in boxes]).reshape(-1, 3)  # (N, 3)
-    x = np.array([prior.pitch, 0.0, prior.height])
-    if len(boxes):
-        p0, r0 = angles_of(np.median(ups, axis=0))
-        x[:2] = [p0, r0]
-        x[2] = float(np.median(bottom_points(boxes, normal_of(p0, r0)) @ normal_of(p0, r0)))
-    w_rob = np.ones(len(boxes))
+    a = BoxArrays.of(boxes)
+    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(a),))
+    return fit_ground_many(a, prior, rel, np.ones((1, len(a)), dtype=bool))[0]
+
+
+def initial_params(a: BoxArrays, prior: GroundPrior, use: np.ndarray) -> np.ndarray:
+    """(F, 3) starting (pitch, roll, h) per fit: the median up axis and bottom of its boxes."""
+    x = np.tile([prior.pitch, 0.0, prior.height], (len(use), 1))
+    some = use.any(axis=1)
+    if not some.any():
+        return x
+    ups = np.where(use[:, :, None], a.ups[None], np.nan)  # (F, N, 3)
+    med = np.nanmedian(ups[some], axis=1)  # (F', 3)
+    med /= np.linalg.norm(med, axis=1, keepdims=True)
+    x[some, 0] = np.arctan2(med[:, 2], med[:, 1])
+    x[some, 1] = -np.arcsin(np.clip(med[:, 0], -1.0, 1.0))
+    n = normals_of(x[some])  # (F', 3)
+    B = a.centers[None] + bottom_offsets(a.offs, n).mean(axis=2)  # (F', N, 3)
+    x[some, 2] = np.nanmedian(np.where(use[some], np.einsum("fnc,fc->fn", B, n), np.nan), axis=1)
+    return x
+
+
+def bottom_terms(a: BoxArrays, x: np.ndarray, rel: np.ndarray):
+    """Bottom residuals n.B - h (F, N), their Jacobian (F, N, 3) and sds (F, N)."""
+    p, r = x[:, 0], x[:, 1]
+    n = normals_of(x)  # (F, 3)
+    dn_dp = np.stack([np.zeros_like(p), -np.cos(r) * np.sin(p), np.cos(r) * np.cos(p)], axis=1)
+    dn_dr = np.stack([-np.cos(r), -np.sin(r) * np.cos(p), -np.sin(r) * np.sin(p)], axis=1)
+    B = a.centers[None] + bottom_offsets(a.offs, n).mean(axis=2)  # (F, N, 3)
+    res = np.einsum("fnc,fc->fn", B, n) - x[:, 2:3]
+    J = np.stack([np.einsum("fnc,fc->fn", B, dn_dp), np.einsum("fnc,fc->fn", B, dn_dr),
+                  -np.ones_like(res)], axis=2)
+    sd = np.maximum(np.abs(x[:, 2:3]) * rel[None], 1e-3)
+    return res, J, sd
+
+
+def normal_equations(a: BoxArrays, x: np.ndarray, prior: GroundPrior, terms, wb: np.ndarray):
+    """H (F, 3, 3) and gradient g (F, 3) of the weighted least squares: the bottom `terms` with
+    weights wb / sd^2 (wb: 0 for a box left out, the IRLS weight otherwise), tilt votes, priors."""
+    res, J, sd = terms
+    w = wb / sd ** 2  # (F, N)
+    Jt = J.transpose(0, 2, 1) * w[:, None, :]  # (F, 3, N)
+    H = Jt @ J  # (F, 3, 3)
+    g = (Jt @ res[:, :, None])[:, :, 0]  # (F, 3)
+    inc = (wb > 0).astype(np.float64)  # tilt votes of the boxes in the fit
+    t2 = prior.tilt_sd ** 2
+    cnt = inc.sum(1)
+    H[:, 0, 0] += cnt / t2
+    H[:, 1, 1] += cnt / t2
+    g[:, :2] += (cnt[:, None] * x[:, :2] - inc @ a.ang) / t2
+    psd = np.array([prior.pitch_sd, prior.roll_sd, prior.height_sd])
+    H += np.diag(1.0 / psd ** 2)[None]
+    g += (x - np.array([prior.pitch, 0.0, prior.height])[None]) / psd ** 2
+    return H, g
+
+
+def fit_ground_many(a: BoxArrays, prior: GroundPrior, rel: np.ndarray, use: np.ndarray) -> list[GroundFit]:
+    """F robust MAP planes at once, fit f from the boxes use[f] (F, N) bool: the leave-one-out
+    fits of one image are use = ~eye(N). Each fit stops on its own when its step is < 1e-7."""
+    F = len(use)
+    useF = use.astype(np.float64)
+    x = initial_params(a, prior, use)
+    w_rob = useF.copy()
+    active = np.ones(F, dtype=bool)
     for _ in range(GN_ITERS):
-        B = bottom_points(boxes, normal_of(x[0], x[1]))  # (N, 3)
-        r, J, sd = residuals(x, B, ups, rel, prior)
-        sd = sd.copy()
-        nb = len(boxes)
-        if nb:
-            z = r[:nb] / sd[:nb]
-            w_rob = 1.0 / (1.0 + (z / ROBUST_C) ** 2)  # Cauchy IRLS weights
-            sd[:nb] /= np.sqrt(w_rob)
-        Jw, rw = J / sd[:, None], r / sd
-        H = Jw.T @ Jw
-        step = np.linalg.solve(H, -Jw.T @ rw)
-        x = x + step
-        if np.max(np.abs(step)) < 1e-7:
+        terms = bottom_terms(a, x, rel)
+        w_new = useF / (1.0 + (terms[0] / terms[2] / ROBUST_C) ** 2)  # Cauchy IRLS weights
+        w_rob[active] = w_new[active]
+        H, g = normal_equations(a, x, prior, terms, w_rob)
+        step = np.linalg.solve(H, -g[:, :, None])[:, :, 0]  # (F, 3)
+        x[active] += step[active]
+        active &= np.max(np.abs(step), axis=1) >= 1e-7
+        if not active.any():
             break
-    B = bottom_points(boxes, normal_of(x[0], x[1]))
-    r, J, sd = residuals(x, B, ups, rel, prior)
-    nb = len(boxes)
-    chi2 = float(np.sum(w_rob * (r[:nb] / sd[:nb]) ** 2) / nb) if nb else 1.0
-    Jw = J / sd[:, None]
-    cov = np.linalg.inv(Jw.T @ Jw) * max(chi2, 1.0)
-    return GroundFit(float(x[0]), float(x[1]), float(x[2]), cov, nb, chi2)
+    terms = bottom_terms(a, x, rel)
+    H, _ = normal_equations(a, x, prior, terms, useF)
+    res, _, sd = terms
+    nb = use.sum(axis=1)
+    chi2 = np.where(nb > 0, np.sum(w_rob * (res / sd) ** 2, axis=1) / np.maximum(nb, 1), 1.0)
+    cov = np.linalg.inv(H) * np.maximum(chi2, 1.0)[:, None, None]
+    return [GroundFit(float(x[f, 0]), float(x[f, 1]), float(x[f, 2]), cov[f], int(nb[f]), float(chi2[f]))
+            for f in range(F)]
 
 
-def residuals(x: np.ndarray, B: np.ndarray, ups: np.ndarray, rel: np.ndarray, prior: GroundPrior):
-    """Residuals (M,), Jacobian (M, 3) and sds (M,) of: bottoms n.B - h, tilt votes (pitch_i -
-    pitch, roll_i - roll), and the three priors."""
-    p, r, h = x
-    n = normal_of(p, r)
-    dn_dp = np.array([0.0, -np.cos(r) * np.sin(p), np.cos(r) * np.cos(p)])
-    dn_dr = np.array([-np.cos(r), -np.sin(r) * np.cos(p), -np.sin(r) * np.sin(p)])
-    res = [B @ n - h]
-    jac = [np.stack([B @ dn_dp, B @ dn_dr, -np.ones(len(B))], axis=1)]
-    sds = [np.maximum(abs(h) * rel, 1e-3)]
-    if len(ups):
-        ang = np.array([angles_of(u) for u in ups])  # (N, 2)
-        res += [p - ang[:, 0], r - ang[:, 1]]
-        jac += [np.tile([1.0, 0.0, 0.0], (len(ups), 1)), np.tile([0.0, 1.0, 0.0], (len(ups), 1))]
-        sds += [np.full(len(ups), prior.tilt_sd)] * 2
-    res.append(np.array([p - prior.pitch, r, h - prior.height]))
-    jac.append(np.eye(3))
-    sds.append(np.array([prior.pitch_sd, prior.roll_sd, prior.height_sd]))
-    return np.concatenate(res), np.concatenate(jac), np.concatenate(sds)
+def own_bottom_offsets(offs: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(N, M, 4, 3) the 4 corner offsets of box i farthest along each of ITS normals n (N, M, 3)."""
+    proj = np.einsum("nkc,nmc->nmk", offs, n)  # (N, M, 8)
+    idx = np.argsort(proj, axis=-1)[..., -4:]  # (N, M, 4)
+    return offs[np.arange(offs.shape[0])[:, None, None], idx]
+
+
+def ground_depths(centers: np.ndarray, offs: np.ndarray, K: np.ndarray, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Contact-row depths (N, M) of N boxes (centres (N, 3), offsets (N, 8, 3)), box i under its M
+    planes X[i] (N, M, 3) with bottom rows rows[i] (N, M); NaN where undefined (at / above the
+    horizon, behind the camera, or a NaN row)."""
+    K = np.asarray(K, dtype=np.float64)
+    n = normals_of(X.reshape(-1, 3)).reshape(X.shape)  # (N, M, 3)
+    offs4 = own_bottom_offsets(offs, n)  # (N, M, 4, 3)
+    uvw = (centers[:, None, None] + offs4) @ K.T  # (N, M, 4, 3)
+    z = uvw[..., 2]
+    ok = np.all(z > 0, axis=2)
+    k = np.argmax(uvw[..., 1] / np.where(z > 0, z, 1.0), axis=2)[..., None]  # (N, M, 1)
+    sel_z = np.take_along_axis(z, k, 2)[..., 0]
+    u = np.take_along_axis(uvw[..., 0], k, 2)[..., 0] / np.where(sel_z != 0, sel_z, 1.0)
+    rays = np.stack([u, rows, np.ones_like(u)], axis=-1) @ np.linalg.inv(K).T  # (N, M, 3)
+    down = np.sum(n * rays, axis=-1)
+    ok &= down > MIN_RAY_DOWN
+    d = rays[..., 2] * (X[..., 2] / np.where(ok, down, 1.0)) - np.take_along_axis(offs4[..., 2], k, 2)[..., 0]
+    ok &= d > 0
+    return np.where(ok, d, np.nan)
+
+
+def center_ground_depths(centers: np.ndarray, offs: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Bottom-face-on-plane depths (N, M) of N boxes, box i under its M planes X[i] (N, M, 3);
+    NaN where undefined."""
+    n = normals_of(X.reshape(-1, 3)).reshape(X.shape)  # (N, M, 3)
+    down = np.einsum("nmc,nc->nm", n, centers)
+    below = np.sum(own_bottom_offsets(offs, n).mean(axis=2) * n, axis=-1)  # (N, M)
+    ok = down > MIN_RAY_DOWN * centers[:, 2:3]
+    s = (X[..., 2] - below) / np.where(ok, down, 1.0)
+    ok &= s > 0
+    return np.where(ok, s * centers[:, 2:3], np.nan)
 
 
 def ground_depth(box: Box3D, box2d: np.ndarray, K: np.ndarray, pitch: float, roll: float, h: float,
                  row: float | None = None) -> float | None:
     """Depth at which the box's lowest projected corner sits where the 2D box's bottom row meets the
     plane (None: at / above the horizon, or behind the camera)."""
-    n = normal_of(pitch, roll)
-    offs = lowest_corner(box, n)  # (4, 3)
-    pts = box.center + offs  # (4, 3)
-    uvw = pts @ np.asarray(K).T  # (4, 3)
-    if np.any(uvw[:, 2] <= 0):
-        return None
-    k = int(np.argmax(uvw[:, 1] / uvw[:, 2]))
-    u = uvw[k, 0] / uvw[k, 2]
+    a = BoxArrays.of([box])
     v = float(box2d[3]) if row is None else row
-    ray = np.linalg.solve(np.asarray(K, dtype=np.float64), np.array([u, v, 1.0]))
-    down = float(n @ ray)
-    if down <= MIN_RAY_DOWN:
-        return None
-    G = ray * (h / down)
-    d = float(G[2] - offs[k, 2])
-    return d if d > 0 else None
+    d = ground_depths(a.centers, a.offs, K, np.array([[[pitch, roll, h]]]), np.array([[v]]))[0, 0]
+    return None if np.isnan(d) else float(d)
 
 
 def center_ground_depth(box: Box3D, pitch: float, roll: float, h: float) -> float | None:
     """Depth at which the box's bottom face lies on the plane, moving along its own ray (uses the
     box's height, not its 2D box; None when the ray does not descend to the raised plane)."""
-    n = normal_of(pitch, roll)
-    down = float(n @ box.center)  # along the ray: n . (s c) = s n . c
-    if down <= MIN_RAY_DOWN * box.depth:
+    a = BoxArrays.of([box])
+    d = center_ground_depths(a.centers, a.offs, np.array([[[pitch, roll, h]]]))[0, 0]
+    return None if np.isnan(d) else float(d)
+
+
+JAC_EPS = np.array([1e-4, 1e-4, 1e-4])  # numerical-Jacobian steps of (pitch, roll, h / max(|h|, 1e-3))
+
+
+def hints_of(a: BoxArrays, rows: np.ndarray, K: np.ndarray, fits: Sequence[GroundFit]) -> list[GroundHint | None]:
+    """Box i's two ground depths under fits[i] and their log-sds (the fit's covariance through a
+    numerical Jacobian, plus ROW_NOISE_PX of bottom-row noise for the contact-row one); rows (N,)
+    is each 2D box's bottom row (NaN: no contact row). One vectorised call for all boxes."""
+    x = np.array([[f.pitch, f.roll, f.height] for f in fits])  # (N, 3)
+    eps = JAC_EPS[None] * np.stack([np.ones(len(x)), np.ones(len(x)), np.maximum(np.abs(x[:, 2]), 1e-3)], 1)
+    X = np.concatenate([x[:, None], x[:, None] + eps[:, :, None] * np.eye(3)[None], x[:, None]], axis=1)  # (N, 5, 3)
+    d_row = ground_depths(a.centers, a.offs, K, X, np.concatenate([np.repeat(rows[:, None], 4, 1),
+                                                                    rows[:, None] + ROW_NOISE_PX], 1))  # (N, 5)
+    d_ctr = center_ground_depths(a.centers, a.offs, X[:, :4])  # (N, 4)
+    n = normals_of(x)  # (N, 3)
+    below = np.sum(own_bottom_offsets(a.offs, n[:, None])[:, 0].mean(axis=1) * n, axis=1)  # (N,)
+    out: list[GroundHint | None] = []
+    for i, fit in enumerate(fits):
+        row = row_sd = ctr = ctr_sd = None
+        sd = propagated_sd(d_row[i, :4], eps[i], fit.cov)
+        if sd is not None and not np.isnan(d_row[i, 4]):
+            row, row_sd = float(d_row[i, 0]), float(np.hypot(sd, np.log(d_row[i, 4] / d_row[i, 0])))
+        sd = propagated_sd(d_ctr[i], eps[i], fit.cov)
+        if sd is not None:  # the box's own size error: z ~ (h - n.o) / n.c, o the bottom face's offset
+            ctr = float(d_ctr[i, 0])
+            ctr_sd = float(np.hypot(sd, DIMS_SD * abs(below[i]) / max(fit.height - below[i], 1e-6)))
+        out.append(None if row is None and ctr is None else GroundHint(row, row_sd, ctr, ctr_sd, fit.n_boxes, fit.chi2_dof))
+    return out
+
+
+def propagated_sd(d: np.ndarray, eps: np.ndarray, cov: np.ndarray) -> float | None:
+    """sd of log d under cov from d (4,) = the depth at x and at its three steps (None: undefined)."""
+    if np.any(np.isnan(d)):
         return None
-    s = (h - float(n @ lowest_corner(box, n).mean(axis=0))) / down
-    return float(s * box.depth) if s > 0 else None
-
-
-def propagated_log_sd(fn, x: np.ndarray, cov: np.ndarray, d0: float) -> float | None:
-    """sd of log fn(x) under cov(x), by a numerical Jacobian (None where fn is undefined nearby)."""
-    grad = np.zeros(3)
-    for j, eps in enumerate((1e-4, 1e-4, 1e-4 * max(abs(x[2]), 1e-3))):
-        x1 = x.copy()
-        x1[j] += eps
-        d1 = fn(*x1)
-        if d1 is None:
-            return None
-        grad[j] = (np.log(d1) - np.log(d0)) / eps
+    grad = (np.log(d[1:]) - np.log(d[0])) / eps
     return float(np.sqrt(max(grad @ cov @ grad, 0.0)))
 
 
 def hint_from_fit(box: Box3D, box2d: np.ndarray | None, K: np.ndarray, fit: GroundFit) -> GroundHint | None:
-    """The two ground depths and their log-sds (the fit's covariance, plus 1 px of row noise for
-    the contact-row one, propagated); None when neither exists."""
-    x = np.array([fit.pitch, fit.roll, fit.height])
-    row = ground_depth(box, box2d, K, *x) if box2d is not None else None
-    row_sd = None
-    if row is not None:
-        row_sd = propagated_log_sd(lambda p, r, h: ground_depth(box, box2d, K, p, r, h), x, fit.cov, row)
-        d_row = ground_depth(box, box2d, K, *x, row=float(box2d[3]) + ROW_NOISE_PX)
-        row_sd = None if row_sd is None or d_row is None else float(np.hypot(row_sd, np.log(d_row / row)))
-    ctr = center_ground_depth(box, *x)
-    ctr_sd = propagated_log_sd(lambda p, r, h: center_ground_depth(box, p, r, h), x, fit.cov, ctr) if ctr else None
-    if ctr_sd is not None:  # the box's own size error: z ~ (h - n.o) / n.c, o the bottom face's offset
-        n = fit.normal
-        below = float(n @ lowest_corner(box, n).mean(axis=0))
-        ctr_sd = float(np.hypot(ctr_sd, DIMS_SD * abs(below) / max(fit.height - below, 1e-6)))
-    row, ctr = (row if row_sd is not None else None), (ctr if ctr_sd is not None else None)
-    if row is None and ctr is None:
-        return None
-    return GroundHint(row, row_sd, ctr, ctr_sd, fit.n_boxes, fit.chi2_dof)
+    """The two ground depths and their log-sds under one fit; None when neither exists."""
+    row = np.nan if box2d is None else float(box2d[3])
+    return hints_of(BoxArrays.of([box]), np.array([row]), K, [fit])[0]
 
 
 def ground_hints(boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], K: np.ndarray,
                  image_size: tuple[int, int], prior: GroundPrior,
                  rel_sd: float | Sequence[float] = 0.07) -> list[GroundHint | None]:
-    """One leave-one-out ground hint per box of ONE image (None where the plane gives none)."""
-    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(boxes),))
-    out: list[GroundHint | None] = []
-    for i, (box, b2) in enumerate(zip(boxes, boxes2d)):
-        cut = b2 is None or float(b2[3]) >= image_size[1] - 1.5  # cut by the bottom edge: no contact row
-        others = [b for j, b in enumerate(boxes) if j != i]
-        fit = fit_ground(others, prior, [rel[j] for j in range(len(boxes)) if j != i])
-        out.append(hint_from_fit(box, None if cut else np.asarray(b2, dtype=np.float64), K, fit))
-    return out
+    """One leave-one-out ground hint per box of ONE image (None where the plane gives none); the
+    N leave-one-out fits run as one vectorised fit."""
+    if not len(boxes):
+        return []
+    a = BoxArrays.of(boxes)
+    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(a),))
+    fits = fit_ground_many(a, prior, rel, ~np.eye(len(a), dtype=bool))
+    rows = np.array([np.nan if b2 is None or float(b2[3]) >= image_size[1] - 1.5 else float(b2[3])  # cut: no contact row
+                     for b2 in boxes2d])
+    return hints_of(a, rows, K, fits)
 
 
-__all__ = ["GroundFit", "GroundHint", "GroundPrior", "angles_of", "bottom_points", "fit_ground", "ground_depth",
-           "ground_hints", "hint_from_fit", "normal_of", "center_ground_depth"]
+__all__ = ["BoxArrays", "GroundFit", "GroundHint", "GroundPrior", "angles_of", "bottom_points", "center_ground_depth",
+           "fit_ground", "fit_ground_many", "ground_depth", "ground_hints", "hint_from_fit", "normal_of"]
