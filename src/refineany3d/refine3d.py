@@ -75,12 +75,14 @@ def depth_error(final_depths: np.ndarray, gt_depths: np.ndarray, s_obj: np.ndarr
 
 @dataclass
 class TestObject:
-    """One eligible GT annotation with its fixed crop."""
+    """One eligible GT annotation and how to build its fixed crop (the image and the transform:
+    the crop itself is built when a scoring chunk needs it, so memory does not grow with the
+    objects of a split or of one image)."""
 
     ann_id: int
     gt: Box3D
     K: np.ndarray  # (3, 3)
-    crop: np.ndarray  # (S, S, 3) RGB
+    image_path: str
     transform: CropTransform
     box2d: np.ndarray  # (4,) the 2D footprint the crop is built around (tight box when set)
     category: str
@@ -139,14 +141,14 @@ def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[l
         by_image.setdefault(str(Path(row["image_root"]) / row["file_path"]), []).append(row)
     objects, rejects = [], []
     for path, group in by_image.items():
-        image = load_rgb(Path(path))
+        load_rgb(Path(path))  # a missing or unreadable image fails here, before any scoring
         for row in group:
             try:
                 gt, K, t = annotation_geometry(row, perturb_cfg)
             except ValueError as e:  # GeometryError is a ValueError
                 rejects.append({"ann_id": int(row["ann_id"]), "slot": -1, "reason": f"invalid annotation: {e}"})
                 continue
-            objects.append(TestObject(int(row["ann_id"]), gt, K, crop_image(image, t), t, crop_box(row),
+            objects.append(TestObject(int(row["ann_id"]), gt, K, path, t, crop_box(row),
                                       row["category_name"], (int(row["width"]), int(row["height"]))))
     return objects, rejects
 
@@ -225,33 +227,51 @@ def build_test_set(entries: Sequence[dict], filter_cfg: FilterConfig, perturb_cf
 # ---------------------------------------------------------------- scoring
 
 
-def refine_objects_of(ts: TestSet):
-    """RefineObjects of the samples (crops shared with their TestObject, not copied)."""
+class CropCache:
+    """The crop of each object, built from its image; the last image decoded is kept, since
+    samples come in object order and objects in image order."""
+
+    def __init__(self):
+        self.path, self.rgb = None, None
+
+    def crop(self, obj: TestObject) -> np.ndarray:
+        if obj.image_path != self.path:
+            self.path, self.rgb = obj.image_path, load_rgb(Path(obj.image_path))
+        return crop_image(self.rgb, obj.transform)  # (S, S, 3)
+
+
+def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCache):
+    """RefineObjects of some samples, each object's crop built once and shared by its samples."""
     from .refine.loop import RefineObject
 
+    crops: dict[int, np.ndarray] = {}
     out = []
-    for s in ts.samples:
+    for s in samples:
         o = ts.objects[s.obj]
-        out.append(RefineObject(s.box, o.K, o.crop, o.transform, o.box2d, o.category, o.gt.depth, o.image_size))
+        if s.obj not in crops:
+            crops[s.obj] = cache.crop(o)
+        out.append(RefineObject(s.box, o.K, crops[s.obj], o.transform, o.box2d, o.category, o.gt.depth, o.image_size))
     return out
 
 
 def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progress: bool = False) -> dict:
-    """Run the loop on every sample: first-step metrics, DepthErr, per-slot accuracy, timing."""
+    """Run the loop on every sample, `chunk` samples (their crops) at a time: first-step metrics,
+    DepthErr, per-slot accuracy, timing."""
     from tqdm import tqdm
 
     from .refine.loop import refine_objects
 
-    objs = refine_objects_of(ts)
-    results = []
+    results, gt_depths, cache = [], [], CropCache()
     t0 = time.perf_counter()
-    for i in tqdm(range(0, len(objs), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress):
-        results += refine_objects(objs[i:i + chunk], decider, t_max=t_max)
+    for i in tqdm(range(0, len(ts.samples), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress):
+        objs = refine_objects_of(ts, ts.samples[i:i + chunk], cache)
+        results += refine_objects(objs, decider, t_max=t_max)
+        gt_depths += [o.gt_depth for o in objs]
     seconds = time.perf_counter() - t0
     first = [TOKEN_TO_ACTION[r.tokens[0]] for r in results]
     targets = [s.target for s in ts.samples]
     m = first_step_metrics(first, targets)
-    m["DepthErr"] = round(depth_error([r.box.depth for r in results], [o.gt_depth for o in objs],
+    m["DepthErr"] = round(depth_error([r.box.depth for r in results], gt_depths,
                                       [ts.objects[s.obj].gt.s_obj for s in ts.samples]), 4) if results else float("nan")
     m["per_slot_FullAcc"] = per_slot_accuracy(ts, first)
     m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0

@@ -29,18 +29,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
 
-from ..actions import Action, Direction, Magnitude
+from ..actions import Action
+from .codec import DIRECTIONS, MAGNITUDES, decode, preprocess  # noqa: F401 - torch-free, re-exported here
 
 CHECKPOINT_FORMAT = "refineany3d-decision-cnn-1"
 STAND_IN_NOTE = ("small CNN decision model: the paper's lightweight discriminative action classifier, "
                  "the CPU stand-in for the VLM (same rendered input, same action tokens)")
-DIRECTIONS = (Direction.CLOSER, Direction.OK, Direction.FARTHER)  # head index -> direction
-MAGNITUDES = (Magnitude.SMALL, Magnitude.MEDIUM, Magnitude.LARGE)  # head index -> magnitude
 MEAN = (0.45, 0.45, 0.45)
 STD = (0.25, 0.25, 0.25)
 HEAD_CHANNELS = 32
@@ -132,25 +130,6 @@ class DecisionCNN(nn.Module):
         """The two heads plus the auxiliary shift-ratio regression (B,)."""
         h = self.embed(x)
         return self.direction(h), self.magnitude(h), self.ratio(h)[:, 0]
-
-
-def preprocess(images: Sequence[np.ndarray], size: int) -> np.ndarray:
-    """Rendered samples (each (336, 336, 3) RGB uint8) -> (B, 3, size, size) float32 in [0, 1]."""
-    out = np.empty((len(images), 3, size, size), dtype=np.float32)
-    for i, img in enumerate(images):
-        small = img if img.shape[0] == size else cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
-        out[i] = small.transpose(2, 0, 1)
-    out *= 1.0 / 255.0
-    return out
-
-
-def decode(dir_logits: np.ndarray, mag_logits: np.ndarray) -> list[Action]:
-    """Head logits (B, 3), (B, 3) -> actions: argmax direction; argmax magnitude unless ok."""
-    actions = []
-    for d, m in zip(np.argmax(dir_logits, axis=1), np.argmax(mag_logits, axis=1)):
-        direction = DIRECTIONS[int(d)]
-        actions.append(Action(direction) if direction is Direction.OK else Action(direction, MAGNITUDES[int(m)]))
-    return actions
 
 
 def action_targets(actions: Sequence[Action]) -> tuple[np.ndarray, np.ndarray]:

@@ -6,8 +6,8 @@
 * `kitti_ap(test, name, preds, workdir)`: KITTI R40 / R11 AP of one sub-dataset's predictions
   after `convert to-kitti` (refineany3d.io.export_kitti) of both GT and predictions.
 * `refine_all(test, preds, decider, ...)`: the refinement loop over predictions, image by image
-  in chunks (crops built once per object with refine.predictions.objects_of_image, released
-  after each chunk); forced_steps = K gives the convergence sweep (depths of every step kept).
+  in chunks (refine.loop.refine_images: a crop is built as its object enters a chunk and
+  released after it); forced_steps = K gives the convergence sweep (depths of every step kept).
 * `matched_gt(test, preds)`: the GT annotation of each prediction (its `ann_id`, i.e. the GT 2D
   box it was made from; otherwise greedy 3D IoU matching at a threshold, as the paper's oracle).
 """
@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import DataError
 from ..geometry.box import Box3D
 from ..io.omni3d import Omni3DDataset, annotation_box, load_omni3d, prediction_box
-from ..refine.loop import RefineResult, prepare_image, refine_objects
+from ..refine.loop import RefineResult, refine_images
 
 
 @dataclass
@@ -193,32 +193,20 @@ def refine_all(test: TestSet, preds: list[dict], decider, t_max: int = 2, forced
         if int(p["image_id"]) not in test.images:
             raise DataError("<predictions>", f"prediction[{i}]", f"image {p['image_id']} is not in the test files")
         by_image.setdefault(int(p["image_id"]), []).append((i, p))
-    results: list[RefineResult | None] = [None] * len(preds)
     records = [f"prediction[{i}]" for i in range(len(preds))]
-    pending: list[tuple[int, object]] = []
+
+    def images():
+        for image_id, group in by_image.items():
+            image = test.images[image_id]
+            rgb = load_rgb(test.image_root / image["file_path"])
+            objs = objects_of_image(image, rgb, test.camera(image_id), group, records, "<predictions>",
+                                    test.name_of(test.owner[image_id]))
+            yield rgb, [(i, o) for (i, _), o in zip(group, objs)]
+
     bar = tqdm(total=len(preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress, leave=False)
-    for image_id, group in by_image.items():
-        image = test.images[image_id]
-        rgb = load_rgb(test.image_root / image["file_path"])
-        objs = objects_of_image(image, rgb, test.camera(image_id), group, records, "<predictions>",
-                                test.name_of(test.owner[image_id]))
-        prepare_image(decider, objs)
-        pending += [(i, o) for (i, _), o in zip(group, objs)]
-        if len(pending) >= chunk:
-            _flush(pending, decider, t_max, forced_steps, results, bar)
-    _flush(pending, decider, t_max, forced_steps, results, bar)
+    results = refine_images(images(), decider, len(preds), t_max, forced_steps, chunk, bar)
     bar.close()
-    return results  # type: ignore[return-value]
-
-
-def _flush(pending, decider, t_max, forced_steps, results, bar) -> None:
-    if not pending:
-        return
-    res = refine_objects([o for _, o in pending], decider, t_max=t_max, forced_steps=forced_steps)
-    for (i, _), r in zip(pending, res):
-        results[i] = r
-    bar.update(len(pending))
-    pending.clear()
+    return results
 
 
 def with_box(pred: dict, box: Box3D, **extra) -> dict:

@@ -41,7 +41,7 @@ class GatedDecider:
         self.name = f"{inner.name}+gate{self.tau:.2f}"
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ..decision.model import decode, preprocess
+        from ..decision.codec import decode, preprocess
 
         out = []
         for i in range(0, len(queries), self.inner.batch_size):

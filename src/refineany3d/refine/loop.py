@@ -11,13 +11,13 @@ Returns refined boxes and a per-object trace (action and depth per step).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
 from ..actions import Direction
 from ..geometry.box import Box3D
-from ..render import CropTransform, render_sample
+from ..render import CropTransform, crop_image, render_sample
 from .base import Decider, Decision, Query
 
 MIN_DEPTH = 0.1  # metres: a step never moves a box closer than this
@@ -29,7 +29,7 @@ class RefineObject:
 
     box: Box3D
     K: np.ndarray
-    crop: np.ndarray  # (S, S, 3) RGB, fixed for the whole loop
+    crop: np.ndarray | None  # (S, S, 3) RGB, fixed for the whole loop (None until a chunk builds it)
     transform: CropTransform
     box2d: np.ndarray | None = None
     category: str = ""
@@ -70,6 +70,8 @@ def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int
 
 def make_query(obj: RefineObject, box: Box3D) -> Query:
     """Render the current box on the object's fixed crop."""
+    if obj.crop is None:
+        raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
     image = render_sample(obj.crop, obj.transform, box, obj.K)
     return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size, obj.score,
                  obj.dataset, obj.plan)
@@ -81,6 +83,37 @@ def prepare_image(decider: Decider, objects: Sequence[RefineObject]) -> None:
     hook = getattr(decider, "prepare_image", None)
     if hook is not None and objects:
         hook(objects)
+
+
+def refine_images(images: Iterable[tuple[np.ndarray, list[tuple[int, RefineObject]]]], decider: Decider, n: int,
+                  t_max: int = 2, forced_steps: int | None = None, chunk: int = 256, bar=None) -> list[RefineResult]:
+    """Refine image by image: `images` yields (rgb, [(index, object), ...]) per image, objects
+    without their crops. Each image's objects are prepared together (a scene backend's fit), then
+    enter chunks of `chunk` objects; an object's crop is built as it enters a chunk and released
+    once it is refined, so at most `chunk` crops are alive whatever the boxes per image. Returns
+    the n results by index."""
+    results: list[RefineResult | None] = [None] * n
+    pending: list[tuple[int, RefineObject]] = []
+
+    def flush() -> None:
+        res = refine_objects([o for _, o in pending], decider, t_max=t_max, forced_steps=forced_steps)
+        for (i, o), r in zip(pending, res):
+            results[i] = r
+            o.crop = None
+        if bar is not None:
+            bar.update(len(pending))
+        pending.clear()
+
+    for rgb, objs in images:
+        prepare_image(decider, [o for _, o in objs])
+        for i, o in objs:
+            o.crop = crop_image(rgb, o.transform)  # (S, S, 3)
+            pending.append((i, o))
+            if len(pending) >= chunk:
+                flush()
+    if pending:
+        flush()
+    return results  # type: ignore[return-value]
 
 
 def apply_decisions(objects: Sequence[RefineObject], results: list[RefineResult], active: list[int],

@@ -44,8 +44,8 @@ from ..io.convert import image_cam_offset, result_files, result_row_prediction
 from ..io.kitti import box3d_to_kitti_fields, parse_label_line, read_text_lines
 from ..io.omni3d import (Omni3DDataset, as_id, images_by_stem, load_omni3d, load_results, prediction_box, read_json,
                          save_results)
-from ..render import CROP_MARGIN, CROP_SIZE, CropTransform, crop_image
-from .loop import RefineObject, RefineResult, prepare_image, refine_objects
+from ..render import CROP_MARGIN, CROP_SIZE, CropTransform
+from .loop import RefineObject, RefineResult, refine_images
 
 RED, GREEN = (0, 0, 255), (0, 255, 0)  # BGR, for the before/after pictures
 KITTI_LOC = slice(11, 14)  # tokens of location x y z in a KITTI row
@@ -199,8 +199,10 @@ def load_rgb(path: Path, image: dict | None = None, dataset: str = "") -> np.nda
 
 def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[tuple[int, dict]],
                      records: list[str], source: str, dataset: str = "") -> list[RefineObject]:
-    """A RefineObject per prediction of one image (crop built once, around its 2D box); only
-    non-GT fields of the prediction reach it (box, 2D box, category, score)."""
+    """A RefineObject per prediction of one image, its crop transform set around its 2D box but the
+    crop itself not built yet (`add_crops` builds it when the object enters a chunk, so memory does
+    not grow with the boxes of one image); only non-GT fields of the prediction reach it (box,
+    2D box, category, score)."""
     objs = []
     for i, p in preds:
         box = prediction_box(p)
@@ -210,7 +212,7 @@ def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[t
             raise DataError(source, records[i], str(e)) from None
         t = CropTransform.around_box(box2d, CROP_MARGIN, CROP_SIZE)
         score = p.get("score")
-        objs.append(RefineObject(box, camera.K, crop_image(rgb, t), t, box2d, p.get("category_name", ""),
+        objs.append(RefineObject(box, camera.K, None, t, box2d, p.get("category_name", ""),
                                  image_size=(camera.width, camera.height),
                                  score=None if score is None else float(score), dataset=dataset))
     return objs
@@ -284,7 +286,8 @@ def before_after(rgb: np.ndarray, camera: Camera, before: list[Box3D], after: li
 def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | Path, spec: str, out: str | Path,
                        t_max: int = 2, trace: str | Path | None = None, viz: str | Path | None = None,
                        threads: int = 2, chunk: int = 256, progress: bool = True) -> dict:
-    """Read, refine (chunks of objects, one batched decide per step), write the same format."""
+    """Read, refine (chunks of objects, one batched decide per step), write the same format. Peak
+    memory is bounded by `chunk` crops whatever the boxes per image (benchmarks/memory.py)."""
     from tqdm import tqdm
 
     from .backends import make_decider
@@ -292,36 +295,24 @@ def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | 
     decider = make_decider(spec, threads=threads)
     ds, k_source = load_dataset(dataset, image_root)
     ps = read_predictions(pred, ds)
-    images = ds.image_by_id()
+    images_by_id = ds.image_by_id()
     by_image: dict[int, list[tuple[int, dict]]] = {}
     for i, p in enumerate(ps.preds):
         by_image.setdefault(int(p["image_id"]), []).append((i, p))
-    results: list[RefineResult | None] = [None] * len(ps.preds)
-    pending: list[tuple[int, RefineObject]] = []
-    with tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress) as bar:
-        for image_id, preds in by_image.items():  # (closed on an error too: the message starts its own line)
-            image = images[image_id]
+
+    def images():
+        for image_id, preds in by_image.items():
+            image = images_by_id[image_id]
             rgb = load_rgb(Path(image_root) / image["file_path"], image, str(dataset))
             objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds))
-            prepare_image(decider, objs)
-            pending += [(i, o) for (i, _), o in zip(preds, objs)]
-            if len(pending) >= chunk:
-                flush(pending, decider, t_max, results, bar)
-        flush(pending, decider, t_max, results, bar)
+            yield rgb, [(i, o) for (i, _), o in zip(preds, objs)]
+
+    with tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress) as bar:
+        results = refine_images(images(), decider, len(ps.preds), t_max, chunk=chunk, bar=bar)  # (closes on an error too)
     summary = write_outputs(ps, results, ds, k_source, decider.name, out, trace)
     if viz:
         summary["pictures"] = write_pictures(Path(viz), ps, results, ds, Path(image_root))
     return summary
-
-
-def flush(pending: list, decider, t_max: int, results: list, bar) -> None:
-    if not pending:
-        return
-    res = refine_objects([o for _, o in pending], decider, t_max=t_max)
-    for (i, _), r in zip(pending, res):
-        results[i] = r
-    bar.update(len(pending))
-    pending.clear()
 
 
 def write_outputs(ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset, k_source: dict[int, str],
@@ -343,12 +334,12 @@ def write_outputs(ps: PredictionSet, results: list[RefineResult], ds: Omni3DData
 
 def write_pictures(folder: Path, ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset,
                    image_root: Path) -> int:
-    images = ds.image_by_id()
+    images_by_id = ds.image_by_id()
     by_image: dict[int, list[int]] = {}
     for i, p in enumerate(ps.preds):
         by_image.setdefault(int(p["image_id"]), []).append(i)
     for image_id, idx in by_image.items():
-        image = images[image_id]
+        image = images_by_id[image_id]
         pic = before_after(load_rgb(image_root / image["file_path"]), ds.camera(image),
                            [prediction_box(ps.preds[i]) for i in idx], [results[i].box for i in idx])
         ok, buf = cv2.imencode(".png", pic)

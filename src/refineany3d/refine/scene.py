@@ -43,6 +43,7 @@ ROBUST_C = 2.5  # Cauchy scale of the bottom residuals, in sds
 MIN_RAY_DOWN = 1e-3  # n . ray below this: the bottom row is at or above the horizon
 ROW_NOISE_PX = 1.0
 DIMS_SD = 0.07  # relative sd of a detector's object size: the `center` depth's own error term
+LOO_CELLS = 65536  # (fits x boxes) of one vectorised leave-one-out call: ~50 MB of temporaries at most
 
 
 @dataclass(frozen=True)
@@ -351,7 +352,13 @@ def ground_hints(boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], K: np.nd
         return []
     a = BoxArrays.of(boxes)
     rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(a),))
-    fits = fit_ground_many(a, prior, rel, ~np.eye(len(a), dtype=bool))
+    n = len(a)
+    block = max(1, LOO_CELLS // n)  # leave-one-out fits per call: memory ~ block x n, whatever n
+    fits = []
+    for f0 in range(0, n, block):
+        use = np.ones((min(block, n - f0), n), dtype=bool)
+        use[np.arange(len(use)), f0 + np.arange(len(use))] = False
+        fits += fit_ground_many(a, prior, rel, use)
     rows = np.array([np.nan if b2 is None or float(b2[3]) >= image_size[1] - 1.5 else float(b2[3])  # cut: no contact row
                      for b2 in boxes2d])
     return hints_of(a, rows, K, fits)

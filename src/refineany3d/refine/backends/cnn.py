@@ -27,7 +27,7 @@ class _CNNDecider:
         raise NotImplementedError
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ...decision.model import decode, preprocess  # torch: imported only when a CNN backend runs
+        from ...decision.codec import decode, preprocess  # torch-free: the ONNX path never imports torch
 
         actions = []
         for i in range(0, len(queries), self.batch_size):
