@@ -121,13 +121,15 @@ def subset_rows(ann_ids: np.ndarray, max_objects: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(len(ann_ids), max_objects, replace=False))
 
 
-def load_rgb(path: Path) -> np.ndarray:
-    import cv2
+def load_rgb(path: Path, row: dict | None = None) -> np.ndarray:
+    """The image, checked (refineany3d.imagefile); with an annotation row, against its dataset
+    record's width x height."""
+    from .imagefile import read_rgb
 
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DataError(path, None, "cannot read image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    if row is None:
+        return read_rgb(path)
+    record = {"id": row.get("image_id"), "file_path": row["file_path"], "width": row["width"], "height": row["height"]}
+    return read_rgb(path, record, row.get("source_file"))
 
 
 def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[list[TestObject], list[dict]]:
@@ -141,7 +143,7 @@ def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[l
         by_image.setdefault(str(Path(row["image_root"]) / row["file_path"]), []).append(row)
     objects, rejects = [], []
     for path, group in by_image.items():
-        load_rgb(Path(path))  # a missing or unreadable image fails here, before any scoring
+        load_rgb(Path(path), group[0])  # a missing, unreadable or mis-sized image fails here, before any scoring
         for row in group:
             try:
                 gt, K, t = annotation_geometry(row, perturb_cfg)

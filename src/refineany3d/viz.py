@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from .errors import DataError
+from .imagefile import read_rgb
 from .geometry.box import HEADING_FACE, Box3D
 from .geometry.camera import Camera
 from .geometry.project import NEAR_PLANE, clip_edges_near, clip_segments_near
@@ -120,9 +120,7 @@ def visualize_dataset(ds: Omni3DDataset, image_root: str | Path, out_dir: str | 
     written = []
     for image in tqdm(images, desc="viz", unit="img"):
         path = Path(image_root) / image["file_path"]
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise DataError(ds.path, f"image id {image['id']}", f"cannot read image {path}")
+        img = cv2.cvtColor(read_rgb(path, image, ds.path), cv2.COLOR_RGB2BGR)
         pic = render_image(img, ds.camera(image), by_image.get(int(image["id"]), []),
                            pred_by_image.get(int(image["id"]), []), min_score)
         ok, buf = cv2.imencode(".png", pic)

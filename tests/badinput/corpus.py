@@ -612,6 +612,48 @@ def _(w):
     return ["synth", "--out", str(w / "out"), "--preset", "tiny", "--quiet", "--images", "-1"]
 
 
+# ------------------------------------------------------------------ image files (refineany3d.imagefile)
+
+
+def truncated_png(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def truncated_jpeg(path: Path) -> None:
+    """A JPEG of the right size cut off half-way (the bytes are JPEG whatever the file's name)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8))
+    path.write_bytes(buf.tobytes()[: len(buf) // 2])
+
+
+def wrong_size_png(path: Path) -> None:
+    write_png(path, w=W + 40, h=H)
+
+
+def loose_bench(w: Path) -> list[str]:
+    """bench refine3d with a filter that keeps the workspace's one small Car (so its image is read)."""
+    (w / "params.yaml").write_text("filter:\n  min_footprint_px: 4\n  min_iou_tight_proj: 0.0\n")
+    return base_bench(w, "--params", str(w / "params.yaml"))
+
+
+@case("bench refine3d", "good input scores", rc=0, outputs=())
+def _(w):
+    return loose_bench(w)
+
+
+for _entry, _argv in (("refine", base_refine), ("bench refine3d", loose_bench), ("viz", viz_argv)):
+    for _name, _fn, _says in (("truncated PNG", truncated_png, "truncated PNG"),
+                              ("truncated JPEG", truncated_jpeg, "truncated JPEG"),
+                              ("image size differs from the dataset", wrong_size_png, "200x120 but the dataset says 160x120")):
+        def _setup(w, fn=_fn, argv=_argv):
+            argv = argv(w)
+            fn(w / IMG)
+            return argv
+        case(_entry, _name, says=("000000.png", _says, "ds.json", "image id 0"))(_setup)
+
+
 def fresh_copy(base: Path, dest: Path) -> Path:
     shutil.copytree(base, dest)
     return dest

@@ -174,10 +174,22 @@ def item_dataset(item: InboxItem, sidecar: dict, inbox: Path) -> Omni3DDataset:
 
 
 def write_predictions(item: InboxItem, sidecar: dict, image_id: int, path: Path) -> Path:
-    """An upstream sidecar's predictions as a results JSON of this image (validated on read)."""
-    preds = [dict(p, image_id=image_id) for p in sidecar["predictions"]]
+    """An upstream sidecar's predictions as a results JSON of this image, validated on read: a bad
+    record is named in the SIDECAR (its `predictions[i]`), never in the job's work file. A record
+    with only a `category_name` gets its Omni3D category id."""
+    preds = []
+    for i, p in enumerate(sidecar["predictions"]):
+        if not isinstance(p, dict):
+            raise DataError(item.sidecar, f"predictions[{i}]", "a prediction is a JSON object (an Omni3D results record)")
+        p = dict(p, image_id=image_id)
+        if "category_id" not in p and isinstance(p.get("category_name"), str):
+            p["category_id"] = _category_id({"category": p["category_name"]}, f"predictions[{i}]", item.sidecar)
+        preds.append(p)
     save_results(preds, path)
-    load_results(path)  # DataError naming the record when a prediction is malformed
+    try:
+        load_results(path)
+    except DataError as e:
+        raise DataError(item.sidecar, str(e.record).replace("prediction[", "predictions[", 1), e.reason) from None
     return path
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..cliargs import positive_int
 from ..errors import DataError
+from ..imagefile import read_rgb
 from ..geometry.box import Box3D
 from ..geometry.camera import Camera
 from ..geometry.project import truncated_envelope
@@ -185,16 +186,9 @@ def dataset_name(ds: Omni3DDataset) -> str:
 
 
 def load_rgb(path: Path, image: dict | None = None, dataset: str = "") -> np.ndarray:
-    """The image as RGB; with its dataset record, the file's size must be the record's width x
-    height (K and every 2D box are in those pixels)."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DataError(path, None, "cannot read image")
-    if image is not None and (img.shape[1], img.shape[0]) != (int(image["width"]), int(image["height"])):
-        raise DataError(dataset or path, f"image id {image['id']} ({image['file_path']})",
-                        f"the file is {img.shape[1]}x{img.shape[0]} but the dataset says "
-                        f"{image['width']}x{image['height']} (width x height)")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    """The image as RGB, checked (refineany3d.imagefile.read_rgb): with its dataset record, the
+    file's size must be the record's width x height."""
+    return read_rgb(path, image, dataset or None)
 
 
 def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[tuple[int, dict]],
