@@ -27,7 +27,7 @@ from ..render import CropTransform
 class Query:
     """One object at one refinement step."""
 
-    image: np.ndarray  # (S, S, 3) RGB uint8, the rendered crop
+    image: np.ndarray | None  # (S, S, 3) RGB uint8, the rendered crop (None for a backend with needs_image = False)
     box: Box3D  # the current box
     K: np.ndarray  # (3, 3) the image's intrinsics
     transform: CropTransform  # image -> crop pixels

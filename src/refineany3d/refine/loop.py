@@ -60,19 +60,26 @@ def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int
     steps = t_max if forced_steps is None else forced_steps
     results = [RefineResult(o.box, depths=[o.box.depth]) for o in objects]
     active = list(range(len(objects)))
+    render = needs_image(decider)
     for _ in range(steps):
         if not active:
             break
-        decisions = decider.decide([make_query(objects[i], results[i].box) for i in active])
+        decisions = decider.decide([make_query(objects[i], results[i].box, render) for i in active])
         active = apply_decisions(objects, results, active, decisions, self_terminate=forced_steps is None)
     return results
 
 
-def make_query(obj: RefineObject, box: Box3D) -> Query:
-    """Render the current box on the object's fixed crop."""
-    if obj.crop is None:
+def needs_image(decider: Decider) -> bool:
+    """False for a backend that never looks at the rendered crop (scene fusion, the regressor,
+    geometric fitting): the loop then neither builds crops nor renders for it."""
+    return bool(getattr(decider, "needs_image", True))
+
+
+def make_query(obj: RefineObject, box: Box3D, render: bool = True) -> Query:
+    """Render the current box on the object's fixed crop (render=False: no image)."""
+    if render and obj.crop is None:
         raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
-    image = render_sample(obj.crop, obj.transform, box, obj.K)
+    image = render_sample(obj.crop, obj.transform, box, obj.K) if render else None
     return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size, obj.score,
                  obj.dataset, obj.plan)
 
@@ -104,10 +111,11 @@ def refine_images(images: Iterable[tuple[np.ndarray, list[tuple[int, RefineObjec
             bar.update(len(pending))
         pending.clear()
 
+    render = needs_image(decider)
     for rgb, objs in images:
         prepare_image(decider, [o for _, o in objs])
         for i, o in objs:
-            o.crop = crop_image(rgb, o.transform)  # (S, S, 3)
+            o.crop = crop_image(rgb, o.transform) if render else None  # (S, S, 3)
             pending.append((i, o))
             if len(pending) >= chunk:
                 flush()

@@ -28,6 +28,7 @@ class PlanDecider:
     """A scene-aware backend: plans each object's target depth per image, then moves there once."""
 
     name = "scene-plan"
+    needs_image = False  # non-visual: the loop renders nothing for it
 
     def plan_image(self, dataset: str, boxes, boxes2d, scores, K, image_size, categories) -> list[float | None]:
         raise NotImplementedError  # pragma: no cover - interface

@@ -76,6 +76,7 @@ class GeometricFitDecider:
     """Jumps each box to its fitted depth; needs Query.box2d (the tight / detector 2D box)."""
 
     name = "geometric-fit"
+    needs_image = False  # box, K and the 2D box only: the loop renders nothing for it
 
     def __init__(self, lo: float = DEFAULT_LO, hi: float = DEFAULT_HI, steps: int = DEFAULT_STEPS):
         if not 0 < lo < 1 < hi or steps < 3:
