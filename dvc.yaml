@@ -357,6 +357,34 @@ stages:
     metrics:
       - metrics/fusion.json:
           cache: false
+  calibrate_fusion_autolabel:
+    cmd: python -m stages.calibrate_fusion --params params.yaml --detections data/autolabels --results-suffix _results --out models/fusion_autolabel.json --metrics metrics/fusion_autolabel.json
+    deps:
+      - stages/calibrate_fusion.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/eval
+      - src/refineany3d/config.py
+      - data/autolabels
+      - data/omni3d
+    params:
+      - scene.priors
+      - scene.default
+      - scene.shrinks
+      - scene.margins
+      - scene.n_boot
+      - scene.seed
+      - detector.val
+      - detector.train
+      - detector.image_root
+      - experiments.groups
+    outs:
+      - models/fusion_autolabel.json
+    metrics:
+      - metrics/fusion_autolabel.json:
+          cache: false
   train_regressor:
     cmd: python -m stages.train_regressor --params params.yaml --crossfit data/crossfit --detections data/detections --fusion models/fusion.json --out models/scene_regressor.json --metrics metrics/scene_regressor.json
     deps:
@@ -421,53 +449,44 @@ stages:
       - src/refineany3d/io
       - data/autolabels
       - data/omni3d
+      - models/fusion_autolabel.json
       - models/decision.onnx
     params:
       - detector
       - autolabel.refine_backend
+      - autolabel.retrain_seeds
       - experiments.test
       - experiments.t_max
     outs:
       - data/retrain
       - models/retrain
-  evaluate:
-    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots
+  evaluate_refine3d:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only refine3d
     deps:
       - stages/evaluate.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/refine
-      - src/refineany3d/decision/model.py
-      - src/refineany3d/curation/filter.py
-      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
       - models/decision
       - models/decision.onnx
       - models/decision.int8.onnx
+      - models/refiner
       - data/omni3d
       - data/kitti
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
-      - src/refineany3d/experiments
-      - src/refineany3d/eval
-      - src/refineany3d/detector
-      - src/refineany3d/autolabel
-      - src/refineany3d/io
-      - src/refineany3d/geometry
-      - data/detections
-      - data/autolabels
-      - data/retrain
-      - models/detector
-      - models/decision_coupled.onnx
-      - models/decision.onnx.gate.json
-      - models/decision_coupled.onnx.gate.json
-      - models/fusion.json
-      - models/scene_regressor.json
-      - models/refiner
     params:
       - refine3d
-      - scene.n_boot
-      - scene.seed
       - filter.min_footprint_px
       - filter.max_truncation
       - filter.min_visibility
@@ -480,36 +499,49 @@ stages:
       - perturb.crop_margin
       - perturb.min_wireframe_px
       - perturb.max_attempts
-      - experiments
-      - autolabel.refine_backend
-      - autolabel.inner_fraction
-      - autolabel.surface_percentile
-      - autolabel.depth_source
-      - autolabel.depth_dir
-      - autolabel.depth_png_scale
-      - autolabel.degrade
-      - detector.train
     outs:
       - plots/refine3d
-      - plots/gallery
     metrics:
       - metrics/refine3d.json:
           cache: false
       - metrics/refine3d_confusion.json:
           cache: false
+  evaluate_closed_set:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only closed_set
+    deps:
+      - stages/evaluate.py
+      - src/refineany3d/refine
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/detector
+      - data/omni3d
+      - data/detections
+      - models/detector
+      - models/decision
+      - models/decision.onnx
+      - models/decision_coupled.onnx
+      - models/decision.onnx.gate.json
+      - models/decision_coupled.onnx.gate.json
+      - models/fusion.json
+      - models/scene_regressor.json
+      - models/refiner
+    params:
+      - experiments
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - plots/gallery
+    metrics:
       - metrics/closed_set.json:
           cache: false
-      - metrics/autolabel.json:
-          cache: false
-      - metrics/convergence.json:
-          cache: false
-      - metrics/oracle.json:
-          cache: false
     plots:
-      - plots/experiments/convergence.csv:
-          cache: false
-          x: K
-          y: AP3D
       - plots/experiments/depth_error_vs_distance.csv:
           cache: false
           x: bin
@@ -518,74 +550,100 @@ stages:
           cache: false
           x: category
           y: AP3D
-  train_stage1:
-    cmd: python -m stages.train_stage1 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --out models/stage1 --metrics metrics/vlm_stage1.json
+  evaluate_autolabel:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only autolabel
     deps:
-      - stages/train_stage1.py
-      - src/refineany3d/vlm
-      - src/refineany3d/curation/perturb.py
+      - stages/evaluate.py
+      - src/refineany3d/refine
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
-      - data/samples.parquet
-      - data/cot.parquet
-      - data/crops
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/detector
+      - src/refineany3d/autolabel
+      - data/omni3d
+      - data/detections
+      - data/autolabels
+      - data/retrain
+      - models/fusion_autolabel.json
+      - models/decision.onnx
     params:
-      - vlm.model
-      - vlm.tiny
-      - vlm.token_scheme
-      - vlm.token_init
-      - vlm.anchor_word
-      - vlm.use_cot
-      - vlm.max_pixels
-      - vlm.batch_size
-      - vlm.grad_accum
-      - vlm.seed
-      - vlm.gradient_checkpointing
-      - vlm.dtype
-      - vlm.attn_implementation
-      - vlm.checkpoint_every
-      - vlm.cpu_threads
-      - vlm.data_workers
-      - vlm.stage1
-    outs:
-      - models/stage1
+      - experiments
+      - autolabel.refine_backend
+      - detector.train
     metrics:
-      - metrics/vlm_stage1.json:
+      - metrics/autolabel.json:
           cache: false
-  train_stage2:
-    cmd: python -m stages.train_stage2 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --init models/stage1 --out models/stage2 --metrics metrics/vlm_stage2.json
+  evaluate_convergence:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only convergence
     deps:
-      - stages/train_stage2.py
-      - src/refineany3d/vlm
-      - src/refineany3d/curation/perturb.py
+      - stages/evaluate.py
+      - src/refineany3d/refine
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
-      - data/samples.parquet
-      - data/cot.parquet
-      - data/crops
-      - models/stage1
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/detector
+      - data/omni3d
+      - data/detections
+      - models/detector
+      - models/decision
+      - models/decision.onnx
+      - models/decision_coupled.onnx
+      - models/decision.onnx.gate.json
+      - models/decision_coupled.onnx.gate.json
+      - models/fusion.json
+      - models/scene_regressor.json
+      - models/refiner
     params:
-      - vlm.model
-      - vlm.token_scheme
-      - vlm.use_cot
-      - vlm.max_pixels
-      - vlm.batch_size
-      - vlm.grad_accum
-      - vlm.seed
-      - vlm.gradient_checkpointing
-      - vlm.dtype
-      - vlm.attn_implementation
-      - vlm.checkpoint_every
-      - vlm.cpu_threads
-      - vlm.data_workers
-      - vlm.stage2
-      - vlm.max_cot_tokens
-      - vlm.decode_batch_size
-      - vlm.eval_max_samples
-    outs:
-      - models/stage2
+      - experiments
     metrics:
-      - metrics/vlm_stage2.json:
+      - metrics/convergence.json:
+          cache: false
+    plots:
+      - plots/experiments/convergence.csv:
+          cache: false
+          x: K
+          y: AP3D
+  evaluate_oracle:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only oracle
+    deps:
+      - stages/evaluate.py
+      - src/refineany3d/refine
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/detector
+      - src/refineany3d/autolabel
+      - data/omni3d
+      - data/detections
+      - data/autolabels
+    params:
+      - experiments
+      - autolabel.inner_fraction
+      - autolabel.surface_percentile
+      - autolabel.depth_source
+      - autolabel.depth_dir
+      - autolabel.depth_png_scale
+      - autolabel.degrade
+    metrics:
+      - metrics/oracle.json:
           cache: false
   export_vlm:
     cmd: python -m stages.export_vlm --params params.yaml --model models/stage2 --out models/refiner --metrics metrics/vlm_export.json

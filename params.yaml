@@ -332,7 +332,8 @@ autolabel:
   dims: prior                      # prior | fit (prior scaled so the projected cuboid matches the 2D box)
   yaw: fit                         # fit (allocentric yaw by 2D IoU, mod pi) | zero
   yaw_steps: 24
-  refine_backend: models/decision.onnx   # refines the training auto-labels in the retrain stage
+  refine_backend: fusion:models/fusion_autolabel.json   # refines the training auto-labels (retrain stage): scene fusion calibrated on the val auto-labels
+  retrain_seeds: [0, 1, 2]         # detector seeds of the retrain stage (both detectors per seed)
   degrade:                         # the synthetic depth made to look like a monocular depth foundation model's
     scale_sigma: 0.10              # per-image global scale x exp(N(0, sigma))
     far_bias: 0.04                 # x (1 + far_bias log(d / ref_depth)): range-dependent bias

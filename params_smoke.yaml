@@ -53,3 +53,6 @@ scene:
   n_boot: 20
   shrinks: [0.5, 1.0]
   margins: [0.0, 0.02]
+
+autolabel:
+  retrain_seeds: [0, 1]           # two seeds: the per-seed layout and gain summary run, at half the cost of three

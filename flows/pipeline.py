@@ -59,7 +59,8 @@ from prefect.cache_policies import INPUTS, RUN_ID, TASK_SOURCE
 
 from refineany3d.config import FlowsConfig, Params
 
-REMOTE_STAGES = ("semantic_filter", "cot", "evaluate", "refine")
+REMOTE_STAGES = ("semantic_filter", "cot", "evaluate_refine3d", "evaluate_closed_set", "evaluate_autolabel",
+                 "evaluate_convergence", "refine")
 FAN_OUT_STAGES = ("semantic_filter", "perturb", "cot")
 TRANSIENT_NAMES = {"JudgeUnavailable", "BackendUnavailable", "VLLMUnavailable", "CaptionUnavailable",
                    "TransportError", "TimeoutException", "ConnectError", "ReadTimeout", "RemoteProtocolError"}

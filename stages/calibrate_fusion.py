@@ -4,7 +4,12 @@ detector's VAL predictions (never the test split) -> models/fusion.json, metrics
 The backend "fusion:models/fusion.json" uses it.
 
     python -m stages.calibrate_fusion [--params params.yaml] [--detections data/detections] \
-        [--out models/fusion.json] [--metrics metrics/fusion.json]
+        [--out models/fusion.json] [--metrics metrics/fusion.json] [--results-suffix ""]
+
+The stage `calibrate_fusion_autolabel` runs it on the auto-labeler's val labels
+(--detections data/autolabels --results-suffix _results -> models/fusion_autolabel.json): the
+auto-labels' errors (a per-image depth scale) are not the detector's, so they get their own
+calibration.
 """
 
 from __future__ import annotations
@@ -24,12 +29,13 @@ def main() -> None:
     ap.add_argument("--detections", type=Path, default=Path("data/detections"))
     ap.add_argument("--out", type=Path, default=Path("models/fusion.json"))
     ap.add_argument("--metrics", type=Path, default=Path("metrics/fusion.json"))
+    ap.add_argument("--results-suffix", default="", help="boxes file = <val stem><suffix>.json ('_results': auto-labels)")
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     s = p.scene
     model, record = calibrate_fusion(expand_globs(p.detector.val), expand_globs(p.detector.train), p.detector.image_root,
                                      args.detections, p.experiments.groups, s.priors, s.shrinks, s.margins, s.n_boot,
-                                     s.seed, s.default or None)
+                                     s.seed, s.default or None, args.results_suffix)
     atomic_write_json(args.out, model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
     chosen = "; ".join(f"{k}: shrink {v['shrink']}, margin {'never' if v.get('never_move') else v['margin']}"

@@ -143,15 +143,22 @@ def test_autolabel_experiment_rows(tiny, setup, tmp_path):
     al = tmp_path / "autolabels"
     autolabel_files(AutolabelConfig(image_root=str(tiny)), test_files + train_files, train_files, tiny, al, progress=False)
     retrain = tmp_path / "retrain"
-    for sub in ("detections_autolabel", "detections_refined"):
-        shutil.copytree(setup["det"], retrain / sub)
+    for seed in (0, 1):
+        for sub in ("detections_autolabel", "detections_refined"):
+            shutil.copytree(setup["det"], retrain / f"seed{seed}" / sub)
+    (retrain / "retrain.json").write_text(json.dumps({"seeds": [0, 1]}))
     shutil.copytree(al, retrain / "autolabels_refined")
     r = run_autolabel_experiment(setup["cfg"], setup["det"], retrain, al, train_files, "always-ok", tmp_path)
     ap = {k: v["ap3d"]["overall"]["AP3D"] for k, v in r["detectors"].items()}
     assert ap["gt"] == ap["autolabel"] == ap["refined_autolabel"]  # the same predictions in all three folders
+    assert sorted(r["seeds"]) == ["seed0", "seed1"]
+    g = r["retrain_gain"]
+    assert g["per_seed"] == {"seed0": 0.0, "seed1": 0.0} and not g["every_seed_positive"]  # equal folders: no gain
     q = r["label_quality_test"]
     assert q["autolabel"]["overall"] == q["refined_autolabel"]["overall"]  # always-ok refines nothing
     assert r["label_depth_error_train"]["autolabel"]["n"] > 0
+    e = r["label_depth_error_test"]
+    assert e["autolabel"]["n"] > 0 and e["autolabel"] == e["refined_autolabel"]
 
 
 def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup, tmp_path):

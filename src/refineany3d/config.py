@@ -798,8 +798,13 @@ class AutolabelConfig:
     """fit: the allocentric yaw whose projected envelope best matches the 2D box (IoU, mod pi); zero: facing the camera."""
     yaw_steps: int = 24
     """Yaw candidates over [0, pi) for yaw: fit."""
-    refine_backend: str = "models/decision.onnx"
-    """Backend that refines the training auto-labels in the `retrain` stage (a refine.backends spec)."""
+    refine_backend: str = "fusion:models/fusion_autolabel.json"
+    """Backend that refines the training auto-labels in the `retrain` stage (a refine.backends spec);
+    the default is scene fusion calibrated on the auto-labeler's own val labels (stage
+    calibrate_fusion_autolabel)."""
+    retrain_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    """Detector seeds of the `retrain` stage: each trains both detectors (auto-labels, refined);
+    the retrain gain is reported per seed, and counts only where every seed shows it."""
     degrade: DegradeConfig = field(default_factory=DegradeConfig)
 
     def __post_init__(self) -> None:
@@ -813,6 +818,9 @@ class AutolabelConfig:
             raise ValueError("autolabel.inner_fraction must be in (0, 1], surface_percentile in [0, 100]")
         if self.yaw_steps < 1 or self.depth_png_scale <= 0 or not self.inputs:
             raise ValueError("autolabel.yaw_steps >= 1, depth_png_scale > 0 and inputs non-empty")
+        seeds = list(self.retrain_seeds)
+        if not seeds or len(set(seeds)) != len(seeds) or any(not isinstance(v, int) or v < 0 for v in seeds):
+            raise ValueError(f"autolabel.retrain_seeds must be distinct integers >= 0, at least one, got {seeds}")
 
 
 @dataclass

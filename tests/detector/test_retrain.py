@@ -35,18 +35,25 @@ def test_retrain_on_auto_labels_and_refined_auto_labels(labelled, tmp_path):
     cfg = DetectorConfig(train=[str(root / "Omni3D/*_train.json")], val=[str(root / "Omni3D/*_val.json")],
                          image_root=str(root), **TINY)
     test = sorted((root / "Omni3D").glob("*_test.json"))
-    s = retrain(cfg, "always-ok", labelled["al"], test, root, tmp_path / "data", progress=False, model_root=tmp_path / "models")
+    s = retrain(cfg, "always-ok", labelled["al"], test, root, tmp_path / "data", progress=False, model_root=tmp_path / "models",
+                seeds=[0, 3])
     name = labelled["train"][0].stem
     raw = load_omni3d(labelled["al"] / f"{name}.json")
     refined = load_omni3d(tmp_path / "data" / "autolabels_refined" / f"{name}.json")
     assert [a["id"] for a in refined.annotations] == [a["id"] for a in raw.annotations]
     assert all(a["refine"]["tokens"] == ["<depth_ok>"] for a in refined.annotations)  # always-ok: nothing moves
     assert s["refine_labels"][name]["moved"] == 0
-    for labels in ("autolabel", "refined"):
-        assert (tmp_path / "models" / f"detector_{labels}" / "detector.pt").is_file()
-        preds, _ = load_results(tmp_path / "data" / f"detections_{labels}" / test[0].name)
-        assert len(preds) == s[labels]["predictions"] > 0 and all(p["detector"].endswith(f"[{labels}]") for p in preds)
-        assert s[labels]["train"]["objects"] > 0
+    assert s["seeds"] == [0, 3]
+    for seed in (0, 3):
+        for labels in ("autolabel", "refined"):
+            assert (tmp_path / "models" / f"seed{seed}" / f"detector_{labels}" / "detector.pt").is_file()
+            preds, _ = load_results(tmp_path / "data" / f"seed{seed}" / f"detections_{labels}" / test[0].name)
+            row = s[f"seed{seed}"][labels]
+            assert len(preds) == row["predictions"] > 0 and all(p["detector"].endswith(f"[{labels}]") for p in preds)
+            assert row["train"]["objects"] > 0 and row["seed"] == seed
+    w0 = load_results(tmp_path / "data" / "seed0" / "detections_autolabel" / test[0].name)[0]
+    w3 = load_results(tmp_path / "data" / "seed3" / "detections_autolabel" / test[0].name)[0]
+    assert [p["center_cam"] for p in w0] != [p["center_cam"] for p in w3]  # another seed, another detector
     assert json.loads((tmp_path / "data" / "retrain.json").read_text())["backend"] == "always-ok"
 
 

@@ -9,15 +9,18 @@ files with each. The GT-trained detector is the `detect` stage's (same recipe, s
    (refineany3d.refine.predictions.refine_predictions; only the depth moves, along the ray) and
    turned back into a dataset JSON: `<out>/autolabels_refined/<Name>_train.json` (each label's
    3D box replaced, a `refine` entry with the backend and tokens added).
-2. Train on `<autolabels>/<Name>_train.json` -> `<models>/detector_autolabel/`, and on the
-   refined ones -> `<models>/detector_refined/` (detector.* params; the last epoch is kept, the GT val
-   split is only scored).
-3. Predict the test files -> `<out>/detections_autolabel/`, `<out>/detections_refined/`.
+2. For every seed of `seeds` (params autolabel.retrain_seeds; a gain counts only where every
+   seed shows it): train on `<autolabels>/<Name>_train.json` -> `<models>/seed<s>/detector_autolabel/`,
+   and on the refined ones -> `<models>/seed<s>/detector_refined/` (detector.* params with that
+   seed; the last epoch is kept, the GT val split is only scored).
+3. Predict the test files -> `<out>/seed<s>/detections_autolabel/`, `<out>/seed<s>/detections_refined/`.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -62,28 +65,41 @@ def refine_labels(autolabel_dir: Path, train_files: list[Path], image_root: Path
 
 
 def retrain(cfg: DetectorConfig, backend: str, autolabel_dir: str | Path, test_files: list[Path], image_root: str | Path,
-            out_root: str | Path, t_max: int = 2, progress: bool = True, model_root: str | Path | None = None) -> dict:
+            out_root: str | Path, t_max: int = 2, progress: bool = True, model_root: str | Path | None = None,
+            seeds: Sequence[int] = (0,)) -> dict:
     """Steps 1-3 above; writes <out_root>/retrain.json and returns it. Models go to model_root
-    (default out_root)/detector_{autolabel,refined}."""
-    from .predict import predict_files
-    from .train import expand_globs, train_detector
-
+    (default out_root)/seed<s>/detector_{autolabel,refined}."""
     autolabel_dir, image_root, out_root = Path(autolabel_dir), Path(image_root), Path(out_root)
     model_root = Path(model_root) if model_root is not None else out_root
+    from .train import expand_globs
+
     gt_train = expand_globs(cfg.train)
-    val = expand_globs(cfg.val) if cfg.val else []
-    summary = {"backend": backend, "refine_labels": refine_labels(autolabel_dir, gt_train, image_root, backend,
-                                                                  out_root / "autolabels_refined", t_max, cfg.threads,
-                                                                  progress)}
-    for labels, folder in (("autolabel", autolabel_dir), ("refined", out_root / "autolabels_refined")):
-        files = [folder / f.name for f in gt_train]
-        run = train_detector(cfg, files, val, image_root, model_root / f"detector_{labels}", progress, labels=labels)
-        pred = predict_files(model_root / f"detector_{labels}", cfg, test_files, image_root,
-                             out_root / f"detections_{labels}", progress)
-        summary[labels] = {"train": run["train"], "final_val": run["final_val"], "seconds": run["seconds"],
-                           "predictions": pred["predictions"]}
+    summary = {"backend": backend, "seeds": [int(s) for s in seeds],
+               "refine_labels": refine_labels(autolabel_dir, gt_train, image_root, backend,
+                                              out_root / "autolabels_refined", t_max, cfg.threads, progress)}
+    for seed in seeds:
+        summary[f"seed{seed}"] = train_pair(replace(cfg, seed=int(seed)), gt_train, autolabel_dir, test_files, image_root,
+                                            out_root, model_root / f"seed{seed}", out_root / f"seed{seed}", progress)
     atomic_write_json(out_root / "retrain.json", summary, indent=1)
     return summary
 
 
-__all__ = ["refine_labels", "refined_dataset", "retrain"]
+def train_pair(cfg: DetectorConfig, gt_train: list[Path], autolabel_dir: Path, test_files: list[Path], image_root: Path,
+               out_root: Path, model_dir: Path, pred_dir: Path, progress: bool) -> dict:
+    """One seed: the detector trained on the auto-labels and on the refined ones, each predicting the test files."""
+    from .predict import predict_files
+    from .train import expand_globs, train_detector
+
+    val = expand_globs(cfg.val) if cfg.val else []
+    out = {}
+    for labels, folder in (("autolabel", autolabel_dir), ("refined", out_root / "autolabels_refined")):
+        files = [folder / f.name for f in gt_train]
+        run = train_detector(cfg, files, val, image_root, model_dir / f"detector_{labels}", progress, labels=labels)
+        pred = predict_files(model_dir / f"detector_{labels}", cfg, test_files, image_root,
+                             pred_dir / f"detections_{labels}", progress)
+        out[labels] = {"train": run["train"], "final_val": run["final_val"], "seconds": run["seconds"],
+                       "predictions": pred["predictions"], "seed": cfg.seed}
+    return out
+
+
+__all__ = ["refine_labels", "refined_dataset", "retrain", "train_pair"]

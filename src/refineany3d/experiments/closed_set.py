@@ -263,13 +263,14 @@ def delta(after: dict, before: dict) -> dict:
     return out
 
 
-def load_predictions(test: TestSet, det_dir: Path) -> list[dict]:
-    """The detector's results for every test file (same file name in det_dir)."""
+def load_predictions(test: TestSet, det_dir: Path, suffix: str = "") -> list[dict]:
+    """The detector's results for every test file: `<stem><suffix>.json` in det_dir (the same file
+    name for the detect stage; suffix "_results" for the autolabel stage's labels)."""
     from ..io.omni3d import load_results
 
     preds = []
     for f in test.files:
-        preds += load_results(Path(det_dir) / f.name)[0]
+        preds += load_results(Path(det_dir) / f"{f.stem}{suffix}.json")[0]
     return preds
 
 

@@ -200,15 +200,17 @@ def fused_predictions(test: TestSet, preds: list[dict], model: FusionModel) -> t
 
 def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], image_root, det_dir, groups: dict,
                      fixed_priors: dict[str, dict], shrinks: Sequence[float], margins: Sequence[float],
-                     n_boot: int, seed: int, default: str | None = None) -> tuple[FusionModel, dict]:
-    """The calibrate_fusion stage's work; returns the model and a metrics record."""
+                     n_boot: int, seed: int, default: str | None = None, suffix: str = "") -> tuple[FusionModel, dict]:
+    """The calibrate_fusion stage's work; returns the model and a metrics record. The boxes to
+    refine are `<val stem><suffix>.json` in det_dir: the detector's (suffix "") or the
+    auto-labeler's (data/autolabels, suffix "_results"), each source calibrated on its own."""
     from ..eval.bootstrap import paired_bootstrap
     from .closed_set import load_predictions
 
     t0 = time.perf_counter()
     priors = train_priors(train_files, fixed_priors)
     val = TestSet.load(val_files, image_root)
-    preds = load_predictions(val, Path(det_dir))
+    preds = load_predictions(val, Path(det_dir), suffix)
     gts = evaluated_only(preds, matched_gt(val, preds))
     model = FusionModel({}, default, {})
     stats: dict = {"datasets": {}}
@@ -234,6 +236,7 @@ def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], ima
             model.datasets[name].margin = NEVER
             grid["chosen"][name]["never_move"] = "val bootstrap lower bound of dAP3D < 0"
     model.info = {"priors_from": [str(f) for f in train_files], "calibrated_on": [str(f) for f in val_files],
+                  "boxes_from": str(det_dir),
                   "configurations_tried": grid["configurations_tried"],
                   "note": "non-visual refiner: detector depth x ground plane (refineany3d.refine.fusion)"}
     final, _ = fused_predictions(val, preds, model)

@@ -347,9 +347,30 @@ def autolabel_section(al: dict | None, labels: dict | None) -> str:
             + table(["labels", "AP3D", "Δ", "@15", "@25", "@50", "near", "medium", "far"] + datasets, qrows)
             + f"<p>Training-label depth error (median |z − z*| / z*): auto-labels {num(e['autolabel']['rel_err_median'])}, "
               f"refined {num(e['refined_autolabel']['rel_err_median'])} (n = {e['autolabel']['n']}).</p>")
+    et = al.get("label_depth_error_test")
+    if et:
+        body += (f"<p>Test-label depth error: auto-labels {num(et['autolabel']['rel_err_median'])}, refined "
+                 f"{num(et['refined_autolabel']['rel_err_median'])} (n = {et['autolabel']['n']}).</p>")
+    body += seeds_table(al)
     if labels is not None:
         body += f"<p class='note'>{esc(labels.get('note', ''))}; depth source: {esc(labels.get('depth_source'))}.</p>"
     return body
+
+
+def seeds_table(al: dict) -> str:
+    """The retrain gain per detector seed (refined minus raw auto-labels), overall and per sub-dataset."""
+    g, seeds = al.get("retrain_gain"), al.get("seeds")
+    if not g or not seeds:
+        return ""
+    datasets = list(g["per_dataset"])
+    rows = [[esc(k), num(v["autolabel"]["overall"]), num(v["refined"]["overall"]), f"{g['per_seed'][k]:+.2f}"]
+            + [f"{g['per_dataset'][d][k]:+.2f}" for d in datasets] for k, v in seeds.items()]
+    verdict = ("every seed gains" if g["every_seed_positive"] else "NOT every seed gains")
+    sd = "" if g["sd"] is None else f" ± {g['sd']:.2f} (sd)"
+    return ("<h3>Retrain gain per detector seed</h3>"
+            + table(["seed", "AP3D auto-labels", "AP3D refined", "gain"] + [f"gain {esc(d)}" for d in datasets], rows)
+            + f"<p>Mean gain {g['mean']:+.2f}{sd} over {len(seeds)} seeds (min {g['min']:+.2f}, max {g['max']:+.2f}): "
+              f"{verdict}; every seed ≥ 0 on every sub-dataset: {'yes' if g['every_seed_every_dataset_non_negative'] else 'no'}.</p>")
 
 
 def oracle_section(orc: dict | None) -> str:
