@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 REAL ?= ../shared/data/real
 DEMO ?= runs/demo
 
-.PHONY: demo test venv bench clean
+.PHONY: demo test venv bench clean repro
 
 venv: $(VENV)/.installed
 
@@ -35,6 +35,12 @@ demo: venv
 
 test: venv
 	$(PY) -m pytest -q
+
+# The full-size default: `dvc repro` in this checkout (params.yaml) with the venv first on PATH,
+# so that every stage's `python -m stages.X` runs the project's own interpreter (no activation by
+# hand). REPRO_ARGS=... passes arguments through (a stage name, --dry, -s STAGE).
+repro: venv
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro $(REPRO_ARGS)
 
 # The smoke profile (params_smoke.yaml): every dvc.yaml stage on tiny sizes, `dvc repro` in a
 # scratch copy of this checkout (runs/smoke/repo), then every metrics file must exist and parse.

@@ -25,8 +25,10 @@ stages:
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
       - ../shared/data/real/kitti_pointgnn_results/results/data
+      - ../shared/data/real/kitti_tiny101
     params:
       - kitti.roots
+      - kitti.partitions
       - kitti.results
       - kitti.split
       - kitti.cam_offset
@@ -485,6 +487,7 @@ stages:
       - data/kitti
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+      - ../shared/data/real/kitti_tiny101
     params:
       - refine3d
       - filter.min_footprint_px

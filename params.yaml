@@ -17,6 +17,10 @@ kitti:
   roots:
     kitti_pr653: ../shared/data/real/kitti_openpcdet_pr653/data/kitti
     kitti_mmdet3d: ../shared/data/real/kitti_reconstructed_from_mmdet3d
+    kitti_tiny101: ../shared/data/real/kitti_tiny101   # 50 real frames, per-frame calib, several resolutions
+  # Fixed parts of a root by frame id (inclusive), written as data/kitti/<name>_<part>.json; never reshuffled.
+  partitions:
+    kitti_tiny101: {train: ["000000", "000034"], test: ["000035", "000049"]}
   # KITTI result folders (16-column rows with scores) drawn as predictions on a root.
   results:
     kitti_pr653: ../shared/data/real/kitti_pointgnn_results/results/data
@@ -183,6 +187,7 @@ refine3d:
     kitti_real:                    # real KITTI frames, perturbed GT: sim-to-real transfer
       - {dataset: data/kitti/kitti_pr653.json, image_root: ../shared/data/real/kitti_openpcdet_pr653/data/kitti}
       - {dataset: data/kitti/kitti_mmdet3d.json, image_root: ../shared/data/real/kitti_reconstructed_from_mmdet3d}
+      - {dataset: data/kitti/kitti_tiny101_test.json, image_root: ../shared/data/real/kitti_tiny101}   # frames 000035-000049 only
   backends:                        # in table order; the CNN ones are the stand-in for the VLM
     - models/decision.onnx
     - models/decision.int8.onnx

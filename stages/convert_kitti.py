@@ -1,5 +1,6 @@
 """DVC stage `convert_kitti`: each real KITTI folder in params `kitti.roots` -> data/kitti/<name>.json,
-and each KITTI result folder in `kitti.results` -> data/kitti/<name>_pred.json.
+each fixed part of `kitti.partitions` -> data/kitti/<name>_<part>.json (the frames whose id lies in
+[first, last]), and each KITTI result folder in `kitti.results` -> data/kitti/<name>_pred.json.
 
     python -m stages.convert_kitti [--params params.yaml] [--out data/kitti]
 """
@@ -11,6 +12,7 @@ from pathlib import Path
 
 from refineany3d.config import Params
 from refineany3d.io import kitti_results_dir_to_predictions, kitti_root_to_omni3d, save_omni3d, save_results
+from refineany3d.io.convert import frame_subset
 
 
 def main() -> None:
@@ -24,6 +26,11 @@ def main() -> None:
         ds = kitti_root_to_omni3d(root, cfg.split, cfg.cam_offset, name=name)
         save_omni3d(ds, args.out / f"{name}.json")
         n_img, n_ann = n_img + len(ds.images), n_ann + len(ds.annotations)
+        for part, (first, last) in cfg.partitions.get(name, {}).items():
+            sub = frame_subset(ds, str(first), str(last), part)
+            save_omni3d(sub, args.out / f"{name}_{part}.json")
+            print(f"convert_kitti: {name}_{part}: frames {first}-{last}, {len(sub.images)} images, "
+                  f"{len(sub.annotations)} annotations")
         if name in cfg.results:
             preds, other = kitti_results_dir_to_predictions(cfg.results[name], ds, only_dataset_frames=True)
             save_results(preds, args.out / f"{name}_pred.json")

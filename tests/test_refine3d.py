@@ -80,7 +80,10 @@ def test_bench_cli_and_evaluate_stage_outputs(kitti, tmp_path):
     on_disk = json.loads((tmp_path / "metrics" / "refine3d.json").read_text())
     assert on_disk == table and set(table) == {"always-ok", "geometric-fit"}
     assert set(table["always-ok"]) == {"kitti_real", "pr653"}
-    assert set(table["always-ok"]["kitti_real"]) == {"DirAcc", "FullAcc", "DepthErr", "n"}
+    cell = table["always-ok"]["kitti_real"]
+    assert set(cell) == {"DirAcc", "FullAcc", "DepthErr", "n", "per_class"}
+    assert sum(c["n"] for c in cell["per_class"].values()) == cell["n"]  # every sample in exactly one class row
+    assert set(cell["per_class"]) <= {"Car", "Pedestrian", "Cyclist", "other"}
     conf = json.loads((tmp_path / "metrics" / "refine3d_confusion.json").read_text())
     assert conf["skipped_backends"] == ["models/missing.int8.onnx"] and len(conf["action_labels"]) == 7
     assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["confusion_always-ok.png",

@@ -28,8 +28,21 @@ class KittiConfig:
     """Sub-folder of each root that holds image_2 / label_2 / calib."""
     cam_offset: str = "p2"
     """Camera-2 offset added to KITTI locations: p2 = K^-1 P2[:, 3], none = 0 (docs/coordinates.md)."""
+    partitions: dict[str, dict[str, list[str]]] = field(default_factory=dict)
+    """name -> {part: [first frame, last frame]} (inclusive, by frame id): a FIXED split of a root's
+    frames, written beside the whole root as data/kitti/<name>_<part>.json (kitti_tiny101: frames
+    000000-000034 train, 000035-000049 test). Parts may not overlap."""
 
     def __post_init__(self) -> None:
+        for name, parts in self.partitions.items():
+            if name not in self.roots:
+                raise ValueError(f"kitti.partitions names {name!r}, which is not in kitti.roots")
+            spans = sorted((str(r[0]), str(r[1]), part) for part, r in parts.items()
+                           if isinstance(r, (list, tuple)) and len(r) == 2)
+            if len(spans) != len(parts) or any(a > b for a, b, _ in spans):
+                raise ValueError(f"kitti.partitions.{name}: each part is [first, last] frame ids with first <= last")
+            if any(spans[i][1] >= spans[i + 1][0] for i in range(len(spans) - 1)):
+                raise ValueError(f"kitti.partitions.{name}: parts overlap: {parts}")
         if self.cam_offset not in CAM_OFFSETS:
             raise ValueError(f"kitti.cam_offset must be one of {CAM_OFFSETS}, got {self.cam_offset!r}")
         if not self.split:

@@ -276,6 +276,7 @@ def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progre
     m["DepthErr"] = round(depth_error([r.box.depth for r in results], gt_depths,
                                       [ts.objects[s.obj].gt.s_obj for s in ts.samples]), 4) if results else float("nan")
     m["per_slot_FullAcc"] = per_slot_accuracy(ts, first)
+    m["per_class"] = per_class_accuracy(ts, first)
     m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0
     m["seconds"] = round(seconds, 2)
     return m
@@ -289,9 +290,27 @@ def per_slot_accuracy(ts: TestSet, first: Sequence[Action]) -> dict:
     return out
 
 
+KITTI_CLASSES = {"car": "Car", "pedestrian": "Pedestrian", "cyclist": "Cyclist"}  # else "other"
+
+
+def per_class_accuracy(ts: TestSet, first: Sequence[Action]) -> dict:
+    """DirAcc / FullAcc / n per KITTI class (Car / Pedestrian / Cyclist / other) of the samples."""
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(ts.samples):
+        groups.setdefault(KITTI_CLASSES.get(ts.objects[s.obj].category, "other"), []).append(i)
+    out = {}
+    for name in ("Car", "Pedestrian", "Cyclist", "other"):
+        idx = groups.get(name, [])
+        if idx:
+            m = first_step_metrics([first[i] for i in idx], [ts.samples[i].target for i in idx])
+            out[name] = {"DirAcc": m["DirAcc"], "FullAcc": m["FullAcc"], "n": m["n"]}
+    return out
+
+
 def headline(m: dict) -> dict:
-    """The four numbers of metrics/refine3d.json."""
-    return {"DirAcc": m["DirAcc"], "FullAcc": m["FullAcc"], "DepthErr": m["DepthErr"], "n": m["n"]}
+    """The numbers of metrics/refine3d.json: DirAcc, FullAcc, DepthErr, n, and the per-class rows."""
+    return {"DirAcc": m["DirAcc"], "FullAcc": m["FullAcc"], "DepthErr": m["DepthErr"], "n": m["n"],
+            "per_class": m.get("per_class", {})}
 
 
 # ---------------------------------------------------------------- the CLI benchmark and the stage
@@ -409,7 +428,8 @@ def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig,
             cap = cfg.backend_max_objects.get(spec, 0)
             m = score_backend(object_subset(ts, cap, cfg.seed), dec, cfg.t_max, progress=progress)
             table.setdefault(dec.name, {})[split] = headline(m)
-            detail.setdefault(dec.name, {})[split] = {k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr")}
+            detail.setdefault(dec.name, {})[split] = {k: v for k, v in m.items()
+                                                      if k not in ("DirAcc", "FullAcc", "DepthErr", "per_class")}
             detail[dec.name][split].update(spec=spec, max_objects=cap or None)
             if progress:
                 print(f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "

@@ -59,6 +59,18 @@ def kitti_root_to_omni3d(root: str | Path, split: str = "training", cam_offset: 
                          path=str(root))
 
 
+def frame_subset(ds: Omni3DDataset, first: str, last: str, part: str) -> Omni3DDataset:
+    """The frames of a converted KITTI root whose id (file stem) lies in [first, last], with their
+    annotations: a fixed, id-based part of the root (params kitti.partitions)."""
+    images = [im for im in ds.images if first <= Path(im["file_path"]).stem <= last]
+    ids = {int(im["id"]) for im in images}
+    if not images:
+        raise DataError(ds.path, None, f"partition {part!r}: no frame id in [{first}, {last}]")
+    info = dict(ds.info, partition=part, frames=[first, last])
+    return Omni3DDataset(info, images, ds.categories, [a for a in ds.annotations if int(a["image_id"]) in ids],
+                         dict(ds.extra))
+
+
 def find_image(root: Path, split: str, stem: str) -> Path:
     for ext in IMAGE_EXTS:
         p = root / split / "image_2" / f"{stem}{ext}"
@@ -246,7 +258,7 @@ def kitti_results_dir_to_predictions(result_dir: str | Path, ds: Omni3DDataset,
     return preds, other_frames
 
 
-__all__ = ["KITTI_TO_OMNI3D", "OCCLUDED_TO_VISIBILITY", "annotation_to_kitti", "image_cam_offset",
+__all__ = ["KITTI_TO_OMNI3D", "frame_subset", "OCCLUDED_TO_VISIBILITY", "annotation_to_kitti", "image_cam_offset",
            "kitti_object_to_annotation", "kitti_result_to_prediction", "kitti_results_dir_to_predictions",
            "result_files", "result_row_prediction",
            "kitti_root_to_omni3d", "prediction_to_kitti", "visibility_to_occluded"]

@@ -404,7 +404,19 @@ def refine3d_section(r3: dict | None) -> str:
             "(slow backends are scored on a seeded subset of objects, <code>refine3d.backend_max_objects</code>). "
             "The CNN rows are the STAND-IN for the VLM; a <code>vlm-tiny</code> row is the real VLM code path on a "
             "tiny random-init Qwen3-VL trained on CPU, not the paper's model.</p>"
-            + table(["backend"] + splits, rows))
+            + table(["backend"] + splits, rows) + per_class_table(r3))
+
+
+def per_class_table(r3: dict, split: str = "kitti_real") -> str:
+    """The real KITTI split per class (Car / Pedestrian / Cyclist / other): DirAcc / FullAcc, n."""
+    classes = list(dict.fromkeys(c for v in r3.values() for c in (v.get(split) or {}).get("per_class", {})))
+    if not classes:
+        return ""
+    rows = [[esc(b)] + [f"{num(pc[c]['DirAcc'])} / {num(pc[c]['FullAcc'])}<br><span class='note'>n {esc(pc[c]['n'])}</span>"
+                        if c in pc else "–" for c in classes]
+            for b, v in r3.items() for pc in [(v.get(split) or {}).get("per_class", {})] if pc]
+    return (f"<h3>{esc(split)} per class</h3><p>DirAcc / FullAcc of the real KITTI frames' perturbed GT, "
+            "per KITTI class (van, truck, tram, misc and person sitting are 'other').</p>" + table(["backend"] + classes, rows))
 
 
 def gallery_section(plots_dir: Path) -> str:

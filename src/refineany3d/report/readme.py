@@ -1,0 +1,144 @@
+"""The README's results block, generated from the committed metrics files, so that the numbers the
+README shows are the numbers `dvc repro` wrote (issue 16: results live in the repository).
+
+    python -m refineany3d.report.readme [--metrics metrics] [--readme README.md] [--check]
+
+It rewrites the text between `<!-- results:start -->` and `<!-- results:end -->` in the README
+(or, with --check, exits 1 when that text is not what the metrics give; tests/test_readme.py
+runs the check). Reads metrics/closed_set.json, ceilings.json, refine3d.json, autolabel.json and
+benchmarks' bench_refine.json / bench_memory.json when present; a missing file is a line that
+says so, never an old number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+
+def load(folder: Path, name: str) -> dict | None:
+    path = folder / name
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def signed(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:+.2f}"
+
+
+def ci_text(ci: dict | None) -> str:
+    return "" if not ci or ci.get("lo") is None else f" [{ci['lo']:+.2f}, {ci['hi']:+.2f}]"
+
+
+def closed_set_lines(cs: dict | None) -> list[str]:
+    if cs is None:
+        return ["* Closed set: metrics/closed_set.json is missing (run `make repro`)."]
+    before = cs["before"]["overall"]["AP3D"]
+    rows = ["| backend | test AP3D | ΔAP3D [95 % CI] | " + " | ".join(f"Δ {d}" for d in cs["before"]["per_dataset"])
+            + " | median rel. depth err | IoU up / down % |",
+            "|---|---|---|" + "---|" * len(cs["before"]["per_dataset"]) + "---|---|",
+            f"| the detector | {before} | | " + " | ".join("" for _ in cs["before"]["per_dataset"])
+            + f" | {cs['depth_before']['rel_err_median']} | |"]
+    for b in cs["backends"].values():
+        ci = b.get("delta_ci", {})
+        per = [f"{signed(v)}{ci_text(ci.get(d))}" for d, v in b["delta"]["per_dataset"].items()]
+        iou = b.get("iou_change", {})
+        rows.append(f"| {b['backend']} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
+                    f"{ci_text(ci.get('overall'))} | " + " | ".join(per)
+                    + f" | {b['depth_after']['rel_err_median']} | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |")
+    return [f"Refining the project's detector (closed set, `metrics/closed_set.json`; paired image-bootstrap "
+            f"95 % CIs, {next(iter(cs['backends'].values()))['delta_ci'].get('n_boot', '?')} resamples):", ""] + rows
+
+
+def ceilings_lines(c: dict | None) -> list[str]:
+    if c is None:
+        return ["* Ceilings: metrics/ceilings.json is missing."]
+    names = {"a_gt_depth_on_ray": "GT depth on each box's own ray", "b_perfect_visual_judge": "a perfect visual judge",
+             "c_shrunk_visual_judge": f"its move shrunk by w = {c['test'].get('w', 'n/a')}",
+             "d_scene_fusion": "scene fusion", "d_scene_fusion_oracle_plane": "scene fusion with an oracle plane"}
+    r = c["test"]["rows"]
+    parts = [f"{names[k]} {r[k]['AP3D']}" for k in names if k in r]
+    return [f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): " + "; ".join(parts) + "."]
+
+
+def refine3d_lines(r: dict | None) -> list[str]:
+    if r is None:
+        return ["* Refine3D: metrics/refine3d.json is missing."]
+    out = ["* Refine3D (perturbed GT, DirAcc / FullAcc / DepthErr, `metrics/refine3d.json`):"]
+    for backend, splits in r.items():
+        if not isinstance(splits, dict) or "standard" not in splits:
+            continue
+        cells = [f"{s} {v['DirAcc']} / {v['FullAcc']} / {v['DepthErr']}" for s, v in splits.items()
+                 if isinstance(v, dict) and "DirAcc" in v]
+        out.append(f"  {backend}: " + "; ".join(cells) + ".")
+    return out
+
+
+def autolabel_lines(al: dict | None) -> list[str]:
+    if al is None:
+        return ["* Auto-labels: metrics/autolabel.json is missing."]
+    q, e = al["label_quality_test"], al.get("label_depth_error_test") or {}
+    line = (f"* Auto-labels refined by {al['refine_backend']['backend']}: test labels' AP3D "
+            f"{q['autolabel']['overall']['AP3D']} -> {q['refined_autolabel']['overall']['AP3D']}")
+    if e:
+        line += f", median rel. depth error {e['autolabel']['rel_err_median']} -> {e['refined_autolabel']['rel_err_median']}"
+    g = al.get("retrain_gain")
+    if g:
+        sd = "" if g["sd"] is None else f" ± {g['sd']:.2f}"
+        line += (f"; the detector retrained on them gains {g['mean']:+.2f}{sd} AP3D over the raw auto-labels "
+                 f"(seeds: " + ", ".join(f"{k} {v:+.2f}" for k, v in g["per_seed"].items())
+                 + f"; every seed positive: {'yes' if g['every_seed_positive'] else 'no'})")
+    return [line + "."]
+
+
+def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
+    out = []
+    if br:
+        cells = [f"{k} {v['loop_ms']} ms" for k, v in br["backends"].items()]
+        out.append(f"* CPU, whole loop per object (`benchmarks/refine.py`, {br['threads']} threads, "
+                   f"load {br.get('load_avg_1m')}): " + "; ".join(cells) + ".")
+    if bm:
+        out.append(f"* Peak memory, {bm['boxes_in_one_image']} boxes in one image (`benchmarks/memory.py`): "
+                   f"worst {bm['worst_peak_rss_mb']} MB (target {bm['target_mb']} MB).")
+    return out
+
+
+def results_block(metrics: Path) -> str:
+    lines = (closed_set_lines(load(metrics, "closed_set.json")) + [""] + ceilings_lines(load(metrics, "ceilings.json"))
+             + autolabel_lines(load(metrics, "autolabel.json")) + refine3d_lines(load(metrics, "refine3d.json"))
+             + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json")))
+    return "\n".join(lines)
+
+
+def splice(readme: str, block: str) -> str:
+    if START not in readme or END not in readme:
+        raise ValueError(f"the README has no {START} ... {END} block")
+    head, rest = readme.split(START, 1)
+    _, tail = rest.split(END, 1)
+    return f"{head}{START}\n{block}\n{END}{tail}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--metrics", type=Path, default=Path("metrics"))
+    ap.add_argument("--readme", type=Path, default=Path("README.md"))
+    ap.add_argument("--check", action="store_true", help="exit 1 when the README's block differs from the metrics")
+    args = ap.parse_args()
+    text = args.readme.read_text()
+    new = splice(text, results_block(args.metrics))
+    if args.check:
+        if new != text:
+            sys.exit(f"{args.readme}: the results block is not what {args.metrics}/ gives; run "
+                     "python -m refineany3d.report.readme")
+        return
+    from ..io.atomic import atomic_write_text
+
+    atomic_write_text(args.readme, new)
+    print(f"readme: results block rewritten from {args.metrics}/")
+
+
+if __name__ == "__main__":
+    main()
