@@ -1,5 +1,7 @@
-"""DVC stage `evaluate`: the project's experiments, each a function of (params, args) that calls
-ONE library function and returns its one-line summary. Run all, or some with --only.
+"""DVC stages `evaluate_<experiment>`: the project's experiments, each a function of (params, args)
+that calls ONE library function and returns its one-line summary. dvc.yaml runs each as its own
+stage (`--only <experiment>`, with its own deps), so that a change reruns only the experiments it
+touches; without --only all run in turn.
 
     python -m stages.evaluate [--params params.yaml] [--metrics metrics] [--plots plots] [--only refine3d ...]
 
@@ -11,8 +13,9 @@ Experiments:
 * closed_set - the detector's test predictions refined by every experiments.backends backend:
   Omni3D AP3D before / after, KITTI R40 of the street set, self-termination, the shift study
   -> metrics/closed_set.json, plots/experiments/*.csv, plots/gallery/.
-* autolabel - AP3D of the detector trained on GT / auto-labels / refined auto-labels (stages
-  detect, autolabel, retrain) -> metrics/autolabel.json.
+* autolabel - AP3D of the detector trained on GT / auto-labels / refined auto-labels, per seed of
+  autolabel.retrain_seeds (stages detect, autolabel, retrain), the labels' own quality before /
+  after refinement -> metrics/autolabel.json.
 * convergence - forced K = 0..4 AP3D curve and the self-termination shares -> metrics/convergence.json.
 * oracle - GT dims / rotation / depth and the auto-labeler's depth swapped in -> metrics/oracle.json.
 Add an experiment by appending (name, function) to EXPERIMENTS.
