@@ -648,6 +648,75 @@ stages:
     metrics:
       - metrics/oracle.json:
           cache: false
+  train_stage1:
+    cmd: python -m stages.train_stage1 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --out models/stage1 --metrics metrics/vlm_stage1.json
+    deps:
+      - stages/train_stage1.py
+      - src/refineany3d/vlm
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+    params:
+      - vlm.model
+      - vlm.tiny
+      - vlm.token_scheme
+      - vlm.token_init
+      - vlm.anchor_word
+      - vlm.use_cot
+      - vlm.max_pixels
+      - vlm.batch_size
+      - vlm.grad_accum
+      - vlm.seed
+      - vlm.gradient_checkpointing
+      - vlm.dtype
+      - vlm.attn_implementation
+      - vlm.checkpoint_every
+      - vlm.cpu_threads
+      - vlm.data_workers
+      - vlm.stage1
+    outs:
+      - models/stage1
+    metrics:
+      - metrics/vlm_stage1.json:
+          cache: false
+  train_stage2:
+    cmd: python -m stages.train_stage2 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --init models/stage1 --out models/stage2 --metrics metrics/vlm_stage2.json
+    deps:
+      - stages/train_stage2.py
+      - src/refineany3d/vlm
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+      - models/stage1
+    params:
+      - vlm.model
+      - vlm.token_scheme
+      - vlm.use_cot
+      - vlm.max_pixels
+      - vlm.batch_size
+      - vlm.grad_accum
+      - vlm.seed
+      - vlm.gradient_checkpointing
+      - vlm.dtype
+      - vlm.attn_implementation
+      - vlm.checkpoint_every
+      - vlm.cpu_threads
+      - vlm.data_workers
+      - vlm.stage2
+      - vlm.max_cot_tokens
+      - vlm.decode_batch_size
+      - vlm.eval_max_samples
+    outs:
+      - models/stage2
+    metrics:
+      - metrics/vlm_stage2.json:
+          cache: false
   export_vlm:
     cmd: python -m stages.export_vlm --params params.yaml --model models/stage2 --out models/refiner --metrics metrics/vlm_export.json
     deps:
