@@ -236,7 +236,6 @@ def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], ima
             model.datasets[name].margin = NEVER
             grid["chosen"][name]["never_move"] = "val bootstrap lower bound of dAP3D < 0"
     model.info = {"priors_from": [str(f) for f in train_files], "calibrated_on": [str(f) for f in val_files],
-                  "boxes_from": str(det_dir),
                   "configurations_tried": grid["configurations_tried"],
                   "note": "non-visual refiner: detector depth x ground plane (refineany3d.refine.fusion)"}
     final, _ = fused_predictions(val, preds, model)
