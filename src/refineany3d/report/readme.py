@@ -97,9 +97,10 @@ def autolabel_lines(al: dict | None) -> list[str]:
 def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     out = []
     if br:
-        cells = [f"{k} {v['loop_ms']} ms" for k, v in br["backends"].items()]
-        out.append(f"* CPU, whole loop per object (`benchmarks/refine.py`, {br['threads']} threads, "
-                   f"load {br.get('load_avg_1m')}): " + "; ".join(cells) + ".")
+        cells = [f"{k} {v['loop_ms']} ms ({v.get('loop_cpu_ms', 'n/a')} ms CPU)" for k, v in br["backends"].items()]
+        out.append(f"* Whole refinement loop per object, wall (CPU time of all threads) (`benchmarks/refine.py`, "
+                   f"{br['threads']} threads, load {br.get('load_avg_1m')} on {br.get('cpu_count')} cores): "
+                   + "; ".join(cells) + ".")
     if bm:
         out.append(f"* Peak memory, {bm['boxes_in_one_image']} boxes in one image (`benchmarks/memory.py`): "
                    f"worst {bm['worst_peak_rss_mb']} MB (target {bm['target_mb']} MB).")
