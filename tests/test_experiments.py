@@ -101,7 +101,9 @@ def test_a_missing_optional_backend_is_reported_not_fatal(tmp_path, setup):
 
     built, skipped = make_backends(["always-ok", "models/missing.onnx"], ["models/missing.onnx"], 1)
     assert [s for s, _ in built] == ["always-ok"] and skipped[0]["spec"] == "models/missing.onnx"
-    with pytest.raises(Exception):
+    from refineany3d.errors import DataError
+
+    with pytest.raises(DataError, match="missing.onnx"):  # a required backend's missing model is an error naming it
         make_backends(["models/missing.onnx"], [], 1)
 
 

@@ -52,12 +52,56 @@ def test_only_depth_changes_along_the_ray():
     assert res.tokens == ["<depth_closer><step_medium>", "<depth_closer><step_small>"] and res.exit_step == 0
 
 
+class CountingDecider(GTDirectionDecider):
+    """Records the size of every batch it is given."""
+
+    def __init__(self):
+        self.batches: list[int] = []
+
+    def decide(self, queries):
+        self.batches.append(len(queries))
+        return super().decide(queries)
+
+
 def test_ok_stops_an_object_and_batches_only_active_ones():
     objs = [make_obj(), make_obj(depth=10.0)]
-    dec = GTDirectionDecider()
+    dec = CountingDecider()
     res = refine_objects(objs, dec, t_max=2)
     assert res[1].tokens == ["<depth_ok>"] and res[1].exit_step == 1 and res[1].depths == [10.0, 10.0]
-    assert res[0].n_calls >= 1
+    assert res[0].n_calls == 2 and res[0].exit_step == 0  # still moving at the cap
+    assert dec.batches == [2, 1]  # one call for both, then only the object still active
+
+
+class NoImageDecider(GTDirectionDecider):
+    needs_image = False
+
+    def decide(self, queries):
+        assert all(q.image is None for q in queries)  # nothing rendered for a non-visual backend
+        return super().decide(queries)
+
+
+def test_refine_images_streams_crops_in_chunks_and_releases_them():
+    from refineany3d.refine.loop import refine_images
+
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    objs = [make_obj(depth=10.0 + 0.5 * k) for k in range(7)]
+    for o in objs:
+        o.crop = None  # as refine.predictions builds them: transform only
+    alive, seen = [], []
+
+    class Watch(CountingDecider):
+        def decide(self, queries):
+            alive.append(sum(o.crop is not None for o in objs))  # crops held while this chunk refines
+            return super().decide(queries)
+
+    dec = Watch()
+    images = [(rgb, list(enumerate(objs[:5]))), (rgb, [(5 + i, o) for i, o in enumerate(objs[5:])])]
+    res = refine_images(iter(images), dec, 7, t_max=2, chunk=3)
+    assert [r is not None for r in res] == [True] * 7
+    assert max(alive) <= 3 and all(o.crop is None for o in objs)  # bounded by the chunk, then released
+    assert dec.batches[0] == 3
+    res2 = refine_images(iter([(rgb, list(enumerate(objs)))]), NoImageDecider(), 7, t_max=2, chunk=3)
+    assert [r.depths for r in res2] == [r.depths for r in res] and all(o.crop is None for o in objs)
 
 
 def test_t_max_caps_and_forced_steps_run_exactly_k():
