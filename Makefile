@@ -21,7 +21,7 @@ $(VENV)/.installed: pyproject.toml
 # -> refine -> retrain -> evaluate -> report) at the demo size of params_smoke.yaml, in a scratch
 # copy under $(DEMO)/pipeline (your checkout's data/ and dvc.lock stay untouched), then the
 # headline numbers and the report's path, then wireframes of the real KITTI frames.
-# The full-size default is `dvc repro` in the checkout (params.yaml; hours on 2 CPU cores).
+# The full-size default is `make repro` in the checkout (params.yaml; 1.5-2 hours on 2 CPU cores).
 demo: venv
 	$(PY) -m flows.smoke --dir $(DEMO)/pipeline
 	cd $(DEMO)/pipeline/repo && $(CURDIR)/$(VENV)/bin/refineany3d report --summary
