@@ -15,18 +15,12 @@ import sys
 
 
 def _user_error(value: BaseException) -> bool:
-    import pickle
+    """The command line's own taxonomy of errors on user input, plus YAML errors (params files)."""
+    import yaml
 
-    from refineany3d.errors import RefineAny3DError
+    from refineany3d.cli import USER_ERRORS
 
-    kinds = (RefineAny3DError, OSError, ValueError, EOFError, pickle.UnpicklingError)
-    try:
-        import yaml
-
-        kinds += (yaml.YAMLError,)
-    except ImportError:  # pragma: no cover - yaml is a dependency
-        pass
-    return isinstance(value, kinds)
+    return isinstance(value, USER_ERRORS + (yaml.YAMLError,))
 
 
 def _stage_name() -> str:

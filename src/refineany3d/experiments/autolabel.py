@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..io.atomic import atomic_write_json
-from ..io.omni3d import annotation_box, load_omni3d, load_results
-from .closed_set import display_name, load_predictions, make_backends, stand_in_note
+from ..io.omni3d import annotation_box, load_omni3d
+from .closed_set import depth_stats, display_name, load_predictions, make_backends, stand_in_note
 from .common import TestSet, ap3d, kitti_ap, refine_all, refined_predictions
 
 PAPER = {"GT": [32.06, 23.98, 20.64], "LabelAny3D": [13.57, 11.78, 10.27], "refined": [15.76, 14.15, 10.99],
@@ -42,10 +42,8 @@ def label_depth_error(label_files: list[Path], gt_files: list[Path]) -> dict:
 
 
 def test_labels(test: TestSet, autolabel_dir: Path) -> list[dict]:
-    preds = []
-    for f in test.files:
-        preds += load_results(autolabel_dir / f"{f.stem}_results.json")[0]
-    return preds
+    """The auto-labeler's results for the test files (`<stem>_results.json`)."""
+    return load_predictions(test, autolabel_dir, "_results")
 
 
 def seed_folders(retrain_dir: Path) -> dict[str, Path]:
@@ -62,13 +60,11 @@ def seed_folders(retrain_dir: Path) -> dict[str, Path]:
 
 def results_depth_error(test: TestSet, preds: list[dict]) -> dict:
     """Median |z - z*| / z* of predictions made from GT annotations (their ann_id) against that GT."""
-    errs = []
-    for p in preds:
-        box = annotation_box(test.anns.get(int(p.get("ann_id", -1)), {"valid3D": False}))
-        if box is not None:
-            errs.append(abs(float(p["center_cam"][2]) - box.depth) / box.depth)
-    e = np.array(errs)
-    return {"n": int(len(e)), "rel_err_median": round(float(np.median(e)), 4) if len(e) else None}
+
+    gts = [test.anns.get(int(p.get("ann_id", -1))) for p in preds]
+    gts = [g if g is not None and annotation_box(g) is not None else None for g in gts]
+    d = depth_stats(preds, gts, np.array([float(p["center_cam"][2]) for p in preds]))
+    return {"n": d["n"], "rel_err_median": d.get("rel_err_median")}
 
 
 def gain_summary(per_seed: dict[str, dict]) -> dict:

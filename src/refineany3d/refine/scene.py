@@ -138,10 +138,10 @@ def normals_of(x: np.ndarray) -> np.ndarray:
 
 
 def bottom_offsets(offs: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """(M, N, 4, 3) the 4 corner offsets of each box farthest along each normal n (M, 3)."""
-    proj = np.einsum("nkc,mc->mnk", offs, n)  # (M, N, 8)
-    idx = np.argsort(proj, axis=-1)[..., -4:]  # (M, N, 4)
-    return offs[np.arange(offs.shape[0])[None, :, None], idx]
+    """(M, N, 4, 3) the 4 corner offsets of each box farthest along each normal n (M, 3): the
+    normals shared by all boxes (one per fit)."""
+    shared = np.broadcast_to(n[None], (offs.shape[0],) + n.shape)  # (N, M, 3)
+    return own_bottom_offsets(offs, shared).swapaxes(0, 1)
 
 
 def lowest_corner(box: Box3D, n: np.ndarray) -> np.ndarray:
