@@ -148,9 +148,7 @@ stages:
     cmd: python -m stages.cot --params params.yaml --samples data/samples.parquet --crops data/crops --out data/cot.parquet --rejects data/rejects_cot.parquet --metrics metrics/cot_stats.json --run data/cot_run.json --cache data/cache/cot
     deps:
       - stages/cot.py
-      - src/refineany3d/curation/cot.py
-      - src/refineany3d/curation/cot_templates.py
-      - src/refineany3d/curation/cot_remote.py
+      - src/refineany3d/curation/cot
       - src/refineany3d/actions.py
       - src/refineany3d/categories.py
       - src/refineany3d/render.py
@@ -418,6 +416,42 @@ stages:
     metrics:
       - metrics/scene_regressor.json:
           cache: false
+  train_gain_head:
+    cmd: python -m stages.train_gain_head --params params.yaml --crossfit data/crossfit --detections data/detections --fusion models/fusion.json --out models/gain_head --metrics metrics/gain_head.json
+    deps:
+      - stages/train_gain_head.py
+      - src/refineany3d/experiments/gain_head.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/backends/geometric.py
+      - src/refineany3d/geometry
+      - src/refineany3d/eval
+      - src/refineany3d/config.py
+      - data/crossfit
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+    params:
+      - gain_head
+      - scene.n_boot
+      - detector.train
+      - detector.val
+      - detector.image_root
+      - experiments.groups
+      - experiments.t_max
+      - experiments.chunk
+    outs:
+      - models/gain_head
+    metrics:
+      - metrics/gain_head.json:
+          cache: false
   ceilings:
     cmd: python -m stages.ceilings --params params.yaml --detections data/detections --fusion models/fusion.json --metrics metrics/ceilings.json
     deps:
@@ -534,6 +568,7 @@ stages:
       - models/decision_coupled.onnx.gate.json
       - models/fusion.json
       - models/scene_regressor.json
+      - models/gain_head
       - models/refiner
     params:
       - experiments
@@ -576,7 +611,13 @@ stages:
       - models/fusion_autolabel.json
       - models/decision.onnx
     params:
-      - experiments
+      - experiments.test
+      - experiments.image_root
+      - experiments.groups
+      - experiments.kitti_dataset
+      - experiments.t_max
+      - experiments.threads
+      - experiments.chunk
       - autolabel.refine_backend
       - detector.train
     metrics:
@@ -609,7 +650,15 @@ stages:
       - models/scene_regressor.json
       - models/refiner
     params:
-      - experiments
+      - experiments.test
+      - experiments.image_root
+      - experiments.groups
+      - experiments.convergence_backends
+      - experiments.convergence_k
+      - experiments.optional
+      - experiments.t_max
+      - experiments.threads
+      - experiments.chunk
     metrics:
       - metrics/convergence.json:
           cache: false
@@ -638,7 +687,10 @@ stages:
       - data/detections
       - data/autolabels
     params:
-      - experiments
+      - experiments.test
+      - experiments.image_root
+      - experiments.groups
+      - experiments.oracle_match_iou
       - autolabel.inner_fraction
       - autolabel.surface_percentile
       - autolabel.depth_source

@@ -357,6 +357,9 @@ experiments:
   backends:                        # closed-set refiners, in table order
     - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - regressor:models/scene_regressor.json   # scene regressor on cross-fitted detector boxes (stage train_regressor), non-visual
+    - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual; 3 seeds
+    - gainhead:models/gain_head/seed1.json
+    - gainhead:models/gain_head/seed2.json
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
     - gated:models/decision.onnx   # ... behind the abstention gate calibrated on val (stage calibrate_gate)
@@ -393,6 +396,20 @@ scene:
   crossfit_folds: 4                # stage crossfit: K detectors, each predicts the train fold it never saw
   crossfit_seed: 0
   ridges: [1.0, 10.0, 100.0, 1000.0]   # stage train_regressor: ridge strengths (chosen per dataset by val MSE)
+
+gain_head:
+  # The per-action IoU-gain head (stage train_gain_head; refineany3d.refine.gainhead): per sub-dataset
+  # an MLP from the scene regressor's features to each action's change of 3D IoU with GT, trained on
+  # the cross-fitted detector boxes and their action-moved copies; the margin chosen on val.
+  hidden: [64, 64]                 # hidden layer widths
+  epochs: 30                       # passes over the training states (one-cycle schedule)
+  lr: 0.003                        # peak AdamW learning rate
+  weight_decay: 0.0001
+  batch: 512                       # states per step
+  margins: [0.0, 0.01, 0.02, 0.04, 0.06, 0.08]   # min predicted IoU gain of the best move (per dataset, on val AP3D)
+  seeds: [0, 1, 2]                 # one model per seed, each scored in the closed set
+  min_train_objects: 50            # fewer matched train boxes in a sub-dataset: no head there (never moves)
+  min_val_objects: 10              # fewer matched val boxes: likewise
 
 coupled:
   # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also

@@ -56,3 +56,7 @@ scene:
 
 autolabel:
   retrain_seeds: [0, 1]           # two seeds: the per-seed layout and gain summary run, at half the cost of three
+
+gain_head:
+  epochs: 3
+  margins: [0.0, 0.01]

@@ -41,7 +41,7 @@ from refineany3d.config import CotConfig
 from refineany3d.curation.cot import (caption_request, compose_target_text, draw_framing, draw_recall_skipped,
                                       generate_cot, run_cot_stage, sample_rng, table_rows, validate_cot, CotTarget,
                                       row_action)
-from refineany3d.curation.cot_templates import SIZE_RANGES, TemplateCaptioner, TemplateComposer
+from refineany3d.curation.cot.templates import SIZE_RANGES, TemplateCaptioner, TemplateComposer
 from refineany3d.geometry import Box3D, rotation_y
 from refineany3d.io.atomic import atomic_write_json
 from refineany3d.render import CropTransform

@@ -392,3 +392,48 @@ def test_the_scene_regressor_trains_on_train_boxes_and_is_selected_on_val(tiny, 
     preds = load_predictions(test, setup["det"])
     res = refine_all(test, preds, dec, 2)
     assert all(r.n_calls <= 2 for r in res) and dec.name == "scene-regressor"
+
+
+def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_depth(tiny, setup, fusion, tmp_path):
+    """One model per seed, margins chosen on val; as a backend it answers the paper's tokens, each
+    move is exactly its token's step, at most T_max calls, and scores / dims / yaw never change."""
+    from refineany3d.actions import ALL_ACTIONS
+    from refineany3d.config import GainHeadConfig
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all, refined_predictions
+    from refineany3d.experiments.gain_head import train_gain_heads
+    from refineany3d.io.atomic import atomic_write_json
+    from refineany3d.io.omni3d import prediction_box
+    from refineany3d.refine.backends import make_decider
+
+    cf = tmp_path / "cf"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:  # stand-in for the cross-fitted boxes: the same noise model as the val / test ones
+        save_results(noisy_predictions(f, 5), cf / f.name)
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    cfg = GainHeadConfig(hidden=[16], epochs=3, margins=[0.0, 0.01], seeds=[0, 1], min_train_objects=20, min_val_objects=3)
+    models, rec = train_gain_heads(train, val, tiny, cf, setup["det"], fusion["path"], cfg, GROUPS, 2, 16, 20, progress=False)
+    assert set(models) == {0, 1} and set(rec["seeds"]) == {0, 1}
+    assert rec["configurations_tried"] == 2 * 2
+    for s in rec["seeds"].values():
+        for name, q in s["val_head_quality"].items():
+            assert "skipped" in q or (q["train_states"] % 7 == 0 and 0 <= q["best_action_agreement_pct"] <= 100)
+    model = models[0]
+    assert model.datasets, rec["seeds"][0]["val_head_quality"]
+    for head in model.datasets.values():  # force moves, to exercise them
+        head.margin = -1.0
+    path = tmp_path / "gain.json"
+    atomic_write_json(path, model.to_json())
+    dec = make_decider(f"gainhead:{path}")
+    assert dec.name == "gain-head" and dec.needs_image is False
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])
+    res = refine_all(test, preds, dec, 2)
+    tokens = {a.tokens: a for a in ALL_ACTIONS}
+    assert any(r.box.depth != r.depths[0] for r in res)
+    for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):
+        assert r.n_calls <= 2 and q["score"] == p["score"] and q["dimensions"] == p["dimensions"]
+        assert np.allclose(q["pose"], p["pose"])
+        s_obj = prediction_box(p).s_obj
+        for t, d0, d1 in zip(r.tokens, r.depths, r.depths[1:]):
+            assert d1 == pytest.approx(max(d0 + tokens[t].depth_delta(s_obj), 0.1))

@@ -845,10 +845,12 @@ class ExperimentsConfig:
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
     backends: list[str] = field(default_factory=lambda: [
-        "fusion:models/fusion.json", "regressor:models/scene_regressor.json", "models/decision.onnx", "models/decision_coupled.onnx", "gated:models/decision.onnx",
-        "gated:models/decision_coupled.onnx", "geometric", "vlm-nocot:models/refiner"])
+        "fusion:models/fusion.json", "regressor:models/scene_regressor.json", "gainhead:models/gain_head/seed0.json",
+        "gainhead:models/gain_head/seed1.json", "gainhead:models/gain_head/seed2.json", "models/decision.onnx",
+        "models/decision_coupled.onnx", "gated:models/decision.onnx", "gated:models/decision_coupled.onnx", "geometric",
+        "vlm-nocot:models/refiner"])
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
-    gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.experiments.gate)."""
+    gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.refine.backends.gated)."""
     optional: list[str] = field(default_factory=lambda: ["vlm-nocot:models/refiner"])
     """Backends skipped (and reported as absent) when their model is not there."""
     convergence_backends: list[str] = field(default_factory=lambda: ["models/decision.onnx",
@@ -1046,6 +1048,44 @@ class SceneConfig:
 
 
 @dataclass
+class GainHeadConfig:
+    """The per-action IoU-gain head (stage train_gain_head; refineany3d.refine.gainhead): per
+    sub-dataset an MLP from the scene regressor's features to each action's change of 3D IoU,
+    trained on the cross-fitted detector boxes (stage crossfit) and their action-moved copies."""
+
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    """Hidden layer widths of the MLP."""
+    epochs: int = 30
+    """Passes over the training states (one-cycle learning-rate schedule)."""
+    lr: float = 3e-3
+    """Peak AdamW learning rate."""
+    weight_decay: float = 1e-4
+    """AdamW weight decay."""
+    batch: int = 512
+    """States per optimiser step."""
+    margins: list[float] = field(default_factory=lambda: [0.0, 0.01, 0.02, 0.04, 0.06, 0.08])
+    """Grid of the minimum predicted IoU gain of the best move (chosen per dataset on val AP3D)."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    """One model per seed (initialisation and batch order), each scored in the closed set."""
+    min_train_objects: int = 50
+    """A sub-dataset with fewer matched train boxes gets no head (it never moves)."""
+    min_val_objects: int = 10
+    """... and likewise with fewer matched val boxes to choose its margin on."""
+
+    def __post_init__(self) -> None:
+        if self.min_train_objects < 1 or self.min_val_objects < 1:
+            raise ValueError("gain_head.min_train_objects and min_val_objects must be >= 1")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"gain_head.hidden must be non-empty positive widths, got {self.hidden}")
+        if self.epochs < 1 or self.batch < 1 or self.lr <= 0 or self.weight_decay < 0:
+            raise ValueError("gain_head: epochs and batch must be >= 1, lr > 0, weight_decay >= 0")
+        if not self.margins or any(m < 0 for m in self.margins):
+            raise ValueError(f"gain_head.margins must be non-empty values >= 0, got {self.margins}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"gain_head.seeds must be non-empty and distinct, got {self.seeds}")
+
+
+@dataclass
 class Params:
     """All sections of params.yaml."""
 
@@ -1066,6 +1106,7 @@ class Params:
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     flows: FlowsConfig = field(default_factory=FlowsConfig)
     autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)

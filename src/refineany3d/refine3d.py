@@ -39,30 +39,9 @@ from .geometry.box import Box3D
 from .io.atomic import atomic_write_json
 from .render import CropTransform, crop_image
 
-DIRECTION_ORDER = (Direction.CLOSER, Direction.OK, Direction.FARTHER)
-ACTION_LABELS = [a.direction.name.lower() + ("" if a.direction is Direction.OK else "/" + a.magnitude.name.lower())
-                 for a in ALL_ACTIONS]  # closer/small ... farther/large, ok
-TOKEN_TO_ACTION = {a.tokens: a for a in ALL_ACTIONS}
-
-
-# ---------------------------------------------------------------- metrics
-
-
-def first_step_metrics(pred: Sequence[Action], target: Sequence[Action]) -> dict:
-    """DirAcc / FullAcc (%) and confusion matrices of first-step actions against targets."""
-    if len(pred) != len(target):
-        raise ValueError(f"{len(pred)} predictions for {len(target)} targets")
-    n = len(target)
-    conf = np.zeros((7, 7), dtype=np.int64)
-    for p, t in zip(pred, target):
-        conf[t.index, p.index] += 1
-    d_index = {d: i for i, d in enumerate(DIRECTION_ORDER)}
-    conf_dir = np.zeros((3, 3), dtype=np.int64)
-    for p, t in zip(pred, target):
-        conf_dir[d_index[t.direction], d_index[p.direction]] += 1
-    return {"DirAcc": round(100.0 * float(np.trace(conf_dir)) / max(n, 1), 2),
-            "FullAcc": round(100.0 * float(np.trace(conf)) / max(n, 1), 2), "n": n,
-            "confusion_action": conf.tolist(), "confusion_direction": conf_dir.tolist()}
+# The metrics of one decision step live on the package's low floor (refineany3d.eval.decisions),
+# where the decision model's training and export read them too; re-exported here.
+from .eval.decisions import ACTION_LABELS, DIRECTION_ORDER, TOKEN_TO_ACTION, first_step_metrics  # noqa: E402
 
 
 def depth_error(final_depths: np.ndarray, gt_depths: np.ndarray, s_obj: np.ndarray) -> float:

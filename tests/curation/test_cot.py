@@ -31,8 +31,8 @@ from refineany3d.config import CotConfig, CotEndpointConfig
 from refineany3d.curation import cot
 from refineany3d.curation.cot import (FRAMINGS, CotSteps, CotTarget, compose_target_text, generate_cot,
                                       run_cot_stage, validate_cot)
-from refineany3d.curation.cot_remote import BackendConfigError, BackendUnavailable
-from refineany3d.curation.cot_templates import (DECISION, EVIDENCE, IDENTIFY, INTENSITY, RECALL, SIZE_RANGES,
+from refineany3d.curation.cot.remote import BackendConfigError, BackendUnavailable
+from refineany3d.curation.cot.templates import (DECISION, EVIDENCE, IDENTIFY, INTENSITY, RECALL, SIZE_RANGES,
                                                 TemplateCaptioner, TemplateComposer, colour_name, noun_forms)
 from refineany3d.geometry import Box3D, rotation_y
 from refineany3d.render import CropTransform

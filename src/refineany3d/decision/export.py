@@ -92,7 +92,7 @@ def parity(model: DecisionCNN, sess, x: np.ndarray) -> dict:
 
 
 def accuracy(sess, x: np.ndarray, targets: list, batch: int = 64) -> dict:
-    from ..refine3d import first_step_metrics
+    from ..eval.decisions import first_step_metrics
 
     t0 = time.perf_counter()
     d, m = run_session(sess, x, batch)

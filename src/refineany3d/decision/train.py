@@ -29,7 +29,7 @@ from ..actions import ALL_ACTIONS, Action
 from ..config import DecisionConfig
 from ..errors import DataError
 from ..io.atomic import atomic_write_json
-from ..refine3d import first_step_metrics
+from ..eval.decisions import first_step_metrics
 from .data import RenderedSamples, SampleTable, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 

@@ -28,7 +28,7 @@ import numpy as np
 from ..actions import ALL_ACTIONS, target_action
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..io.omni3d import annotation_box, prediction_box
-from ..refine3d import TOKEN_TO_ACTION, first_step_metrics
+from ..eval.decisions import TOKEN_TO_ACTION, first_step_metrics
 from .common import TestSet, ap3d, evaluated_only, kitti_ap, matched_gt, refine_all, refined_predictions, with_box
 
 DEPTH_BINS = {"SynthStreet": [0, 10, 20, 30, 45, 1e9], "SynthRoom": [0, 2, 3, 4, 5.5, 1e9],
@@ -145,6 +145,28 @@ def shift_metrics(preds: list[dict], gts: list[dict | None], first_tokens: list[
     return m
 
 
+def best_action_labels(preds: list[dict], gts: list[dict | None]) -> list:
+    """Per matched box (in order), the action that raises its 3D IoU with GT the most
+    (refine.gainhead.best_actions: <depth_ok> when no move raises it)."""
+    from ..refine.gainhead import action_gains, best_actions
+
+    idx = [i for i, g in enumerate(gts) if g is not None]
+    return best_actions(action_gains([prediction_box(preds[i]) for i in idx], [annotation_box(gts[i]) for i in idx]))
+
+
+def best_action_metrics(gts: list[dict | None], labels: list, first_tokens: list[str]) -> dict:
+    """First-step DirAcc / FullAcc against the best-action labels (in-domain / out-of-domain too)."""
+    idx = [i for i, g in enumerate(gts) if g is not None]
+    pred = [TOKEN_TO_ACTION[first_tokens[i]] for i in idx]
+    out = {k: v for k, v in first_step_metrics(pred, labels).items() if k in ("DirAcc", "FullAcc", "n")}
+    out["label_share_pct"] = {a.tokens: round(100 * sum(t == a for t in labels) / max(len(labels), 1), 1) for a in ALL_ACTIONS}
+    for name, want in (("in_training_domain", True), ("occluded_truncated_or_small", False)):
+        keep = [k for k, i in enumerate(idx) if is_clean(gts[i]) == want]
+        m = first_step_metrics([pred[k] for k in keep], [labels[k] for k in keep])
+        out[name] = {k: m[k] for k in ("DirAcc", "FullAcc", "n")}
+    return out
+
+
 def is_clean(gt: dict, cfg=None) -> bool:
     """The GT object lies in the training filter's domain (paper thresholds, FilterConfig): visible
     >= 0.8, truncated <= 0.05, tight 2D box >= 32 px a side. Used to split the shift study only."""
@@ -225,7 +247,7 @@ def iou_change(preds: list[dict], after: list, gts: list[dict | None]) -> dict:
 
 
 def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, workdir: Path, progress: bool,
-                n_boot: int = 200, seed: int = 0) -> tuple[dict, list]:
+                n_boot: int = 200, seed: int = 0, best_labels: list | None = None) -> tuple[dict, list]:
     from ..eval.bootstrap import paired_bootstrap
 
     t0 = time.perf_counter()
@@ -248,6 +270,9 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
            "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
                      "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
                      "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
+                     "detector_boxes_best_action": best_action_metrics(
+                         gts, best_action_labels(preds, gts) if best_labels is None else best_labels,
+                         [r.tokens[0] for r in results]),
                      "error_factors": error_factor_study(test, preds, gts, decider, cfg.chunk),
                      "depth_only_ap3d": {"before": ap3d(test, dep_preds, cfg.groups)["overall"],
                                          "after": ap3d(test, dep_refined, cfg.groups)["overall"]}},
@@ -297,9 +322,10 @@ def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir:
               "depth_error_by_distance_before": binned_errors(test, preds, gts, before_d), "backends": {}}
     backends, skipped = make_backends(cfg.backends, cfg.optional, cfg.threads)
     record["skipped_backends"] = skipped
+    best = best_action_labels(preds, gts)
     gallery_results = None
     for spec, decider in backends:
-        row, results = run_backend(test, preds, gts, spec, decider, cfg, metrics_dir, progress, n_boot, seed)
+        row, results = run_backend(test, preds, gts, spec, decider, cfg, metrics_dir, progress, n_boot, seed, best)
         row["delta"] = delta(row["after"], record["before"])
         record["backends"][spec] = row
         if spec == cfg.gallery_backend:

@@ -13,61 +13,17 @@ so the calibrated gate cannot do worse than the detector on val.
 
     make_decider("gated:models/decision_coupled.onnx")   # reads models/decision_coupled.onnx.gate.json
 
-refineany3d.refine.backends registers the name "gated" (imported from here on first use).
+The gated decider itself is refineany3d.refine.backends.gated (the backend name "gated").
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-
-from ..actions import Action, Direction
-from ..errors import DataError
-from ..refine.base import Decision, Query
+from ..refine.backends.gated import GatedDecider, gate_path, make_gated
 
 GRID = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
-
-
-class GatedDecider:
-    """Wraps a CNN decider (one with `logits(x)` and `input_size`): argmax move only if p >= tau."""
-
-    def __init__(self, inner, tau: float):
-        if not hasattr(inner, "logits"):
-            raise ValueError(f"the gate needs a decider with logits (the CNN ones), got {inner.name}")
-        self.inner, self.tau = inner, float(tau)
-        self.name = f"{inner.name}+gate{self.tau:.2f}"
-
-    def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ..decision.codec import decode, preprocess
-
-        out = []
-        for i in range(0, len(queries), self.inner.batch_size):
-            x = preprocess([q.image for q in queries[i:i + self.inner.batch_size]], self.inner.input_size)
-            d, m = self.inner.logits(x)
-            p = np.exp(d - d.max(axis=1, keepdims=True))
-            p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther
-            for a, pr in zip(decode(d, m), p):
-                keep = a.direction is Direction.OK or pr[int(a.direction) + 1] >= self.tau
-                out.append(Decision(a if keep else Action(Direction.OK)))
-        return out
-
-
-def gate_path(model: str | Path) -> Path:
-    return Path(f"{model}.gate.json")
-
-
-def make_gated(spec: str, threads: int = 2, **_) -> GatedDecider:
-    """`gated:<model>`: the model's decider behind its calibrated gate (<model>.gate.json)."""
-    from ..refine.backends import make_decider
-
-    model = spec.split(":", 1)[1]
-    path = gate_path(model)
-    if not path.is_file():
-        raise DataError(path, None, "no calibrated gate for this model (run the calibrate_gate stage)")
-    return GatedDecider(make_decider(model, threads=threads), float(json.loads(path.read_text())["tau"]))
 
 
 def calibrate_gate(model: str, val, preds: list[dict], groups: dict, t_max: int = 2, chunk: int = 256,

@@ -38,6 +38,7 @@ class Query:
     score: float | None = None  # the upstream detector's confidence, when known
     dataset: str = ""  # the sub-dataset's name, when known
     plan: float | None = None  # a scene-aware backend's own target depth (set by its prepare_image)
+    scene: object | None = None  # a scene-aware backend's per-object context (set by its prepare_image)
 
 
 @dataclass(frozen=True)

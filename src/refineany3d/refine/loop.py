@@ -38,6 +38,7 @@ class RefineObject:
     score: float | None = None  # the upstream detector's confidence, when it gave one
     dataset: str = ""  # the sub-dataset's name (info.name of its dataset file), for per-dataset calibrations
     plan: float | None = None  # a scene-aware backend's target depth, set by its prepare_image()
+    scene: object | None = None  # a scene-aware backend's per-object context (e.g. its ground hint), set likewise
 
 
 @dataclass
@@ -81,7 +82,7 @@ def make_query(obj: RefineObject, box: Box3D, render: bool = True) -> Query:
         raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
     image = render_sample(obj.crop, obj.transform, box, obj.K) if render else None
     return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size, obj.score,
-                 obj.dataset, obj.plan)
+                 obj.dataset, obj.plan, obj.scene)
 
 
 def prepare_image(decider: Decider, objects: Sequence[RefineObject]) -> None:

@@ -217,9 +217,11 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
         dom_cells = [num(dom[k]["DirAcc"]) + f"<br><span class='note'>n {esc(dom[k]['n'])}</span>" if k in dom else "–"
                      for k in ("in_training_domain", "occluded_truncated_or_small")]
         dep_ap = (f"{num(dep['before']['AP3D'])} → {num(dep['after']['AP3D'])}" if dep else "–")
+        best = s.get("detector_boxes_best_action")
+        best_cell = f"{num(best['DirAcc'])} / {num(best['FullAcc'])}" if best else "–"
         rows.append([backend_label(b), num(s["depth_only_gt_boxes"]["DirAcc"]), num(s["detector_boxes"]["DirAcc"]),
                      num(round(s["detector_boxes"]["DirAcc"] - s["depth_only_gt_boxes"]["DirAcc"], 2), True), *dom_cells,
-                     num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]), dep_ap,
+                     num(s["depth_only_gt_boxes"]["FullAcc"]), num(s["detector_boxes"]["FullAcc"]), best_cell, dep_ap,
                      f"{num(cs['before']['overall']['AP3D'])} → {num(b['after']['overall']['AP3D'])}",
                      esc(s["detector_boxes"]["n"])])
         panels[f"{b['backend']}: depth-only"] = s["depth_only_gt_boxes"]["confusion_direction"]
@@ -231,12 +233,14 @@ def shift_section(cs: dict | None, coupled: dict | None, gate: dict | None = Non
             "detector's own boxes. Label = the direction to the GT depth (target_action((d − d*) / s_obj)).</p>"
             + table(["backend", "DirAcc depth-only", "DirAcc detector", "shift", "DirAcc detector, in training domain",
                      "DirAcc detector, occluded / truncated / small", "FullAcc depth-only", "FullAcc detector",
-                     "AP3D depth-only: before → after", "AP3D detector: before → after", "n"], rows)
+                     "DirAcc / FullAcc detector, best-action labels", "AP3D depth-only: before → after", "AP3D detector: before → after", "n"], rows)
             + "<p class='note'>The depth-only AP3D columns refine the GT boxes placed at the detector's depths (the "
               "matched, evaluated objects only): what the same refiner does when depth is the only error. "
               "<b>In training domain</b> = the GT object passes the training filter (visibility >= 0.8, truncation "
               "<= 0.05, 2D box >= 32 px): an occluded or truncated object's crop frames only its visible part, "
-              "which no training crop does.</p>")
+              "which no training crop does. <b>Best-action labels</b>: the label is the action (of the 7) that raises the "
+              "box's 3D IoU with GT the most, <code>&lt;depth_ok&gt;</code> when none does; with the detector's dims "
+              "and yaw errors this is often not the direction to the GT depth.</p>")
     body += factor_table(cs)
     if coupled is not None:
         body += coupled_table(coupled)

@@ -247,7 +247,8 @@ def make_vlm_decider(spec: str, threads: int | None = None, **options):
     return None
 
 
-def register_vlm_backends(register) -> None:
-    """Register the four spec prefixes with a registry's register(name, factory(spec, threads=, seed=))."""
-    for name in ("vlm", "vlm-nocot", "vllm", "vllm-nocot"):
-        register(name, lambda spec, threads=2, seed=0, **kw: make_vlm_decider(spec, threads=threads))
+def vlm_factory(spec: str, threads: int = 2, seed: int = 0, **_):
+    """The registry's factory for the four VLM prefixes (refine.backends registers it by name)."""
+    return make_vlm_decider(spec, threads=threads)
+
+

@@ -39,8 +39,8 @@ from pathlib import Path
 
 import httpx
 
-from ..config import CotEndpointConfig
-from .cot import ENCLOSURE_TERMS, MAX_CAPTION_WORDS, SIZE_TERMS, BadAnswer, CaptionRequest, CaptionUnavailable, CotSteps, CotTarget, stable_int
+from ...config import CotEndpointConfig
+from .core import ENCLOSURE_TERMS, MAX_CAPTION_WORDS, SIZE_TERMS, BadAnswer, CaptionRequest, CaptionUnavailable, CotSteps, CotTarget, stable_int
 
 log = logging.getLogger(__name__)
 RETRY_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504})

@@ -1,0 +1,73 @@
+"""The backend registry: names -> factories, and `make_decider(spec)`.
+
+It imports no backend: the package (refineany3d.refine.backends) registers the built-in ones,
+the heavy or optional ones (VLM, gate, scene backends) as "module:function" strings imported on
+first use, and a plug-in joins with `register_backend(name, factory)` (detectron2's pattern), so
+a backend module may import `make_decider` from here without an import circle.
+
+A factory is called as factory(spec, threads=..., seed=...) -> Decider; a name may be followed by
+':' and an argument that its factory parses (e.g. "vlm:PATH").
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Callable, Union
+
+from ...errors import RefineAny3DError
+from ..base import Decider
+
+Factory = Callable[..., Decider]
+BACKENDS: dict[str, Union[Factory, str]] = {}
+
+
+class BackendError(RefineAny3DError, ValueError):
+    """An unknown backend spec."""
+
+
+def register_backend(name: str, factory: Union[Factory, str]) -> None:
+    """Add a backend under a name the CLI and stages accept: a callable, or "package.module:function"
+    imported when the name is first used."""
+    if name in BACKENDS:
+        raise ValueError(f"backend {name!r} is already registered")
+    BACKENDS[name] = factory
+
+
+def factory_of(name: str) -> Factory:
+    """The callable behind a registered name (a lazy "module:function" entry is imported now)."""
+    f = BACKENDS[name]
+    if isinstance(f, str):
+        module, func = f.split(":")
+        f = BACKENDS[name] = getattr(importlib.import_module(module), func)
+    return f
+
+
+def has_prefix(spec: str) -> bool:
+    """'name:arg' (e.g. 'vlm-nocot:models/refiner', 'gated:models/decision.onnx'), not a plain path."""
+    return ":" in spec and not Path(spec).exists()
+
+
+def spec_model_path(spec: str) -> Path:
+    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner."""
+    return Path(spec.split(":", 1)[1]) if has_prefix(spec) else Path(spec)
+
+
+def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
+    """A backend from a name ('geometric', 'always-ok', 'random', 'oracle', 'name:arg') or a
+    model path (*.onnx -> onnxruntime; *.pt or a folder with decision.pt -> torch)."""
+    name = spec.split(":", 1)[0] if has_prefix(spec) else spec
+    if name in BACKENDS:
+        return factory_of(name)(spec, threads=threads, seed=seed)
+    path = Path(spec)
+    if path.suffix == ".onnx":
+        return factory_of("onnx")(f"onnx:{path}", threads=threads, seed=seed)
+    if path.suffix == ".pt" or (path / "decision.pt").is_file():
+        return factory_of("torch")(f"torch:{path}", threads=threads, seed=seed)
+    known = ", ".join(sorted(BACKENDS))
+    raise BackendError(f"unknown decision backend {spec!r}: give a backend name ({known}) or a model path "
+                       "(.onnx, .pt, or a folder with decision.pt)")
+
+
+__all__ = ["BACKENDS", "BackendError", "Factory", "factory_of", "has_prefix", "make_decider", "register_backend",
+           "spec_model_path"]

@@ -1,0 +1,44 @@
+"""DVC stage `train_gain_head`: the per-action IoU-gain head (refineany3d.experiments.gain_head),
+trained on the cross-fitted detector boxes of the train split (stage crossfit) and their
+action-moved copies, margins chosen on the detector's VAL predictions; one model per seed ->
+models/gain_head/seed<s>.json, metrics/gain_head.json. The backend
+"gainhead:models/gain_head/seed0.json" uses one.
+
+    python -m stages.train_gain_head [--params params.yaml] [--crossfit data/crossfit] [--detections data/detections] \
+        [--fusion models/fusion.json] [--out models/gain_head] [--metrics metrics/gain_head.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from refineany3d.config import Params
+from refineany3d.detector.train import expand_globs
+from refineany3d.experiments.gain_head import train_gain_heads
+from refineany3d.io.atomic import atomic_write_json
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--crossfit", type=Path, default=Path("data/crossfit"))
+    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
+    ap.add_argument("--fusion", type=Path, default=Path("models/fusion.json"))
+    ap.add_argument("--out", type=Path, default=Path("models/gain_head"))
+    ap.add_argument("--metrics", type=Path, default=Path("metrics/gain_head.json"))
+    args = ap.parse_args()
+    p = Params.from_yaml(args.params)
+    models, record = train_gain_heads(expand_globs(p.detector.train), expand_globs(p.detector.val), p.detector.image_root,
+                                      args.crossfit, args.detections, args.fusion, p.gain_head, p.experiments.groups,
+                                      p.experiments.t_max, p.experiments.chunk, p.scene.n_boot)
+    for seed, model in models.items():
+        atomic_write_json(args.out / f"seed{seed}.json", model.to_json(), indent=1)
+    atomic_write_json(args.metrics, record, indent=1)
+    per_seed = "; ".join(f"seed {s}: {r['val_AP3D_gain_head']['AP3D']}" for s, r in record["seeds"].items())
+    print(f"train_gain_head: val AP3D {record['val_AP3D_detector']['AP3D']} -> {per_seed} "
+          f"({record['configurations_tried']} configurations) -> {args.out}")
+
+
+if __name__ == "__main__":
+    main()
