@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 REAL ?= ../shared/data/real
 DEMO ?= runs/demo
 
-.PHONY: demo test venv bench clean repro
+.PHONY: demo test venv bench clean repro lint
 
 venv: $(VENV)/.installed
 
@@ -35,6 +35,11 @@ demo: venv
 
 test: venv
 	$(PY) -m pytest -q
+
+# ruff (pyproject.toml [tool.ruff]): the linter and the formatter's check; CI runs both.
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # The full-size default: `dvc repro` in this checkout (params.yaml) with the venv first on PATH,
 # so that every stage's `python -m stages.X` runs the project's own interpreter (no activation by

@@ -28,9 +28,18 @@ from refineany3d.curation.judges import HeuristicJudge, OpenAICompatJudge
 from refineany3d.curation.semantic import judge_rows, make_request
 from refineany3d.io.atomic import atomic_write_json
 
-ANSWER = json.dumps({"recognizable": True, "predicted_category": "car", "category_agreement": "agree",
-                     "occlusion": "none", "edge_truncation": "none", "box_tightness": "tight",
-                     "image_quality": "good", "rationale": "stub"})
+ANSWER = json.dumps(
+    {
+        "recognizable": True,
+        "predicted_category": "car",
+        "category_agreement": "agree",
+        "occlusion": "none",
+        "edge_truncation": "none",
+        "box_tightness": "tight",
+        "image_quality": "good",
+        "rationale": "stub",
+    }
+)
 
 
 def synthetic_table(root: Path, n_images: int, per_image: int, seed: int = 0) -> pa.Table:
@@ -44,9 +53,20 @@ def synthetic_table(root: Path, n_images: int, per_image: int, seed: int = 0) ->
             w, h = rng.uniform(40, 300), rng.uniform(40, 200)
             x, y = rng.uniform(0, 1242 - w), rng.uniform(0, 375 - h)
             box = [x, y, x + w, y + h]
-            rows.append({"ann_id": i * 100 + k, "dataset": "Bench", "image_root": str(root), "file_path": f"{i}.png",
-                         "category_name": "car", "bbox2D_tight": box, "bbox2D_proj": box, "visibility": 1.0,
-                         "truncation": 0.0, "iou_tight_proj": 0.95})
+            rows.append(
+                {
+                    "ann_id": i * 100 + k,
+                    "dataset": "Bench",
+                    "image_root": str(root),
+                    "file_path": f"{i}.png",
+                    "category_name": "car",
+                    "bbox2D_tight": box,
+                    "bbox2D_proj": box,
+                    "visibility": 1.0,
+                    "truncation": 0.0,
+                    "iou_tight_proj": 0.95,
+                }
+            )
     return pa.Table.from_pylist(rows)
 
 
@@ -87,8 +107,11 @@ class StubServer:
 
 def bench_openai(n_requests: int = 64, latency_s: float = 0.05) -> dict:
     img = np.random.default_rng(1).integers(0, 255, (375, 1242, 3), dtype=np.uint8)
-    cols = {"ann_id": list(range(n_requests)), "category_name": ["car"] * n_requests,
-            "bbox2D_proj": [[500.0, 100.0, 700.0, 300.0]] * n_requests}
+    cols = {
+        "ann_id": list(range(n_requests)),
+        "category_name": ["car"] * n_requests,
+        "bbox2D_proj": [[500.0, 100.0, 700.0, 300.0]] * n_requests,
+    }
     reqs = [make_request(cols, i, img, [500.0, 100.0, 700.0, 300.0]) for i in range(n_requests)]
     server = StubServer(latency_s)
     out = {"latency_s": latency_s, "requests": n_requests}

@@ -38,9 +38,19 @@ import pyarrow.parquet as pq
 
 from refineany3d.actions import SLOTS, sample_ratio
 from refineany3d.config import CotConfig
-from refineany3d.curation.cot import (caption_request, compose_target_text, draw_framing, draw_recall_skipped,
-                                      generate_cot, run_cot_stage, sample_rng, table_rows, validate_cot, CotTarget,
-                                      row_action)
+from refineany3d.curation.cot import (
+    CotTarget,
+    caption_request,
+    compose_target_text,
+    draw_framing,
+    draw_recall_skipped,
+    generate_cot,
+    row_action,
+    run_cot_stage,
+    sample_rng,
+    table_rows,
+    validate_cot,
+)
 from refineany3d.curation.cot.templates import SIZE_RANGES, TemplateCaptioner, TemplateComposer
 from refineany3d.geometry import Box3D, rotation_y
 from refineany3d.io.atomic import atomic_write_json
@@ -68,8 +78,11 @@ def build_samples(root: Path, n_ann: int, seed: int = 0) -> tuple[Path, Path]:
     (crops / "00000").mkdir(parents=True)
     rows = []
     for a in range(n_ann):
-        box = Box3D([rng.uniform(-5, 5), rng.uniform(-1, 2), rng.uniform(5, 40)], rng.uniform(0.3, 4, 3),
-                    rotation_y(rng.uniform(-3, 3)))
+        box = Box3D(
+            [rng.uniform(-5, 5), rng.uniform(-1, 2), rng.uniform(5, 40)],
+            rng.uniform(0.3, 4, 3),
+            rotation_y(rng.uniform(-3, 3)),
+        )
         crop_img = crop_picture(rng)
         cv2.imwrite(str(crops / "00000" / f"{a}.jpg"), crop_img, [cv2.IMWRITE_JPEG_QUALITY, 95])
         uv = box.corners() @ K.T  # (8, 3)
@@ -77,12 +90,27 @@ def build_samples(root: Path, n_ann: int, seed: int = 0) -> tuple[Path, Path]:
         crop = CropTransform.around_box([*uv.min(0), *uv.max(0)]).to_dict()
         for slot in SLOTS:
             r = sample_ratio(slot, rng)
-            rows.append({"sample_id": f"{a}_{slot.index}", "ann_id": a, "r": r, "delta_z": r * box.s_obj,
-                         "target_direction": int(slot.action.direction), "target_magnitude": int(slot.action.magnitude),
-                         "target_tokens": slot.action.tokens, "center_cam": box.shifted_depth(r * box.s_obj).center,
-                         "gt_center_cam": box.center, "dimensions": box.dims, "R_cam": box.R.reshape(9),
-                         "K": K.reshape(9), "crop_path": f"00000/{a}.jpg", **crop, "category_name": cats[a % len(cats)],
-                         "dataset": "KITTI" if a % 3 else "SUNRGBD", "split": "train"})
+            rows.append(
+                {
+                    "sample_id": f"{a}_{slot.index}",
+                    "ann_id": a,
+                    "r": r,
+                    "delta_z": r * box.s_obj,
+                    "target_direction": int(slot.action.direction),
+                    "target_magnitude": int(slot.action.magnitude),
+                    "target_tokens": slot.action.tokens,
+                    "center_cam": box.shifted_depth(r * box.s_obj).center,
+                    "gt_center_cam": box.center,
+                    "dimensions": box.dims,
+                    "R_cam": box.R.reshape(9),
+                    "K": K.reshape(9),
+                    "crop_path": f"00000/{a}.jpg",
+                    **crop,
+                    "category_name": cats[a % len(cats)],
+                    "dataset": "KITTI" if a % 3 else "SUNRGBD",
+                    "split": "train",
+                }
+            )
     path = root / "samples.parquet"
     pq.write_table(pa.Table.from_pylist(rows), path)
     return path, crops
@@ -120,9 +148,19 @@ def make_targets(table: pa.Table, crops: Path, cfg: CotConfig) -> list[CotTarget
     for row in table_rows(table):
         req = caption_request(row, crops)
         rng = sample_rng(cfg.seed, row["sample_id"])
-        out.append(CotTarget(row["sample_id"], row["ann_id"], req.category, row_action(row),
-                             draw_framing(rng, cfg.framing_weights), draw_recall_skipped(rng, cfg.recall_skip),
-                             f"a grey {req.category} {req.viewpoint}", req.scene, req.viewpoint))
+        out.append(
+            CotTarget(
+                row["sample_id"],
+                row["ann_id"],
+                req.category,
+                row_action(row),
+                draw_framing(rng, cfg.framing_weights),
+                draw_recall_skipped(rng, cfg.recall_skip),
+                f"a grey {req.category} {req.viewpoint}",
+                req.scene,
+                req.viewpoint,
+            )
+        )
     return out
 
 
@@ -152,18 +190,40 @@ def main() -> None:
         assert res.kept.num_rows == n, res.stats["reject_reasons"]
         assert res.kept.equals(results[1].kept)  # the process pool changes nothing but the speed
         out = root / "out"
-        t_stage, _ = best_of(lambda: run_cot_stage(cfg, path, out / "cot.parquet", out / "rejects.parquet",
-                                                out / "stats.json", out / "run.json", None, crops, progress=False),
-                          args.repeats)
-    result = {"benchmark": "cot", "backend": "template-standin + template-standin-captioner", "samples": n,
-              "annotations": args.annotations, "compose_validate_per_s": round(n / t_cv),
-              "generate_1_worker_per_s": round(n / t_gen1), "generate_per_s": round(n / t_gen),
-              "stage_per_s": round(n / t_stage), "samples_per_s": round(n / t_gen), "target_per_s": 5000,
-              "meets_target": n / t_gen >= 5000, "workers": cfg.workers,
-              "generate_per_cpu_s_1_worker": round(n / cpu_gen1), "generate_per_cpu_s": round(n / cpu_gen),
-              "cpu_count": os.cpu_count(),
-              "load_avg_1min": round(os.getloadavg()[0], 2), "python": platform.python_version(),
-              "distinct_cot_ratio": round(res.stats["distinct_cot_ratio"], 4)}
+        t_stage, _ = best_of(
+            lambda: run_cot_stage(
+                cfg,
+                path,
+                out / "cot.parquet",
+                out / "rejects.parquet",
+                out / "stats.json",
+                out / "run.json",
+                None,
+                crops,
+                progress=False,
+            ),
+            args.repeats,
+        )
+    result = {
+        "benchmark": "cot",
+        "backend": "template-standin + template-standin-captioner",
+        "samples": n,
+        "annotations": args.annotations,
+        "compose_validate_per_s": round(n / t_cv),
+        "generate_1_worker_per_s": round(n / t_gen1),
+        "generate_per_s": round(n / t_gen),
+        "stage_per_s": round(n / t_stage),
+        "samples_per_s": round(n / t_gen),
+        "target_per_s": 5000,
+        "meets_target": n / t_gen >= 5000,
+        "workers": cfg.workers,
+        "generate_per_cpu_s_1_worker": round(n / cpu_gen1),
+        "generate_per_cpu_s": round(n / cpu_gen),
+        "cpu_count": os.cpu_count(),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
+        "python": platform.python_version(),
+        "distinct_cot_ratio": round(res.stats["distinct_cot_ratio"], 4),
+    }
     atomic_write_json(args.out, result, indent=2)
     print(json.dumps(result))
 

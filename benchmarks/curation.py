@@ -31,8 +31,16 @@ sys.path.insert(0, str(REPO))
 
 from refineany3d.categories import category_id  # noqa: E402
 from refineany3d.config import FilterConfig, PerturbConfig  # noqa: E402
-from refineany3d.curation.filter import (concat_columns, derived_columns, filter_columns, filter_files,  # noqa: E402
-                                         first_failing_rule, flatten_dataset, kept_table, write_parquet)
+from refineany3d.curation.filter import (  # noqa: E402
+    concat_columns,
+    derived_columns,
+    filter_columns,
+    filter_files,
+    first_failing_rule,
+    flatten_dataset,
+    kept_table,
+    write_parquet,
+)
 from refineany3d.curation.perturb import run_perturb  # noqa: E402
 from refineany3d.geometry import corners_batch_project, cuboid_corners, rotation_y  # noqa: E402
 from refineany3d.io import Omni3DDataset, atomic_write_json, save_omni3d  # noqa: E402
@@ -62,13 +70,28 @@ def synthetic_annotations(n: int, n_images: int, seed: int = 0, in_view: bool = 
     vis = np.ones(n) if in_view else rng.choice([1.0, 0.6, 0.3, -1.0], n, p=[0.6, 0.2, 0.15, 0.05])
     trn = np.zeros(n) if in_view else rng.choice([0.0, 0.0, 0.3, 0.6], n)
     cid = category_id("car")
-    anns = [{"id": i, "image_id": i % n_images, "category_id": cid, "category_name": "car", "valid3D": True,
-             "behind_camera": False, "truncation": float(trn[i]), "visibility": float(vis[i]),
-             "center_cam": center[i].tolist(), "dimensions": dims[i].tolist(), "R_cam": R[i].tolist(),
-             "bbox2D_proj": proj[i].tolist(), "bbox2D_trunc": trunc[i].tolist(), "bbox2D_tight": tight[i].tolist()}
-            for i in range(n)]
-    images = [{"id": j, "width": W, "height": H, "file_path": f"images/{j:06d}.png", "K": K.tolist()}
-              for j in range(n_images)]
+    anns = [
+        {
+            "id": i,
+            "image_id": i % n_images,
+            "category_id": cid,
+            "category_name": "car",
+            "valid3D": True,
+            "behind_camera": False,
+            "truncation": float(trn[i]),
+            "visibility": float(vis[i]),
+            "center_cam": center[i].tolist(),
+            "dimensions": dims[i].tolist(),
+            "R_cam": R[i].tolist(),
+            "bbox2D_proj": proj[i].tolist(),
+            "bbox2D_trunc": trunc[i].tolist(),
+            "bbox2D_tight": tight[i].tolist(),
+        }
+        for i in range(n)
+    ]
+    images = [
+        {"id": j, "width": W, "height": H, "file_path": f"images/{j:06d}.png", "K": K.tolist()} for j in range(n_images)
+    ]
     return Omni3DDataset(info={"name": "SynthBench", "split": "train"}, images=images, categories=[], annotations=anns)
 
 
@@ -104,19 +127,27 @@ def bench_filter(n: int, tmp: Path) -> dict:
 
     t_rules = best_of(rules_only, 3)
     c0 = cpu_seconds()
-    t_mem = best_of(lambda: filter_columns([(flatten_dataset(ds, raw_index, "bench.json", "root"), [], "SynthBench")],
-                                           cfg), 3)
+    t_mem = best_of(
+        lambda: filter_columns([(flatten_dataset(ds, raw_index, "bench.json", "root"), [], "SynthBench")], cfg), 3
+    )
     cpu_mem = (cpu_seconds() - c0) / 3  # mean CPU s per run (load-independent)
     res = filter_columns([(concat_columns([flat]), [], "SynthBench")], cfg)
     n_json = min(n, 50_000)
     small = synthetic_annotations(n_json, max(n_json // 8, 1), seed=1)
     path = save_omni3d(small, tmp / "Omni3D" / "SynthBench_train.json")
     t_json = best_of(lambda: _filter_json_no_image_check(path, cfg), 1)
-    return {"benchmark": "filter", "n_annotations": n, "kept_share": round(res.kept.num_rows / n, 4),
-            "filter_annotations_per_s": round(n / t_mem), "filter_annotations_per_cpu_s": round(n / cpu_mem),
-            "rules_only_annotations_per_s": round(n / t_rules),
-            "from_json_with_reader_annotations_per_s": round(n_json / t_json), "n_json_annotations": n_json,
-            "target_annotations_per_s": 50_000, "meets_target": n / t_mem >= 50_000}
+    return {
+        "benchmark": "filter",
+        "n_annotations": n,
+        "kept_share": round(res.kept.num_rows / n, 4),
+        "filter_annotations_per_s": round(n / t_mem),
+        "filter_annotations_per_cpu_s": round(n / cpu_mem),
+        "rules_only_annotations_per_s": round(n / t_rules),
+        "from_json_with_reader_annotations_per_s": round(n_json / t_json),
+        "n_json_annotations": n_json,
+        "target_annotations_per_s": 50_000,
+        "meets_target": n / t_mem >= 50_000,
+    }
 
 
 def _filter_json_no_image_check(path: Path, cfg: FilterConfig):
@@ -126,8 +157,9 @@ def _filter_json_no_image_check(path: Path, cfg: FilterConfig):
 
     ds = load_omni3d(path, image_root=None, on_error="skip")
     rejects, _ = reader_rejects(ds, "bench.json")
-    return filter_columns([(flatten_dataset(ds, np.arange(len(ds.annotations)), "bench.json", "root"), rejects,
-                            "SynthBench")], cfg)
+    return filter_columns(
+        [(flatten_dataset(ds, np.arange(len(ds.annotations)), "bench.json", "root"), rejects, "SynthBench")], cfg
+    )
 
 
 def textured(rng: np.random.Generator) -> np.ndarray:
@@ -159,15 +191,24 @@ def perturb_input(tmp: Path, n_images: int, per_image: int, seed: int = 2, ext: 
 
 def bench_perturb(tmp: Path, n_images: int, per_image: int, ext: str) -> dict:
     inp, n_ann = perturb_input(tmp, n_images, per_image, ext=ext)
-    out: dict = {"benchmark": "perturb", "n_annotations": n_ann, "annotations_per_image": per_image,
-                 "image_size": [W, H], "image_format": ext, "cpu_count": os.cpu_count()}
-    for name, cfg in (("workers1", PerturbConfig(workers=1, shard_size=64)),
-                      ("workers2", PerturbConfig(workers=2, shard_size=64)),
-                      ("workers2_render_samples", PerturbConfig(workers=2, shard_size=64, render_samples=True))):
+    out: dict = {
+        "benchmark": "perturb",
+        "n_annotations": n_ann,
+        "annotations_per_image": per_image,
+        "image_size": [W, H],
+        "image_format": ext,
+        "cpu_count": os.cpu_count(),
+    }
+    for name, cfg in (
+        ("workers1", PerturbConfig(workers=1, shard_size=64)),
+        ("workers2", PerturbConfig(workers=2, shard_size=64)),
+        ("workers2_render_samples", PerturbConfig(workers=2, shard_size=64, render_samples=True)),
+    ):
         o = tmp / f"perturb_{name}"
         t0, c0 = time.perf_counter(), cpu_seconds()
-        m = run_perturb(inp, o / "crops", o / "samples.parquet", o / "rejects.parquet", o / "dist.json", None, cfg,
-                        progress=False)
+        m = run_perturb(
+            inp, o / "crops", o / "samples.parquet", o / "rejects.parquet", o / "dist.json", None, cfg, progress=False
+        )
         dt, cpu = time.perf_counter() - t0, cpu_seconds() - c0
         out[f"samples_per_s_{name}"] = round(m["n_samples"] / dt)
         out[f"samples_per_cpu_s_{name}"] = round(m["n_samples"] / cpu)
@@ -190,15 +231,37 @@ def bench_dask(tmp: Path, n_images: int, per_image: int) -> dict:
     inp, n_ann = perturb_input(tmp, n_images, per_image, seed=3)
     params = asdict(PerturbConfig(shard_size=128))
     warm, _ = perturb_input(tmp, 4, 2, seed=4)
-    perturb_flow(str(warm), str(tmp / "warm" / "crops"), str(tmp / "warm" / "s.parquet"), str(tmp / "warm" / "r.parquet"),
-                 str(tmp / "warm" / "d.json"), None, params)  # starts the temporary Prefect server (not timed)
-    out: dict = {"benchmark": "perturb_dask", "n_annotations": n_ann, "shard_size": params["shard_size"],
-                 "cluster": "distributed.LocalCluster(processes=True, threads_per_worker=1)", "cpu_count": os.cpu_count()}
+    perturb_flow(
+        str(warm),
+        str(tmp / "warm" / "crops"),
+        str(tmp / "warm" / "s.parquet"),
+        str(tmp / "warm" / "r.parquet"),
+        str(tmp / "warm" / "d.json"),
+        None,
+        params,
+    )  # starts the temporary Prefect server (not timed)
+    out: dict = {
+        "benchmark": "perturb_dask",
+        "n_annotations": n_ann,
+        "shard_size": params["shard_size"],
+        "cluster": "distributed.LocalCluster(processes=True, threads_per_worker=1)",
+        "cpu_count": os.cpu_count(),
+    }
     for n_workers in (1, 2):
         o = tmp / f"dask{n_workers}"
         t0, c0 = time.perf_counter(), cpu_seconds()
-        m = perturb_flow(str(inp), str(o / "crops"), str(o / "s.parquet"), str(o / "r.parquet"), str(o / "d.json"), None,
-                         params, task_runner="dask", n_workers=n_workers, processes=True)
+        m = perturb_flow(
+            str(inp),
+            str(o / "crops"),
+            str(o / "s.parquet"),
+            str(o / "r.parquet"),
+            str(o / "d.json"),
+            None,
+            params,
+            task_runner="dask",
+            n_workers=n_workers,
+            processes=True,
+        )
         dt = time.perf_counter() - t0
         out[f"wall_s_{n_workers}_workers"] = round(dt, 2)
         out[f"cpu_s_{n_workers}_workers"] = round(cpu_seconds() - c0, 2)

@@ -49,31 +49,58 @@ def box2d(rng):
 
 
 def annotation(aid, img, name, box, b2d):
-    return {"id": aid, "image_id": img, "category_id": category_id(name), "category_name": name, "valid3D": True,
-            "behind_camera": False, **box.to_json(), "bbox2D_tight": b2d, "bbox2D_proj": b2d, "bbox2D_trunc": b2d,
-            "truncation": 0.0, "visibility": 1.0, "lidar_pts": -1, "segmentation_pts": -1, "depth_error": -1}
+    return {
+        "id": aid,
+        "image_id": img,
+        "category_id": category_id(name),
+        "category_name": name,
+        "valid3D": True,
+        "behind_camera": False,
+        **box.to_json(),
+        "bbox2D_tight": b2d,
+        "bbox2D_proj": b2d,
+        "bbox2D_trunc": b2d,
+        "truncation": 0.0,
+        "visibility": 1.0,
+        "lidar_pts": -1,
+        "segmentation_pts": -1,
+        "depth_error": -1,
+    }
 
 
 def prediction(rng, img, name, box, b2d):
     noisy = Box3D(box.center + rng.normal(0, 0.25, 3), box.dims * rng.uniform(0.85, 1.15, 3), box.R)
     x1, y1, x2, y2 = (v + rng.normal(0, 8) for v in b2d)
-    return {"image_id": img, "category_id": category_id(name), "category_name": name, "score": float(rng.uniform()),
-            "bbox": [x1, y1, x2 - x1, y2 - y1], "bbox3D": noisy.corners().tolist(), "center_cam": noisy.center.tolist(),
-            "dimensions": noisy.dims.tolist(), "pose": noisy.R.tolist(), "depth": noisy.depth}
+    return {
+        "image_id": img,
+        "category_id": category_id(name),
+        "category_name": name,
+        "score": float(rng.uniform()),
+        "bbox": [x1, y1, x2 - x1, y2 - y1],
+        "bbox3D": noisy.corners().tolist(),
+        "center_cam": noisy.center.tolist(),
+        "dimensions": noisy.dims.tolist(),
+        "pose": noisy.R.tolist(),
+        "depth": noisy.depth,
+    }
 
 
 def make_dataset(rng, name, classes, n_images, first_image, first_ann, per_image, z_max, preds):
     images, anns = [], []
     for i in range(n_images):
         img = first_image + i
-        images.append({"id": img, "dataset_id": 0, "width": 1280, "height": 720, "K": K, "file_path": f"{name}/{i}.png"})
+        images.append(
+            {"id": img, "dataset_id": 0, "width": 1280, "height": 720, "K": K, "file_path": f"{name}/{i}.png"}
+        )
         for _ in range(per_image):
             cls, box, b2d = str(rng.choice(classes)), make_box(rng, z_max), box2d(rng)
             anns.append(annotation(first_ann + len(anns), img, cls, box, b2d))
             if rng.uniform() < 0.8:
                 preds.append(prediction(rng, img, cls, box, b2d))
     cats = [{"id": category_id(c), "name": c, "supercategory": ""} for c in classes]
-    return Omni3DDataset(info={"id": 0, "name": name, "split": "test"}, images=images, categories=cats, annotations=anns)
+    return Omni3DDataset(
+        info={"id": 0, "name": name, "split": "test"}, images=images, categories=cats, annotations=anns
+    )
 
 
 def omni3d_case(n_gt: int, n_pred: int, seed: int = 0, per_image: int = 10):
@@ -116,11 +143,18 @@ def bench_omni3d(n_gt: int, n_pred: int, repeats: int) -> dict:
         loaded_preds = load_results(pred_path)[0]
     t_eval = best_of(lambda: evaluate_omni3d(loaded, loaded_preds), repeats)
     result = evaluate_omni3d(loaded, loaded_preds)
-    return {"omni3d_gt": sum(len(d.annotations) for d in datasets), "omni3d_pred": len(preds),
-            "omni3d_load_and_eval_s": round(t_files[0], 3), "omni3d_load_and_eval_cpu_s": round(t_files[1], 3),
-            "omni3d_eval_s": round(t_eval[0], 3), "omni3d_eval_cpu_s": round(t_eval[1], 3),
-            "omni3d_warmup_s": round(warmup, 3), "omni3d_AP3D": round(result["overall"]["AP3D"], 3),
-            "omni3d_target_s": 10.0, "omni3d_within_target": t_files[0] <= 10.0}
+    return {
+        "omni3d_gt": sum(len(d.annotations) for d in datasets),
+        "omni3d_pred": len(preds),
+        "omni3d_load_and_eval_s": round(t_files[0], 3),
+        "omni3d_load_and_eval_cpu_s": round(t_files[1], 3),
+        "omni3d_eval_s": round(t_eval[0], 3),
+        "omni3d_eval_cpu_s": round(t_eval[1], 3),
+        "omni3d_warmup_s": round(warmup, 3),
+        "omni3d_AP3D": round(result["overall"]["AP3D"], 3),
+        "omni3d_target_s": 10.0,
+        "omni3d_within_target": t_files[0] <= 10.0,
+    }
 
 
 def bench_kitti(n_frames: int) -> dict:
@@ -134,8 +168,13 @@ def bench_kitti(n_frames: int) -> dict:
         t = best_of(lambda: evaluate_kitti_folders(Path(tmp) / "label_2", Path(tmp) / "results"), 1)
         n_gt = sum(1 for p in (Path(tmp) / "label_2").glob("*.txt") for _ in p.read_text().splitlines())
         n_dt = sum(1 for p in (Path(tmp) / "results").glob("*.txt") for _ in p.read_text().splitlines())
-    return {"kitti_frames": n_frames, "kitti_gt_rows": n_gt, "kitti_result_rows": n_dt,
-            "kitti_eval_s": round(t[0], 3), "kitti_eval_cpu_s": round(t[1], 3)}
+    return {
+        "kitti_frames": n_frames,
+        "kitti_gt_rows": n_gt,
+        "kitti_result_rows": n_dt,
+        "kitti_eval_s": round(t[0], 3),
+        "kitti_eval_cpu_s": round(t[1], 3),
+    }
 
 
 def main() -> None:

@@ -47,9 +47,14 @@ def main() -> None:
     ap.add_argument("--boxes", type=int, default=1_000_000)
     ap.add_argument("--out", type=Path, default=Path("metrics/bench_geometry.json"))
     args = ap.parse_args()
-    result = {"benchmark": "geometry", **bench_iou(args.pairs, seed=0),
-              "corners_project_boxes_per_s": round(bench_projection(args.boxes)),
-              "n_boxes": args.boxes, "cpu_count": os.cpu_count(), "machine": platform.machine()}
+    result = {
+        "benchmark": "geometry",
+        **bench_iou(args.pairs, seed=0),
+        "corners_project_boxes_per_s": round(bench_projection(args.boxes)),
+        "n_boxes": args.boxes,
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+    }
     atomic_write_json(args.out, result)
     print(json.dumps(result))
 

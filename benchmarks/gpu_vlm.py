@@ -33,9 +33,21 @@ import torch  # noqa: E402
 from refineany3d.io.atomic import atomic_write_json  # noqa: E402
 
 PEAK_BF16 = {"H200": 989e12, "H100": 989e12, "A100": 312e12, "L40S": 362e12, "A10": 125e12}
-MID = SimpleNamespace(vocab_size=2000, reserved_rows=64, pad_vocab_to=64, hidden_size=2048, intermediate_size=5632,
-                      num_layers=16, num_heads=16, num_kv_heads=8, vision_depth=12, vision_hidden_size=1024,
-                      vision_intermediate_size=4096, vision_num_heads=16, tie_embeddings=False)
+MID = SimpleNamespace(
+    vocab_size=2000,
+    reserved_rows=64,
+    pad_vocab_to=64,
+    hidden_size=2048,
+    intermediate_size=5632,
+    num_layers=16,
+    num_heads=16,
+    num_kv_heads=8,
+    vision_depth=12,
+    vision_hidden_size=1024,
+    vision_intermediate_size=4096,
+    vision_num_heads=16,
+    tie_embeddings=False,
+)
 REAL_VOCAB_ROWS = 151936
 
 
@@ -53,6 +65,7 @@ def build_model(sizes, device: str, real_vocab: bool):
     from refineany3d.vlm.builder import build_processor, tiny_config, train_tokenizer
     from refineany3d.vlm.corpus import tokenizer_corpus
     from refineany3d.vlm.tokens import add_action_tokens, get_scheme
+
     tok = train_tokenizer(tokenizer_corpus(), sizes.vocab_size)
     proc = build_processor(tok)
     config = tiny_config(tok, sizes)
@@ -69,6 +82,7 @@ def attention(device: str) -> str:
     if device.startswith("cuda"):
         try:
             import flash_attn  # noqa: F401
+
             return "flash_attention_2"
         except ImportError:
             return "sdpa"
@@ -85,6 +99,7 @@ def make_batches(proc, n: int, root: Path):
     from refineany3d.vlm.data import Encoder, VLMDataset, collate, load_examples, render_example
     from refineany3d.vlm.fixtures import write_fixture
     from refineany3d.vlm.tokens import get_scheme
+
     scheme = get_scheme("factored")
     paths = write_fixture(root, n_objects=n // 9 + 2)
     examples, _ = load_examples(paths["samples"], paths["cot"], scheme, True)
@@ -98,6 +113,7 @@ def bench_stage2(model, batch: dict, steps: int, device: str) -> dict:
     from torch.utils.flop_counter import FlopCounterMode
 
     from refineany3d.vlm.train import setup_stage2
+
     setup_stage2(model, unfreeze_vision=False)
     model.train()
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-5, weight_decay=0.0)
@@ -125,13 +141,19 @@ def bench_stage2(model, batch: dict, steps: int, device: str) -> dict:
         sync(device)
         times.append(time.perf_counter() - t0)
     trainable = sum(p.numel() for p in model.parameters() if p.requires_grad)
-    return {"step_s_min": min(times), "step_s_median": statistics.median(times), "flops_per_step": flops,
-            "samples_per_s": batch["input_ids"].shape[0] / statistics.median(times), "trainable_params": trainable}
+    return {
+        "step_s_min": min(times),
+        "step_s_median": statistics.median(times),
+        "flops_per_step": flops,
+        "samples_per_s": batch["input_ids"].shape[0] / statistics.median(times),
+        "trainable_params": trainable,
+    }
 
 
 def bench_decode(model, enc, images: list, batch: int, cot_tokens: int, device: str) -> dict:
     from refineany3d.vlm.decode import decode_images
     from refineany3d.vlm.tokens import get_scheme, resolve_vocab
+
     model.eval()
     vocab = resolve_vocab(enc.processor.tokenizer, get_scheme("factored"))
     out = {}
@@ -144,9 +166,11 @@ def bench_decode(model, enc, images: list, batch: int, cot_tokens: int, device: 
             sync(device)
         dt = time.perf_counter() - t0
         out["with_cot" if use_cot else "without_cot"] = {
-            "ms_per_object": 1000 * dt / len(res), "batch": len(res),
+            "ms_per_object": 1000 * dt / len(res),
+            "batch": len(res),
             "valid_rate": sum(r.valid for r in res) / len(res),
-            "mean_generated_tokens": sum(r.n_tokens for r in res) / len(res)}
+            "mean_generated_tokens": sum(r.n_tokens for r in res) / len(res),
+        }
     return out
 
 
@@ -167,6 +191,7 @@ def main() -> int:
     t_start = time.perf_counter()
     device = "cpu" if args.cpu_smoke else "cuda"
     from refineany3d.config import TinyVLMConfig
+
     sizes = TinyVLMConfig() if args.cpu_smoke else MID
     model, proc = build_model(sizes, device, real_vocab=not args.cpu_smoke)
     n_params = sum(p.numel() for p in model.parameters())
@@ -181,12 +206,23 @@ def main() -> int:
     s2["mfu"] = s2["flops_per_step"] / (s2["step_s_median"] * peak) if peak else None
     s2["peak_memory_gb"] = torch.cuda.max_memory_allocated() / 2**30 if device == "cuda" else None
     dec = bench_decode(model, enc, images, args.decode_batch, args.cot_tokens, device)
-    result = {"benchmark": "gpu_vlm", "device": name, "cpu_smoke": args.cpu_smoke, "params": n_params,
-              "model": "mid-size random-init Qwen3-VL (not a trained model)" if not args.cpu_smoke else "tiny (smoke)",
-              "attention": attention(device), "dtype": "bf16 autocast, fp32 master" if device == "cuda" else "fp32",
-              "seq_len": int(train_batch["input_ids"].shape[1]), "batch": args.batch, "peak_bf16_flops": peak,
-              "stage2": s2, "decode": dec, "cot_budget_tokens": args.cot_tokens,
-              "wall_s": time.perf_counter() - t_start, "torch": torch.__version__}
+    result = {
+        "benchmark": "gpu_vlm",
+        "device": name,
+        "cpu_smoke": args.cpu_smoke,
+        "params": n_params,
+        "model": "mid-size random-init Qwen3-VL (not a trained model)" if not args.cpu_smoke else "tiny (smoke)",
+        "attention": attention(device),
+        "dtype": "bf16 autocast, fp32 master" if device == "cuda" else "fp32",
+        "seq_len": int(train_batch["input_ids"].shape[1]),
+        "batch": args.batch,
+        "peak_bf16_flops": peak,
+        "stage2": s2,
+        "decode": dec,
+        "cot_budget_tokens": args.cot_tokens,
+        "wall_s": time.perf_counter() - t_start,
+        "torch": torch.__version__,
+    }
     atomic_write_json(args.out, result, indent=1)
     print(json.dumps(result))
     return 0

@@ -97,8 +97,10 @@ def main() -> None:
         w = Path(tmp)
         write_frame(w, args.boxes, args.seed)
         ds, pred = w / "ds.json", w / "pred.json"
-        for argv in (cli("convert", "kitti", str(w / "kitti"), "--out", str(ds)),
-                     cli("convert", "kitti-results", str(w / "results"), "--dataset", str(ds), "--out", str(pred))):
+        for argv in (
+            cli("convert", "kitti", str(w / "kitti"), "--out", str(ds)),
+            cli("convert", "kitti-results", str(w / "results"), "--dataset", str(ds), "--out", str(pred)),
+        ):
             subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
         n_ann = len(json.loads(ds.read_text())["annotations"])
         rows["baseline_import"] = peak_rss([sys.executable, "-c", "import refineany3d.cli, numpy, cv2, onnxruntime"])
@@ -106,17 +108,47 @@ def main() -> None:
             if model not in ("geometric", "always-ok") and not Path(model).exists():
                 skipped.append(model)
                 continue
-            rows[f"refine {model}"] = peak_rss(cli(
-                "refine", "--pred", str(pred), "--dataset", str(ds), "--image-root", str(w / "kitti"), "--model", model,
-                "--out", str(w / f"out_{len(rows)}.json")))
-            rows[f"bench refine3d {model}"] = peak_rss(cli(
-                "bench", "refine3d", "--dataset", str(ds), "--image-root", str(w / "kitti"), "--model", model,
-                "--out", str(w / f"bench_{len(rows)}.json")))
+            rows[f"refine {model}"] = peak_rss(
+                cli(
+                    "refine",
+                    "--pred",
+                    str(pred),
+                    "--dataset",
+                    str(ds),
+                    "--image-root",
+                    str(w / "kitti"),
+                    "--model",
+                    model,
+                    "--out",
+                    str(w / f"out_{len(rows)}.json"),
+                )
+            )
+            rows[f"bench refine3d {model}"] = peak_rss(
+                cli(
+                    "bench",
+                    "refine3d",
+                    "--dataset",
+                    str(ds),
+                    "--image-root",
+                    str(w / "kitti"),
+                    "--model",
+                    model,
+                    "--out",
+                    str(w / f"bench_{len(rows)}.json"),
+                )
+            )
     worst = max(r["peak_rss_mb"] for k, r in rows.items() if k != "baseline_import")
-    result = {"benchmark": "memory", "boxes_in_one_image": args.boxes, "annotations_converted": n_ann,
-              "commands": rows, "skipped": skipped, "worst_peak_rss_mb": worst,
-              "target_mb": 1024, "meets_target": bool(worst <= 1024 and all(r["rc"] == 0 for r in rows.values())),
-              "cpu_count": os.cpu_count()}
+    result = {
+        "benchmark": "memory",
+        "boxes_in_one_image": args.boxes,
+        "annotations_converted": n_ann,
+        "commands": rows,
+        "skipped": skipped,
+        "worst_peak_rss_mb": worst,
+        "target_mb": 1024,
+        "meets_target": bool(worst <= 1024 and all(r["rc"] == 0 for r in rows.values())),
+        "cpu_count": os.cpu_count(),
+    }
     atomic_write_json(args.out, result)
     print(json.dumps(result))
 

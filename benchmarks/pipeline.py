@@ -40,8 +40,9 @@ def dvc_cmd(*args: str) -> list[str]:
 def timed_repro(dest: Path) -> tuple[float, dict[str, float], str]:
     """`dvc repro` streamed: total seconds, seconds per stage (from its 'Running stage' lines), output."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(dvc_cmd("repro"), cwd=dest, env=scratch_env(dest), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        dvc_cmd("repro"), cwd=dest, env=scratch_env(dest), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     stages, current, started, lines = {}, None, t0, []
     for line in proc.stdout:
         lines.append(line)
@@ -78,12 +79,23 @@ def main() -> None:
     problems = check_metrics(dest)
     noop = [timed(dest, "repro") for _ in range(args.noop_repeats)]
     status = [timed(dest, "status") for _ in range(args.noop_repeats)]
-    result = {"benchmark": "pipeline", "profile": PROFILE.name, "stages": len(stages), "smoke_repro_s": round(total, 1),
-              "stage_s": stages, "noop_repro_s_median": round(statistics.median(noop), 2),
-              "noop_repro_s_max": round(max(noop), 2), "status_s_median": round(statistics.median(status), 2),
-              "smoke_target_s": SMOKE_TARGET_S, "noop_target_s": NOOP_TARGET_S,
-              "meets_smoke_target": total <= SMOKE_TARGET_S, "meets_noop_target": max(noop) <= NOOP_TARGET_S,
-              "metrics_problems": problems, "cores": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2)}
+    result = {
+        "benchmark": "pipeline",
+        "profile": PROFILE.name,
+        "stages": len(stages),
+        "smoke_repro_s": round(total, 1),
+        "stage_s": stages,
+        "noop_repro_s_median": round(statistics.median(noop), 2),
+        "noop_repro_s_max": round(max(noop), 2),
+        "status_s_median": round(statistics.median(status), 2),
+        "smoke_target_s": SMOKE_TARGET_S,
+        "noop_target_s": NOOP_TARGET_S,
+        "meets_smoke_target": total <= SMOKE_TARGET_S,
+        "meets_noop_target": max(noop) <= NOOP_TARGET_S,
+        "metrics_problems": problems,
+        "cores": os.cpu_count(),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
+    }
     print(json.dumps(result))
     atomic_write_json(REPO / "metrics" / "bench_pipeline.json", result, indent=1)
     if not args.keep:

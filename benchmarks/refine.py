@@ -3,7 +3,8 @@ for one batched decide call (batch >= 32), and for the whole loop (T_max = 2: re
 move, all steps). Prints one JSON line and writes metrics/bench_refine.json.
 
     .venv/bin/python benchmarks/refine.py [--objects 256] [--batch 64] [--threads 2] [--dataset SynthStreet]
-        [--backends fusion:models/fusion.json regressor:models/scene_regressor.json models/decision.onnx ...]
+        [--backends fusion:models/fusion.json regressor:models/scene_regressor.json \
+         gainhead:models/gain_head/seed0.json ...]
 
 The objects are random boxes (cars, people, furniture sizes; 4-40 m) in front of a 1242x375
 KITTI-like camera on a random-texture image, each with its fixed 336x336 crop, so the speed
@@ -11,7 +12,8 @@ does not depend on any dataset being present. The whole-loop time includes a sce
 backend's per-image preparation (the leave-one-out ground fit of scene fusion / regressor, 10
 objects an image; `prepare_ms` is that part alone). The objects belong to `--dataset`: a
 calibrated, moving sub-dataset, since a prior-only one (KITTI) never fits a plane and would time
-nothing. A backend whose model file is missing is skipped and listed. The CPU is shared with other jobs while this runs, so the numbers are noisy: the
+nothing. A backend whose model file is missing is skipped and listed. The CPU is shared with other jobs while
+this runs, so the numbers are noisy: the
 best of `--repeats` runs is reported, with the process CPU time of that run beside the wall time
 (`*_cpu_ms`: CPU seconds of all the process's threads per object, about threads x wall on an idle
 machine; less sensitive to the other jobs).
@@ -37,8 +39,17 @@ from refineany3d.render import CropTransform, crop_image
 
 K = np.array([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
 W, H = 1242, 375
-DEFAULT_BACKENDS = ["fusion:models/fusion.json", "regressor:models/scene_regressor.json", "models/decision.onnx", "models/decision.int8.onnx", "models/decision",
-                    "geometric", "always-ok", "random"]
+DEFAULT_BACKENDS = [
+    "fusion:models/fusion.json",
+    "regressor:models/scene_regressor.json",
+    "gainhead:models/gain_head/seed0.json",
+    "models/decision.onnx",
+    "models/decision.int8.onnx",
+    "models/decision",
+    "geometric",
+    "always-ok",
+    "random",
+]
 PER_IMAGE = 10  # objects per "image" for a scene-aware backend's per-image preparation (the ground fit)
 
 
@@ -77,21 +88,29 @@ def bench_backend(decider, objs: list[RefineObject], batch: int, repeats: int) -
     queries = [make_query(o, o.box) for o in objs]
     decider.decide(queries[:batch])  # warm-up (sessions, JIT)
     render = best_of(lambda: [make_query(o, o.box) for o in objs], repeats)
-    decide = best_of(lambda: [decider.decide(queries[i:i + batch]) for i in range(0, n, batch)], repeats)
+    decide = best_of(lambda: [decider.decide(queries[i : i + batch]) for i in range(0, n, batch)], repeats)
     results = []
-    prep = best_of(lambda: [prepare_image(decider, objs[i:i + PER_IMAGE]) for i in range(0, n, PER_IMAGE)], repeats)
+    prep = best_of(lambda: [prepare_image(decider, objs[i : i + PER_IMAGE]) for i in range(0, n, PER_IMAGE)], repeats)
 
     def whole_loop():
         for i in range(0, n, PER_IMAGE):  # the scene fit of each image, for a backend that has one
-            prepare_image(decider, objs[i:i + PER_IMAGE])
+            prepare_image(decider, objs[i : i + PER_IMAGE])
         results[:] = refine_objects(objs, decider, t_max=2)
 
     loop = best_of(whole_loop, repeats)
     ms = lambda t: round(1000 * t / n, 3)  # noqa: E731
-    return {"render_ms": ms(render[0]), "decide_ms": ms(decide[0]), "prepare_ms": ms(prep[0]), "loop_ms": ms(loop[0]),
-            "decide_cpu_ms": ms(decide[1]), "loop_cpu_ms": ms(loop[1]),
-            "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3),
-            "moved_pct": round(100.0 * float(np.mean([abs(r.box.depth - o.box.depth) > 1e-9 for r, o in zip(results, objs)])), 1)}
+    return {
+        "render_ms": ms(render[0]),
+        "decide_ms": ms(decide[0]),
+        "prepare_ms": ms(prep[0]),
+        "loop_ms": ms(loop[0]),
+        "decide_cpu_ms": ms(decide[1]),
+        "loop_cpu_ms": ms(loop[1]),
+        "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3),
+        "moved_pct": round(
+            100.0 * float(np.mean([abs(r.box.depth - o.box.depth) > 1e-9 for r, o in zip(results, objs)])), 1
+        ),
+    }
 
 
 def main() -> None:
@@ -115,11 +134,21 @@ def main() -> None:
             continue
         decider = make_decider(spec, threads=args.threads)
         per_backend[decider.name] = bench_backend(decider, objs, args.batch, args.repeats)
-    result = {"benchmark": "refine", "objects": args.objects, "batch": args.batch, "threads": args.threads,
-              "dataset": args.dataset, "objects_per_image": PER_IMAGE,
-              "t_max": 2, "backends": per_backend, "skipped": skipped, "cpu_count": os.cpu_count(),
-              "machine": platform.machine(), "load_avg_1m": round(os.getloadavg()[0], 2),
-              "note": "decision-cnn-* = the small CNN stand-in for the VLM; shared CPU, timings noisy (best of repeats)"}
+    result = {
+        "benchmark": "refine",
+        "objects": args.objects,
+        "batch": args.batch,
+        "threads": args.threads,
+        "dataset": args.dataset,
+        "objects_per_image": PER_IMAGE,
+        "t_max": 2,
+        "backends": per_backend,
+        "skipped": skipped,
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+        "load_avg_1m": round(os.getloadavg()[0], 2),
+        "note": "decision-cnn-* = the small CNN stand-in for the VLM; shared CPU, timings noisy (best of repeats)",
+    }
     atomic_write_json(args.out, result)
     print(json.dumps(result))
 

@@ -47,8 +47,22 @@ def bench_tasks(n: int, width: int, height: int, root: str, offset: int = 0) -> 
     out = []
     for k in range(n):
         regime = REGIMES[k % len(REGIMES)]
-        out.append(Task(regime, "train", "train", offset + k // len(REGIMES), dataset_id(regime, 0), 1.0, width,
-                        height, 0, root, "jpg", 92))
+        out.append(
+            Task(
+                regime,
+                "train",
+                "train",
+                offset + k // len(REGIMES),
+                dataset_id(regime, 0),
+                1.0,
+                width,
+                height,
+                0,
+                root,
+                "jpg",
+                92,
+            )
+        )
     return out
 
 
@@ -64,10 +78,18 @@ def run(images: int, workers: int, width: int, height: int) -> dict:
             wall = time.perf_counter() - t0
             load1 = os.getloadavg()[0]
     cpu_per_image = sum(cpu) / len(cpu)
-    return {"images_per_s": round(images / wall, 2), "width": width, "height": height, "images": images,
-            "threads": workers, "wall_s": round(wall, 2), "cpu_ms_per_image": round(1e3 * cpu_per_image, 1),
-            "cpu_images_per_s": round(workers / cpu_per_image, 2), "cores": os.cpu_count(),
-            "load_avg_1min": round(max(load0, load1), 2)}
+    return {
+        "images_per_s": round(images / wall, 2),
+        "width": width,
+        "height": height,
+        "images": images,
+        "threads": workers,
+        "wall_s": round(wall, 2),
+        "cpu_ms_per_image": round(1e3 * cpu_per_image, 1),
+        "cpu_images_per_s": round(workers / cpu_per_image, 2),
+        "cores": os.cpu_count(),
+        "load_avg_1min": round(max(load0, load1), 2),
+    }
 
 
 def main() -> None:

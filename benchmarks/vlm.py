@@ -71,8 +71,12 @@ def bench_train(base: Path, batch: dict, stage: int, steps: int) -> dict:
 
     best, med = timed(step, steps)
     n = batch["input_ids"].shape[0]
-    return {"step_ms_min": 1000 * best, "step_ms_median": 1000 * med, "samples_per_s": n / best,
-            "samples_per_s_median": n / med}
+    return {
+        "step_ms_min": 1000 * best,
+        "step_ms_median": 1000 * med,
+        "samples_per_s": n / best,
+        "samples_per_s_median": n / med,
+    }
 
 
 def bench_decode(base: Path, images: list, cot_tokens: int, repeats: int) -> dict:
@@ -85,16 +89,19 @@ def bench_decode(base: Path, images: list, cot_tokens: int, repeats: int) -> dic
         for bs in (1, len(images)):
             res = []
 
-            def run():
-                res[:] = decode_images(model, enc, vocab, images, use_cot=use_cot, max_cot_tokens=cot_tokens,
-                                       batch_size=bs)
+            def run(res=res, use_cot=use_cot, bs=bs):
+                res[:] = decode_images(
+                    model, enc, vocab, images, use_cot=use_cot, max_cot_tokens=cot_tokens, batch_size=bs
+                )
 
             best, med = timed(run, repeats)
             key = f"{'cot' if use_cot else 'nocot'}_b{bs}"
-            out[key] = {"ms_per_object_min": 1000 * best / len(images),
-                        "ms_per_object_median": 1000 * med / len(images),
-                        "mean_generated_tokens": sum(r.n_tokens for r in res) / len(res),
-                        "valid_rate": sum(r.valid for r in res) / len(res)}
+            out[key] = {
+                "ms_per_object_min": 1000 * best / len(images),
+                "ms_per_object_median": 1000 * med / len(images),
+                "mean_generated_tokens": sum(r.n_tokens for r in res) / len(res),
+                "valid_rate": sum(r.valid for r in res) / len(res),
+            }
     return out
 
 
@@ -121,14 +128,26 @@ def main() -> None:
         per_threads = {}
         for t in args.threads:
             torch.set_num_threads(t)
-            per_threads[str(t)] = {"stage1": bench_train(base, batch, 1, args.steps),
-                                   "stage2": bench_train(base, batch, 2, args.steps),
-                                   "decode": bench_decode(base, images, args.cot_tokens, max(2, args.steps // 2))}
-    result = {"benchmark": "vlm", "label": TINY_MODEL_LABEL, "device": "cpu", "batch": args.batch,
-              "seq_len": int(batch["input_ids"].shape[1]), "image_side": enc.side,
-              "prep_ms_per_sample_min": 1000 * prep_best / args.batch, "cot_budget_tokens": args.cot_tokens,
-              "threads": per_threads, "loadavg_1min_at_start": load, "cpu_count": os.cpu_count(),
-              "machine": platform.machine(), "torch": torch.__version__}
+            per_threads[str(t)] = {
+                "stage1": bench_train(base, batch, 1, args.steps),
+                "stage2": bench_train(base, batch, 2, args.steps),
+                "decode": bench_decode(base, images, args.cot_tokens, max(2, args.steps // 2)),
+            }
+    result = {
+        "benchmark": "vlm",
+        "label": TINY_MODEL_LABEL,
+        "device": "cpu",
+        "batch": args.batch,
+        "seq_len": int(batch["input_ids"].shape[1]),
+        "image_side": enc.side,
+        "prep_ms_per_sample_min": 1000 * prep_best / args.batch,
+        "cot_budget_tokens": args.cot_tokens,
+        "threads": per_threads,
+        "loadavg_1min_at_start": load,
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+        "torch": torch.__version__,
+    }
     atomic_write_json(args.out, result, indent=1)
     print(json.dumps(result))
 

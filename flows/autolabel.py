@@ -38,6 +38,8 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import flows  # noqa: F401  (sets the Prefect environment before prefect is imported)
+
+# isort: split
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 
@@ -56,13 +58,27 @@ def crash_point(finished: int) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-@task(name="autolabel-image", retries=2, retry_delay_seconds=30, retry_condition_fn=retry_if_transient,
-      cache_policy=NO_CACHE)
+@task(
+    name="autolabel-image",
+    retries=2,
+    retry_delay_seconds=30,
+    retry_condition_fn=retry_if_transient,
+    cache_policy=NO_CACHE,
+)
 def image_task(item: InboxItem, job: dict, autolabel: dict, priors) -> dict:
     """One image (refineany3d.jobs.inbox.process_item); retried only on transient (remote backend) errors."""
     cfg = build_dataclass(AutolabelJobConfig, job, "autolabel_job")
-    return process_item(item, cfg.inbox, cfg.outbox, cfg.work_dir, cached_backend(cfg.backend),
-                        build_dataclass(AutolabelConfig, autolabel, "autolabel"), priors, cfg.t_max, cfg.threads)
+    return process_item(
+        item,
+        cfg.inbox,
+        cfg.outbox,
+        cfg.work_dir,
+        cached_backend(cfg.backend),
+        build_dataclass(AutolabelConfig, autolabel, "autolabel"),
+        priors,
+        cfg.t_max,
+        cfg.threads,
+    )
 
 
 @task(name="size-priors", retries=0, cache_policy=NO_CACHE)
@@ -73,8 +89,10 @@ def priors_task(autolabel: dict, patterns: list[str]):
     cfg = build_dataclass(AutolabelConfig, autolabel, "autolabel")
     files = sorted(Path(p) for pat in patterns for p in glob.glob(pat))
     if not files and not cfg.priors_file:
-        raise FileNotFoundError(f"no size-prior dataset files match {patterns} (autolabel_job.priors_from); "
-                                "run `dvc repro data` or set autolabel.priors_file")
+        raise FileNotFoundError(
+            f"no size-prior dataset files match {patterns} (autolabel_job.priors_from); "
+            "run `dvc repro data` or set autolabel.priors_file"
+        )
     return load_priors(cfg, files)
 
 
@@ -98,7 +116,8 @@ def handle(item: InboxItem, led: Ledger, job: AutolabelJobConfig, autolabel: dic
         led.done(item.digest, str(out), recovered=True)
         return "recovered"
     state = image_task.with_options(retries=job.retries, retry_delay_seconds=job.retry_delay_s)(
-        item, asdict(job), autolabel, priors, return_state=True)
+        item, asdict(job), autolabel, priors, return_state=True
+    )
     if state.is_completed():
         led.done(item.digest, str(out))
         return "done"
@@ -107,27 +126,47 @@ def handle(item: InboxItem, led: Ledger, job: AutolabelJobConfig, autolabel: dic
 
 
 @flow(name=DEPLOYMENT)
-def autolabel_inbox(params_path: str = "params.yaml", inbox: str | None = None, outbox: str | None = None,
-                    ledger: str | None = None, backend: str | None = None, max_items: int | None = None) -> dict:
+def autolabel_inbox(
+    params_path: str = "params.yaml",
+    inbox: str | None = None,
+    outbox: str | None = None,
+    ledger: str | None = None,
+    backend: str | None = None,
+    max_items: int | None = None,
+) -> dict:
     """One pass over the inbox: every image not yet done is claimed, processed and recorded."""
     params = Params.from_yaml(params_path)
-    over = {k: v for k, v in (("inbox", inbox), ("outbox", outbox), ("ledger", ledger), ("backend", backend),
-                              ("max_items", max_items)) if v is not None}
+    over = {
+        k: v
+        for k, v in (
+            ("inbox", inbox),
+            ("outbox", outbox),
+            ("ledger", ledger),
+            ("backend", backend),
+            ("max_items", max_items),
+        )
+        if v is not None
+    }
     job = replace(params.autolabel_job, **over)
     items, waiting = scan_inbox(job.inbox)
     autolabel = asdict(params.autolabel)
     counts: dict[str, int] = {}
     with Ledger(job.ledger, lease_s=job.lease_s, max_attempts=job.max_attempts) as led:
         todo = [it for it in items if led.state(it.digest) != "done"]
-        todo = todo[:job.max_items] if job.max_items else todo
+        todo = todo[: job.max_items] if job.max_items else todo
         priors = priors_task(autolabel, job.priors_from) if needs_priors(todo) else None
         for item in todo:
             what = handle(item, led, job, autolabel, priors)
             counts[what] = counts.get(what, 0) + 1
             crash_point(counts.get("done", 0) + counts.get("recovered", 0))
         ledger_counts = led.counts()
-    return {"inbox": len(items), "already_done": len(items) - len(todo), "waiting_for_sidecar": waiting,
-            **counts, "ledger": ledger_counts}
+    return {
+        "inbox": len(items),
+        "already_done": len(items) - len(todo),
+        "waiting_for_sidecar": waiting,
+        **counts,
+        "ledger": ledger_counts,
+    }
 
 
 # ---------------------------------------------------------------- command line
@@ -139,9 +178,13 @@ def serve(params_path: str, cron: str | None, interval: float | None, overrides:
 
     job = Params.from_yaml(params_path).autolabel_job
     schedule = Interval(interval) if interval else Cron(cron or job.cron, timezone=job.timezone)
-    autolabel_inbox.serve(name=DEPLOYMENT, schedule=schedule, global_limit=1,
-                          parameters={"params_path": str(Path(params_path).resolve()), **overrides},
-                          description="inbox -> auto-label -> refine -> outbox (flows/autolabel.py)")
+    autolabel_inbox.serve(
+        name=DEPLOYMENT,
+        schedule=schedule,
+        global_limit=1,
+        parameters={"params_path": str(Path(params_path).resolve()), **overrides},
+        description="inbox -> auto-label -> refine -> outbox (flows/autolabel.py)",
+    )
 
 
 def status(params_path: str, ledger: str | None) -> int:
@@ -168,8 +211,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.status:
         return status(args.params, args.ledger)
-    overrides = {k: getattr(args, k) for k in ("inbox", "outbox", "ledger", "backend", "max_items")
-                 if getattr(args, k) is not None}
+    overrides = {
+        k: getattr(args, k)
+        for k in ("inbox", "outbox", "ledger", "backend", "max_items")
+        if getattr(args, k) is not None
+    }
     if args.serve:
         serve(args.params, args.cron, args.interval, overrides)
         return 0
@@ -179,10 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"autolabel: {state.name}: {state.message}", file=sys.stderr)
         return 1
     s = state.result()
-    print(f"autolabel: {s['inbox']} images in the inbox ({s['already_done']} done before, "
-          f"{len(s['waiting_for_sidecar'])} waiting for a sidecar): {s.get('done', 0)} processed, "
-          f"{s.get('recovered', 0)} recovered, {s.get('failed', 0)} failed in {time.perf_counter() - t0:.1f} s; "
-          f"ledger {s['ledger']}")
+    print(
+        f"autolabel: {s['inbox']} images in the inbox ({s['already_done']} done before, "
+        f"{len(s['waiting_for_sidecar'])} waiting for a sidecar): {s.get('done', 0)} processed, "
+        f"{s.get('recovered', 0)} recovered, {s.get('failed', 0)} failed in {time.perf_counter() - t0:.1f} s; "
+        f"ledger {s['ledger']}"
+    )
     return 1 if s.get("failed") else 0
 
 

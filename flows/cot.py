@@ -33,36 +33,66 @@ def _cot_config(params: dict[str, Any] | None) -> CotConfig:
 
 
 @task(retries=3, retry_delay_seconds=[10, 60, 300], cache_policy=NO_CACHE)
-def cot_shard_task(params: dict[str, Any], samples: str, shard: int, n_shards: int, shard_dir: str,
-                   cache_dir: str | None, crops: str | None) -> str:
+def cot_shard_task(
+    params: dict[str, Any],
+    samples: str,
+    shard: int,
+    n_shards: int,
+    shard_dir: str,
+    cache_dir: str | None,
+    crops: str | None,
+) -> str:
     """One shard (refineany3d.curation.cot.run_cot_shard). Retried: a server that stays down past the
     client's own retries fails the task; answers already received come from the cache on the retry."""
     return str(run_cot_shard(_cot_config(params), samples, shard, n_shards, shard_dir, cache_dir, crops))
 
 
 @task(retries=1, retry_delay_seconds=2, cache_policy=NO_CACHE)
-def cot_merge_task(params: dict[str, Any], samples: str, shard_dir: str, n_shards: int, out: str, rejects: str,
-                   metrics: str, run: str) -> dict:
+def cot_merge_task(
+    params: dict[str, Any], samples: str, shard_dir: str, n_shards: int, out: str, rejects: str, metrics: str, run: str
+) -> dict:
     """Merge the shards in input order (refineany3d.curation.cot.merge_cot_shards)."""
     return merge_cot_shards(_cot_config(params), samples, shard_dir, n_shards, out, rejects, metrics, run)
 
 
 @flow(name="cot", validate_parameters=False)
-def cot_flow(samples: str, crops: str | None, out: str, rejects: str, metrics: str, run: str,
-             params: dict[str, Any] | None = None, shards: int = 4, shard_dir: str = "data/cot_shards",
-             cache_dir: str | None = "data/cache/cot", workers: int = 2) -> dict:
+def cot_flow(
+    samples: str,
+    crops: str | None,
+    out: str,
+    rejects: str,
+    metrics: str,
+    run: str,
+    params: dict[str, Any] | None = None,
+    shards: int = 4,
+    shard_dir: str = "data/cot_shards",
+    cache_dir: str | None = "data/cache/cot",
+    workers: int = 2,
+) -> dict:
     """Stage `cot` as a flow: `shards` shard tasks on a thread pool of `workers`, then the merge."""
     params = dict(params or {})
     runner = ThreadPoolTaskRunner(max_workers=max(1, workers))
-    return _cot_fan_out.with_options(task_runner=runner)(params, samples, crops, out, rejects, metrics, run,
-                                                          shards, shard_dir, cache_dir)
+    return _cot_fan_out.with_options(task_runner=runner)(
+        params, samples, crops, out, rejects, metrics, run, shards, shard_dir, cache_dir
+    )
 
 
 @flow(name="cot-shards", validate_parameters=False)
-def _cot_fan_out(params: dict[str, Any], samples: str, crops: str | None, out: str, rejects: str, metrics: str,
-                 run: str, shards: int, shard_dir: str, cache_dir: str | None) -> dict:
-    futures = [cot_shard_task.submit(params, str(samples), k, shards, str(shard_dir), cache_dir, crops)
-               for k in range(shards)]
+def _cot_fan_out(
+    params: dict[str, Any],
+    samples: str,
+    crops: str | None,
+    out: str,
+    rejects: str,
+    metrics: str,
+    run: str,
+    shards: int,
+    shard_dir: str,
+    cache_dir: str | None,
+) -> dict:
+    futures = [
+        cot_shard_task.submit(params, str(samples), k, shards, str(shard_dir), cache_dir, crops) for k in range(shards)
+    ]
     for f in futures:
         f.result()
     return cot_merge_task(params, str(samples), str(shard_dir), shards, str(out), str(rejects), str(metrics), str(run))
@@ -83,10 +113,27 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     params = asdict(Params.from_yaml(args.params).cot)
-    s = cot_flow(args.samples, args.crops, args.out, args.rejects, args.metrics, args.run, params, args.shards,
-                 args.shard_dir, args.cache, args.workers)
-    print(json.dumps({k: s[k] for k in ("records_in", "kept", "rejected", "composer_backend", "framing_shares",
-                                        "recall_skip_rate")}))
+    s = cot_flow(
+        args.samples,
+        args.crops,
+        args.out,
+        args.rejects,
+        args.metrics,
+        args.run,
+        params,
+        args.shards,
+        args.shard_dir,
+        args.cache,
+        args.workers,
+    )
+    print(
+        json.dumps(
+            {
+                k: s[k]
+                for k in ("records_in", "kept", "rejected", "composer_backend", "framing_shares", "recall_skip_rate")
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -72,11 +72,20 @@ def perturb_shard_task(shard_table: pa.Table, shard: int, crops_dir: str, params
 
 
 @task(retries=1, retry_delay_seconds=1, cache_policy=NO_CACHE)
-def merge_task(n_annotations: int, n_shards: int, crops_dir: str, samples_out: str, rejects_out: str,
-               metrics_out: str, plot_out: str | None, params: dict[str, Any]) -> dict:
+def merge_task(
+    n_annotations: int,
+    n_shards: int,
+    crops_dir: str,
+    samples_out: str,
+    rejects_out: str,
+    metrics_out: str,
+    plot_out: str | None,
+    params: dict[str, Any],
+) -> dict:
     """Merge the shard parts into samples.parquet + rejects; write the distribution and contact sheet."""
-    return finish(n_annotations, n_shards, crops_dir, samples_out, rejects_out, metrics_out, plot_out,
-                  _perturb_config(params))
+    return finish(
+        n_annotations, n_shards, crops_dir, samples_out, rejects_out, metrics_out, plot_out, _perturb_config(params)
+    )
 
 
 def make_task_runner(kind: str, dask_address: str | None = None, n_workers: int = 2, processes: bool = True):
@@ -91,9 +100,15 @@ def make_task_runner(kind: str, dask_address: str | None = None, n_workers: int 
 
     if dask_address:
         return DaskTaskRunner(address=dask_address)
-    return DaskTaskRunner(cluster_class="distributed.LocalCluster",
-                          cluster_kwargs={"n_workers": n_workers, "threads_per_worker": 1,
-                                          "processes": processes, "dashboard_address": None})
+    return DaskTaskRunner(
+        cluster_class="distributed.LocalCluster",
+        cluster_kwargs={
+            "n_workers": n_workers,
+            "threads_per_worker": 1,
+            "processes": processes,
+            "dashboard_address": None,
+        },
+    )
 
 
 @flow(name="perturb-shards", validate_parameters=False)
@@ -107,17 +122,35 @@ def perturb_shards_flow(input_path: str, crops_dir: str, params: dict[str, Any])
 
 
 @flow(name="perturb", validate_parameters=False)
-def perturb_flow(input_path: str, crops_dir: str, samples_out: str, rejects_out: str, metrics_out: str,
-                 plot_out: str | None = None, params: dict[str, Any] | None = None, task_runner: str = "default",
-                 dask_address: str | None = None, n_workers: int = 2, processes: bool = True) -> dict:
+def perturb_flow(
+    input_path: str,
+    crops_dir: str,
+    samples_out: str,
+    rejects_out: str,
+    metrics_out: str,
+    plot_out: str | None = None,
+    params: dict[str, Any] | None = None,
+    task_runner: str = "default",
+    dask_address: str | None = None,
+    n_workers: int = 2,
+    processes: bool = True,
+) -> dict:
     """Stage `perturb` as a flow: shards fan out on `task_runner` ("default" | "dask"), then one merge.
 
     params is the params.yaml `perturb` section (dict); the output equals `python -m stages.perturb`."""
     params = dict(params or {})
     runner = make_task_runner(task_runner, dask_address, n_workers, processes)
     fan = perturb_shards_flow.with_options(task_runner=runner)(str(input_path), str(crops_dir), params)
-    metrics = merge_task(fan["n_annotations"], fan["n_shards"], str(crops_dir), str(samples_out), str(rejects_out),
-                         str(metrics_out), None if plot_out is None else str(plot_out), params)
+    metrics = merge_task(
+        fan["n_annotations"],
+        fan["n_shards"],
+        str(crops_dir),
+        str(samples_out),
+        str(rejects_out),
+        str(metrics_out),
+        None if plot_out is None else str(plot_out),
+        params,
+    )
     return {**metrics, "shards": fan["shards"], "shards_skipped": sum(s["skipped"] for s in fan["shards"])}
 
 
@@ -138,10 +171,23 @@ def main() -> None:
     from dataclasses import asdict
 
     params = asdict(Params.from_yaml(args.params).perturb)
-    m = perturb_flow(args.input, args.crops, args.out, args.rejects, args.metrics, args.plot, params,
-                     args.runner, args.dask_address, args.workers)
-    print(json.dumps({k: m[k] for k in ("n_annotations_in", "n_samples", "n_sample_rejects", "n_shards",
-                                        "shards_skipped")}))
+    m = perturb_flow(
+        args.input,
+        args.crops,
+        args.out,
+        args.rejects,
+        args.metrics,
+        args.plot,
+        params,
+        args.runner,
+        args.dask_address,
+        args.workers,
+    )
+    print(
+        json.dumps(
+            {k: m[k] for k in ("n_annotations_in", "n_samples", "n_sample_rejects", "n_shards", "shards_skipped")}
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -47,23 +47,41 @@ import shlex
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import yaml
 
 import flows  # noqa: F401  (sets the Prefect environment before prefect is imported)
+
+# isort: split
 from prefect import flow, task
 from prefect.cache_policies import INPUTS, RUN_ID, TASK_SOURCE
 
 from refineany3d.config import FlowsConfig, Params
 
-REMOTE_STAGES = ("semantic_filter", "cot", "evaluate_refine3d", "evaluate_closed_set", "evaluate_autolabel",
-                 "evaluate_convergence", "refine")
+REMOTE_STAGES = (
+    "semantic_filter",
+    "cot",
+    "evaluate_refine3d",
+    "evaluate_closed_set",
+    "evaluate_autolabel",
+    "evaluate_convergence",
+    "refine",
+)
 FAN_OUT_STAGES = ("semantic_filter", "perturb", "cot")
-TRANSIENT_NAMES = {"JudgeUnavailable", "BackendUnavailable", "VLLMUnavailable", "CaptionUnavailable",
-                   "TransportError", "TimeoutException", "ConnectError", "ReadTimeout", "RemoteProtocolError"}
+TRANSIENT_NAMES = {
+    "JudgeUnavailable",
+    "BackendUnavailable",
+    "VLLMUnavailable",
+    "CaptionUnavailable",
+    "TransportError",
+    "TimeoutException",
+    "ConnectError",
+    "ReadTimeout",
+    "RemoteProtocolError",
+}
 UNAVAILABLE_RC = 3  # a stage's exit status for "the remote model could not be reached" (stages.semantic_filter)
 _ARGV_LOCK = threading.Lock()
 
@@ -118,8 +136,10 @@ def _inside(a: str, b: str) -> bool:
 
 def order_stages(stages: list[Stage]) -> list[Stage]:
     """Topological order (a stage after every stage whose outputs it reads), ties in file order."""
-    needs = {s.name: {o.name for o in stages if o is not s and any(_inside(d, p) for d in s.deps for p in o.outs)}
-             for s in stages}
+    needs = {
+        s.name: {o.name for o in stages if o is not s and any(_inside(d, p) for d in s.deps for p in o.outs)}
+        for s in stages
+    }
     done: list[Stage] = []
     while len(done) < len(stages):
         ready = [s for s in stages if s not in done and needs[s.name] <= {d.name for d in done}]
@@ -135,8 +155,9 @@ def read_stages(dvc_yaml: str | Path = "dvc.yaml") -> list[Stage]:
     return order_stages([parse_stage(n, s) for n, s in (spec.get("stages") or {}).items()])
 
 
-def select(stages: list[Stage], only: list[str] | None = None, start: str | None = None,
-           stop: str | None = None) -> list[Stage]:
+def select(
+    stages: list[Stage], only: list[str] | None = None, start: str | None = None, stop: str | None = None
+) -> list[Stage]:
     """The stages to run: `only` (in pipeline order), else the range start..stop (inclusive)."""
     names = [s.name for s in stages]
     for n in (only or []) + [x for x in (start, stop) if x]:
@@ -146,7 +167,7 @@ def select(stages: list[Stage], only: list[str] | None = None, start: str | None
         return [s for s in stages if s.name in only]
     lo = names.index(start) if start else 0
     hi = names.index(stop) if stop else len(names) - 1
-    return stages[lo:hi + 1]
+    return stages[lo : hi + 1]
 
 
 def with_params(stage: Stage, params_path: str) -> Stage:
@@ -173,7 +194,7 @@ def is_transient(exc: BaseException | None) -> bool:
     for e in _chain(exc):
         if isinstance(e, StageFailed) and e.rc == UNAVAILABLE_RC:
             return True
-        if isinstance(e, (ConnectionError, TimeoutError)):
+        if isinstance(e, ConnectionError | TimeoutError):
             return True
         if {c.__name__ for c in type(e).__mro__} & TRANSIENT_NAMES:
             return True
@@ -227,8 +248,14 @@ def stage_task(name: str, module: str, argv: list[str]) -> dict:
     return run_stage(name, module, argv)
 
 
-@task(name="remote-stage", retries=3, retry_delay_seconds=[10, 60, 300], retry_condition_fn=retry_if_transient,
-      cache_policy=PER_RUN_CACHE, persist_result=True)
+@task(
+    name="remote-stage",
+    retries=3,
+    retry_delay_seconds=[10, 60, 300],
+    retry_condition_fn=retry_if_transient,
+    cache_policy=PER_RUN_CACHE,
+    persist_result=True,
+)
 def remote_stage_task(name: str, module: str, argv: list[str]) -> dict:
     """A stage that may call a remote model (evaluate / refine with a VLM server): retried on transient errors."""
     return run_stage(name, module, argv)
@@ -255,7 +282,9 @@ def fan_out_semantic(stage: Stage, ctx: Context) -> dict:
     shard = judge_shard_task.with_options(**ctx.retry)
     futures = [shard.submit(params, ann, k, n, shard_dir, ".") for k in range(n)]
     stats = [f.result() for f in futures]
-    outputs = {k: stage.arg(f"--{k}") for k in ("judged", "rejects", "metrics", "run", "examples") if stage.arg(f"--{k}")}
+    outputs = {
+        k: stage.arg(f"--{k}") for k in ("judged", "rejects", "metrics", "run", "examples") if stage.arg(f"--{k}")
+    }
     merged = merge_task(params, ann, shard_dir, n, outputs, ".", stage.arg("--geometric-retention"))
     return {"records_in": merged["records_in"], "kept": merged["kept"], "shards": len(stats)}
 
@@ -268,11 +297,22 @@ def fan_out_perturb(stage: Stage, ctx: Context) -> dict:
     shards = plan_task(stage.arg("--input", "data/judged.parquet"), ctx.params.perturb.shard_size)
     futures = [perturb_shard_task.submit(t, k, crops, params) for k, t in enumerate(shards)]
     summaries = [f.result() for f in futures]
-    m = merge_task(sum(t.num_rows for t in shards), len(shards), crops, stage.arg("--out", "data/samples.parquet"),
-                   stage.arg("--rejects", "data/rejects_perturb.parquet"),
-                   stage.arg("--metrics", "metrics/perturb_distribution.json"), stage.arg("--plot"), params)
-    return {"n_samples": m["n_samples"], "shards": len(summaries), "shards_skipped": sum(s["skipped"] for s in summaries),
-            "workers": sorted({s["worker"] for s in summaries})}
+    m = merge_task(
+        sum(t.num_rows for t in shards),
+        len(shards),
+        crops,
+        stage.arg("--out", "data/samples.parquet"),
+        stage.arg("--rejects", "data/rejects_perturb.parquet"),
+        stage.arg("--metrics", "metrics/perturb_distribution.json"),
+        stage.arg("--plot"),
+        params,
+    )
+    return {
+        "n_samples": m["n_samples"],
+        "shards": len(summaries),
+        "shards_skipped": sum(s["skipped"] for s in summaries),
+        "workers": sorted({s["worker"] for s in summaries}),
+    }
 
 
 def fan_out_cot(stage: Stage, ctx: Context) -> dict:
@@ -283,12 +323,14 @@ def fan_out_cot(stage: Stage, ctx: Context) -> dict:
     out = stage.arg("--out", "data/cot.parquet")
     shard_dir = str(Path(out).parent / "cot_shards")
     shard = cot_shard_task.with_options(**ctx.retry)
-    futures = [shard.submit(params, samples, k, n, shard_dir, stage.arg("--cache"), stage.arg("--crops"))
-               for k in range(n)]
+    futures = [
+        shard.submit(params, samples, k, n, shard_dir, stage.arg("--cache"), stage.arg("--crops")) for k in range(n)
+    ]
     for f in futures:
         f.result()
-    s = cot_merge_task(params, samples, shard_dir, n, out, stage.arg("--rejects"), stage.arg("--metrics"),
-                       stage.arg("--run"))
+    s = cot_merge_task(
+        params, samples, shard_dir, n, out, stage.arg("--rejects"), stage.arg("--metrics"), stage.arg("--run")
+    )
     return {"records_in": s["records_in"], "kept": s["kept"], "shards": n}
 
 
@@ -317,16 +359,28 @@ def working_dir(path: Path) -> Iterator[None]:
 
 
 @flow(name="refineany3d-pipeline")
-def pipeline(params_path: str = "params.yaml", dvc_yaml: str = "dvc.yaml", only: list[str] | None = None,
-             start: str | None = None, stop: str | None = None) -> list[dict]:
+def pipeline(
+    params_path: str = "params.yaml",
+    dvc_yaml: str = "dvc.yaml",
+    only: list[str] | None = None,
+    start: str | None = None,
+    stop: str | None = None,
+) -> list[dict]:
     """Run the selected dvc.yaml stages in order (cwd = dvc.yaml's folder); returns one summary per stage."""
     root = Path(dvc_yaml).resolve().parent
     params_abs = Path(params_path).resolve()
     with working_dir(root):
         params = Params.from_yaml(params_abs)
         cfg = params.flows
-        ctx = Context(params, cfg, {"retries": cfg.remote_retries, "retry_delay_seconds": cfg.remote_retry_delays_s,
-                                    "retry_condition_fn": retry_if_transient})
+        ctx = Context(
+            params,
+            cfg,
+            {
+                "retries": cfg.remote_retries,
+                "retry_delay_seconds": cfg.remote_retry_delays_s,
+                "retry_condition_fn": retry_if_transient,
+            },
+        )
         stages = select(read_stages(root / "dvc.yaml"), only, start, stop)
         rel = os.path.relpath(params_abs, root)
         return [run_one(with_params(s, rel), ctx) for s in stages]
@@ -345,18 +399,31 @@ def make_runner(cfg: FlowsConfig):
 
     if cfg.dask_address:
         return DaskTaskRunner(address=cfg.dask_address)
-    return DaskTaskRunner(cluster_class="distributed.LocalCluster",
-                          cluster_kwargs={"n_workers": cfg.dask_workers, "threads_per_worker": 1, "processes": True,
-                                          "dashboard_address": None})
+    return DaskTaskRunner(
+        cluster_class="distributed.LocalCluster",
+        cluster_kwargs={
+            "n_workers": cfg.dask_workers,
+            "threads_per_worker": 1,
+            "processes": True,
+            "dashboard_address": None,
+        },
+    )
 
 
-def run_pipeline(params_path: str = "params.yaml", dvc_yaml: str = "dvc.yaml", only: list[str] | None = None,
-                 start: str | None = None, stop: str | None = None, cfg: FlowsConfig | None = None):
+def run_pipeline(
+    params_path: str = "params.yaml",
+    dvc_yaml: str = "dvc.yaml",
+    only: list[str] | None = None,
+    start: str | None = None,
+    stop: str | None = None,
+    cfg: FlowsConfig | None = None,
+):
     """The flow on the runner of `cfg` (default: params `flows`); returns its final State."""
     cfg = cfg or Params.from_yaml(params_path).flows
     runner = make_runner(cfg)
     return pipeline.with_options(task_runner=runner, retries=cfg.flow_retries)(
-        params_path, dvc_yaml, only, start, stop, return_state=True)
+        params_path, dvc_yaml, only, start, stop, return_state=True
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -375,8 +442,11 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(s.name for s in select(read_stages(args.dvc), args.only, args.start, args.stop)))
         return 0
     cfg = Params.from_yaml(args.params).flows
-    overrides = {k: v for k, v in (("runner", args.runner), ("dask_address", args.dask_address),
-                                   ("dask_workers", args.workers)) if v is not None}
+    overrides = {
+        k: v
+        for k, v in (("runner", args.runner), ("dask_address", args.dask_address), ("dask_workers", args.workers))
+        if v is not None
+    }
     cfg = FlowsConfig(**{**asdict(cfg), **overrides})
     t0 = time.perf_counter()
     state = run_pipeline(args.params, args.dvc, args.only, args.start, args.stop, cfg)
@@ -384,8 +454,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pipeline: {state.name}: {state.message}", file=sys.stderr)
         return 1
     done = state.result()
-    print(f"pipeline [{cfg.runner}]: {len(done)} stages in {time.perf_counter() - t0:.1f} s: "
-          + ", ".join(f"{d['stage']} {d['seconds']:.1f} s" for d in done))
+    print(
+        f"pipeline [{cfg.runner}]: {len(done)} stages in {time.perf_counter() - t0:.1f} s: "
+        + ", ".join(f"{d['stage']} {d['seconds']:.1f} s" for d in done)
+    )
     return 0
 
 

@@ -37,15 +37,23 @@ def _config(params: dict[str, Any]) -> SemanticFilterConfig:
 
 
 @task(retries=2, retry_delay_seconds=[5, 30], cache_policy=NO_CACHE)
-def judge_shard_task(params: dict[str, Any], annotations: str, shard_index: int, num_shards: int, shard_dir: str,
-                     base: str) -> dict:
+def judge_shard_task(
+    params: dict[str, Any], annotations: str, shard_index: int, num_shards: int, shard_dir: str, base: str
+) -> dict:
     """One shard (refineany3d.curation.semantic.judge_shard) -> shard_dir/{kept,rejects,stats}-k files."""
     return judge_shard(_config(params), annotations, shard_index, num_shards, shard_dir, base)
 
 
 @task(retries=1, retry_delay_seconds=2, cache_policy=NO_CACHE)
-def merge_task(params: dict[str, Any], annotations: str, shard_dir: str, num_shards: int, outputs: dict[str, str],
-               base: str, geometric_retention: str | None) -> dict:
+def merge_task(
+    params: dict[str, Any],
+    annotations: str,
+    shard_dir: str,
+    num_shards: int,
+    outputs: dict[str, str],
+    base: str,
+    geometric_retention: str | None,
+) -> dict:
     """Shard files -> the stage outputs (refineany3d.curation.semantic.merge_shards)."""
     out = Outputs(**{k: Path(v) for k, v in outputs.items()})
     return merge_shards(_config(params), annotations, shard_dir, num_shards, out, base, geometric_retention)
@@ -62,18 +70,27 @@ def make_task_runner(kind: str, workers: int, dask_address: str | None = None):
 
     if dask_address:
         return DaskTaskRunner(address=dask_address)
-    return DaskTaskRunner(cluster_class="distributed.LocalCluster",
-                          cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True,
-                                          "dashboard_address": None})
+    return DaskTaskRunner(
+        cluster_class="distributed.LocalCluster",
+        cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True, "dashboard_address": None},
+    )
 
 
 @flow(name="semantic-filter", validate_parameters=False)
-def semantic_filter_flow(params: dict[str, Any], annotations: str, num_shards: int, shard_dir: str,
-                         outputs: dict[str, str], base: str = ".", geometric_retention: str | None = None,
-                         shard_retries: int = 2, shard_retry_delay_s: list[float] | float = (5, 30)) -> dict:
+def semantic_filter_flow(
+    params: dict[str, Any],
+    annotations: str,
+    num_shards: int,
+    shard_dir: str,
+    outputs: dict[str, str],
+    base: str = ".",
+    geometric_retention: str | None = None,
+    shard_retries: int = 2,
+    shard_retry_delay_s: list[float] | float = (5, 30),
+) -> dict:
     """Fan the shards out on this flow's task runner, then merge. `params` is the params.yaml
     `semantic_filter` section; `outputs` maps Outputs fields (judged, rejects, metrics, run, examples) to paths."""
-    delay = list(shard_retry_delay_s) if isinstance(shard_retry_delay_s, (list, tuple)) else shard_retry_delay_s
+    delay = list(shard_retry_delay_s) if isinstance(shard_retry_delay_s, list | tuple) else shard_retry_delay_s
     shard = judge_shard_task.with_options(retries=shard_retries, retry_delay_seconds=delay)
     futures = [shard.submit(params, annotations, k, num_shards, shard_dir, base) for k in range(num_shards)]
     stats = [f.result() for f in futures]
@@ -103,14 +120,23 @@ def main(argv: list[str] | None = None) -> int:
     outputs = {k: getattr(args, k) for k in ("judged", "rejects", "metrics", "run", "examples")}
     runner = make_task_runner(args.runner, args.workers, args.dask_address)
     state = semantic_filter_flow.with_options(task_runner=runner)(
-        params, args.annotations, args.num_shards, args.shard_dir, outputs, geometric_retention=args.geometric_retention,
-        shard_retries=args.shard_retries, return_state=True)
+        params,
+        args.annotations,
+        args.num_shards,
+        args.shard_dir,
+        outputs,
+        geometric_retention=args.geometric_retention,
+        shard_retries=args.shard_retries,
+        return_state=True,
+    )
     if not state.is_completed():
         print(f"semantic_filter flow: {state.name}: {state.message}")
         return 1
     res = state.result()
-    print(f"semantic_filter flow: {res['records_in']} in -> {res['kept']} kept, {res['rejected']} rejected "
-          f"over {args.num_shards} shards; cache {res['cache']['hits']} hits / {res['cache']['misses']} asked")
+    print(
+        f"semantic_filter flow: {res['records_in']} in -> {res['kept']} kept, {res['rejected']} rejected "
+        f"over {args.num_shards} shards; cache {res['cache']['hits']} hits / {res['cache']['misses']} asked"
+    )
     return 0
 
 

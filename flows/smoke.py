@@ -40,7 +40,18 @@ PROFILE = REPO / "params_smoke.yaml"
 DEFAULT_DIR = REPO / "runs" / "smoke"
 # Never copied into the scratch: it keeps its own lock file (the checkout's belongs to other params).
 NOT_SYNCED = {"dvc.lock", "params.yaml"}
-FALLBACK_SKIP = {".git", ".venv", "runs", "data", "models", "metrics", "plots", "reports", "__pycache__", ".pytest_cache"}
+FALLBACK_SKIP = {
+    ".git",
+    ".venv",
+    "runs",
+    "data",
+    "models",
+    "metrics",
+    "plots",
+    "reports",
+    "__pycache__",
+    ".pytest_cache",
+}
 
 
 # ---------------------------------------------------------------- params overlay
@@ -89,12 +100,16 @@ def profile_params(base: Path = REPO / "params.yaml", profile: Path = PROFILE) -
 def source_files(repo: Path) -> list[str]:
     """Files of the checkout (tracked + untracked, not ignored); a walk when it is not a git checkout."""
     try:
-        out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=repo, check=True,
-                             capture_output=True).stdout.decode()
+        out = subprocess.run(
+            ["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=repo, check=True, capture_output=True
+        ).stdout.decode()
         names = [n for n in out.split("\0") if n]
     except (OSError, subprocess.CalledProcessError):
-        names = [str(p.relative_to(repo)) for p in repo.rglob("*")
-                 if p.is_file() and not FALLBACK_SKIP & set(p.relative_to(repo).parts)]
+        names = [
+            str(p.relative_to(repo))
+            for p in repo.rglob("*")
+            if p.is_file() and not FALLBACK_SKIP & set(p.relative_to(repo).parts)
+        ]
     return sorted(n for n in names if n not in NOT_SYNCED and (repo / n).is_file())
 
 
@@ -152,7 +167,9 @@ def prepare(scratch: Path, profile: Path, fresh: bool = False) -> Path:
 def scratch_env(dest: Path) -> dict[str, str]:
     """Environment of the scratch's DVC run: its own src first, the venv's python, quiet DVC."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(dest / "src"), str(dest)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(dest / "src"), str(dest)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
+    )
     env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
     env.setdefault("DVC_NO_ANALYTICS", "1")
     env.setdefault("DVC_SITE_CACHE_DIR", str(dest.parent / "dvc_site_cache"))
@@ -193,13 +210,14 @@ def check_metrics(dest: Path) -> list[str]:
         except ValueError as e:
             problems.append(f"{rel}: does not parse: {e}")
             continue
-        if not isinstance(value, (dict, list)) or not value:
+        if not isinstance(value, dict | list) or not value:
             problems.append(f"{rel}: empty or not a mapping/list")
     return problems
 
 
-def run_smoke(scratch: Path = DEFAULT_DIR, profile: Path = PROFILE, fresh: bool = False,
-              targets: list[str] | None = None) -> dict:
+def run_smoke(
+    scratch: Path = DEFAULT_DIR, profile: Path = PROFILE, fresh: bool = False, targets: list[str] | None = None
+) -> dict:
     """Prepare the scratch, `dvc repro` there, check the metrics; returns a summary (raises on failure)."""
     t0 = time.perf_counter()
     dest = prepare(scratch, profile, fresh)
@@ -211,8 +229,12 @@ def run_smoke(scratch: Path = DEFAULT_DIR, profile: Path = PROFILE, fresh: bool 
     problems = [] if targets else check_metrics(dest)
     if problems:
         raise SystemExit("smoke: metrics check failed:\n  " + "\n  ".join(problems))
-    return {"scratch": str(dest), "prepare_s": round(t1 - t0, 2), "repro_s": round(t2 - t1, 2),
-            "metrics_files": 0 if targets else len(metrics_files(dest))}
+    return {
+        "scratch": str(dest),
+        "prepare_s": round(t1 - t0, 2),
+        "repro_s": round(t2 - t1, 2),
+        "metrics_files": 0 if targets else len(metrics_files(dest)),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,8 +249,10 @@ def main(argv: list[str] | None = None) -> int:
         print(yaml.safe_dump(profile_params(REPO / "params.yaml", args.profile), sort_keys=False))
         return 0
     s = run_smoke(args.dir.resolve(), args.profile.resolve(), args.fresh, args.targets)
-    print(f"smoke: dvc repro in {s['repro_s']:.1f} s (+{s['prepare_s']:.1f} s sync), "
-          f"{s['metrics_files']} metrics files present and parsed -> {s['scratch']}")
+    print(
+        f"smoke: dvc repro in {s['repro_s']:.1f} s (+{s['prepare_s']:.1f} s sync), "
+        f"{s['metrics_files']} metrics files present and parsed -> {s['scratch']}"
+    )
     return 0
 
 

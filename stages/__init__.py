@@ -42,7 +42,8 @@ def one_line(value: BaseException) -> str:
     mark = getattr(value, "problem_mark", None)
     if mark is not None:
         name = mark.name if not mark.name.startswith("<") else params_path()
-        return f"{name}: not valid YAML: {getattr(value, 'problem', None) or value} (line {mark.line + 1}, column {mark.column + 1})"
+        problem = getattr(value, "problem", None) or value
+        return f"{name}: not valid YAML: {problem} (line {mark.line + 1}, column {mark.column + 1})"
     return " ".join(error_text(value).split())
 
 

@@ -24,13 +24,20 @@ def main() -> None:
     ap.add_argument("--metrics", type=Path, default=Path("metrics/autolabel_labels.json"))
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).autolabel
-    s = autolabel_files(cfg, expand_globs(cfg.inputs), [] if cfg.priors_file else expand_globs(cfg.priors_from),
-                        cfg.image_root, args.out)
+    s = autolabel_files(
+        cfg,
+        expand_globs(cfg.inputs),
+        [] if cfg.priors_file else expand_globs(cfg.priors_from),
+        cfg.image_root,
+        args.out,
+    )
     args.metrics.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(args.out / "summary.json", args.metrics)
     q = {k: v["quality"]["depth_rel_err_median"] for k, v in s["files"].items()}
-    print(f"autolabel: {s['labels']} pseudo-labels, {s['rejects']} 2D boxes not lifted (reasons in summary.json); "
-          f"median |z - z*| / z* per file {q} -> {args.out}")
+    print(
+        f"autolabel: {s['labels']} pseudo-labels, {s['rejects']} 2D boxes not lifted (reasons in summary.json); "
+        f"median |z - z*| / z* per file {q} -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

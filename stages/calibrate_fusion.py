@@ -29,19 +29,36 @@ def main() -> None:
     ap.add_argument("--detections", type=Path, default=Path("data/detections"))
     ap.add_argument("--out", type=Path, default=Path("models/fusion.json"))
     ap.add_argument("--metrics", type=Path, default=Path("metrics/fusion.json"))
-    ap.add_argument("--results-suffix", default="", help="boxes file = <val stem><suffix>.json ('_results': auto-labels)")
+    ap.add_argument(
+        "--results-suffix", default="", help="boxes file = <val stem><suffix>.json ('_results': auto-labels)"
+    )
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     s = p.scene
-    model, record = calibrate_fusion(expand_globs(p.detector.val), expand_globs(p.detector.train), p.detector.image_root,
-                                     args.detections, p.experiments.groups, s.priors, s.shrinks, s.margins, s.n_boot,
-                                     s.seed, s.default or None, args.results_suffix)
+    model, record = calibrate_fusion(
+        expand_globs(p.detector.val),
+        expand_globs(p.detector.train),
+        p.detector.image_root,
+        args.detections,
+        p.experiments.groups,
+        s.priors,
+        s.shrinks,
+        s.margins,
+        s.n_boot,
+        s.seed,
+        s.default or None,
+        args.results_suffix,
+    )
     atomic_write_json(args.out, model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
-    chosen = "; ".join(f"{k}: shrink {v['shrink']}, margin {'never' if v.get('never_move') else v['margin']}"
-                       for k, v in record["selection"]["chosen"].items())
-    print(f"calibrate_fusion: val AP3D {record['val_AP3D_detector']['AP3D']} -> {record['val_AP3D_fusion']['AP3D']} "
-          f"({chosen}; {record['selection']['configurations_tried']} configurations) -> {args.out}")
+    chosen = "; ".join(
+        f"{k}: shrink {v['shrink']}, margin {'never' if v.get('never_move') else v['margin']}"
+        for k, v in record["selection"]["chosen"].items()
+    )
+    print(
+        f"calibrate_fusion: val AP3D {record['val_AP3D_detector']['AP3D']} -> {record['val_AP3D_fusion']['AP3D']} "
+        f"({chosen}; {record['selection']['configurations_tried']} configurations) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

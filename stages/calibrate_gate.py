@@ -24,10 +24,21 @@ def main() -> None:
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     e = p.experiments
-    out = calibrate_models(e.gate_models, expand_globs(p.detector.val), p.detector.image_root, args.detections, e.groups,
-                           e.t_max, e.chunk, args.metrics, e.threads)
-    rows = [f"{r['backend']}: tau {r['tau']:.2f} (val AP3D {r['val_AP3D_detector']} -> {r['val_AP3D_best']})"
-            for r in out.values()]
+    out = calibrate_models(
+        e.gate_models,
+        expand_globs(p.detector.val),
+        p.detector.image_root,
+        args.detections,
+        e.groups,
+        e.t_max,
+        e.chunk,
+        args.metrics,
+        e.threads,
+    )
+    rows = [
+        f"{r['backend']}: tau {r['tau']:.2f} (val AP3D {r['val_AP3D_detector']} -> {r['val_AP3D_best']})"
+        for r in out.values()
+    ]
     print(f"calibrate_gate: {'; '.join(rows)} -> {args.metrics}")
 
 

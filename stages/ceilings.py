@@ -26,8 +26,14 @@ def main() -> None:
     ap.add_argument("--metrics", type=Path, default=Path("metrics/ceilings.json"))
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
-    r = run_ceilings(expand_globs(p.detector.val), expand_globs(p.experiments.test), p.detector.image_root,
-                     args.detections, p.experiments.groups, args.fusion)
+    r = run_ceilings(
+        expand_globs(p.detector.val),
+        expand_globs(p.experiments.test),
+        p.detector.image_root,
+        args.detections,
+        p.experiments.groups,
+        args.fusion,
+    )
     atomic_write_json(args.metrics, r, indent=1)
     rows = ", ".join(f"{k} {v['AP3D']}" for k, v in r["test"]["rows"].items())
     print(f"ceilings (test AP3D): {rows}; w = {r['test']['w']} -> {args.metrics}")

@@ -29,14 +29,18 @@ def main() -> None:
         for part, (first, last) in cfg.partitions.get(name, {}).items():
             sub = frame_subset(ds, str(first), str(last), part)
             save_omni3d(sub, args.out / f"{name}_{part}.json")
-            print(f"convert_kitti: {name}_{part}: frames {first}-{last}, {len(sub.images)} images, "
-                  f"{len(sub.annotations)} annotations")
+            print(
+                f"convert_kitti: {name}_{part}: frames {first}-{last}, {len(sub.images)} images, "
+                f"{len(sub.annotations)} annotations"
+            )
         if name in cfg.results:
             preds, other = kitti_results_dir_to_predictions(cfg.results[name], ds, only_dataset_frames=True)
             save_results(preds, args.out / f"{name}_pred.json")
             n_pred, n_other = n_pred + len(preds), n_other + len(other)
-    print(f"convert_kitti: {len(cfg.roots)} roots, {n_img} images, {n_ann} annotations, {n_pred} predictions "
-          f"({n_other} result files matched no frame of their root) -> {args.out}")
+    print(
+        f"convert_kitti: {len(cfg.roots)} roots, {n_img} images, {n_ann} annotations, {n_pred} predictions "
+        f"({n_other} result files matched no frame of their root) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

@@ -26,16 +26,22 @@ def main() -> None:
     ap.add_argument("--rejects", type=Path, default=Path("data/rejects_cot.parquet"))
     ap.add_argument("--metrics", type=Path, default=Path("metrics/cot_stats.json"))
     ap.add_argument("--run", type=Path, default=Path("data/cot_run.json"))
-    ap.add_argument("--cache", type=Path, default=Path("data/cache/cot"),
-                    help="response cache of the openai backend (not a DVC output: survives reruns)")
+    ap.add_argument(
+        "--cache",
+        type=Path,
+        default=Path("data/cache/cot"),
+        help="response cache of the openai backend (not a DVC output: survives reruns)",
+    )
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).cot
     s = run_cot_stage(cfg, args.samples, args.out, args.rejects, args.metrics, args.run, args.cache, args.crops)
     fr = s["framing_shares"]
-    print(f"cot: {s['records_in']} samples -> {s['kept']} CoTs, {s['rejected']} rejected "
-          f"[{s['captioner_backend']} + {s['composer_backend']}] framing size/enclosure/mixed "
-          f"{fr['size']:.3f}/{fr['enclosure']:.3f}/{fr['mixed']:.3f}, recall skipped {s['recall_skip_rate']:.3f} "
-          f"-> {args.out}")
+    print(
+        f"cot: {s['records_in']} samples -> {s['kept']} CoTs, {s['rejected']} rejected "
+        f"[{s['captioner_backend']} + {s['composer_backend']}] framing size/enclosure/mixed "
+        f"{fr['size']:.3f}/{fr['enclosure']:.3f}/{fr['mixed']:.3f}, recall skipped {s['recall_skip_rate']:.3f} "
+        f"-> {args.out}"
+    )
 
 
 if __name__ == "__main__":

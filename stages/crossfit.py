@@ -24,11 +24,19 @@ def main() -> None:
     ap.add_argument("--metrics", type=Path, default=Path("metrics/crossfit.json"))
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
-    r = crossfit_predictions(p.detector, expand_globs(p.detector.train), p.detector.image_root, p.scene.crossfit_folds,
-                             p.scene.crossfit_seed, args.out)
+    r = crossfit_predictions(
+        p.detector,
+        expand_globs(p.detector.train),
+        p.detector.image_root,
+        p.scene.crossfit_folds,
+        p.scene.crossfit_seed,
+        args.out,
+    )
     atomic_write_json(args.metrics, r, indent=1)
-    print(f"crossfit: {r['folds']} fold detectors, {sum(r['predictions'].values())} train predictions in "
-          f"{r['seconds']:.0f} s -> {args.out}")
+    print(
+        f"crossfit: {r['folds']} fold detectors, {sum(r['predictions'].values())} train predictions in "
+        f"{r['seconds']:.0f} s -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

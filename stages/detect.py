@@ -25,10 +25,12 @@ def main() -> None:
     args = ap.parse_args()
     r = train_and_predict(Params.from_yaml(args.params).detector, args.model, args.out, args.metrics)
     v = r["final_val"] or {}
-    print(f"detect: trained on {r['train']['objects']} GT objects ({r['train']['rejects']} left out) in "
-          f"{r['train_seconds']:.0f} s; val median depth error {v.get('depth_rel_err_median')}, yaw error "
-          f"{v.get('yaw_err_deg_median')} deg; {r['predictions']['predictions']} predictions "
-          f"({r['predictions']['skipped']} 2D boxes skipped) -> {args.out}")
+    print(
+        f"detect: trained on {r['train']['objects']} GT objects ({r['train']['rejects']} left out) in "
+        f"{r['train_seconds']:.0f} s; val median depth error {v.get('depth_rel_err_median')}, yaw error "
+        f"{v.get('yaw_err_deg_median')} deg; {r['predictions']['predictions']} predictions "
+        f"({r['predictions']['skipped']} 2D boxes skipped) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

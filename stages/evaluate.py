@@ -24,8 +24,8 @@ Add an experiment by appending (name, function) to EXPERIMENTS.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from refineany3d.config import Params
 
@@ -35,7 +35,8 @@ def refine3d_experiment(params: Params, args: argparse.Namespace) -> str:
 
     table = evaluate_refine3d(params.refine3d, params.filter, params.perturb, args.metrics, args.plots / "refine3d")
     cells = sum(len(v) for v in table.values())
-    return f"refine3d: {len(table)} backends x {len(params.refine3d.splits)} splits ({cells} cells) -> {args.metrics}/refine3d.json"
+    splits = len(params.refine3d.splits)
+    return f"refine3d: {len(table)} backends x {splits} splits ({cells} cells) -> {args.metrics}/refine3d.json"
 
 
 def _detector_run(args: argparse.Namespace) -> dict | None:
@@ -49,11 +50,22 @@ def closed_set_experiment(params: Params, args: argparse.Namespace) -> str:
     """(a) detector -> refine -> AP3D before / after per backend, KITTI R40, the shift study."""
     from refineany3d.experiments.closed_set import run_closed_set
 
-    r = run_closed_set(params.experiments, args.detections, args.metrics, args.plots, _detector_run(args),
-                       n_boot=params.scene.n_boot, seed=params.scene.seed)
-    rows = [f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in r["backends"].values()]
-    return (f"closed_set: detector AP3D {r['before']['overall']['AP3D']} -> {'; '.join(rows)}"
-            f" -> {args.metrics}/closed_set.json")
+    r = run_closed_set(
+        params.experiments,
+        args.detections,
+        args.metrics,
+        args.plots,
+        _detector_run(args),
+        n_boot=params.scene.n_boot,
+        seed=params.scene.seed,
+    )
+    rows = [
+        f"{b['backend']} {b['after']['overall']['AP3D']} ({b['delta']['AP3D']:+.2f})" for b in r["backends"].values()
+    ]
+    return (
+        f"closed_set: detector AP3D {r['before']['overall']['AP3D']} -> {'; '.join(rows)}"
+        f" -> {args.metrics}/closed_set.json"
+    )
 
 
 def autolabel_experiment(params: Params, args: argparse.Namespace) -> str:
@@ -61,11 +73,20 @@ def autolabel_experiment(params: Params, args: argparse.Namespace) -> str:
     from refineany3d.detector.train import expand_globs
     from refineany3d.experiments.autolabel import run_autolabel_experiment
 
-    r = run_autolabel_experiment(params.experiments, args.detections, args.retrain, args.autolabels,
-                                 expand_globs(params.detector.train), params.autolabel.refine_backend, args.metrics)
+    r = run_autolabel_experiment(
+        params.experiments,
+        args.detections,
+        args.retrain,
+        args.autolabels,
+        expand_globs(params.detector.train),
+        params.autolabel.refine_backend,
+        args.metrics,
+    )
     ap = {k: v["ap3d"]["overall"]["AP3D"] for k, v in r["detectors"].items()}
-    return f"autolabel: AP3D trained on GT {ap['gt']}, auto-labels {ap['autolabel']}, refined {ap['refined_autolabel']}" \
-           f" -> {args.metrics}/autolabel.json"
+    return (
+        f"autolabel: AP3D trained on GT {ap['gt']}, auto-labels {ap['autolabel']}, refined {ap['refined_autolabel']}"
+        f" -> {args.metrics}/autolabel.json"
+    )
 
 
 def convergence_experiment(params: Params, args: argparse.Namespace) -> str:
@@ -73,10 +94,13 @@ def convergence_experiment(params: Params, args: argparse.Namespace) -> str:
     from refineany3d.experiments.convergence import run_convergence
 
     r = run_convergence(params.experiments, args.detections, args.metrics, args.plots)
-    rows = [f"{b['backend']}: " + " ".join(f"K{c['K']} {c['AP3D']}" for c in b["curve"]) +
-            f", exits {b['self_termination']['exit_1st_call_pct']}/{b['self_termination']['exit_2nd_call_pct']}/"
-            f"{b['self_termination']['cap_pct']} %, {b['self_termination']['mean_calls']} calls"
-            for b in r["backends"].values()]
+    rows = [
+        f"{b['backend']}: "
+        + " ".join(f"K{c['K']} {c['AP3D']}" for c in b["curve"])
+        + f", exits {b['self_termination']['exit_1st_call_pct']}/{b['self_termination']['exit_2nd_call_pct']}/"
+        f"{b['self_termination']['cap_pct']} %, {b['self_termination']['mean_calls']} calls"
+        for b in r["backends"].values()
+    ]
     return f"convergence: {'; '.join(rows)} -> {args.metrics}/convergence.json"
 
 

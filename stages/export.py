@@ -29,17 +29,32 @@ def main() -> int:
     ap.add_argument("--metrics", type=Path, default=Path("metrics/export.json"))
     args = ap.parse_args()
     try:
-        r = export_decision(Params.from_yaml(args.params).export, args.model, args.samples, args.out, args.int8_out,
-                            args.metrics, args.crops)
+        r = export_decision(
+            Params.from_yaml(args.params).export,
+            args.model,
+            args.samples,
+            args.out,
+            args.int8_out,
+            args.metrics,
+            args.crops,
+        )
     except ParityError as e:
         print(f"export: FAILED: {e}", file=sys.stderr)
         return 1
     q = r.get("int8")
-    q_text = (f"; int8: DirAcc {q['DirAcc']:.1f} ({q['DirAcc_change']:+.1f}) FullAcc {q['FullAcc']:.1f} "
-              f"({q['FullAcc_change']:+.1f}) -> {q['path']}") if q else ""
-    print(f"export: parity max |dlogit| {r['parity']['max_abs_diff']:.2e} <= {r['parity']['atol']:g} on "
-          f"{r['parity']['samples']} samples; float DirAcc {r['float']['DirAcc']:.1f} FullAcc {r['float']['FullAcc']:.1f}"
-          f" -> {args.out}{q_text}")
+    q_text = (
+        (
+            f"; int8: DirAcc {q['DirAcc']:.1f} ({q['DirAcc_change']:+.1f}) FullAcc {q['FullAcc']:.1f} "
+            f"({q['FullAcc_change']:+.1f}) -> {q['path']}"
+        )
+        if q
+        else ""
+    )
+    print(
+        f"export: parity max |dlogit| {r['parity']['max_abs_diff']:.2e} <= {r['parity']['atol']:g} on "
+        f"{r['parity']['samples']} samples; float DirAcc {r['float']['DirAcc']:.1f} FullAcc {r['float']['FullAcc']:.1f}"
+        f" -> {args.out}{q_text}"
+    )
     return 0
 
 

@@ -26,9 +26,11 @@ def main() -> None:
     cfg = Params.from_yaml(args.params).filter
     res = run_filter(cfg, args.out, args.rejects, args.metrics)
     tot = res.retention["total"]
-    print(f"filter: {len(res.retention['inputs'])} files, {tot['raw']} annotations -> {tot['after_geometric']} kept "
-          f"({tot['pct']:.1f}%), {res.rejects.num_rows} rejects "
-          f"({res.retention['images_rejected_by_reader']} image records) -> {args.out}, {args.rejects}")
+    print(
+        f"filter: {len(res.retention['inputs'])} files, {tot['raw']} annotations -> {tot['after_geometric']} kept "
+        f"({tot['pct']:.1f}%), {res.rejects.num_rows} rejects "
+        f"({res.retention['images_rejected_by_reader']} image records) -> {args.out}, {args.rejects}"
+    )
 
 
 if __name__ == "__main__":

@@ -30,9 +30,11 @@ def main() -> None:
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).perturb
     m = run_perturb(args.input, args.crops, args.out, args.rejects, args.metrics, args.plot, cfg)
-    print(f"perturb: {m['n_annotations_in']} annotations -> {m['n_samples']} samples "
-          f"({m['n_sample_rejects']} sample rejects, {m['n_annotation_rejects']} annotation rejects, "
-          f"{m['resampled_samples']} re-sampled) in {m['n_shards']} shards ({m['shards_skipped']} resumed) -> {args.out}")
+    print(
+        f"perturb: {m['n_annotations_in']} annotations -> {m['n_samples']} samples "
+        f"({m['n_sample_rejects']} sample rejects, {m['n_annotation_rejects']} annotation rejects, "
+        f"{m['resampled_samples']} re-sampled) in {m['n_shards']} shards ({m['shards_skipped']} resumed) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

@@ -26,14 +26,25 @@ def main() -> None:
     ap.add_argument("--models", type=Path, default=Path("models/retrain"))
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
-    s = retrain(p.detector, p.autolabel.refine_backend, args.autolabels, expand_globs(p.experiments.test),
-                p.detector.image_root, args.out, p.experiments.t_max, model_root=args.models,
-                seeds=p.autolabel.retrain_seeds)
+    s = retrain(
+        p.detector,
+        p.autolabel.refine_backend,
+        args.autolabels,
+        expand_globs(p.experiments.test),
+        p.detector.image_root,
+        args.out,
+        p.experiments.t_max,
+        model_root=args.models,
+        seeds=p.autolabel.retrain_seeds,
+    )
     moved = sum(v["moved"] for v in s["refine_labels"].values())
     first = s[f"seed{s['seeds'][0]}"]
-    print(f"retrain: refined the auto-labels with {s['backend']} ({moved} moved); detectors trained on "
-          f"{first['autolabel']['train']['objects']} auto-labels and {first['refined']['train']['objects']} refined "
-          f"auto-labels, seeds {s['seeds']} -> {args.models}; test predictions -> {args.out}")
+    print(
+        f"retrain: refined the auto-labels with {s['backend']} ({moved} moved); detectors trained on "
+        f"{first['autolabel']['train']['objects']} auto-labels and {first['refined']['train']['objects']} refined "
+        f"auto-labels, seeds {s['seeds']} -> {args.models}; test predictions -> {args.out}"
+    )
+
 
 if __name__ == "__main__":
     main()

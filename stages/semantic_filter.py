@@ -34,8 +34,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--metrics", type=Path, default=d.metrics)
     ap.add_argument("--run", type=Path, default=d.run)
     ap.add_argument("--examples", type=Path, default=d.examples)
-    ap.add_argument("--geometric-retention", type=Path, default=None,
-                    help="the filter stage's retention JSON, to add the raw column to the table")
+    ap.add_argument(
+        "--geometric-retention",
+        type=Path,
+        default=None,
+        help="the filter stage's retention JSON, to add the raw column to the table",
+    )
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 
@@ -45,20 +49,22 @@ def main(argv: list[str] | None = None) -> int:
     cfg = Params.from_yaml(args.params).semantic_filter
     out = Outputs(args.judged, args.rejects, args.metrics, args.run, args.examples)
     try:
-        res = run_semantic_filter(cfg, args.annotations, out, geometric_retention=args.geometric_retention,
-                                  progress=not args.no_progress)
+        res = run_semantic_filter(
+            cfg, args.annotations, out, geometric_retention=args.geometric_retention, progress=not args.no_progress
+        )
     except JudgeUnavailable as exc:
         print(f"semantic_filter: {exc}", file=sys.stderr)
         return 3
     except ServerConfigError as exc:
-        print(f"semantic_filter: the judge server refused the request (check base_url / model): {exc}",
-              file=sys.stderr)
+        print(f"semantic_filter: the judge server refused the request (check base_url / model): {exc}", file=sys.stderr)
         return 2
     t = res["retention"]
     tag = res["judge_backend"] + (", STAND-IN" if res["stand_in"] else "")
-    print(f"semantic_filter [{tag}]: {res['records_in']} in -> {res['kept']} kept ({t['pct']:.1f}%), "
-          f"{res['rejected']} rejected; cache {res['cache']['hits']} hits / {res['cache']['misses']} asked "
-          f"-> {args.judged}")
+    print(
+        f"semantic_filter [{tag}]: {res['records_in']} in -> {res['kept']} kept ({t['pct']:.1f}%), "
+        f"{res['rejected']} rejected; cache {res['cache']['hits']} hits / {res['cache']['misses']} asked "
+        f"-> {args.judged}"
+    )
     return 0
 
 

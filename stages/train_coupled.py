@@ -29,12 +29,22 @@ def main() -> None:
     ap.add_argument("--onnx", type=Path, default=Path("models/decision_coupled.onnx"))
     ap.add_argument("--metrics", type=Path, default=Path("metrics/coupled.json"))
     args = ap.parse_args()
-    r = train_coupled(Params.from_yaml(args.params), args.samples, args.crops, args.detections, args.out_samples,
-                      args.model, args.onnx, args.metrics)
+    r = train_coupled(
+        Params.from_yaml(args.params),
+        args.samples,
+        args.crops,
+        args.detections,
+        args.out_samples,
+        args.model,
+        args.onnx,
+        args.metrics,
+    )
     c, b = r["samples"], r["train"]["best"]
-    print(f"train_coupled: {c['jittered']} of {c['samples']} samples carry a detector residual ({c['target_changed']} "
-          f"targets changed, {c['kept_depth_only']} kept depth-only); best epoch {b['epoch']}: val DirAcc "
-          f"{b['DirAcc']:.1f} FullAcc {b['FullAcc']:.1f} -> {args.onnx}")
+    print(
+        f"train_coupled: {c['jittered']} of {c['samples']} samples carry a detector residual ({c['target_changed']} "
+        f"targets changed, {c['kept_depth_only']} kept depth-only); best epoch {b['epoch']}: val DirAcc "
+        f"{b['DirAcc']:.1f} FullAcc {b['FullAcc']:.1f} -> {args.onnx}"
+    )
 
 
 if __name__ == "__main__":

@@ -24,9 +24,11 @@ def main() -> None:
     args = ap.parse_args()
     run = train_decision(Params.from_yaml(args.params).decision, args.samples, args.out, args.crops)
     b = run["best"]
-    print(f"train_decision (CNN stand-in for the VLM): {run['train']['samples']} train / {run['val']['samples']} val "
-          f"samples, best epoch {b['epoch']}: val DirAcc {b['DirAcc']:.1f} FullAcc {b['FullAcc']:.1f}, "
-          f"{run['seconds']:.0f} s on {run['threads']} threads -> {args.out}")
+    print(
+        f"train_decision (CNN stand-in for the VLM): {run['train']['samples']} train / {run['val']['samples']} val "
+        f"samples, best epoch {b['epoch']}: val DirAcc {b['DirAcc']:.1f} FullAcc {b['FullAcc']:.1f}, "
+        f"{run['seconds']:.0f} s on {run['threads']} threads -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

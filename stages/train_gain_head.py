@@ -29,15 +29,27 @@ def main() -> None:
     ap.add_argument("--metrics", type=Path, default=Path("metrics/gain_head.json"))
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
-    models, record = train_gain_heads(expand_globs(p.detector.train), expand_globs(p.detector.val), p.detector.image_root,
-                                      args.crossfit, args.detections, args.fusion, p.gain_head, p.experiments.groups,
-                                      p.experiments.t_max, p.experiments.chunk, p.scene.n_boot)
+    models, record = train_gain_heads(
+        expand_globs(p.detector.train),
+        expand_globs(p.detector.val),
+        p.detector.image_root,
+        args.crossfit,
+        args.detections,
+        args.fusion,
+        p.gain_head,
+        p.experiments.groups,
+        p.experiments.t_max,
+        p.experiments.chunk,
+        p.scene.n_boot,
+    )
     for seed, model in models.items():
         atomic_write_json(args.out / f"seed{seed}.json", model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
     per_seed = "; ".join(f"seed {s}: {r['val_AP3D_gain_head']['AP3D']}" for s, r in record["seeds"].items())
-    print(f"train_gain_head: val AP3D {record['val_AP3D_detector']['AP3D']} -> {per_seed} "
-          f"({record['configurations_tried']} configurations) -> {args.out}")
+    print(
+        f"train_gain_head: val AP3D {record['val_AP3D_detector']['AP3D']} -> {per_seed} "
+        f"({record['configurations_tried']} configurations) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

@@ -29,15 +29,30 @@ def main() -> None:
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     s = p.scene
-    model, record = train_regressor(expand_globs(p.detector.train), expand_globs(p.detector.val), p.detector.image_root,
-                                    args.crossfit, args.detections, args.fusion, p.experiments.groups, s.ridges, s.shrinks,
-                                    s.margins, s.n_boot, s.seed)
+    model, record = train_regressor(
+        expand_globs(p.detector.train),
+        expand_globs(p.detector.val),
+        p.detector.image_root,
+        args.crossfit,
+        args.detections,
+        args.fusion,
+        p.experiments.groups,
+        s.ridges,
+        s.shrinks,
+        s.margins,
+        s.n_boot,
+        s.seed,
+    )
     atomic_write_json(args.out, model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
-    chosen = "; ".join(f"{k}: shrink {v['shrink']}, margin {'never' if v.get('never_move') else v['margin']}"
-                       for k, v in record["selection"]["chosen"].items())
-    print(f"train_regressor: val AP3D {record['val_AP3D_detector']['AP3D']} -> {record['val_AP3D_regressor']['AP3D']} "
-          f"({chosen}; {record['selection']['configurations_tried']} configurations) -> {args.out}")
+    chosen = "; ".join(
+        f"{k}: shrink {v['shrink']}, margin {'never' if v.get('never_move') else v['margin']}"
+        for k, v in record["selection"]["chosen"].items()
+    )
+    print(
+        f"train_regressor: val AP3D {record['val_AP3D_detector']['AP3D']} -> {record['val_AP3D_regressor']['AP3D']} "
+        f"({chosen}; {record['selection']['configurations_tried']} configurations) -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

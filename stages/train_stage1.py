@@ -30,8 +30,9 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     cfg = Params.from_yaml(args.params).vlm
-    run_train_stage(1, cfg, args.samples, args.cot, args.crops, args.out, metrics=args.metrics,
-                    keep_state=args.keep_state)
+    run_train_stage(
+        1, cfg, args.samples, args.cot, args.crops, args.out, metrics=args.metrics, keep_state=args.keep_state
+    )
 
 
 if __name__ == "__main__":

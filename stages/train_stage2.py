@@ -32,8 +32,17 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     cfg = Params.from_yaml(args.params).vlm
-    run_train_stage(2, cfg, args.samples, args.cot, args.crops, args.out, init=args.init, metrics=args.metrics,
-                    keep_state=args.keep_state)
+    run_train_stage(
+        2,
+        cfg,
+        args.samples,
+        args.cot,
+        args.crops,
+        args.out,
+        init=args.init,
+        metrics=args.metrics,
+        keep_state=args.keep_state,
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """DVC stage `viz_kitti`: wireframe PNGs of every converted KITTI root (GT solid, predictions dashed).
 
-    python -m stages.viz_kitti [--params params.yaml] [--data data/kitti] [--out plots/kitti]
+python -m stages.viz_kitti [--params params.yaml] [--data data/kitti] [--out plots/kitti]
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ def main() -> None:
         ds = load_omni3d(args.data / f"{name}.json", image_root=root)
         pred_path = args.data / f"{name}_pred.json"
         preds = load_results(pred_path)[0] if name in params.kitti.results else None
-        n += len(visualize_dataset(ds, root, args.out / name, preds, params.viz.min_score,
-                                   params.viz.max_images or None))
+        n += len(
+            visualize_dataset(ds, root, args.out / name, preds, params.viz.min_score, params.viz.max_images or None)
+        )
     print(f"viz_kitti: {n} pictures -> {args.out}")
 
 

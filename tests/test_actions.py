@@ -3,13 +3,29 @@
 import numpy as np
 import pytest
 
-from refineany3d.actions import (ACTION_TOKENS, ALL_ACTIONS, SLOTS, Action, Direction, Magnitude, action_line,
-                                 parse_action_line, sample_ratio, target_action)
+from refineany3d.actions import (
+    ACTION_TOKENS,
+    ALL_ACTIONS,
+    SLOTS,
+    Action,
+    Direction,
+    Magnitude,
+    action_line,
+    parse_action_line,
+    sample_ratio,
+    target_action,
+)
 
 
 def test_six_tokens_seven_actions():
-    assert ACTION_TOKENS == ("<depth_closer>", "<depth_ok>", "<depth_farther>", "<step_small>", "<step_medium>",
-                             "<step_large>")
+    assert ACTION_TOKENS == (
+        "<depth_closer>",
+        "<depth_ok>",
+        "<depth_farther>",
+        "<step_small>",
+        "<step_medium>",
+        "<step_large>",
+    )
     assert len(ALL_ACTIONS) == 7 and [a.index for a in ALL_ACTIONS] == list(range(7))
     with pytest.raises(ValueError):
         Action(Direction.OK, Magnitude.SMALL)

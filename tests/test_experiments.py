@@ -41,8 +41,18 @@ def noisy_predictions(ds_path: Path, seed: int, depth_only: bool = False) -> lis
         if not depth_only:
             R = rotation_from(box.R[:, 1], rng.normal(0, 0.2), b.center) @ np.eye(3)
             b = Box3D(b.center, box.dims * np.exp(rng.normal(0, 0.1, 3)), R)
-        out.append(make_prediction(ann["image_id"], ann["category_id"], ann["category_name"], b, float(rng.uniform(0.2, 1)),
-                                   np.asarray(ann["bbox2D_tight"]), ann_id=ann["id"], detector="test-noise"))
+        out.append(
+            make_prediction(
+                ann["image_id"],
+                ann["category_id"],
+                ann["category_name"],
+                b,
+                float(rng.uniform(0.2, 1)),
+                np.asarray(ann["bbox2D_tight"]),
+                ann_id=ann["id"],
+                detector="test-noise",
+            )
+        )
     return out
 
 
@@ -52,9 +62,17 @@ def setup(tiny, tmp_path_factory) -> dict:
     det = work / "detections"
     for f in sorted((tiny / "Omni3D").glob("*_test.json")) + sorted((tiny / "Omni3D").glob("*_val.json")):
         save_results(noisy_predictions(f, 1), det / f.name)
-    cfg = ExperimentsConfig(test=[str(tiny / "Omni3D/*_test.json")], image_root=str(tiny), backends=["geometric", "always-ok"],
-                            optional=["models/missing.onnx"], convergence_backends=["random", "always-ok"], groups=GROUPS,
-                            gallery=3, gallery_backend="geometric", chunk=16)
+    cfg = ExperimentsConfig(
+        test=[str(tiny / "Omni3D/*_test.json")],
+        image_root=str(tiny),
+        backends=["geometric", "always-ok"],
+        optional=["models/missing.onnx"],
+        convergence_backends=["random", "always-ok"],
+        groups=GROUPS,
+        gallery=3,
+        gallery_backend="geometric",
+        chunk=16,
+    )
     return {"work": work, "det": det, "cfg": cfg, "metrics": work / "metrics", "plots": work / "plots"}
 
 
@@ -73,18 +91,27 @@ def test_closed_set_before_after_and_bookkeeping(closed, setup):
     assert ok["termination"]["exit_1st_call_pct"] == 100 and ok["termination"]["mean_calls"] == 1
     geo = closed["backends"]["geometric"]
     t = geo["termination"]
-    assert t["exit_1st_call_pct"] + t["exit_2nd_call_pct"] + t["exit_later_pct"] + t["cap_pct"] == pytest.approx(100, abs=0.2)
-    assert geo["stand_in"] and geo["change"]["improved_pct"] + geo["change"]["worsened_pct"] + geo["change"]["unchanged_pct"] \
-        == pytest.approx(100, abs=0.2)
+    assert t["exit_1st_call_pct"] + t["exit_2nd_call_pct"] + t["exit_later_pct"] + t["cap_pct"] == pytest.approx(
+        100, abs=0.2
+    )
+    assert geo["stand_in"] and geo["change"]["improved_pct"] + geo["change"]["worsened_pct"] + geo["change"][
+        "unchanged_pct"
+    ] == pytest.approx(100, abs=0.2)
     assert closed["kitti_before"]["loose"]["Car"]["3d_R40"]["moderate"] is not None
     for name in ("depth_only_gt_boxes", "detector_boxes"):
         assert sum(map(sum, geo["shift"][name]["confusion_direction"])) == geo["shift"][name]["n"] > 0
     factors = geo["shift"]["error_factors"]
     assert list(factors)[0] == "depth only" and len({f["n"] for f in factors.values()}) == 1
-    assert factors["all (the detector's box)"]["n"] == geo["shift"]["detector_boxes_by_domain"]["in_training_domain"]["n"]
+    assert (
+        factors["all (the detector's box)"]["n"] == geo["shift"]["detector_boxes_by_domain"]["in_training_domain"]["n"]
+    )
     dom = geo["shift"]["detector_boxes_by_domain"]  # every matched detector box in exactly one part
-    assert dom["in_training_domain"]["n"] + dom["occluded_truncated_or_small"]["n"] == geo["shift"]["detector_boxes"]["n"]
-    assert json.loads((setup["metrics"] / "closed_set.json").read_text())["backends"].keys() == closed["backends"].keys()
+    assert (
+        dom["in_training_domain"]["n"] + dom["occluded_truncated_or_small"]["n"] == geo["shift"]["detector_boxes"]["n"]
+    )
+    assert (
+        json.loads((setup["metrics"] / "closed_set.json").read_text())["backends"].keys() == closed["backends"].keys()
+    )
 
 
 def test_closed_set_writes_plot_data_and_gallery(closed, setup):
@@ -116,8 +143,9 @@ def test_convergence_curve_and_self_termination(setup):
     assert len({c["AP3D"] for c in ok["curve"]}) == 1  # never moves
     assert ok["self_termination"]["exit_1st_call_pct"] == 100
     st = rnd["self_termination"]
-    assert 1.0 <= st["mean_calls"] <= 2.0 and st["exit_1st_call_pct"] + st["exit_2nd_call_pct"] + st["cap_pct"] == \
-        pytest.approx(100, abs=0.2)
+    assert 1.0 <= st["mean_calls"] <= 2.0 and st["exit_1st_call_pct"] + st["exit_2nd_call_pct"] + st[
+        "cap_pct"
+    ] == pytest.approx(100, abs=0.2)
     assert rnd["curve"][0]["AP3D"] == ok["curve"][0]["AP3D"]  # K = 0 is the input
     assert (setup["plots"] / "experiments" / "convergence.csv").read_text().startswith("K,backend,AP3D")
 
@@ -132,7 +160,9 @@ def test_oracle_depth_fixes_depth_only_errors(tiny, setup, tmp_path):
     rows = r["rows"]
     assert rows["oracle_depth"]["AP3D"] == pytest.approx(100.0, abs=0.01)  # depth was the only error
     assert rows["oracle_all"]["AP3D"] == pytest.approx(100.0, abs=0.01)
-    assert rows["baseline"]["AP3D"] < 100 and rows["oracle_dims"]["AP3D"] == pytest.approx(rows["baseline"]["AP3D"], abs=0.01)
+    assert rows["baseline"]["AP3D"] < 100 and rows["oracle_dims"]["AP3D"] == pytest.approx(
+        rows["baseline"]["AP3D"], abs=0.01
+    )
     assert rows["autolabel_depth"]["AP3D"] is not None and r["matched"] == r["predictions"]
 
 
@@ -143,7 +173,9 @@ def test_autolabel_experiment_rows(tiny, setup, tmp_path):
     test_files = sorted((tiny / "Omni3D").glob("*_test.json"))
     train_files = sorted((tiny / "Omni3D").glob("*_train.json"))
     al = tmp_path / "autolabels"
-    autolabel_files(AutolabelConfig(image_root=str(tiny)), test_files + train_files, train_files, tiny, al, progress=False)
+    autolabel_files(
+        AutolabelConfig(image_root=str(tiny)), test_files + train_files, train_files, tiny, al, progress=False
+    )
     retrain = tmp_path / "retrain"
     for seed in (0, 1):
         for sub in ("detections_autolabel", "detections_refined"):
@@ -170,13 +202,24 @@ def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup,
     from refineany3d.experiments.coupled import build_coupled_samples
 
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
-    loose = FilterConfig(min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0,
-                         max_geom_truncation=1.0)
+    loose = FilterConfig(
+        min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0, max_geom_truncation=1.0
+    )
     write_parquet(filter_files(train, tiny, loose).kept, tmp_path / "ann.parquet")
-    run_perturb(tmp_path / "ann.parquet", tmp_path / "crops", tmp_path / "samples.parquet", tmp_path / "rej.parquet",
-                tmp_path / "p.json", None, PerturbConfig(shard_size=64), progress=False)
+    run_perturb(
+        tmp_path / "ann.parquet",
+        tmp_path / "crops",
+        tmp_path / "samples.parquet",
+        tmp_path / "rej.parquet",
+        tmp_path / "p.json",
+        None,
+        PerturbConfig(shard_size=64),
+        progress=False,
+    )
     val = sorted((tiny / "Omni3D").glob("*_val.json"))
-    r = build_coupled_samples(tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "c.parquet", CoupledConfig())
+    r = build_coupled_samples(
+        tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "c.parquet", CoupledConfig()
+    )
     src, out = pq.read_table(tmp_path / "samples.parquet"), pq.read_table(tmp_path / "c.parquet")
     assert out.schema == src.schema and out.num_rows == src.num_rows == r["counts"]["samples"]
     assert r["counts"]["jittered"] > 0 and r["residuals"]
@@ -192,8 +235,9 @@ def test_coupled_samples_carry_detector_residuals_and_depth_targets(tiny, setup,
     for i in range(min(len(t), 27)):
         assert t.gt_box(i).depth == pytest.approx(o["gt_depth"][i], rel=1e-6)
         assert render_row(t, i, DecisionAugmentConfig(), np.random.default_rng(i)).shape == (336, 336, 3)
-    zero = build_coupled_samples(tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "z.parquet",
-                                 CoupledConfig(strength=0.0))
+    zero = build_coupled_samples(
+        tmp_path / "samples.parquet", val, tiny, setup["det"], tmp_path / "z.parquet", CoupledConfig(strength=0.0)
+    )
     z = pq.read_table(tmp_path / "z.parquet").to_pydict()
     s = src.to_pydict()
     np.testing.assert_allclose(z["center_cam"], s["center_cam"], atol=1e-9)
@@ -216,8 +260,8 @@ def test_the_gate_abstains_below_tau_and_is_calibrated_on_val(tiny, setup, tmp_p
     import torch
 
     from refineany3d.decision.model import Arch, DecisionCNN, save_checkpoint
-    from refineany3d.experiments.common import TestSet, refine_all
     from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all
     from refineany3d.experiments.gate import GatedDecider, calibrate_models, gate_path
     from refineany3d.refine.backends import make_decider
 
@@ -230,8 +274,9 @@ def test_the_gate_abstains_below_tau_and_is_calibrated_on_val(tiny, setup, tmp_p
     assert [r.tokens for r in refine_all(test, preds, GatedDecider(inner, 0.0), 1)] == [r.tokens for r in own]
     assert all(r.tokens == ["<depth_ok>"] for r in refine_all(test, preds, GatedDecider(inner, 1.01), 1))
     val = sorted((tiny / "Omni3D").glob("*_val.json"))
-    out = calibrate_models([str(tmp_path / "m")], val, tiny, setup["det"], GROUPS, 2, 16, tmp_path / "gate.json",
-                           grid=(0.0, 0.6, 1.01))
+    out = calibrate_models(
+        [str(tmp_path / "m")], val, tiny, setup["det"], GROUPS, 2, 16, tmp_path / "gate.json", grid=(0.0, 0.6, 1.01)
+    )
     rec = out[str(tmp_path / "m")]
     assert rec["val_AP3D_best"] >= rec["val_AP3D_detector"] == rec["val_AP3D_by_tau"]["1.01"]  # never worse on val
     gated = make_decider(f"gated:{tmp_path / 'm'}")
@@ -265,8 +310,15 @@ def test_paired_bootstrap_is_zero_for_no_change_and_matches_the_evaluator(tiny, 
     preds = load_predictions(test, setup["det"])
     same = paired_bootstrap(test.datasets, preds, preds, 20, 0)
     assert same["overall"] == {"delta": 0.0, "lo": 0.0, "hi": 0.0, "p_le_0": 1.0}
-    worse = [dict(p, center_cam=[c * 1.3 for c in p["center_cam"]], bbox3D=[[c * 1.3 for c in v] for v in p["bbox3D"]],
-                  depth=p["depth"] * 1.3) for p in preds]
+    worse = [
+        dict(
+            p,
+            center_cam=[c * 1.3 for c in p["center_cam"]],
+            bbox3D=[[c * 1.3 for c in v] for v in p["bbox3D"]],
+            depth=p["depth"] * 1.3,
+        )
+        for p in preds
+    ]
     ci = paired_bootstrap(test.datasets, preds, worse, 50, 0)
     expected = ap3d(test, worse)["overall"]["AP3D"] - ap3d(test, preds)["overall"]["AP3D"]
     assert ci["overall"]["delta"] == pytest.approx(expected, abs=0.02)
@@ -280,8 +332,18 @@ def fusion(tiny, setup) -> dict:
 
     val = sorted((tiny / "Omni3D").glob("*_val.json"))
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
-    model, record = calibrate_fusion(val, train, tiny, setup["det"], GROUPS, {"KITTI": {"height": 1.65, "height_sd": 0.1}},
-                                     [0.5, 1.0], [0.0, 0.02], 20, 0)
+    model, record = calibrate_fusion(
+        val,
+        train,
+        tiny,
+        setup["det"],
+        GROUPS,
+        {"KITTI": {"height": 1.65, "height_sd": 0.1}},
+        [0.5, 1.0],
+        [0.0, 0.02],
+        20,
+        0,
+    )
     path = setup["work"] / "fusion.json"
     atomic_write_json(path, model.to_json())
     return {"model": model, "record": record, "path": path}
@@ -294,7 +356,7 @@ def test_fusion_is_calibrated_on_val_with_priors_from_train(fusion):
     assert model.datasets["KITTI"].margin == float("inf")  # a prior-only dataset never moves (the grid leaves it alone)
     street = rec["priors"]["SynthStreet"]
     assert 1.2 < street["height"] < 2.0  # the synthetic street camera stands 1.45-1.8 m high
-    for name, c in rec["selection"]["chosen"].items():  # never worse than the detector on val
+    for _name, c in rec["selection"]["chosen"].items():  # never worse than the detector on val
         assert c.get("never_move") or c["val_AP3D"] >= c["val_AP3D_detector"]
         assert c["val_delta_ci"]["lo"] <= c["val_delta_ci"]["hi"]
 
@@ -308,7 +370,7 @@ def test_the_fusion_backend_moves_only_depth_and_never_reads_gt(tiny, setup, fus
     from refineany3d.refine.loop import RefineObject
 
     dec = make_decider(f"fusion:{fusion['path']}")
-    for name, cal in fusion["model"].datasets.items():  # force moves, to exercise them
+    for _name, cal in fusion["model"].datasets.items():  # force moves, to exercise them
         cal.margin = 0.0
     dec.model = fusion["model"]
     test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
@@ -354,8 +416,15 @@ def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_i
     folds = fold_of_images(range(10), 4, 0)
     assert sorted(np.bincount(list(folds.values()))) == [2, 2, 3, 3]  # balanced
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
-    cfg = DetectorConfig(train=[str(f) for f in train], val=[], predict=[str(f) for f in train], image_root=str(tiny), epochs=1,
-                         max_train_objects=64, batch_size=32)
+    cfg = DetectorConfig(
+        train=[str(f) for f in train],
+        val=[],
+        predict=[str(f) for f in train],
+        image_root=str(tiny),
+        epochs=1,
+        max_train_objects=64,
+        batch_size=32,
+    )
     r = crossfit_predictions(cfg, train, tiny, 2, 0, tmp_path / "cf", progress=False)
     for f in train:
         ds = load_omni3d(f)
@@ -363,8 +432,12 @@ def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_i
         assert {p["image_id"] for p in preds} <= {im["id"] for im in ds.images}
         assert len(preds) == r["predictions"][f.name] > 0
         for k in range(2):  # the fold-k detector was trained without the fold-k images
-            held = {im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "held" / f.name).read_text())["images"]}
-            trained = {im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "train" / f.name).read_text())["images"]}
+            held = {
+                im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "held" / f.name).read_text())["images"]
+            }
+            trained = {
+                im["id"] for im in json.loads((tmp_path / "cf/folds" / str(k) / "train" / f.name).read_text())["images"]
+            }
             assert held and not held & trained and held | trained == {im["id"] for im in ds.images}
 
 
@@ -380,10 +453,11 @@ def test_the_scene_regressor_trains_on_train_boxes_and_is_selected_on_val(tiny, 
     for f in train:  # stand-in for the cross-fitted boxes: the same noise model as the val / test ones
         save_results(noisy_predictions(f, 5), cf / f.name)
     val = sorted((tiny / "Omni3D").glob("*_val.json"))
-    model, rec = train_regressor(train, val, tiny, cf, setup["det"], fusion["path"], GROUPS, [1.0, 100.0], [1.0], [0.0, 0.02],
-                                 20, 0)
+    model, rec = train_regressor(
+        train, val, tiny, cf, setup["det"], fusion["path"], GROUPS, [1.0, 100.0], [1.0], [0.0, 0.02], 20, 0
+    )
     assert rec["selection"]["configurations_tried"] == 2 * len(model.datasets) + 2
-    for name, st in rec["datasets"].items():
+    for _name, st in rec["datasets"].items():
         assert "skipped" in st or (st["train_objects"] >= 50 and len(st["weights"]) == 14)
     path = tmp_path / "reg.json"
     atomic_write_json(path, model.to_json())
@@ -411,12 +485,16 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     for f in train:  # stand-in for the cross-fitted boxes: the same noise model as the val / test ones
         save_results(noisy_predictions(f, 5), cf / f.name)
     val = sorted((tiny / "Omni3D").glob("*_val.json"))
-    cfg = GainHeadConfig(hidden=[16], epochs=3, margins=[0.0, 0.01], seeds=[0, 1], min_train_objects=20, min_val_objects=3)
-    models, rec = train_gain_heads(train, val, tiny, cf, setup["det"], fusion["path"], cfg, GROUPS, 2, 16, 20, progress=False)
+    cfg = GainHeadConfig(
+        hidden=[16], epochs=3, margins=[0.0, 0.01], seeds=[0, 1], min_train_objects=20, min_val_objects=3
+    )
+    models, rec = train_gain_heads(
+        train, val, tiny, cf, setup["det"], fusion["path"], cfg, GROUPS, 2, 16, 20, progress=False
+    )
     assert set(models) == {0, 1} and set(rec["seeds"]) == {0, 1}
     assert rec["configurations_tried"] == 2 * 2
     for s in rec["seeds"].values():
-        for name, q in s["val_head_quality"].items():
+        for _name, q in s["val_head_quality"].items():
             assert "skipped" in q or (q["train_states"] % 7 == 0 and 0 <= q["best_action_agreement_pct"] <= 100)
     model = models[0]
     assert model.datasets, rec["seeds"][0]["val_head_quality"]

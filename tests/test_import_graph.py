@@ -46,8 +46,13 @@ def import_graph() -> dict[str, set[str]]:
     edges: dict[str, set[str]] = {m: set() for m in mods}
     for m, f in mods.items():
         for node in ast.walk(ast.parse(f.read_text(), str(f))):
-            names = (targets(m, node, mods) if isinstance(node, ast.ImportFrom)
-                     else [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            names = (
+                targets(m, node, mods)
+                if isinstance(node, ast.ImportFrom)
+                else [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else []
+            )
             for t in (known(n, mods) for n in names):
                 if t is not None and t != m:
                     edges[m].add(t)

@@ -47,11 +47,16 @@ def covered(key: str, table: dict) -> bool:
 def test_params_yaml_is_the_dataclass_defaults_but_the_declared_overrides():
     yaml_leaves = flatten(yaml.safe_load((REPO / "params.yaml").read_text()))
     default_leaves = flatten(dataclasses.asdict(Params()))
-    differ = sorted(k for k in set(yaml_leaves) | set(default_leaves)
-                    if yaml_leaves.get(k, "<absent>") != default_leaves.get(k, "<absent>"))
+    differ = sorted(
+        k
+        for k in set(yaml_leaves) | set(default_leaves)
+        if yaml_leaves.get(k, "<absent>") != default_leaves.get(k, "<absent>")
+    )
     undeclared = [k for k in differ if not covered(k, OVERRIDES) and not covered(k, DEFAULTED)]
-    assert not undeclared, f"params.yaml and the dataclass defaults differ at {undeclared}: change one to match " \
-                           "the other, or declare the override (with its reason) in tests/test_params_defaults.py"
+    assert not undeclared, (
+        f"params.yaml and the dataclass defaults differ at {undeclared}: change one to match "
+        "the other, or declare the override (with its reason) in tests/test_params_defaults.py"
+    )
     stale = [k for k in OVERRIDES if not any(covered(d, {k: 0}) for d in differ)]
     assert not stale, f"declared overrides that no longer differ (remove them): {stale}"
     missing = [k for k in DEFAULTED if k in yaml_leaves]

@@ -15,8 +15,9 @@ REPO = Path(__file__).resolve().parents[1]
 def test_the_readme_results_are_the_committed_metrics():
     readme = (REPO / "README.md").read_text()
     assert START in readme and END in readme
-    assert splice(readme, results_block(REPO / "metrics")) == readme, \
-        "README results differ from metrics/: run `python -m refineany3d.report.readme`"
+    assert (
+        splice(readme, results_block(REPO / "metrics")) == readme
+    ), "README results differ from metrics/: run `python -m refineany3d.report.readme`"
 
 
 def test_a_missing_metrics_file_says_so_and_never_shows_a_number(tmp_path):
@@ -26,11 +27,20 @@ def test_a_missing_metrics_file_says_so_and_never_shows_a_number(tmp_path):
 
 
 def test_the_block_follows_the_metrics(tmp_path):
-    cs = {"before": {"overall": {"AP3D": 30.0}, "per_dataset": {"A": 30.0}}, "depth_before": {"rel_err_median": 0.1},
-          "backends": {"x": {"backend": "scene-fusion", "after": {"overall": {"AP3D": 34.5}},
-                             "delta": {"AP3D": 4.5, "per_dataset": {"A": 4.5}},
-                             "delta_ci": {"overall": {"lo": 2.0, "hi": 7.0}, "A": {"lo": 2.0, "hi": 7.0}, "n_boot": 500},
-                             "depth_after": {"rel_err_median": 0.08}, "iou_change": {"improved_pct": 40, "worsened_pct": 10}}}}
+    cs = {
+        "before": {"overall": {"AP3D": 30.0}, "per_dataset": {"A": 30.0}},
+        "depth_before": {"rel_err_median": 0.1},
+        "backends": {
+            "x": {
+                "backend": "scene-fusion",
+                "after": {"overall": {"AP3D": 34.5}},
+                "delta": {"AP3D": 4.5, "per_dataset": {"A": 4.5}},
+                "delta_ci": {"overall": {"lo": 2.0, "hi": 7.0}, "A": {"lo": 2.0, "hi": 7.0}, "n_boot": 500},
+                "depth_after": {"rel_err_median": 0.08},
+                "iou_change": {"improved_pct": 40, "worsened_pct": 10},
+            }
+        },
+    }
     (tmp_path / "closed_set.json").write_text(json.dumps(cs))
     block = results_block(tmp_path)
     assert "| scene-fusion | 34.5 | +4.50 [+2.00, +7.00] | +4.50 [+2.00, +7.00] | 0.08 | 40 / 10 |" in block

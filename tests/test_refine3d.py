@@ -69,14 +69,35 @@ def test_oracle_is_perfect_and_always_ok_scores_the_share_of_ok(test_set):
 
 def test_bench_cli_and_evaluate_stage_outputs(kitti, tmp_path):
     e = kitti["entries"][0]
-    assert main(["bench", "refine3d", "--dataset", e["dataset"], "--image-root", e["image_root"], "--model", "geometric",
-                 "--out", str(tmp_path / "b.json"), "--seed", "1"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "refine3d",
+                "--dataset",
+                e["dataset"],
+                "--image-root",
+                e["image_root"],
+                "--model",
+                "geometric",
+                "--out",
+                str(tmp_path / "b.json"),
+                "--seed",
+                "1",
+            ]
+        )
+        == 0
+    )
     b = json.loads((tmp_path / "b.json").read_text())
     assert b["backend"] == "geometric-fit" and b["n"] == 9 * b["accounting"]["objects"] and 0 <= b["DirAcc"] <= 100
-    cfg = Refine3DConfig(splits={"kitti_real": kitti["entries"], "pr653": kitti["entries"][:1]},
-                         backends=["always-ok", "geometric", "models/missing.int8.onnx"],
-                         optional=["models/missing.int8.onnx"])
-    table = evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "metrics", tmp_path / "plots", progress=False)
+    cfg = Refine3DConfig(
+        splits={"kitti_real": kitti["entries"], "pr653": kitti["entries"][:1]},
+        backends=["always-ok", "geometric", "models/missing.int8.onnx"],
+        optional=["models/missing.int8.onnx"],
+    )
+    table = evaluate_refine3d(
+        cfg, FilterConfig(), PerturbConfig(), tmp_path / "metrics", tmp_path / "plots", progress=False
+    )
     on_disk = json.loads((tmp_path / "metrics" / "refine3d.json").read_text())
     assert on_disk == table and set(table) == {"always-ok", "geometric-fit"}
     assert set(table["always-ok"]) == {"kitti_real", "pr653"}
@@ -86,27 +107,39 @@ def test_bench_cli_and_evaluate_stage_outputs(kitti, tmp_path):
     assert set(cell["per_class"]) <= {"Car", "Pedestrian", "Cyclist", "other"}
     conf = json.loads((tmp_path / "metrics" / "refine3d_confusion.json").read_text())
     assert conf["skipped_backends"] == ["models/missing.int8.onnx"] and len(conf["action_labels"]) == 7
-    assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["confusion_always-ok.png",
-                                                                          "confusion_geometric-fit.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == [
+        "confusion_always-ok.png",
+        "confusion_geometric-fit.png",
+    ]
 
 
 def test_backend_max_objects_scores_a_slow_backend_on_whole_objects(kitti, tmp_path):
     """The cap keeps every slot of the chosen objects (n = 9 x cap minus their rejects), leaves the
     other backends on the full split, is recorded, and a cap on an unknown spec is a config error."""
-    cfg = Refine3DConfig(splits={"kitti_real": kitti["entries"]}, backends=["always-ok", "geometric"],
-                         backend_max_objects={"geometric": 2}, optional=["vlm-nocot:models/missing"])
+    cfg = Refine3DConfig(
+        splits={"kitti_real": kitti["entries"]},
+        backends=["always-ok", "geometric"],
+        backend_max_objects={"geometric": 2},
+        optional=["vlm-nocot:models/missing"],
+    )
     table = evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "m", tmp_path / "p", progress=False)
     conf = json.loads((tmp_path / "m" / "refine3d_confusion.json").read_text())["backends"]
     full, capped = table["always-ok"]["kitti_real"]["n"], table["geometric-fit"]["kitti_real"]["n"]
     assert 9 * 2 - 2 <= capped <= 9 * 2 < full
-    assert conf["geometric-fit"]["kitti_real"]["max_objects"] == 2 and conf["always-ok"]["kitti_real"]["max_objects"] is None
+    assert (
+        conf["geometric-fit"]["kitti_real"]["max_objects"] == 2
+        and conf["always-ok"]["kitti_real"]["max_objects"] is None
+    )
     with pytest.raises(ValueError, match="backend_max_objects"):
         Refine3DConfig(backends=["always-ok"], backend_max_objects={"geometric": 2})
 
 
 def test_optional_vlm_spec_is_skipped_when_its_folder_is_missing(kitti, tmp_path):
-    cfg = Refine3DConfig(splits={"k": kitti["entries"][:1]}, backends=["always-ok", "vlm-nocot:models/missing"],
-                         optional=["vlm-nocot:models/missing"])
+    cfg = Refine3DConfig(
+        splits={"k": kitti["entries"][:1]},
+        backends=["always-ok", "vlm-nocot:models/missing"],
+        optional=["vlm-nocot:models/missing"],
+    )
     evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "m", tmp_path / "p", progress=False)
     conf = json.loads((tmp_path / "m" / "refine3d_confusion.json").read_text())
     assert conf["skipped_backends"] == ["vlm-nocot:models/missing"]

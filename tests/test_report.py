@@ -14,13 +14,25 @@ import pytest
 from refineany3d.report.build import SECTIONS, build_report, summary_lines
 
 DS = ["SynthStreet", "SynthRoom"]
-OVERALL = {"AP3D": 30.0, "AP3D@15": 40.0, "AP3D@25": 30.0, "AP3D@50": 8.0, "AP3D-N": 20.0, "AP3D-M": 35.0, "AP3D-F": 25.0}
+OVERALL = {
+    "AP3D": 30.0,
+    "AP3D@15": 40.0,
+    "AP3D@25": 30.0,
+    "AP3D@50": 8.0,
+    "AP3D-N": 20.0,
+    "AP3D-M": 35.0,
+    "AP3D-F": 25.0,
+}
 CONF = [[5, 1, 0], [1, 3, 1], [0, 1, 4]]
 
 
 def ap(x: float) -> dict:
-    return {"overall": {k: v + x for k, v in OVERALL.items()}, "per_dataset": {d: {"AP3D": 30.0 + x} for d in DS},
-            "groups": {}, "per_category": {"car": 50.0 + x, "chair": 20.0 + x}}
+    return {
+        "overall": {k: v + x for k, v in OVERALL.items()},
+        "per_dataset": {d: {"AP3D": 30.0 + x} for d in DS},
+        "groups": {},
+        "per_category": {"car": 50.0 + x, "chair": 20.0 + x},
+    }
 
 
 def shift(d: float) -> dict:
@@ -32,39 +44,86 @@ def bins() -> dict:
 
 
 def backend(name: str, note: str, x: float) -> dict:
-    return {"backend": name, "stand_in": note, "after": ap(x), "delta": {"AP3D": x},
-            "kitti_after": {"strict": {"Car": {"3d_R40": {"moderate": 5.0}}}, "loose": {}},
-            "termination": {"exit_1st_call_pct": 40.0, "exit_2nd_call_pct": 45.0, "cap_pct": 15.0, "mean_calls": 1.6},
-            "change": {"improved_pct": 50.0, "worsened_pct": 30.0}, "depth_after": {"rel_err_median": 0.08},
-            "depth_error_by_distance": bins(), "shift": {"detector_boxes": shift(55.0), "depth_only_gt_boxes": shift(80.0)}}
+    return {
+        "backend": name,
+        "stand_in": note,
+        "after": ap(x),
+        "delta": {"AP3D": x},
+        "kitti_after": {"strict": {"Car": {"3d_R40": {"moderate": 5.0}}}, "loose": {}},
+        "termination": {"exit_1st_call_pct": 40.0, "exit_2nd_call_pct": 45.0, "cap_pct": 15.0, "mean_calls": 1.6},
+        "change": {"improved_pct": 50.0, "worsened_pct": 30.0},
+        "depth_after": {"rel_err_median": 0.08},
+        "depth_error_by_distance": bins(),
+        "shift": {"detector_boxes": shift(55.0), "depth_only_gt_boxes": shift(80.0)},
+    }
 
 
 def write_fixtures(m: Path, p: Path) -> None:
     cnn = backend("decision-cnn-onnx", "small CNN decision model: the CPU stand-in for the VLM", 1.5)
     vlm = backend("vlm-tiny:models/refiner", "tiny random-init Qwen3-VL trained on CPU — not the paper's model", -0.5)
-    closed = {"before": ap(0), "kitti_before": {"strict": {}, "loose": {}}, "depth_before": {"rel_err_median": 0.1, "n": 17},
-              "depth_error_by_distance_before": bins(), "t_max": 2, "detector": {"predictions": 17},
-              "backends": {"models/decision.onnx": cnn, "vlm:models/refiner": vlm},
-              "skipped_backends": [{"spec": "models/decision_coupled.onnx", "reason": "not found"}]}
+    closed = {
+        "before": ap(0),
+        "kitti_before": {"strict": {}, "loose": {}},
+        "depth_before": {"rel_err_median": 0.1, "n": 17},
+        "depth_error_by_distance_before": bins(),
+        "t_max": 2,
+        "detector": {"predictions": 17},
+        "backends": {"models/decision.onnx": cnn, "vlm:models/refiner": vlm},
+        "skipped_backends": [{"spec": "models/decision_coupled.onnx", "reason": "not found"}],
+    }
     curve = [{"K": k, "AP3D": 30.0 + k} for k in range(5)]
-    conv = {"t_max": 2, "K": list(range(5)), "paper": {"exit_1st_call_pct": 37.8, "exit_2nd_call_pct": 46.4, "cap_pct": 15.8,
-                                                       "mean_calls": 1.62, "source": "paper"},
-            "backends": {"cnn": {"backend": "decision-cnn-onnx", "stand_in": "stand-in", "curve": curve,
-                                 "self_termination": cnn["termination"]}}}
-    auto = {"refine_backend": {"spec": "x", "backend": "decision-cnn-onnx", "stand_in": "stand-in"},
-            "detectors": {k: {"ap3d": ap(x)} for k, x in (("gt", 0), ("autolabel", -10), ("refined_autolabel", -8))},
-            "label_quality_test": {"autolabel": ap(-12), "refined_autolabel": ap(-11)},
-            "label_depth_error_train": {"autolabel": {"rel_err_median": 0.1, "n": 9}, "refined_autolabel": {"rel_err_median": 0.09}}}
-    rows = {k: {"AP3D": 30.0 + x, "delta": x, "per_dataset": ap(x)["per_dataset"]} for k, x in
-            (("baseline", 0), ("oracle_dims", 0.5), ("oracle_depth", 40), ("autolabel_depth", -2))}
+    conv = {
+        "t_max": 2,
+        "K": list(range(5)),
+        "paper": {
+            "exit_1st_call_pct": 37.8,
+            "exit_2nd_call_pct": 46.4,
+            "cap_pct": 15.8,
+            "mean_calls": 1.62,
+            "source": "paper",
+        },
+        "backends": {
+            "cnn": {
+                "backend": "decision-cnn-onnx",
+                "stand_in": "stand-in",
+                "curve": curve,
+                "self_termination": cnn["termination"],
+            }
+        },
+    }
+    auto = {
+        "refine_backend": {"spec": "x", "backend": "decision-cnn-onnx", "stand_in": "stand-in"},
+        "detectors": {k: {"ap3d": ap(x)} for k, x in (("gt", 0), ("autolabel", -10), ("refined_autolabel", -8))},
+        "label_quality_test": {"autolabel": ap(-12), "refined_autolabel": ap(-11)},
+        "label_depth_error_train": {
+            "autolabel": {"rel_err_median": 0.1, "n": 9},
+            "refined_autolabel": {"rel_err_median": 0.09},
+        },
+    }
+    rows = {
+        k: {"AP3D": 30.0 + x, "delta": x, "per_dataset": ap(x)["per_dataset"]}
+        for k, x in (("baseline", 0), ("oracle_dims", 0.5), ("oracle_depth", 40), ("autolabel_depth", -2))
+    }
     oracle = {"matched": 17, "matching": "ann_id", "rows": rows, "paper": {"baseline": 36.0, "oracle_depth": 65.92}}
     for name, obj in (("closed_set", closed), ("convergence", conv), ("autolabel", auto), ("oracle", oracle)):
         (m / f"{name}.json").write_text(json.dumps(obj))
     (p / "gallery").mkdir(parents=True)
     cv2.imwrite(str(p / "gallery" / "00_1_2.png"), np.zeros((20, 20, 3), np.uint8))
-    (p / "gallery" / "gallery.json").write_text(json.dumps([{"file": "00_1_2.png", "category": "car", "backend": "decision-cnn-onnx",
-                                                             "tokens": ["<depth_closer><step_small>", "<depth_ok>"],
-                                                             "depth_in": 10.0, "depth_out": 9.6, "depth_gt": 9.5}]))
+    (p / "gallery" / "gallery.json").write_text(
+        json.dumps(
+            [
+                {
+                    "file": "00_1_2.png",
+                    "category": "car",
+                    "backend": "decision-cnn-onnx",
+                    "tokens": ["<depth_closer><step_small>", "<depth_ok>"],
+                    "depth_in": 10.0,
+                    "depth_out": 9.6,
+                    "depth_gt": 9.5,
+                }
+            ]
+        )
+    )
 
 
 @pytest.fixture()

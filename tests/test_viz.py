@@ -15,7 +15,7 @@ def test_wireframe_pixels_sit_on_projected_edges():
     seg, _ = wireframe_segments(box, CAM)
     mid = seg.mean(axis=1)  # (12, 2) midpoints of the projected edges
     for u, v in mid:
-        patch = img[int(v) - 1:int(v) + 2, int(u) - 1:int(u) + 2, 1]
+        patch = img[int(v) - 1 : int(v) + 2, int(u) - 1 : int(u) + 2, 1]
         assert patch.max() > 0, (u, v)
     lo, hi = seg.reshape(-1, 2).min(0), seg.reshape(-1, 2).max(0)
     ys, xs = np.nonzero(img[..., 1])
@@ -34,8 +34,16 @@ def test_box_partly_behind_camera_draws_and_fully_behind_does_not():
 def test_render_image_draws_gt_and_predictions_in_category_colours():
     box = Box3D([0, 0.5, 10], [1.6, 1.5, 3.9], np.eye(3))
     gt = [{"category_name": "car", "valid3D": True, **box.to_json()}]
-    pred = [{"category_name": "car", "category_id": 1, "score": 0.8, "center_cam": [0, 0.5, 12],
-             "dimensions": [1.6, 1.5, 3.9], "pose": np.eye(3).tolist()}]
+    pred = [
+        {
+            "category_name": "car",
+            "category_id": 1,
+            "score": 0.8,
+            "center_cam": [0, 0.5, 12],
+            "dimensions": [1.6, 1.5, 3.9],
+            "pose": np.eye(3).tolist(),
+        }
+    ]
     img = np.zeros((480, 640, 3), np.uint8)
     out = render_image(img, CAM, gt, pred, min_score=0.0)
     assert not img.any() and out.any()  # input untouched

@@ -1,2 +1,3 @@
 """RefineAny3D."""
+
 __version__ = "0.1.0"

@@ -48,7 +48,11 @@ class Magnitude(IntEnum):
         return 0.0 if self is Magnitude.NONE else STEP_ALPHA[int(self)]
 
 
-DIRECTION_TOKENS = {Direction.CLOSER: "<depth_closer>", Direction.OK: "<depth_ok>", Direction.FARTHER: "<depth_farther>"}
+DIRECTION_TOKENS = {
+    Direction.CLOSER: "<depth_closer>",
+    Direction.OK: "<depth_ok>",
+    Direction.FARTHER: "<depth_farther>",
+}
 MAGNITUDE_TOKENS = {Magnitude.SMALL: "<step_small>", Magnitude.MEDIUM: "<step_medium>", Magnitude.LARGE: "<step_large>"}
 ACTION_TOKENS = tuple(DIRECTION_TOKENS.values()) + tuple(MAGNITUDE_TOKENS.values())  # the 6 new tokens
 STEP_ALPHA = (0.20, 0.55, 1.10)
@@ -63,8 +67,10 @@ class Action:
 
     def __post_init__(self) -> None:
         if (self.direction is Direction.OK) != (self.magnitude is Magnitude.NONE):
-            raise ValueError(f"invalid action {self.direction.name}/{self.magnitude.name}: "
-                             "<depth_ok> takes no magnitude, closer/farther need one")
+            raise ValueError(
+                f"invalid action {self.direction.name}/{self.magnitude.name}: "
+                "<depth_ok> takes no magnitude, closer/farther need one"
+            )
 
     @property
     def tokens(self) -> str:
@@ -100,7 +106,7 @@ def parse_action_line(text: str) -> Action:
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip().startswith("Action:")]
     if not lines:
         raise ValueError("no 'Action:' line in the answer")
-    body = lines[-1][len("Action:"):].replace(" ", "")
+    body = lines[-1][len("Action:") :].replace(" ", "")
     for a in ALL_ACTIONS:
         if body == a.tokens:
             return a

@@ -40,8 +40,19 @@ OMNI3D_50 = (
 OMNI3D_50_NAMES: tuple[str, ...] = _split_names(OMNI3D_50)
 assert len(OMNI3D_50_NAMES) == 50, len(OMNI3D_50_NAMES)
 
-OMNI3D_OUT = ("cyclist", "pedestrian", "trailer", "bus", "motorcycle", "car", "barrier", "truck", "van",
-              "traffic cone", "bicycle")
+OMNI3D_OUT = (
+    "cyclist",
+    "pedestrian",
+    "trailer",
+    "bus",
+    "motorcycle",
+    "car",
+    "barrier",
+    "truck",
+    "van",
+    "traffic cone",
+    "bicycle",
+)
 
 
 def category_id(name: str) -> int:

@@ -28,11 +28,11 @@ from pathlib import Path
 
 from .cliargs import check_paths, positive_int
 from .errors import RefineAny3DError, redact_url
+from .eval.cli import add_eval
 from .refine.predictions import add_refine
 from .refine3d import add_bench
-from .eval.cli import add_eval
-from .synth.cli import add_synth
 from .report import add_report
+from .synth.cli import add_synth
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,13 +50,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_convert(sub) -> None:
     conv = sub.add_parser("convert", help="convert between KITTI and Omni3D formats").add_subparsers(
-        dest="what", required=True)
+        dest="what", required=True
+    )
     k = conv.add_parser("kitti", help="KITTI-layout folder (ROOT/training/{image_2,label_2,calib}) -> Omni3D JSON")
     k.add_argument("root", type=Path)
     k.add_argument("--out", type=Path, required=True)
     k.add_argument("--split", default="training")
-    k.add_argument("--cam-offset", choices=("p2", "none"), default="p2",
-                   help="camera-2 offset delta added to KITTI locations: p2 = K^-1 P2[:,3] (default), none = 0")
+    k.add_argument(
+        "--cam-offset",
+        choices=("p2", "none"),
+        default="p2",
+        help="camera-2 offset delta added to KITTI locations: p2 = K^-1 P2[:,3] (default), none = 0",
+    )
     k.add_argument("--dataset-id", type=int, default=0)
     k.add_argument("--name", default="KITTI")
     k.add_argument("--image-id-offset", type=int, default=0, help="image id = offset + int(frame stem)")
@@ -65,8 +70,11 @@ def add_convert(sub) -> None:
     r.add_argument("result_dir", type=Path)
     r.add_argument("--dataset", type=Path, required=True, help="the converted dataset JSON (for image ids, offsets)")
     r.add_argument("--out", type=Path, required=True)
-    r.add_argument("--only-dataset-frames", action="store_true",
-                   help="leave out (and count) result files of frames that are not in the dataset")
+    r.add_argument(
+        "--only-dataset-frames",
+        action="store_true",
+        help="leave out (and count) result files of frames that are not in the dataset",
+    )
     r.set_defaults(func=run_convert_results)
     t = conv.add_parser("to-kitti", help="Omni3D dataset (and optional results) -> KITTI label_2 / result txt")
     t.add_argument("--dataset", type=Path, required=True)
@@ -98,8 +106,9 @@ def run_convert_kitti(args) -> str:
 def run_convert_results(args) -> str:
     from .io import kitti_results_dir_to_predictions, load_omni3d, save_results
 
-    preds, other = kitti_results_dir_to_predictions(args.result_dir, load_omni3d(args.dataset),
-                                                    args.only_dataset_frames)
+    preds, other = kitti_results_dir_to_predictions(
+        args.result_dir, load_omni3d(args.dataset), args.only_dataset_frames
+    )
     save_results(preds, args.out)
     left_out = f", {len(other)} result files of other frames left out ({' '.join(other)})" if other else ""
     return f"convert kitti-results: {len(preds)} predictions{left_out} -> {args.out}"
@@ -130,8 +139,9 @@ USER_ERRORS = (RefineAny3DError, OSError, ValueError, EOFError, pickle.Unpicklin
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    prog = "refineany3d " + " ".join(str(getattr(args, k)) for k in ("command", "what", "bench")
-                                     if getattr(args, k, None))
+    prog = "refineany3d " + " ".join(
+        str(getattr(args, k)) for k in ("command", "what", "bench") if getattr(args, k, None)
+    )
     try:
         check_paths(args)
         print(args.func(args))
@@ -151,8 +161,11 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # noqa: BLE001 - a bug: one line instead of a traceback, unless asked for
         if os.environ.get("REFINEANY3D_DEBUG"):
             raise
-        print(f"{prog}: internal error (a bug, please report it; REFINEANY3D_DEBUG=1 shows the traceback): "
-              f"{type(e).__name__}: {redact_url(e)}", file=sys.stderr)
+        print(
+            f"{prog}: internal error (a bug, please report it; REFINEANY3D_DEBUG=1 shows the traceback): "
+            f"{type(e).__name__}: {redact_url(e)}",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

@@ -34,6 +34,7 @@ class UsageError(RefineAny3DError, ValueError):
 
 def at_least(minimum: int):
     """An argparse `type`: an int >= minimum, else argparse's own usage error (exit 2)."""
+
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -42,6 +43,7 @@ def at_least(minimum: int):
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
         return value
+
     parse.__name__ = f"integer >= {minimum}"
     return parse
 
@@ -54,10 +56,22 @@ PATH_ROLES: dict[tuple[str, ...], dict[str, str]] = {
     ("convert", "kitti-results"): {"result_dir": "tree", "dataset": "file", "out": "out:file"},
     ("convert", "to-kitti"): {"dataset": "file", "pred": "file", "out": "out:dir"},
     ("viz",): {"dataset": "file", "image_root": "root", "pred": "file", "out": "out:dir"},
-    ("refine",): {"pred": "any", "dataset": "file", "image_root": "root", "model": "any", "out": "out:auto",
-                  "trace": "out:file", "viz": "out:dir"},
-    ("bench", "refine3d"): {"dataset": "file", "image_root": "root", "model": "any", "params": "file",
-                            "out": "out:file"},
+    ("refine",): {
+        "pred": "any",
+        "dataset": "file",
+        "image_root": "root",
+        "model": "any",
+        "out": "out:auto",
+        "trace": "out:file",
+        "viz": "out:dir",
+    },
+    ("bench", "refine3d"): {
+        "dataset": "file",
+        "image_root": "root",
+        "model": "any",
+        "params": "file",
+        "out": "out:file",
+    },
     ("eval", "omni3d"): {"gt": "file", "pred": "file", "out": "out:file"},
     ("eval", "kitti"): {"gt": "tree", "pred": "tree", "split": "file", "out": "out:file"},
     ("synth",): {"out": "out:dir"},
@@ -144,7 +158,7 @@ def check_paths(args: argparse.Namespace) -> None:
         if kind == "dir" and out.exists() and not out.is_dir():
             raise UsageError(f"{oflag} {out} is an existing file; it must name a folder")
     for i, (aflag, a, _) in enumerate(outputs):
-        for bflag, b, _ in outputs[i + 1:]:
+        for bflag, b, _ in outputs[i + 1 :]:
             if _same(a, b):
                 raise UsageError(f"{aflag} and {bflag} are the same path {a}: give each output its own")
 

@@ -37,8 +37,9 @@ class KittiConfig:
         for name, parts in self.partitions.items():
             if name not in self.roots:
                 raise ValueError(f"kitti.partitions names {name!r}, which is not in kitti.roots")
-            spans = sorted((str(r[0]), str(r[1]), part) for part, r in parts.items()
-                           if isinstance(r, (list, tuple)) and len(r) == 2)
+            spans = sorted(
+                (str(r[0]), str(r[1]), part) for part, r in parts.items() if isinstance(r, list | tuple) and len(r) == 2
+            )
             if len(spans) != len(parts) or any(a > b for a, b, _ in spans):
                 raise ValueError(f"kitti.partitions.{name}: each part is [first, last] frame ids with first <= last")
             if any(spans[i][1] >= spans[i + 1][0] for i in range(len(spans) - 1)):
@@ -71,8 +72,10 @@ class DataConfig:
         if self.preset not in PRESETS:
             raise ValueError(f"data.preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
         if self.images < 0 or self.seed < 0 or self.workers < 1:
-            raise ValueError(f"data.images and data.seed must be >= 0 and data.workers >= 1, got "
-                             f"{self.images}, {self.seed}, {self.workers}")
+            raise ValueError(
+                f"data.images and data.seed must be >= 0 and data.workers >= 1, got "
+                f"{self.images}, {self.seed}, {self.workers}"
+            )
 
 
 @dataclass
@@ -97,8 +100,9 @@ class FilterConfig:
     records its first failing rule (refineany3d.curation.filter).
     """
 
-    inputs: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_train.json",
-                                                       "data/omni3d/Omni3D/*_val.json"])
+    inputs: list[str] = field(
+        default_factory=lambda: ["data/omni3d/Omni3D/*_train.json", "data/omni3d/Omni3D/*_val.json"]
+    )
     """Glob patterns of Omni3D dataset JSONs (relative to the repo or absolute), read in sorted order."""
     image_root: str = "data/omni3d"
     """Folder every image `file_path` is relative to; each image file must exist under it."""
@@ -126,8 +130,13 @@ class FilterConfig:
             raise ValueError("filter.image_root must not be empty")
         if self.min_footprint_px < 0:
             raise ValueError(f"filter.min_footprint_px must be >= 0, got {self.min_footprint_px}")
-        for name in ("max_truncation", "min_visibility", "min_visibility_nuscenes", "min_iou_tight_proj",
-                     "max_geom_truncation"):
+        for name in (
+            "max_truncation",
+            "min_visibility",
+            "min_visibility_nuscenes",
+            "min_iou_tight_proj",
+            "max_geom_truncation",
+        ):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"filter.{name} must be in [0, 1], got {value}")
@@ -230,7 +239,9 @@ class SemanticFilterConfig:
             raise ValueError(f"semantic_filter.backend must be heuristic, openai or transformers, got {self.backend!r}")
         modes = ("json_schema", "vllm_structured_outputs", "guided_json", "none")
         if self.structured_output not in modes:
-            raise ValueError(f"semantic_filter.structured_output must be one of {modes}, got {self.structured_output!r}")
+            raise ValueError(
+                f"semantic_filter.structured_output must be one of {modes}, got {self.structured_output!r}"
+            )
         if self.backend == "transformers" and not self.checkpoint:
             raise ValueError("semantic_filter.checkpoint must be set when backend is transformers")
         for name in ("concurrency", "chunk_size", "max_tokens"):
@@ -327,20 +338,28 @@ class DecisionConfig:
         if self.patch not in (2, 4):
             raise ValueError(f"decision.patch must be 2 or 4, got {self.patch}")
         if len(self.width) != {4: 3, 2: 4}[self.patch] or min(self.width) < 1:
-            raise ValueError(f"decision.width must be {({4: 3, 2: 4})[self.patch]} positive channel counts for patch "
-                             f"{self.patch} (a final map of input_size / 16), got {self.width}")
+            raise ValueError(
+                f"decision.width must be {({4: 3, 2: 4})[self.patch]} positive channel counts for patch "
+                f"{self.patch} (a final map of input_size / 16), got {self.width}"
+            )
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"decision.val_fraction must be in (0, 1), got {self.val_fraction}")
         for name in ("hidden", "epochs", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"decision.{name} must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0 or self.weight_decay < 0 or not 0 <= self.label_smoothing < 1 or min(self.magnitude_weight, self.ratio_weight) < 0:
-            raise ValueError("decision.lr must be > 0, weight_decay >= 0, label_smoothing in [0, 1), magnitude/ratio_weight >= 0")
+        if (
+            self.lr <= 0
+            or self.weight_decay < 0
+            or not 0 <= self.label_smoothing < 1
+            or min(self.magnitude_weight, self.ratio_weight) < 0
+        ):
+            raise ValueError(
+                "decision.lr must be > 0, weight_decay >= 0, label_smoothing in [0, 1), magnitude/ratio_weight >= 0"
+            )
         if self.max_samples < 0 or self.workers < 0:
             raise ValueError("decision.max_samples and decision.workers must be >= 0")
         if not self.splits:
             raise ValueError("decision.splits must name at least one split")
-
 
 
 @dataclass
@@ -401,8 +420,16 @@ class Refine3DConfig:
     splits: dict[str, list[dict]] = field(default_factory=dict)
     """split name -> list of {dataset: Omni3D JSON, image_root: folder[, exclude_categories: [names]]} whose
     GT boxes are perturbed; the word "novel" in exclude_categories = the file's own novel categories."""
-    backends: list[str] = field(default_factory=lambda: ["models/decision.onnx", "models/decision.int8.onnx",
-                                                         "models/decision", "geometric", "always-ok", "random"])
+    backends: list[str] = field(
+        default_factory=lambda: [
+            "models/decision.onnx",
+            "models/decision.int8.onnx",
+            "models/decision",
+            "geometric",
+            "always-ok",
+            "random",
+        ]
+    )
     """Backend specs (refineany3d.refine.backends.make_decider), in table order."""
     optional: list[str] = field(default_factory=lambda: ["models/decision.int8.onnx"])
     """Specs of backends that may be absent (e.g. the int8 model when export.int8 is off): skipped and reported."""
@@ -421,10 +448,14 @@ class Refine3DConfig:
 
     def __post_init__(self) -> None:
         for name, entries in self.splits.items():
-            if not isinstance(entries, list) or not entries or not all(
-                    isinstance(e, dict) and {"dataset", "image_root"} <= set(e) <= ENTRY_KEYS for e in entries):
-                raise ValueError(f"refine3d.splits.{name} must be a non-empty list of "
-                                 "{dataset, image_root[, exclude_categories]}")
+            if (
+                not isinstance(entries, list)
+                or not entries
+                or not all(isinstance(e, dict) and {"dataset", "image_root"} <= set(e) <= ENTRY_KEYS for e in entries)
+            ):
+                raise ValueError(
+                    f"refine3d.splits.{name} must be a non-empty list of " "{dataset, image_root[, exclude_categories]}"
+                )
         if not self.backends:
             raise ValueError("refine3d.backends must not be empty")
         if self.t_max < 1 or self.threads < 1 or self.max_objects < 0:
@@ -474,9 +505,19 @@ class TinyVLMConfig:
     def __post_init__(self) -> None:
         if self.reserved_rows < 0:
             raise ValueError(f"vlm.tiny.reserved_rows must be >= 0, got {self.reserved_rows}")
-        for name in ("vocab_size", "pad_vocab_to", "hidden_size", "intermediate_size", "num_layers", "num_heads",
-                     "num_kv_heads", "vision_depth", "vision_hidden_size", "vision_intermediate_size",
-                     "vision_num_heads"):
+        for name in (
+            "vocab_size",
+            "pad_vocab_to",
+            "hidden_size",
+            "intermediate_size",
+            "num_layers",
+            "num_heads",
+            "num_kv_heads",
+            "vision_depth",
+            "vision_hidden_size",
+            "vision_intermediate_size",
+            "vision_num_heads",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"vlm.tiny.{name} must be >= 1, got {getattr(self, name)}")
         if self.vocab_size < 300:
@@ -484,7 +525,9 @@ class TinyVLMConfig:
         if self.hidden_size % self.num_heads or (self.hidden_size // self.num_heads) % 2:
             raise ValueError("vlm.tiny.hidden_size / num_heads must be an even integer head_dim")
         if self.num_heads % self.num_kv_heads or self.vision_hidden_size % self.vision_num_heads:
-            raise ValueError("vlm.tiny: num_heads must be a multiple of num_kv_heads, vision heads must divide its hidden size")
+            raise ValueError(
+                "vlm.tiny: num_heads must be a multiple of num_kv_heads, vision heads must divide its hidden size"
+            )
 
 
 @dataclass
@@ -501,7 +544,8 @@ class VLMStage1Config:
     subsample: float = 0.1
     """Fraction of the training samples used, stratified by target action (1.0 = all)."""
     weight_decay: float = 0.0
-    """AdamW decay of the trainable row deltas only (pulls them toward their initialisation; frozen rows never decay)."""
+    """AdamW decay of the trainable row deltas only (pulls them toward their initialisation; frozen rows never
+    decay)."""
     grad_clip: float = 0.0
     """Max gradient norm (0 = no clipping)."""
     max_steps: int = 0
@@ -601,10 +645,13 @@ class VLMConfig:
     def __post_init__(self) -> None:
         if not self.model:
             raise ValueError('vlm.model must be a checkpoint folder or "tiny"')
-        choices = {"token_scheme": ("factored", "joint", "plain"), "token_init": ("semantic", "random", "anchor"),
-                   "dtype": ("auto", "float32", "bfloat16"), "export_dtype": ("auto", "float32", "bfloat16"),
-                   "attn_implementation": ("auto", "eager", "sdpa",
-                                                                                      "flash_attention_2")}
+        choices = {
+            "token_scheme": ("factored", "joint", "plain"),
+            "token_init": ("semantic", "random", "anchor"),
+            "dtype": ("auto", "float32", "bfloat16"),
+            "export_dtype": ("auto", "float32", "bfloat16"),
+            "attn_implementation": ("auto", "eager", "sdpa", "flash_attention_2"),
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"vlm.{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -613,10 +660,16 @@ class VLMConfig:
         for name in ("batch_size", "grad_accum", "decode_batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"vlm.{name} must be >= 1, got {getattr(self, name)}")
-        if self.max_cot_tokens < 0 or self.checkpoint_every < 0 or self.eval_max_samples < 0 or self.cpu_threads < 0 \
-                or self.data_workers < 0:
-            raise ValueError("vlm.max_cot_tokens, checkpoint_every, eval_max_samples, cpu_threads and data_workers "
-                             "must be >= 0")
+        if (
+            self.max_cot_tokens < 0
+            or self.checkpoint_every < 0
+            or self.eval_max_samples < 0
+            or self.cpu_threads < 0
+            or self.data_workers < 0
+        ):
+            raise ValueError(
+                "vlm.max_cot_tokens, checkpoint_every, eval_max_samples, cpu_threads and data_workers " "must be >= 0"
+            )
 
 
 @dataclass
@@ -668,18 +721,24 @@ class CotConfig:
     """Parallel requests of the openai backend (threads)."""
     workers: int = 2
     """Processes of the template backend (1 = in the calling process); the output does not depend on it."""
-    captioner: CotEndpointConfig = field(default_factory=lambda: CotEndpointConfig(
-        model="Qwen/Qwen3-VL-235B-A22B-Instruct", temperature=0.2, max_tokens=80))
+    captioner: CotEndpointConfig = field(
+        default_factory=lambda: CotEndpointConfig(
+            model="Qwen/Qwen3-VL-235B-A22B-Instruct", temperature=0.2, max_tokens=80
+        )
+    )
     """The VLM that captions the crop (it sees the crop as a base64 image_url, never a wireframe)."""
-    composer: CotEndpointConfig = field(default_factory=lambda: CotEndpointConfig(
-        model="Qwen/Qwen3-235B-A22B-Instruct-2507"))
+    composer: CotEndpointConfig = field(
+        default_factory=lambda: CotEndpointConfig(model="Qwen/Qwen3-235B-A22B-Instruct-2507")
+    )
     """The text LLM that composes the four steps from the caption and the sample metadata."""
 
     def __post_init__(self) -> None:
         if self.backend not in ("template", "openai"):
             raise ValueError(f"cot.backend must be 'template' or 'openai', got {self.backend!r}")
         if set(self.framing_weights) != {"size", "enclosure", "mixed"}:
-            raise ValueError(f"cot.framing_weights needs exactly size/enclosure/mixed, got {sorted(self.framing_weights)}")
+            raise ValueError(
+                f"cot.framing_weights needs exactly size/enclosure/mixed, got {sorted(self.framing_weights)}"
+            )
         if any(w < 0 for w in self.framing_weights.values()) or abs(sum(self.framing_weights.values()) - 1.0) > 1e-6:
             raise ValueError(f"cot.framing_weights must be >= 0 and sum to 1, got {self.framing_weights}")
         if not 0.0 <= self.recall_skip <= 1.0:
@@ -698,8 +757,9 @@ class DetectorConfig:
     val: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_val.json"])
     """Globs of GT dataset JSONs scored after every epoch (reported only: the LAST epoch is kept, so
     a detector trained on auto-labels never selects on GT)."""
-    predict: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_val.json",
-                                                        "data/omni3d/Omni3D/*_test.json"])
+    predict: list[str] = field(
+        default_factory=lambda: ["data/omni3d/Omni3D/*_val.json", "data/omni3d/Omni3D/*_test.json"]
+    )
     """Globs of dataset JSONs whose images get predictions (one Omni3D results JSON per file)."""
     image_root: str = "data/omni3d"
     """Folder every image file_path is relative to."""
@@ -782,9 +842,13 @@ class AutolabelConfig:
     """The auto-labeler (stage `autolabel`; refineany3d.autolabel): LabelAny3D / OVMono3D-GEO-style
     lifting of 2D boxes to 3D boxes with a depth map (docs/custom_data.md, "Depth maps")."""
 
-    inputs: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_train.json",
-                                                       "data/omni3d/Omni3D/*_val.json",
-                                                       "data/omni3d/Omni3D/*_test.json"])
+    inputs: list[str] = field(
+        default_factory=lambda: [
+            "data/omni3d/Omni3D/*_train.json",
+            "data/omni3d/Omni3D/*_val.json",
+            "data/omni3d/Omni3D/*_test.json",
+        ]
+    )
     """Globs of dataset JSONs whose 2D boxes (and category names) are lifted."""
     image_root: str = "data/omni3d"
     priors_from: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_train.json"])
@@ -808,7 +872,8 @@ class AutolabelConfig:
     dims: str = "prior"
     """prior: category median dims; fit: the prior scaled so the projected cuboid's height matches the 2D box."""
     yaw: str = "fit"
-    """fit: the allocentric yaw whose projected envelope best matches the 2D box (IoU, mod pi); zero: facing the camera."""
+    """fit: the allocentric yaw whose projected envelope best matches the 2D box (IoU, mod pi); zero: facing the
+    camera."""
     yaw_steps: int = 24
     """Yaw candidates over [0, pi) for yaw: fit."""
     refine_backend: str = "fusion:models/fusion_autolabel.json"
@@ -844,24 +909,36 @@ class ExperimentsConfig:
     test: list[str] = field(default_factory=lambda: ["data/omni3d/Omni3D/*_test.json"])
     """Globs of the GT test files (one per sub-dataset) the AP3D is computed on."""
     image_root: str = "data/omni3d"
-    backends: list[str] = field(default_factory=lambda: [
-        "fusion:models/fusion.json", "regressor:models/scene_regressor.json", "gainhead:models/gain_head/seed0.json",
-        "gainhead:models/gain_head/seed1.json", "gainhead:models/gain_head/seed2.json", "models/decision.onnx",
-        "models/decision_coupled.onnx", "gated:models/decision.onnx", "gated:models/decision_coupled.onnx", "geometric",
-        "vlm-nocot:models/refiner"])
+    backends: list[str] = field(
+        default_factory=lambda: [
+            "fusion:models/fusion.json",
+            "regressor:models/scene_regressor.json",
+            "gainhead:models/gain_head/seed0.json",
+            "gainhead:models/gain_head/seed1.json",
+            "gainhead:models/gain_head/seed2.json",
+            "models/decision.onnx",
+            "models/decision_coupled.onnx",
+            "gated:models/decision.onnx",
+            "gated:models/decision_coupled.onnx",
+            "geometric",
+            "vlm-nocot:models/refiner",
+        ]
+    )
     """Refinement backends of the closed-set table, in order (refineany3d.refine.backends specs;
     gated:<model> = the model behind its val-calibrated abstention gate, refineany3d.refine.backends.gated)."""
     optional: list[str] = field(default_factory=lambda: ["vlm-nocot:models/refiner"])
     """Backends skipped (and reported as absent) when their model is not there."""
-    convergence_backends: list[str] = field(default_factory=lambda: ["models/decision.onnx",
-                                                                     "models/decision_coupled.onnx"])
+    convergence_backends: list[str] = field(
+        default_factory=lambda: ["models/decision.onnx", "models/decision_coupled.onnx"]
+    )
     """Backends of the forced-K sweep and the self-termination shares (optional ones may be absent)."""
     convergence_k: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
     t_max: int = 2
     kitti_dataset: str = "SynthStreet"
     """Sub-dataset (info.name) also scored with the KITTI R40 protocol after `convert to-kitti`."""
-    groups: dict[str, list[str]] = field(default_factory=lambda: {
-        "Omni3D_Out": ["SynthStreet"], "Omni3D_In": ["SynthRoom", "SynthTabletop"]})
+    groups: dict[str, list[str]] = field(
+        default_factory=lambda: {"Omni3D_Out": ["SynthStreet"], "Omni3D_In": ["SynthRoom", "SynthTabletop"]}
+    )
     """Pooled summary rows (name -> sub-dataset names), as Omni3D's In / Out rows."""
     oracle_match_iou: float = 0.5
     """Predictions without an ann_id are matched to GT by greedy 3D IoU at this threshold (paper App.)."""
@@ -1010,8 +1087,11 @@ class SceneConfig:
     fusion): the ground plane of each image, fitted from the detector's boxes, as a second opinion
     on depth. Priors come from the train split's GT; everything else is calibrated on val."""
 
-    priors: dict[str, dict] = field(default_factory=lambda: {
-        "KITTI": {"height": 1.65, "height_sd": 0.1, "pitch": 0.0, "pitch_sd": 0.02, "roll_sd": 0.01}})
+    priors: dict[str, dict] = field(
+        default_factory=lambda: {
+            "KITTI": {"height": 1.65, "height_sd": 0.1, "pitch": 0.0, "pitch_sd": 0.02, "roll_sd": 0.01}
+        }
+    )
     """Fixed ground priors (camera height m, pitch / roll rad) of datasets with no training images
     (by info.name); a dataset with train GT gets its prior fitted there instead."""
     default: str = ""
@@ -1112,11 +1192,11 @@ class Params:
     autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)
 
     @classmethod
-    def from_dict(cls, raw: dict[str, Any]) -> "Params":
+    def from_dict(cls, raw: dict[str, Any]) -> Params:
         return build_dataclass(cls, raw, "params")
 
     @classmethod
-    def from_yaml(cls, path: str | Path = "params.yaml") -> "Params":
+    def from_yaml(cls, path: str | Path = "params.yaml") -> Params:
         return cls.from_dict(yaml.safe_load(Path(path).read_text()) or {})
 
 

@@ -30,7 +30,9 @@ _CREDENTIALS = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*://)(?P<user>[^/@\
 def redact_url(text: object) -> str:
     """`text` with the password of every URL in it replaced by ***, the user name kept:
     vllm:http://user:pw@host/v1 -> vllm:http://user:***@host/v1 (a bare user@ becomes ***@)."""
+
     def repl(m: re.Match) -> str:
-        has_password = ":" in m.group(0)[len(m.group("scheme")):]
+        has_password = ":" in m.group(0)[len(m.group("scheme")) :]
         return f"{m.group('scheme')}{m.group('user')}:***@" if has_password else f"{m.group('scheme')}***@"
+
     return _CREDENTIALS.sub(repl, str(text))

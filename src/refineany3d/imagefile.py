@@ -56,8 +56,10 @@ def read_rgb(path: str | Path, record: dict | None = None, dataset: str | Path |
     if bgr is None:
         raise refuse("cannot read image (not an image file, or corrupt)")
     if record is not None and (bgr.shape[1], bgr.shape[0]) != (int(record["width"]), int(record["height"])):
-        raise refuse(f"the file is {bgr.shape[1]}x{bgr.shape[0]} but the dataset says "
-                     f"{record['width']}x{record['height']} (width x height)")
+        raise refuse(
+            f"the file is {bgr.shape[1]}x{bgr.shape[0]} but the dataset says "
+            f"{record['width']}x{record['height']} (width x height)"
+        )
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 

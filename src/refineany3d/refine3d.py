@@ -25,23 +25,23 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from .actions import ALL_ACTIONS, SLOTS, Action, Direction
+from .actions import SLOTS, Action
 from .cliargs import non_negative_int, positive_int
 from .config import FilterConfig, PerturbConfig
 from .errors import DataError
-from .geometry.box import Box3D
-from .io.atomic import atomic_write_json
-from .render import CropTransform, crop_image
 
 # The metrics of one decision step live on the package's low floor (refineany3d.eval.decisions),
 # where the decision model's training and export read them too; re-exported here.
-from .eval.decisions import ACTION_LABELS, DIRECTION_ORDER, TOKEN_TO_ACTION, first_step_metrics  # noqa: E402
+from .eval.decisions import ACTION_LABELS, TOKEN_TO_ACTION, first_step_metrics  # noqa: E402
+from .geometry.box import Box3D
+from .io.atomic import atomic_write_json
+from .render import CropTransform, crop_image
 
 
 def depth_error(final_depths: np.ndarray, gt_depths: np.ndarray, s_obj: np.ndarray) -> float:
@@ -129,8 +129,18 @@ def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[l
             except ValueError as e:  # GeometryError is a ValueError
                 rejects.append({"ann_id": int(row["ann_id"]), "slot": -1, "reason": f"invalid annotation: {e}"})
                 continue
-            objects.append(TestObject(int(row["ann_id"]), gt, K, path, t, crop_box(row),
-                                      row["category_name"], (int(row["width"]), int(row["height"]))))
+            objects.append(
+                TestObject(
+                    int(row["ann_id"]),
+                    gt,
+                    K,
+                    path,
+                    t,
+                    crop_box(row),
+                    row["category_name"],
+                    (int(row["width"]), int(row["height"])),
+                )
+            )
     return objects, rejects
 
 
@@ -175,8 +185,9 @@ def drop_categories(kept, names: set[str]):
     return out, len(kept) - len(out)
 
 
-def build_test_set(entries: Sequence[dict], filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, seed: int = 0,
-                   max_objects: int = 0) -> TestSet:
+def build_test_set(
+    entries: Sequence[dict], filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, seed: int = 0, max_objects: int = 0
+) -> TestSet:
     """Test samples of one split from its datasets: [{dataset, image_root[, exclude_categories]}, ...]."""
     ts = TestSet()
     acc = Counter()
@@ -198,10 +209,18 @@ def build_test_set(entries: Sequence[dict], filter_cfg: FilterConfig, perturb_cf
             ts.samples += [TestSample(k, s, r, box, SLOTS[s].action) for s, r, box in drawn]
             ts.rejects += rej
     n_obj_rej = sum(1 for r in ts.rejects if r["slot"] < 0)
-    acc.update(objects=len(ts.objects), objects_rejected=n_obj_rej, samples=len(ts.samples),
-               samples_rejected=len(ts.rejects) - n_obj_rej)
-    ts.accounting = {**acc, "filtered_out": acc["annotations_in"] - acc["eligible"] - acc["excluded_category"],
-                     "not_sampled": acc["eligible"] - len(ts.objects) - n_obj_rej, "filter_reasons": dict(filtered)}
+    acc.update(
+        objects=len(ts.objects),
+        objects_rejected=n_obj_rej,
+        samples=len(ts.samples),
+        samples_rejected=len(ts.rejects) - n_obj_rej,
+    )
+    ts.accounting = {
+        **acc,
+        "filtered_out": acc["annotations_in"] - acc["eligible"] - acc["excluded_category"],
+        "not_sampled": acc["eligible"] - len(ts.objects) - n_obj_rej,
+        "filter_reasons": dict(filtered),
+    }
     return ts
 
 
@@ -244,16 +263,23 @@ def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progre
 
     results, gt_depths, cache = [], [], CropCache()
     t0 = time.perf_counter()
-    for i in tqdm(range(0, len(ts.samples), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress):
-        objs = refine_objects_of(ts, ts.samples[i:i + chunk], cache)
+    for i in tqdm(
+        range(0, len(ts.samples), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress
+    ):
+        objs = refine_objects_of(ts, ts.samples[i : i + chunk], cache)
         results += refine_objects(objs, decider, t_max=t_max)
         gt_depths += [o.gt_depth for o in objs]
     seconds = time.perf_counter() - t0
     first = [TOKEN_TO_ACTION[r.tokens[0]] for r in results]
     targets = [s.target for s in ts.samples]
     m = first_step_metrics(first, targets)
-    m["DepthErr"] = round(depth_error([r.box.depth for r in results], gt_depths,
-                                      [ts.objects[s.obj].gt.s_obj for s in ts.samples]), 4) if results else float("nan")
+    m["DepthErr"] = (
+        round(
+            depth_error([r.box.depth for r in results], gt_depths, [ts.objects[s.obj].gt.s_obj for s in ts.samples]), 4
+        )
+        if results
+        else float("nan")
+    )
     m["per_slot_FullAcc"] = per_slot_accuracy(ts, first)
     m["per_class"] = per_class_accuracy(ts, first)
     m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0
@@ -288,27 +314,56 @@ def per_class_accuracy(ts: TestSet, first: Sequence[Action]) -> dict:
 
 def headline(m: dict) -> dict:
     """The numbers of metrics/refine3d.json: DirAcc, FullAcc, DepthErr, n, and the per-class rows."""
-    return {"DirAcc": m["DirAcc"], "FullAcc": m["FullAcc"], "DepthErr": m["DepthErr"], "n": m["n"],
-            "per_class": m.get("per_class", {})}
+    return {
+        "DirAcc": m["DirAcc"],
+        "FullAcc": m["FullAcc"],
+        "DepthErr": m["DepthErr"],
+        "n": m["n"],
+        "per_class": m.get("per_class", {}),
+    }
 
 
 # ---------------------------------------------------------------- the CLI benchmark and the stage
 
 
-def run_refine3d(dataset: str | Path, image_root: str | Path, spec: str, out: str | Path, seed: int = 0, t_max: int = 2,
-                 max_objects: int = 0, threads: int = 2, filter_cfg: FilterConfig | None = None,
-                 perturb_cfg: PerturbConfig | None = None) -> dict:
+def run_refine3d(
+    dataset: str | Path,
+    image_root: str | Path,
+    spec: str,
+    out: str | Path,
+    seed: int = 0,
+    t_max: int = 2,
+    max_objects: int = 0,
+    threads: int = 2,
+    filter_cfg: FilterConfig | None = None,
+    perturb_cfg: PerturbConfig | None = None,
+) -> dict:
     """`refineany3d bench refine3d`: one backend on one dataset -> a JSON report."""
     from .refine.backends import make_decider
 
     decider = make_decider(spec, threads=threads, seed=seed)
-    ts = build_test_set([{"dataset": str(dataset), "image_root": str(image_root)}], filter_cfg or FilterConfig(),
-                        perturb_cfg or PerturbConfig(), seed, max_objects)
+    ts = build_test_set(
+        [{"dataset": str(dataset), "image_root": str(image_root)}],
+        filter_cfg or FilterConfig(),
+        perturb_cfg or PerturbConfig(),
+        seed,
+        max_objects,
+    )
     if not ts.samples:
         raise DataError(dataset, None, f"no test samples: {ts.accounting}")
     m = score_backend(ts, decider, t_max, progress=True)
-    report = {"benchmark": "refine3d", "backend": decider.name, "spec": spec, "dataset": str(dataset), "seed": seed,
-              "t_max": t_max, **m, "accounting": ts.accounting, "rejects": ts.rejects, "action_labels": ACTION_LABELS}
+    report = {
+        "benchmark": "refine3d",
+        "backend": decider.name,
+        "spec": spec,
+        "dataset": str(dataset),
+        "seed": seed,
+        "t_max": t_max,
+        **m,
+        "accounting": ts.accounting,
+        "rejects": ts.rejects,
+        "action_labels": ACTION_LABELS,
+    }
     atomic_write_json(out, report, indent=2)
     return report
 
@@ -356,11 +411,23 @@ def cli_refine3d(args) -> str:
     filter_cfg = perturb_cfg = None
     if args.params:
         filter_cfg, perturb_cfg = read_params(args.params)
-    r = run_refine3d(args.dataset, args.image_root, args.model, args.out, args.seed, args.t_max, args.max_objects,
-                     args.threads, filter_cfg, perturb_cfg)
-    return (f"bench refine3d [{r['backend']}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "
-            f"DepthErr {r['DepthErr']:.3f}  n {r['n']} ({r['accounting']['objects']} objects, "
-            f"{r['accounting']['samples_rejected']} samples rejected) -> {args.out}")
+    r = run_refine3d(
+        args.dataset,
+        args.image_root,
+        args.model,
+        args.out,
+        args.seed,
+        args.t_max,
+        args.max_objects,
+        args.threads,
+        filter_cfg,
+        perturb_cfg,
+    )
+    return (
+        f"bench refine3d [{r['backend']}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "
+        f"DepthErr {r['DepthErr']:.3f}  n {r['n']} ({r['accounting']['objects']} objects, "
+        f"{r['accounting']['samples_rejected']} samples rejected) -> {args.out}"
+    )
 
 
 # ---------------------------------------------------------------- the evaluate stage's experiment
@@ -385,12 +452,19 @@ def object_subset(ts: TestSet, max_objects: int, seed: int) -> TestSet:
     if not max_objects or len(ts.objects) <= max_objects:
         return ts
     keep = set(np.random.default_rng(seed).choice(len(ts.objects), max_objects, replace=False).tolist())
-    return TestSet(ts.objects, [s for s in ts.samples if s.obj in keep],
-                   {**ts.accounting, "scored_objects": len(keep)}, ts.rejects)
+    return TestSet(
+        ts.objects, [s for s in ts.samples if s.obj in keep], {**ts.accounting, "scored_objects": len(keep)}, ts.rejects
+    )
 
 
-def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig, metrics_dir: str | Path = "metrics",
-                      plots_dir: str | Path = "plots", progress: bool = True) -> dict:
+def evaluate_refine3d(
+    cfg,
+    filter_cfg: FilterConfig,
+    perturb_cfg: PerturbConfig,
+    metrics_dir: str | Path = "metrics",
+    plots_dir: str | Path = "plots",
+    progress: bool = True,
+) -> dict:
     """Every backend on every split -> metrics/refine3d.json ({backend: {split: headline}}),
     metrics/refine3d_confusion.json (matrices, per-slot accuracy, accounting) and one confusion
     PNG per backend in plots_dir (confusion_<backend>.png)."""
@@ -401,25 +475,42 @@ def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig,
         ts = build_test_set(entries, filter_cfg, perturb_cfg, cfg.seed, cfg.max_objects)
         accounting[split] = ts.accounting
         if not ts.samples:
-            raise DataError(", ".join(e["dataset"] for e in entries), None, f"split {split}: no test samples {ts.accounting}")
+            raise DataError(
+                ", ".join(e["dataset"] for e in entries), None, f"split {split}: no test samples {ts.accounting}"
+            )
         deciders, skipped = make_backends(cfg, cfg.optional)  # fresh per split: the random backend restarts its seed
         for spec, dec in deciders:
             cap = cfg.backend_max_objects.get(spec, 0)
             m = score_backend(object_subset(ts, cap, cfg.seed), dec, cfg.t_max, progress=progress)
             table.setdefault(dec.name, {})[split] = headline(m)
-            detail.setdefault(dec.name, {})[split] = {k: v for k, v in m.items()
-                                                      if k not in ("DirAcc", "FullAcc", "DepthErr", "per_class")}
+            detail.setdefault(dec.name, {})[split] = {
+                k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr", "per_class")
+            }
             detail[dec.name][split].update(spec=spec, max_objects=cap or None)
             if progress:
-                print(f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
-                      f"DepthErr {m['DepthErr']:.3f}  n {m['n']}")
+                print(
+                    f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
+                    f"DepthErr {m['DepthErr']:.3f}  n {m['n']}"
+                )
         del ts
     metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
     atomic_write_json(metrics_dir / "refine3d.json", table, indent=2)
-    atomic_write_json(metrics_dir / "refine3d_confusion.json", {
-        "note": BACKEND_NOTES, "action_labels": ACTION_LABELS, "direction_labels": ["closer", "ok", "farther"],
-        "rows": "target", "columns": "predicted", "seed": cfg.seed, "t_max": cfg.t_max, "accounting": accounting,
-        "skipped_backends": skipped, "backends": detail}, indent=2)
+    atomic_write_json(
+        metrics_dir / "refine3d_confusion.json",
+        {
+            "note": BACKEND_NOTES,
+            "action_labels": ACTION_LABELS,
+            "direction_labels": ["closer", "ok", "farther"],
+            "rows": "target",
+            "columns": "predicted",
+            "seed": cfg.seed,
+            "t_max": cfg.t_max,
+            "accounting": accounting,
+            "skipped_backends": skipped,
+            "backends": detail,
+        },
+        indent=2,
+    )
     for name, per_split in detail.items():
         plot_confusion(name, per_split, plots_dir / f"confusion_{name}.png")
     return table
@@ -427,15 +518,15 @@ def evaluate_refine3d(cfg, filter_cfg: FilterConfig, perturb_cfg: PerturbConfig,
 
 BACKEND_NOTES = {
     "decision-cnn-onnx": "small CNN decision model under onnxruntime: the paper's lightweight discriminative action "
-                         "classifier, the CPU STAND-IN for the VLM",
+    "classifier, the CPU STAND-IN for the VLM",
     "decision-cnn-onnx-int8": "the same CNN stand-in, int8 dynamically quantised",
     "decision-cnn-torch": "the same CNN stand-in under torch (checkpoint)",
     "geometric-fit": "geometric projection fitting (paper App. A.1): 1-D search on the ray for the max 2D IoU "
-                     "between the projected cuboid envelope and the tight 2D box (GT here: an oracle input)",
+    "between the projected cuboid envelope and the tight 2D box (GT here: an oracle input)",
     "always-ok": "trivial baseline: never moves a box",
     "random": "trivial baseline: uniform direction, then uniform magnitude (seeded)",
     "vlm-tiny": "the RefineAny3D VLM path on a TINY RANDOM-INIT Qwen3-VL trained on CPU (not the paper's model; "
-                "its accuracy says nothing about the paper's), scored on refine3d.backend_max_objects objects per split",
+    "its accuracy says nothing about the paper's), scored on refine3d.backend_max_objects objects per split",
     "vlm": "the RefineAny3D VLM (a Qwen3-VL checkpoint), constrained decoding",
 }
 
@@ -472,5 +563,14 @@ def plot_confusion(name: str, per_split: dict, path: Path) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-__all__ = ["ACTION_LABELS", "TestSet", "add_bench", "build_test_set", "depth_error", "first_step_metrics",
-           "evaluate_refine3d", "run_refine3d", "score_backend"]
+__all__ = [
+    "ACTION_LABELS",
+    "TestSet",
+    "add_bench",
+    "build_test_set",
+    "depth_error",
+    "first_step_metrics",
+    "evaluate_refine3d",
+    "run_refine3d",
+    "score_backend",
+]

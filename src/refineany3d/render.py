@@ -44,7 +44,7 @@ class CropTransform:
             raise GeometryError(f"invalid crop transform x0={self.x0}, y0={self.y0}, scale={self.scale}")
 
     @classmethod
-    def around_box(cls, box_xyxy, margin: float = CROP_MARGIN, size: int = CROP_SIZE) -> "CropTransform":
+    def around_box(cls, box_xyxy, margin: float = CROP_MARGIN, size: int = CROP_SIZE) -> CropTransform:
         """Square crop centred on the box, side = margin x the box's longer side."""
         x1, y1, x2, y2 = (float(v) for v in box_xyxy)
         side = margin * max(x2 - x1, y2 - y1)
@@ -71,7 +71,7 @@ class CropTransform:
         return {"crop_x0": self.x0, "crop_y0": self.y0, "crop_scale": self.scale, "crop_size": self.size}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "CropTransform":
+    def from_dict(cls, d: dict) -> CropTransform:
         return cls(float(d["crop_x0"]), float(d["crop_y0"]), float(d["crop_scale"]), int(d["crop_size"]))
 
 
@@ -79,15 +79,20 @@ def crop_image(image_rgb: np.ndarray, transform: CropTransform) -> np.ndarray:
     """The (size, size, 3) crop; parts outside the image are padded with PAD_RGB."""
     A = transform.matrix[:2]  # (2, 3)
     flags = cv2.INTER_AREA if transform.scale < 1 else cv2.INTER_LINEAR
-    return cv2.warpAffine(image_rgb, A, (transform.size, transform.size), flags=flags,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=PAD_RGB)
+    return cv2.warpAffine(
+        image_rgb, A, (transform.size, transform.size), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=PAD_RGB
+    )
 
 
-def draw_box2d(crop_rgb: np.ndarray, transform: CropTransform, box_xyxy, color=BOX2D_RGB, thickness: int = 2) -> np.ndarray:
+def draw_box2d(
+    crop_rgb: np.ndarray, transform: CropTransform, box_xyxy, color=BOX2D_RGB, thickness: int = 2
+) -> np.ndarray:
     """A copy of the crop with an image-space 2D box drawn (the semantic filter's red anchor)."""
     out = crop_rgb.copy()
     (x1, y1), (x2, y2) = transform.to_crop(np.reshape(np.asarray(box_xyxy, dtype=np.float64), (2, 2)))
-    cv2.rectangle(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), color, thickness, cv2.LINE_AA)
+    cv2.rectangle(
+        out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), color, thickness, cv2.LINE_AA
+    )
     return out
 
 
@@ -100,8 +105,9 @@ def wireframe_in_crop(transform: CropTransform, box: Box3D, K: np.ndarray) -> np
     return uvw[..., :2] / uvw[..., 2:3]
 
 
-def render_sample(crop_rgb: np.ndarray, transform: CropTransform, box: Box3D, K: np.ndarray,
-                  color=WIRE_RGB, thickness: int = 2) -> np.ndarray:
+def render_sample(
+    crop_rgb: np.ndarray, transform: CropTransform, box: Box3D, K: np.ndarray, color=WIRE_RGB, thickness: int = 2
+) -> np.ndarray:
     """The decision models' input: the crop with the box's 12 edges drawn in green."""
     out = crop_rgb.copy()
     for (u1, v1), (u2, v2) in np.clip(wireframe_in_crop(transform, box, K), -1e5, 1e5):

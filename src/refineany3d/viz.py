@@ -17,10 +17,10 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from .imagefile import read_rgb
 from .geometry.box import HEADING_FACE, Box3D
 from .geometry.camera import Camera
 from .geometry.project import NEAR_PLANE, clip_edges_near, clip_segments_near
+from .imagefile import read_rgb
 from .io.atomic import atomic_write_bytes
 from .io.omni3d import Omni3DDataset, annotation_box, prediction_box
 
@@ -94,8 +94,13 @@ def render_image(img: np.ndarray, camera: Camera, gt: list[dict], preds: list[di
         if pred["score"] < min_score:
             continue
         name = pred.get("category_name", str(pred["category_id"]))
-        draw_box(out, prediction_box(pred), camera, Style(category_color(name), dashed=True, thickness=1),
-                 f"{name} {pred['score']:.2f}")
+        draw_box(
+            out,
+            prediction_box(pred),
+            camera,
+            Style(category_color(name), dashed=True, thickness=1),
+            f"{name} {pred['score']:.2f}",
+        )
     draw_legend(out, bool(preds))
     return out
 
@@ -109,8 +114,14 @@ def draw_legend(img: np.ndarray, with_preds: bool) -> None:
     cv2.putText(img, text, (5, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
 
 
-def visualize_dataset(ds: Omni3DDataset, image_root: str | Path, out_dir: str | Path, preds: list[dict] | None = None,
-                      min_score: float = 0.0, max_images: int | None = None) -> list[Path]:
+def visualize_dataset(
+    ds: Omni3DDataset,
+    image_root: str | Path,
+    out_dir: str | Path,
+    preds: list[dict] | None = None,
+    min_score: float = 0.0,
+    max_images: int | None = None,
+) -> list[Path]:
     """Write one PNG per image (GT + predictions) to out_dir; returns the written paths."""
     by_image = ds.annotations_by_image()
     pred_by_image: dict[int, list[dict]] = {}
@@ -121,8 +132,15 @@ def visualize_dataset(ds: Omni3DDataset, image_root: str | Path, out_dir: str | 
     for image in tqdm(images, desc="viz", unit="img"):
         path = Path(image_root) / image["file_path"]
         img = cv2.cvtColor(read_rgb(path, image, ds.path), cv2.COLOR_RGB2BGR)
-        pic = render_image(img, ds.camera(image), by_image.get(int(image["id"]), []),
-                           pred_by_image.get(int(image["id"]), []), min_score)
+        pic = render_image(
+            img,
+            ds.camera(image),
+            by_image.get(int(image["id"]), []),
+            pred_by_image.get(int(image["id"]), []),
+            min_score,
+        )
         ok, buf = cv2.imencode(".png", pic)
-        written.append(atomic_write_bytes(Path(out_dir) / f"{Path(image['file_path']).stem}_{image['id']}.png", buf.tobytes()))
+        written.append(
+            atomic_write_bytes(Path(out_dir) / f"{Path(image['file_path']).stem}_{image['id']}.png", buf.tobytes())
+        )
     return written

@@ -21,7 +21,7 @@ DOWN = np.array([0.0, 1.0, 0.0])
 def rendered_depth(box: Box3D, background: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
     """Exact z-buffer of one box in front of a far wall, by ray casting every pixel (slab test);
     returns the depth map and the box's tight 2D box."""
-    v, u = np.mgrid[0:CAM.height, 0:CAM.width]
+    v, u = np.mgrid[0 : CAM.height, 0 : CAM.width]
     rays = CAM.backproject(np.stack([u, v], -1).reshape(-1, 2).astype(float), 1.0)  # (P, 3), z = 1
     o = -box.R.T @ box.center  # camera centre in box coordinates
     d = rays @ box.R  # ray directions in box coordinates
@@ -67,7 +67,7 @@ def test_no_valid_depth_in_the_region_gives_no_label():
 def test_the_support_plane_normal_is_found_under_a_pitched_camera():
     pitch = np.radians(35)
     down = np.array([0.0, np.cos(pitch), np.sin(pitch)])  # the floor's downward normal seen by the camera
-    v, u = np.mgrid[0:CAM.height, 0:CAM.width]
+    v, u = np.mgrid[0 : CAM.height, 0 : CAM.width]
     rays = CAM.backproject(np.stack([u, v], -1).reshape(-1, 2).astype(float), 1.0)
     t = 1.5 / np.clip(rays @ down, 1e-3, None)  # the plane down . x = 1.5 (camera 1.5 m above it)
     depth = np.where(rays @ down > 0.05, t, 0.0).reshape(CAM.height, CAM.width).astype(np.float32)
@@ -82,7 +82,9 @@ def test_degradation_keeps_holes_and_applies_one_global_scale():
     out, scale = degrade_depth(depth, rng, DegradeConfig(scale_sigma=0.2, far_bias=0.0, noise_rel=0.0, edge_blur_px=1))
     assert np.all(out[:, :10] == 0) and scale != 1.0
     np.testing.assert_allclose(out[:, 10:], 10.0 * scale, rtol=1e-5)
-    out2, _ = degrade_depth(depth, np.random.default_rng(1), DegradeConfig(noise_rel=0.05, scale_sigma=0.0, far_bias=0.0))
+    out2, _ = degrade_depth(
+        depth, np.random.default_rng(1), DegradeConfig(noise_rel=0.05, scale_sigma=0.0, far_bias=0.0)
+    )
     assert 0.01 < np.std(out2[:, 20:]) / 10.0 < 0.1
 
 

@@ -34,7 +34,11 @@ def run(tiny: Path, out: Path, degrade: DegradeConfig) -> dict:
 def test_outputs_are_a_dataset_json_and_a_results_json_with_full_accounting(tiny, tmp_path):
     s = run(tiny, tmp_path, EXACT)
     for name, f in s["files"].items():
-        assert f["labels"] + f["rejects"] == f["annotations"] == len(load_omni3d(tiny / "Omni3D" / f"{name}.json").annotations)
+        assert (
+            f["labels"] + f["rejects"]
+            == f["annotations"]
+            == len(load_omni3d(tiny / "Omni3D" / f"{name}.json").annotations)
+        )
         labels = load_omni3d(tmp_path / f"{name}.json")  # validates corners against centre / dims / R
         preds, skipped = load_results(tmp_path / f"{name}_results.json")
         assert not skipped and len(preds) == len(labels.annotations) == f["labels"]

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -85,6 +85,7 @@ def case(entry: str, name: str, **kw):
     def register(fn: Callable[[Path], list[str]]):
         CASES.append(Case(entry, name, fn, **kw))
         return fn
+
     return register
 
 
@@ -122,13 +123,36 @@ def text_png(path: Path) -> None:
 
 
 def base_refine(w: Path, model: str = "always-ok", *extra: str) -> list[str]:
-    return ["refine", "--pred", str(w / "pred.json"), "--dataset", str(w / "ds.json"), "--image-root",
-            str(w / "kitti"), "--model", model, "--out", str(w / "out.json"), *extra]
+    return [
+        "refine",
+        "--pred",
+        str(w / "pred.json"),
+        "--dataset",
+        str(w / "ds.json"),
+        "--image-root",
+        str(w / "kitti"),
+        "--model",
+        model,
+        "--out",
+        str(w / "out.json"),
+        *extra,
+    ]
 
 
 def base_bench(w: Path, *extra: str, model: str = "always-ok") -> list[str]:
-    return ["bench", "refine3d", "--dataset", str(w / "ds.json"), "--image-root", str(w / "kitti"), "--model", model,
-            "--out", str(w / "out.json"), *extra]
+    return [
+        "bench",
+        "refine3d",
+        "--dataset",
+        str(w / "ds.json"),
+        "--image-root",
+        str(w / "kitti"),
+        "--model",
+        model,
+        "--out",
+        str(w / "out.json"),
+        *extra,
+    ]
 
 
 IMG = "kitti/training/image_2/000000.png"
@@ -293,7 +317,11 @@ def _(w):
     return to_kitti_argv(w)
 
 
-@case("convert to-kitti", "prediction of an unknown image", says=("pred.json", "prediction[0] (image_id 7)", "not in the dataset"))
+@case(
+    "convert to-kitti",
+    "prediction of an unknown image",
+    says=("pred.json", "prediction[0] (image_id 7)", "not in the dataset"),
+)
 def _(w):
     edit_json(w / "pred.json", lambda raw: raw[0].update(image_id=7))
     return to_kitti_argv(w, "--pred", str(w / "pred.json"))
@@ -393,8 +421,19 @@ def _(w):
 
 @case("refine", "--out folder inside the KITTI --pred folder", says=("--out", "inside the input folder --pred"))
 def _(w):
-    return ["refine", "--pred", str(w / "results"), "--dataset", str(w / "ds.json"), "--image-root", str(w / "kitti"),
-            "--model", "always-ok", "--out", str(w / "results" / "refined")]
+    return [
+        "refine",
+        "--pred",
+        str(w / "results"),
+        "--dataset",
+        str(w / "ds.json"),
+        "--image-root",
+        str(w / "kitti"),
+        "--model",
+        "always-ok",
+        "--out",
+        str(w / "results" / "refined"),
+    ]
 
 
 @case("refine", "duplicate image id", says=("ds.json", "images[1] (id 0)", "duplicate id 0"))
@@ -407,21 +446,47 @@ def _(w):
 @case("refine", "KITTI folder, two images with one stem", says=("ds.json", "images[1] (id 1)", "file stem"))
 def _(w):
     same_stem_dataset(w)
-    return ["refine", "--pred", str(w / "results"), "--dataset", str(w / "ds.json"), "--image-root", str(w / "kitti"),
-            "--model", "always-ok", "--out", str(w / "out")]
+    return [
+        "refine",
+        "--pred",
+        str(w / "results"),
+        "--dataset",
+        str(w / "ds.json"),
+        "--image-root",
+        str(w / "kitti"),
+        "--model",
+        "always-ok",
+        "--out",
+        str(w / "out"),
+    ]
 
 
 @case("refine", "KITTI row behind the camera", says=("000000.txt", "line 1", "behind the camera"))
 def _(w):
     (w / "results" / "000000.txt").write_text(CAR.replace(" 10.00 ", " -10.00 ") + " 0.9\n")
-    return ["refine", "--pred", str(w / "results"), "--dataset", str(w / "ds.json"), "--image-root", str(w / "kitti"),
-            "--model", "always-ok", "--out", str(w / "out")]
+    return [
+        "refine",
+        "--pred",
+        str(w / "results"),
+        "--dataset",
+        str(w / "ds.json"),
+        "--image-root",
+        str(w / "kitti"),
+        "--model",
+        "always-ok",
+        "--out",
+        str(w / "out"),
+    ]
 
 
 for _t in ("0", "-1"):
-    case("refine", f"--t-max {_t}", says=("--t-max", "must be >= 1"))(lambda w, t=_t: base_refine(w, "always-ok", "--t-max", t))
+    case("refine", f"--t-max {_t}", says=("--t-max", "must be >= 1"))(
+        lambda w, t=_t: base_refine(w, "always-ok", "--t-max", t)
+    )
 for _t in ("0", "-3"):
-    case("refine", f"--threads {_t}", says=("--threads", "must be >= 1"))(lambda w, t=_t: base_refine(w, "always-ok", "--threads", t))
+    case("refine", f"--threads {_t}", says=("--threads", "must be >= 1"))(
+        lambda w, t=_t: base_refine(w, "always-ok", "--threads", t)
+    )
 
 
 @case("refine", "truncated .onnx", says=("m.onnx", "not a loadable ONNX"))
@@ -468,7 +533,11 @@ def _(w):
     return base_refine(w, f"vllm:http://127.0.0.1:9/v1,{w / 'contract'}")
 
 
-@case("refine", "dataset width/height differ from the file", says=("ds.json", "image id 0", "but the dataset says 320x240"))
+@case(
+    "refine",
+    "dataset width/height differ from the file",
+    says=("ds.json", "image id 0", "but the dataset says 320x240"),
+)
 def _(w):
     edit_json(w / "ds.json", lambda raw: raw["images"][0].update(width=320, height=240))
     return base_refine(w)
@@ -644,13 +713,17 @@ def _(w):
 
 
 for _entry, _argv in (("refine", base_refine), ("bench refine3d", loose_bench), ("viz", viz_argv)):
-    for _name, _fn, _says in (("truncated PNG", truncated_png, "truncated PNG"),
-                              ("truncated JPEG", truncated_jpeg, "truncated JPEG"),
-                              ("image size differs from the dataset", wrong_size_png, "200x120 but the dataset says 160x120")):
+    for _name, _fn, _says in (
+        ("truncated PNG", truncated_png, "truncated PNG"),
+        ("truncated JPEG", truncated_jpeg, "truncated JPEG"),
+        ("image size differs from the dataset", wrong_size_png, "200x120 but the dataset says 160x120"),
+    ):
+
         def _setup(w, fn=_fn, argv=_argv):
             argv = argv(w)
             fn(w / IMG)
             return argv
+
         case(_entry, _name, says=("000000.png", _says, "ds.json", "image id 0"))(_setup)
 
 

@@ -28,8 +28,11 @@ def good_workspace(tmp_path_factory) -> Path:
 
 
 def snapshot(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def run_cli(argv: list[str], timeout: float) -> subprocess.CompletedProcess:
@@ -57,8 +60,11 @@ def run_case(c: Case, good: Path, where: Path) -> Ran:
 @pytest.fixture(scope="session")
 def ran(request, good_workspace, tmp_path_factory) -> dict[str, Ran]:
     """The selected cases, run a few at a time (each is one short CLI process, mostly start-up)."""
-    selected = [item.callspec.params["c"] for item in request.session.items
-                if getattr(item, "callspec", None) and isinstance(item.callspec.params.get("c"), Case)]
+    selected = [
+        item.callspec.params["c"]
+        for item in request.session.items
+        if getattr(item, "callspec", None) and isinstance(item.callspec.params.get("c"), Case)
+    ]
     root = tmp_path_factory.mktemp("cases")
     with ThreadPoolExecutor(max_workers=4) as pool:
         futures = {c.id: pool.submit(run_case, c, good_workspace, root / f"case{i}") for i, c in enumerate(selected)}
@@ -67,7 +73,7 @@ def ran(request, good_workspace, tmp_path_factory) -> dict[str, Ran]:
 
 @pytest.mark.parametrize("c", CASES, ids=[c.id for c in CASES])
 def test_case(c: Case, ran):
-    w, before, r = ran[c.id].w, ran[c.id].before, ran[c.id].r
+    _w, before, r = ran[c.id].w, ran[c.id].before, ran[c.id].r
     text = r.stdout if c.rc == 0 else r.stderr
     assert r.returncode == c.rc, f"exit {r.returncode}, expected {c.rc}\nstdout: {r.stdout}\nstderr: {r.stderr}"
     assert "Traceback" not in r.stderr, r.stderr
@@ -87,8 +93,17 @@ def test_case(c: Case, ran):
 
 def test_every_entry_point_has_cases():
     per_entry = Counter(c.entry for c in CASES)
-    for entry in ("convert kitti", "convert kitti-results", "convert to-kitti", "viz", "refine", "bench refine3d",
-                  "eval omni3d", "eval kitti", "synth"):
+    for entry in (
+        "convert kitti",
+        "convert kitti-results",
+        "convert to-kitti",
+        "viz",
+        "refine",
+        "bench refine3d",
+        "eval omni3d",
+        "eval kitti",
+        "synth",
+    ):
         assert per_entry[entry] >= 3 if entry != "eval kitti" else per_entry[entry] >= 2, (entry, per_entry)
     assert len({c.id for c in CASES}) == len(CASES)
 
@@ -96,10 +111,14 @@ def test_every_entry_point_has_cases():
 def test_ctrl_c_exits_130_without_a_traceback_or_temp_files(tmp_path):
     """SIGINT while synth renders: exit 130, one line, and no orphan .tmp under its output."""
     out = tmp_path / "synth"
-    p = subprocess.Popen(CLI + ["synth", "--out", str(out), "--preset", "tiny", "--images", "40", "--workers", "1",
-                                "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         # a background job (nohup, CI runners) inherits SIGINT ignored: restore it for the child
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    p = subprocess.Popen(
+        CLI + ["synth", "--out", str(out), "--preset", "tiny", "--images", "40", "--workers", "1", "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # a background job (nohup, CI runners) inherits SIGINT ignored: restore it for the child
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 60
         while not out.is_dir() and time.monotonic() < deadline and p.poll() is None:

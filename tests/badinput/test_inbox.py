@@ -16,8 +16,14 @@ from refineany3d.jobs.inbox import process_item, scan_inbox
 
 from .corpus import H, K, W, truncated_jpeg, truncated_png, write_png
 
-PRED = {"category_name": "car", "bbox": [60.0, 45.0, 40.0, 30.0], "center_cam": [0.5, 0.75, 10.0],
-        "dimensions": [1.6, 1.5, 3.9], "pose": np.eye(3).tolist(), "score": 0.9}
+PRED = {
+    "category_name": "car",
+    "bbox": [60.0, 45.0, 40.0, 30.0],
+    "center_cam": [0.5, 0.75, 10.0],
+    "dimensions": [1.6, 1.5, 3.9],
+    "pose": np.eye(3).tolist(),
+    "score": 0.9,
+}
 
 
 def make_inbox(root: Path) -> Path:
@@ -43,17 +49,26 @@ CASES = {
     "truncated PNG": (lambda i: truncated_png(i / "a.png"), ("a.png", "truncated PNG")),
     "truncated JPEG": (lambda i: truncated_jpeg(i / "a.png"), ("a.png", "truncated JPEG")),
     "text file named .png": (lambda i: (i / "a.png").write_text("not a picture\n"), ("a.png", "not a readable image")),
-    "sidecar not JSON": (lambda i: (i / "a.json").write_text("{\"K\": [1, 2"), ("a.json", "JSON")),
+    "sidecar not JSON": (lambda i: (i / "a.json").write_text('{"K": [1, 2'), ("a.json", "JSON")),
     "sidecar without K": (lambda i: (i / "a.json").write_text(json.dumps({"predictions": [PRED]})), ("a.json", "'K'")),
     "K not 3x3": (lambda i: sidecar(i, K=[[1, 0], [0, 1]]), ("a.json", "K", "3x3")),
     "both objects and predictions": (lambda i: sidecar(i, objects=[]), ("a.json", "exactly one of")),
-    "2D boxes without a depth map": (lambda i: (i / "a.json").write_text(json.dumps(
-        {"K": K, "objects": [{"category": "car", "bbox2D": [1, 2, 30, 40]}]})), ("a.json", "depth")),
-    "inverted 2D box": (lambda i: (i / "a.json").write_text(json.dumps(
-        {"K": K, "depth": "a_depth.npy", "objects": [{"category": "car", "bbox2D": [30, 2, 1, 40]}]})),
-        ("a.json", "objects[0]", "x2 >= x1")),
-    "prediction behind the camera": (lambda i: sidecar(i, predictions=[dict(PRED, center_cam=[0.5, 0.75, -10.0])]),
-                                     ("predictions", "behind")),
+    "2D boxes without a depth map": (
+        lambda i: (i / "a.json").write_text(
+            json.dumps({"K": K, "objects": [{"category": "car", "bbox2D": [1, 2, 30, 40]}]})
+        ),
+        ("a.json", "depth"),
+    ),
+    "inverted 2D box": (
+        lambda i: (i / "a.json").write_text(
+            json.dumps({"K": K, "depth": "a_depth.npy", "objects": [{"category": "car", "bbox2D": [30, 2, 1, 40]}]})
+        ),
+        ("a.json", "objects[0]", "x2 >= x1"),
+    ),
+    "prediction behind the camera": (
+        lambda i: sidecar(i, predictions=[dict(PRED, center_cam=[0.5, 0.75, -10.0])]),
+        ("predictions", "behind"),
+    ),
 }
 
 

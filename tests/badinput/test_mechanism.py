@@ -30,11 +30,14 @@ def test_remove_temp_files_only_takes_the_writers_temp_files(tmp_path):
     assert remove_temp_files(tmp_path) == 1 and (tmp_path / "keep.tmp").is_file()
 
 
-@pytest.mark.parametrize("text, shown", [
-    ("vllm:http://user:pw@host/v1", "vllm:http://user:***@host/v1"),
-    ("https://token@host:8000/v1 failed", "https://***@host:8000/v1 failed"),
-    ("http://host:8000/v1", "http://host:8000/v1"),
-])
+@pytest.mark.parametrize(
+    "text, shown",
+    [
+        ("vllm:http://user:pw@host/v1", "vllm:http://user:***@host/v1"),
+        ("https://token@host:8000/v1 failed", "https://***@host:8000/v1 failed"),
+        ("http://host:8000/v1", "http://host:8000/v1"),
+    ],
+)
 def test_redact_url(text, shown):
     assert redact_url(text) == shown
 

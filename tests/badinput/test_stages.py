@@ -21,8 +21,9 @@ PARAMS = {
 
 def run_stage(name: str, *argv: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
-    return subprocess.run([sys.executable, "-m", f"stages.{name}", *argv], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", f"stages.{name}", *argv], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
 
 
 @pytest.mark.parametrize("stage", STAGES)
@@ -42,8 +43,18 @@ def test_a_bad_params_file_is_one_line_and_exit_2(tmp_path, stage, case):
 def test_a_binary_dataset_file_in_the_filter_is_named(tmp_path):
     (tmp_path / "ds.json").write_bytes(bytes(range(256)) * 4)
     (tmp_path / "p.yaml").write_text(f"filter:\n  inputs: [{tmp_path / 'ds.json'}]\n  image_root: {tmp_path}\n")
-    r = run_stage("filter", "--params", str(tmp_path / "p.yaml"), "--out", str(tmp_path / "a.parquet"),
-                  "--rejects", str(tmp_path / "r.parquet"), "--metrics", str(tmp_path / "m.json"), cwd=tmp_path)
+    r = run_stage(
+        "filter",
+        "--params",
+        str(tmp_path / "p.yaml"),
+        "--out",
+        str(tmp_path / "a.parquet"),
+        "--rejects",
+        str(tmp_path / "r.parquet"),
+        "--metrics",
+        str(tmp_path / "m.json"),
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "ds.json" in r.stderr
     assert not (tmp_path / "a.parquet").exists()  # nothing half-written
@@ -52,6 +63,12 @@ def test_a_binary_dataset_file_in_the_filter_is_named(tmp_path):
 def test_a_bug_keeps_its_traceback(tmp_path):
     """Only errors on user input are shortened: anything else is a bug and shows where it is."""
     code = "import stages, sys; sys.argv = ['stages.x']; raise RuntimeError('a bug')"
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"},
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 1 and "Traceback" in r.stderr and "a bug" in r.stderr

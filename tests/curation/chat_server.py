@@ -26,9 +26,16 @@ CLAIM = re.compile(r'claims the object is: "([^"]*)"')
 
 
 def judgment_dict(category: str, **overrides) -> dict:
-    ans = {"recognizable": True, "predicted_category": category, "category_agreement": "agree", "occlusion": "none",
-           "edge_truncation": "none", "box_tightness": "tight", "image_quality": "good",
-           "rationale": f"a clearly visible {category}"}
+    ans = {
+        "recognizable": True,
+        "predicted_category": category,
+        "category_agreement": "agree",
+        "occlusion": "none",
+        "edge_truncation": "none",
+        "box_tightness": "tight",
+        "image_quality": "good",
+        "rationale": f"a clearly visible {category}",
+    }
     ans.update(overrides)
     return ans
 
@@ -36,8 +43,13 @@ def judgment_dict(category: str, **overrides) -> dict:
 class ChatServer:
     """ThreadingHTTPServer in a daemon thread; use as a context manager."""
 
-    def __init__(self, script: dict[str, list[str]] | None = None, answers: dict[str, dict] | None = None,
-                 sleep_s: float = 1.0, delay_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        script: dict[str, list[str]] | None = None,
+        answers: dict[str, dict] | None = None,
+        sleep_s: float = 1.0,
+        delay_s: float = 0.0,
+    ) -> None:
         self.script = {k: list(v) for k, v in (script or {}).items()}
         self.answers = answers or {}
         self.sleep_s, self.delay_s = sleep_s, delay_s
@@ -52,7 +64,7 @@ class ChatServer:
     def base_url(self) -> str:
         return f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
 
-    def __enter__(self) -> "ChatServer":
+    def __enter__(self) -> ChatServer:
         self.thread.start()
         return self
 
@@ -84,8 +96,14 @@ class ChatServer:
                 m = CLAIM.search(text)
                 category = m.group(1) if m else "?"
                 with server.lock:
-                    server.hits.append({"category": category, "auth": self.headers.get("Authorization"),
-                                        "path": self.path, "body": body})
+                    server.hits.append(
+                        {
+                            "category": category,
+                            "auth": self.headers.get("Authorization"),
+                            "path": self.path,
+                            "body": body,
+                        }
+                    )
                     server.in_flight += 1
                     server.peak_in_flight = max(server.peak_in_flight, server.in_flight)
                 try:
@@ -105,13 +123,23 @@ class ChatServer:
                     time.sleep(server.sleep_s)
                 if action == "envelope":
                     return self.send(200, {"unexpected": "shape"})
-                content = {"malformed": "Sure! The object is a car, fully visible.",
-                           "badschema": json.dumps({"recognizable": True})}.get(action)
+                content = {
+                    "malformed": "Sure! The object is a car, fully visible.",
+                    "badschema": json.dumps({"recognizable": True}),
+                }.get(action)
                 if content is None:
                     content = json.dumps(server.answer_for(category))
-                self.send(200, {"id": "cmpl-test", "object": "chat.completion", "model": body_model(self),
-                                "choices": [{"index": 0, "finish_reason": "stop",
-                                             "message": {"role": "assistant", "content": content}}]})
+                self.send(
+                    200,
+                    {
+                        "id": "cmpl-test",
+                        "object": "chat.completion",
+                        "model": body_model(self),
+                        "choices": [
+                            {"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}
+                        ],
+                    },
+                )
 
             def send(self, status: int, obj: dict, headers: dict | None = None) -> None:
                 data = json.dumps(obj).encode()

@@ -54,15 +54,25 @@ def car_box(x: float, z: float, yaw: float = 0.3, dims=(1.8, 1.5, 4.0), y: float
     return Box3D([x, y, z], list(dims), rotation_y(yaw))
 
 
-def make_annotation(ann_id: int, image_id: int, box: Box3D, camera: Camera = CAMERA, name: str = "car",
-                    **overrides) -> dict:
+def make_annotation(
+    ann_id: int, image_id: int, box: Box3D, camera: Camera = CAMERA, name: str = "car", **overrides
+) -> dict:
     """An Omni3D annotation of a box: proj/trunc envelopes from the geometry, tight = trunc."""
     proj, trunc = projected_envelope(box, camera), truncated_envelope(box, camera)
-    ann = {"id": ann_id, "image_id": image_id, "category_id": category_id(name), "category_name": name,
-           "valid3D": True, "behind_camera": box.is_behind(), "truncation": 0.0, "visibility": 1.0,
-           "bbox2D_proj": UNSET4 if proj is None else proj.tolist(),
-           "bbox2D_trunc": UNSET4 if trunc is None else trunc.tolist(),
-           "bbox2D_tight": UNSET4 if trunc is None else trunc.tolist(), **box.to_json()}
+    ann = {
+        "id": ann_id,
+        "image_id": image_id,
+        "category_id": category_id(name),
+        "category_name": name,
+        "valid3D": True,
+        "behind_camera": box.is_behind(),
+        "truncation": 0.0,
+        "visibility": 1.0,
+        "bbox2D_proj": UNSET4 if proj is None else proj.tolist(),
+        "bbox2D_trunc": UNSET4 if trunc is None else trunc.tolist(),
+        "bbox2D_tight": UNSET4 if trunc is None else trunc.tolist(),
+        **box.to_json(),
+    }
     ann.update(overrides)
     return ann
 
@@ -75,12 +85,26 @@ def flat_annotation(ann_id: int, image_id: int, tight=None, proj=None, trunc=Non
 
 
 def image_record(image_id: int, file_path: str, camera: Camera = CAMERA) -> dict:
-    return {"id": image_id, "dataset_id": 0, "width": camera.width, "height": camera.height,
-            "file_path": file_path, "K": camera.K.tolist(), "src_90_rotate": 0, "src_flagged": False}
+    return {
+        "id": image_id,
+        "dataset_id": 0,
+        "width": camera.width,
+        "height": camera.height,
+        "file_path": file_path,
+        "K": camera.K.tolist(),
+        "src_90_rotate": 0,
+        "src_flagged": False,
+    }
 
 
-def write_dataset(root: Path, name: str, split: str, images: list[dict], annotations: list[dict],
-                  pixels: dict[int, np.ndarray] | None = None) -> Path:
+def write_dataset(
+    root: Path,
+    name: str,
+    split: str,
+    images: list[dict],
+    annotations: list[dict],
+    pixels: dict[int, np.ndarray] | None = None,
+) -> Path:
     """Write ROOT/Omni3D/<name>_<split>.json (NaN allowed, to test bad records) and the image PNGs."""
     for im in images:
         if pixels is not None and im["id"] in pixels:
@@ -89,8 +113,12 @@ def write_dataset(root: Path, name: str, split: str, images: list[dict], annotat
             cv2.imwrite(str(path), cv2.cvtColor(pixels[im["id"]], cv2.COLOR_RGB2BGR))
     info = {"id": 0, "source": name, "name": name, "split": split, "version": "test", "url": ""}
     cats = sorted({(a["category_id"], a["category_name"]) for a in annotations})
-    doc = {"info": info, "images": images, "categories": [{"id": i, "name": n, "supercategory": ""} for i, n in cats],
-           "annotations": annotations}
+    doc = {
+        "info": info,
+        "images": images,
+        "categories": [{"id": i, "name": n, "supercategory": ""} for i, n in cats],
+        "annotations": annotations,
+    }
     out = root / "Omni3D" / f"{name}_{split}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc))
@@ -99,17 +127,23 @@ def write_dataset(root: Path, name: str, split: str, images: list[dict], annotat
 
 # ann_id -> expected first failing rule ("" = kept) of the tiny dataset.
 TINY_EXPECTED = {
-    1: "", 2: "", 3: "", 4: "",                       # train image 10: four good cars
-    5: "footprint",                                   # far away: tiny
-    6: "geom_truncation",                             # leaves the image on the right
-    7: "visibility",                                  # visibility 0.5
-    8: "reader",                                      # NaN centre: the reader refuses it
-    9: "reader",                                      # its image file is missing
-    10: "valid3D",                                    # dontcare-like
-    11: "", 12: "",                                   # train image 11
-    13: "iou_tight_proj",                             # partly out: tight (= trunc) vs unclipped proj
-    21: "", 22: "truncation",                         # val image 20
-    31: "", 32: "visibility",                         # nuScenes: visibility 0.7 kept, 0.5 not
+    1: "",
+    2: "",
+    3: "",
+    4: "",  # train image 10: four good cars
+    5: "footprint",  # far away: tiny
+    6: "geom_truncation",  # leaves the image on the right
+    7: "visibility",  # visibility 0.5
+    8: "reader",  # NaN centre: the reader refuses it
+    9: "reader",  # its image file is missing
+    10: "valid3D",  # dontcare-like
+    11: "",
+    12: "",  # train image 11
+    13: "iou_tight_proj",  # partly out: tight (= trunc) vs unclipped proj
+    21: "",
+    22: "truncation",  # val image 20
+    31: "",
+    32: "visibility",  # nuScenes: visibility 0.7 kept, 0.5 not
 }
 
 
@@ -122,27 +156,50 @@ def tiny_omni3d(tmp_path: Path) -> dict:
 def build_tiny_omni3d(root: Path) -> dict:
     """Write the tiny dataset under root; returns {"root", "files", "expected"}."""
     px = {i: textured_image(i) for i in (10, 11, 20, 30)}
-    train_imgs = [image_record(10, "images/synth/10.png"), image_record(11, "images/synth/11.png"),
-                  image_record(12, "images/synth/missing.png")]
+    train_imgs = [
+        image_record(10, "images/synth/10.png"),
+        image_record(11, "images/synth/11.png"),
+        image_record(12, "images/synth/missing.png"),
+    ]
     nan_ann = make_annotation(8, 10, car_box(1.0, 14.0))
     nan_ann["center_cam"] = [float("nan"), 0.8, 14.0]
     train_anns = [
-        make_annotation(1, 10, car_box(-3.0, 11.0)), make_annotation(2, 10, car_box(2.5, 13.0, yaw=1.2)),
-        make_annotation(3, 10, car_box(0.0, 8.0, yaw=-0.4)), make_annotation(4, 10, car_box(-1.0, 20.0, yaw=2.0)),
-        make_annotation(5, 10, car_box(0.0, 90.0)), make_annotation(6, 10, car_box(9.0, 10.0)),
-        make_annotation(7, 10, car_box(3.0, 16.0), visibility=0.5), nan_ann,
+        make_annotation(1, 10, car_box(-3.0, 11.0)),
+        make_annotation(2, 10, car_box(2.5, 13.0, yaw=1.2)),
+        make_annotation(3, 10, car_box(0.0, 8.0, yaw=-0.4)),
+        make_annotation(4, 10, car_box(-1.0, 20.0, yaw=2.0)),
+        make_annotation(5, 10, car_box(0.0, 90.0)),
+        make_annotation(6, 10, car_box(9.0, 10.0)),
+        make_annotation(7, 10, car_box(3.0, 16.0), visibility=0.5),
+        nan_ann,
         make_annotation(9, 12, car_box(0.0, 12.0)),
         {**make_annotation(10, 10, car_box(0.0, 12.0)), "valid3D": False},
         make_annotation(11, 11, car_box(-2.0, 9.0, dims=(0.6, 1.7, 0.6)), name="pedestrian"),
-        make_annotation(12, 11, car_box(2.0, 12.0, yaw=0.9)), make_annotation(13, 11, car_box(7.0, 10.0)),
+        make_annotation(12, 11, car_box(2.0, 12.0, yaw=0.9)),
+        make_annotation(13, 11, car_box(7.0, 10.0)),
     ]
-    files = [write_dataset(root, "SynthTiny", "train", train_imgs, train_anns, px),
-             write_dataset(root, "SynthTiny", "val", [image_record(20, "images/synth/20.png")],
-                           [make_annotation(21, 20, car_box(1.0, 10.0)),
-                            make_annotation(22, 20, car_box(-2.0, 12.0), truncation=0.3)], px),
-             write_dataset(root, "nuScenesTiny", "train", [image_record(30, "images/nus/30.png")],
-                           [make_annotation(31, 30, car_box(0.5, 11.0), visibility=0.7),
-                            make_annotation(32, 30, car_box(-2.5, 14.0), visibility=0.5)], px)]
+    files = [
+        write_dataset(root, "SynthTiny", "train", train_imgs, train_anns, px),
+        write_dataset(
+            root,
+            "SynthTiny",
+            "val",
+            [image_record(20, "images/synth/20.png")],
+            [make_annotation(21, 20, car_box(1.0, 10.0)), make_annotation(22, 20, car_box(-2.0, 12.0), truncation=0.3)],
+            px,
+        ),
+        write_dataset(
+            root,
+            "nuScenesTiny",
+            "train",
+            [image_record(30, "images/nus/30.png")],
+            [
+                make_annotation(31, 30, car_box(0.5, 11.0), visibility=0.7),
+                make_annotation(32, 30, car_box(-2.5, 14.0), visibility=0.5),
+            ],
+            px,
+        ),
+    ]
     return {"root": root, "files": files, "expected": TINY_EXPECTED}
 
 

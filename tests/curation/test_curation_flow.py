@@ -31,8 +31,12 @@ def harness():
 
 
 def outputs(base: Path) -> dict[str, str]:
-    return {"crops_dir": str(base / "crops"), "samples_out": str(base / "samples.parquet"),
-            "rejects_out": str(base / "rejects.parquet"), "metrics_out": str(base / "dist.json")}
+    return {
+        "crops_dir": str(base / "crops"),
+        "samples_out": str(base / "samples.parquet"),
+        "rejects_out": str(base / "rejects.parquet"),
+        "metrics_out": str(base / "dist.json"),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +44,16 @@ def reference(kept_parquet, tmp_path_factory) -> Path:
     """The DVC stage's library function on the same input (no Prefect)."""
     base = tmp_path_factory.mktemp("reference")
     o = outputs(base)
-    run_perturb(kept_parquet, o["crops_dir"], o["samples_out"], o["rejects_out"], o["metrics_out"], None,
-                PerturbConfig(**PARAMS), progress=False)
+    run_perturb(
+        kept_parquet,
+        o["crops_dir"],
+        o["samples_out"],
+        o["rejects_out"],
+        o["metrics_out"],
+        None,
+        PerturbConfig(**PARAMS),
+        progress=False,
+    )
     return base
 
 
@@ -73,8 +85,13 @@ def test_dask_local_cluster_with_two_workers_equals_the_default_runner(kept_parq
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         workers = set(cluster.scheduler.workers)
         assert len(workers) == 2
-        m = perturb_flow(str(kept_parquet), **outputs(tmp_path), params=PARAMS, task_runner="dask",
-                         dask_address=cluster.scheduler_address)
+        m = perturb_flow(
+            str(kept_parquet),
+            **outputs(tmp_path),
+            params=PARAMS,
+            task_runner="dask",
+            dask_address=cluster.scheduler_address,
+        )
         ran_on = {s["worker"] for s in m["shards"]}
         assert ran_on and ran_on <= workers  # every shard ran on a worker of this cluster
         assert "perturb_shard_task" in cluster.scheduler.task_prefixes  # the shards went through its scheduler
@@ -88,8 +105,9 @@ def test_filter_task_equals_run_filter(tmp_path):
     d = build_tiny_omni3d(tmp_path / "omni3d")
     params = asdict(FilterConfig(inputs=[str(f) for f in d["files"]], image_root=str(d["root"])))
     got = filter_task(params, str(tmp_path / "a.parquet"), str(tmp_path / "r.parquet"), str(tmp_path / "m.json"))
-    ref = run_filter(FilterConfig(**params), tmp_path / "a2.parquet", tmp_path / "r2.parquet", tmp_path / "m2.json",
-                     progress=False)
+    ref = run_filter(
+        FilterConfig(**params), tmp_path / "a2.parquet", tmp_path / "r2.parquet", tmp_path / "m2.json", progress=False
+    )
     assert got["total"] == ref.retention["total"] and got["total"]["after_geometric"] == 8
     assert pq.read_table(tmp_path / "a.parquet").equals(pq.read_table(tmp_path / "a2.parquet"))
     assert json.loads((tmp_path / "m.json").read_text())["datasets"] == ref.retention["datasets"]

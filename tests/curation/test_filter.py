@@ -13,21 +13,36 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from .conftest import TINY_EXPECTED, car_box, flat_annotation, image_record, make_annotation, textured_image, write_dataset
 
 from refineany3d.config import FilterConfig, Params
 from refineany3d.curation.filter import ANNOTATION_SCHEMA, REJECT_SCHEMA, RULE_KEYS, filter_files, run_filter
 from refineany3d.errors import DataError
 from refineany3d.geometry import Box3D
 
+from .conftest import (
+    TINY_EXPECTED,
+    flat_annotation,
+    image_record,
+    make_annotation,
+    textured_image,
+    write_dataset,
+)
+
 REPO = Path(__file__).resolve().parents[2]
 
 # rule key -> how its reason starts (reasons are for people; tests pin their prefixes)
 REASON_PREFIX = {
-    "reader": "reader: ", "no_id": "annotation has no integer id", "duplicate_id": "duplicate ann_id",
-    "valid3D": "valid3D is false", "behind_camera": "behind the camera", "footprint": "2D footprint",
-    "metadata_nan": "truncation/visibility not a number", "truncation": "truncation ", "visibility": "visibility ",
-    "iou_tight_proj": "IoU(bbox2D_tight, bbox2D_proj)", "geom_truncation": "geometric truncation",
+    "reader": "reader: ",
+    "no_id": "annotation has no integer id",
+    "duplicate_id": "duplicate ann_id",
+    "valid3D": "valid3D is false",
+    "behind_camera": "behind the camera",
+    "footprint": "2D footprint",
+    "metadata_nan": "truncation/visibility not a number",
+    "truncation": "truncation ",
+    "visibility": "visibility ",
+    "iou_tight_proj": "IoU(bbox2D_tight, bbox2D_proj)",
+    "geom_truncation": "geometric truncation",
 }
 
 
@@ -56,36 +71,42 @@ def verdict(res, ann_id: int) -> str:
 SQUARE = [100.0, 100.0, 200.0, 200.0]
 
 
-@pytest.mark.parametrize("ann, expected", [
-    # 2D footprint >= 32 x 32 px (tight box; proj = trunc = tight so no other rule fires)
-    (dict(tight=[100, 100, 132, 132], proj=[100, 100, 132, 132], trunc=[100, 100, 132, 132]), ""),
-    (dict(tight=[100, 100, 131.9, 140], proj=[100, 100, 131.9, 140], trunc=[100, 100, 131.9, 140]), "footprint"),
-    (dict(tight=[100, 100, 140, 131.9], proj=[100, 100, 140, 131.9], trunc=[100, 100, 140, 131.9]), "footprint"),
-    (dict(), "footprint"),                                              # no 2D box at all
-    (dict(trunc=[100, 100, 140, 140], proj=[100, 100, 140, 140]), ""),  # footprint from trunc when tight unset
-    # truncation <= 0.05 (negative = unknown passes; NaN never)
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=0.05), ""),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=0.0501), "truncation"),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=-1.0), ""),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=None), "metadata_nan"),
-    # visibility >= 0.8
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=0.8), ""),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=0.7999), "visibility"),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=-1.0), ""),
-    # IoU(tight, proj) > 0.85 when both are set
-    (dict(tight=SQUARE, proj=[100, 100, 200, 185], trunc=[100, 100, 200, 185]), "iou_tight_proj"),
-    (dict(tight=SQUARE, proj=[100, 100, 200, 185.1], trunc=[100, 100, 200, 185.1]), ""),
-    # geometric truncation 1 - area(trunc) / area(proj) <= 0.05 (tight unset: IoU rule skipped)
-    (dict(proj=SQUARE, trunc=[100, 100, 195, 200]), ""),
-    (dict(proj=SQUARE, trunc=[100, 100, 194.99, 200]), "geom_truncation"),
-    (dict(proj=[700, 100, 800, 200]), "geom_truncation"),              # proj set, nothing in view
-    # 3D validity and in front of the camera
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, valid3D=False), "valid3D"),
-    (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, behind_camera=True), "behind_camera"),
-    # first failing rule wins: footprint comes before visibility and truncation
-    (dict(tight=[0, 0, 10, 10], proj=[0, 0, 10, 10], trunc=[0, 0, 10, 10], visibility=0.1, truncation=0.9), "footprint"),
-    (dict(tight=SQUARE, proj=[100, 100, 150, 150], trunc=[100, 100, 120, 150], visibility=0.1), "visibility"),
-])
+@pytest.mark.parametrize(
+    "ann, expected",
+    [
+        # 2D footprint >= 32 x 32 px (tight box; proj = trunc = tight so no other rule fires)
+        (dict(tight=[100, 100, 132, 132], proj=[100, 100, 132, 132], trunc=[100, 100, 132, 132]), ""),
+        (dict(tight=[100, 100, 131.9, 140], proj=[100, 100, 131.9, 140], trunc=[100, 100, 131.9, 140]), "footprint"),
+        (dict(tight=[100, 100, 140, 131.9], proj=[100, 100, 140, 131.9], trunc=[100, 100, 140, 131.9]), "footprint"),
+        (dict(), "footprint"),  # no 2D box at all
+        (dict(trunc=[100, 100, 140, 140], proj=[100, 100, 140, 140]), ""),  # footprint from trunc when tight unset
+        # truncation <= 0.05 (negative = unknown passes; NaN never)
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=0.05), ""),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=0.0501), "truncation"),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=-1.0), ""),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, truncation=None), "metadata_nan"),
+        # visibility >= 0.8
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=0.8), ""),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=0.7999), "visibility"),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=-1.0), ""),
+        # IoU(tight, proj) > 0.85 when both are set
+        (dict(tight=SQUARE, proj=[100, 100, 200, 185], trunc=[100, 100, 200, 185]), "iou_tight_proj"),
+        (dict(tight=SQUARE, proj=[100, 100, 200, 185.1], trunc=[100, 100, 200, 185.1]), ""),
+        # geometric truncation 1 - area(trunc) / area(proj) <= 0.05 (tight unset: IoU rule skipped)
+        (dict(proj=SQUARE, trunc=[100, 100, 195, 200]), ""),
+        (dict(proj=SQUARE, trunc=[100, 100, 194.99, 200]), "geom_truncation"),
+        (dict(proj=[700, 100, 800, 200]), "geom_truncation"),  # proj set, nothing in view
+        # 3D validity and in front of the camera
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, valid3D=False), "valid3D"),
+        (dict(tight=SQUARE, proj=SQUARE, trunc=SQUARE, behind_camera=True), "behind_camera"),
+        # first failing rule wins: footprint comes before visibility and truncation
+        (
+            dict(tight=[0, 0, 10, 10], proj=[0, 0, 10, 10], trunc=[0, 0, 10, 10], visibility=0.1, truncation=0.9),
+            "footprint",
+        ),
+        (dict(tight=SQUARE, proj=[100, 100, 150, 150], trunc=[100, 100, 120, 150], visibility=0.1), "visibility"),
+    ],
+)
 def test_threshold_edges_and_first_failing_rule(tmp_path, ann, expected):
     res = run_one(tmp_path, [flat_annotation(1, 1, **ann)])
     assert verdict(res, 1) == expected
@@ -100,8 +121,10 @@ def test_box_with_a_corner_behind_the_camera_is_rejected_even_without_the_flag(t
 
 
 def test_nuscenes_visibility_is_relaxed_by_dataset_name(tmp_path):
-    anns = [flat_annotation(i, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=v)
-            for i, v in ((1, 0.6), (2, 0.5999), (3, 0.7))]
+    anns = [
+        flat_annotation(i, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE, visibility=v)
+        for i, v in ((1, 0.6), (2, 0.5999), (3, 0.7))
+    ]
     nus = run_one(tmp_path, anns, name="nuScenes")
     assert [verdict(nus, i) for i in (1, 2, 3)] == ["", "visibility", ""]
     assert "(nuScenes)" in nus.rejects.column("reason")[0].as_py()
@@ -115,8 +138,16 @@ def test_unknown_metadata_fails_when_configured(tmp_path):
 
 
 def test_thresholds_come_from_the_config(tmp_path):
-    anns = [flat_annotation(1, 1, tight=[100, 100, 131.9, 140], proj=[100, 100, 131.9, 140],
-                            trunc=[100, 100, 131.9, 140], visibility=0.7)]
+    anns = [
+        flat_annotation(
+            1,
+            1,
+            tight=[100, 100, 131.9, 140],
+            proj=[100, 100, 131.9, 140],
+            trunc=[100, 100, 131.9, 140],
+            visibility=0.7,
+        )
+    ]
     assert verdict(run_one(tmp_path, anns, cfg=FilterConfig(min_footprint_px=30, min_visibility=0.7)), 1) == ""
 
 
@@ -135,7 +166,10 @@ def test_tiny_dataset_verdicts_and_records_in_equal_kept_plus_rejected(tiny_omni
 def test_reader_rejects_carry_the_readers_reason_and_record(tiny_omni3d):
     res = filter_files(tiny_omni3d["files"], tiny_omni3d["root"], FilterConfig())
     by_id = {r["ann_id"]: r for r in res.rejects.to_pylist()}
-    assert "NaN" in by_id[8]["reason"] and by_id[8]["record"] == "omni3d/Omni3D/SynthTiny_train.json: annotations[7] (id 8)"
+    assert (
+        "NaN" in by_id[8]["reason"]
+        and by_id[8]["record"] == "omni3d/Omni3D/SynthTiny_train.json: annotations[7] (id 8)"
+    )
     assert "missing.png" in by_id[9]["reason"] and "not found" in by_id[9]["reason"]
     assert by_id[5]["record"].endswith("annotations[4] (id 5)")
 
@@ -169,8 +203,22 @@ def test_retention_table_numbers(tiny_omni3d):
 def test_duplicate_ids_across_files_keep_the_first(tmp_path):
     root = tmp_path / "dup"
     px = {1: textured_image(1)}
-    a = write_dataset(root, "A", "train", [image_record(1, "img/1.png")], [flat_annotation(5, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE)], px)
-    b = write_dataset(root, "B", "train", [image_record(1, "img/1.png")], [flat_annotation(5, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE)], px)
+    a = write_dataset(
+        root,
+        "A",
+        "train",
+        [image_record(1, "img/1.png")],
+        [flat_annotation(5, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE)],
+        px,
+    )
+    b = write_dataset(
+        root,
+        "B",
+        "train",
+        [image_record(1, "img/1.png")],
+        [flat_annotation(5, 1, tight=SQUARE, proj=SQUARE, trunc=SQUARE)],
+        px,
+    )
     res = filter_files([a, b], root, FilterConfig())
     assert res.kept.column("dataset").to_pylist() == ["A"]
     assert res.rejects.column("reason")[0].as_py().startswith("duplicate ann_id 5")
@@ -178,27 +226,56 @@ def test_duplicate_ids_across_files_keep_the_first(tmp_path):
 
 def test_run_filter_writes_outputs_and_an_empty_glob_is_an_error(tiny_omni3d, tmp_path):
     root = tiny_omni3d["root"]
-    cfg = FilterConfig(inputs=[str(root / "Omni3D" / "*_train.json"), str(root / "Omni3D" / "*_val.json")],
-                       image_root=str(root))
-    res = run_filter(cfg, tmp_path / "a.parquet", tmp_path / "r.parquet", tmp_path / "m" / "retention.json", progress=False)
+    cfg = FilterConfig(
+        inputs=[str(root / "Omni3D" / "*_train.json"), str(root / "Omni3D" / "*_val.json")], image_root=str(root)
+    )
+    res = run_filter(
+        cfg, tmp_path / "a.parquet", tmp_path / "r.parquet", tmp_path / "m" / "retention.json", progress=False
+    )
     assert pq.read_table(tmp_path / "a.parquet").num_rows == res.kept.num_rows == 8
     assert json.loads((tmp_path / "m" / "retention.json").read_text())["total"]["after_geometric"] == 8
     assert "| Total | 17 | 8 | 47.1 |" in (tmp_path / "m" / "retention.md").read_text()
     assert (tmp_path / "m" / "retention.csv").read_text().splitlines()[0].startswith("dataset,raw,after_geometric,pct")
     with pytest.raises(DataError, match="matched no dataset JSON"):
-        run_filter(FilterConfig(inputs=[str(tmp_path / "nothing*.json")], image_root=str(root)),
-                   tmp_path / "x.parquet", tmp_path / "y.parquet", tmp_path / "z.json", progress=False)
+        run_filter(
+            FilterConfig(inputs=[str(tmp_path / "nothing*.json")], image_root=str(root)),
+            tmp_path / "x.parquet",
+            tmp_path / "y.parquet",
+            tmp_path / "z.json",
+            progress=False,
+        )
 
 
 def test_stage_cli_reads_its_params_section(tiny_omni3d, tmp_path):
     section = yaml.safe_load((REPO / "params.yaml").read_text())["filter"]
-    params = {"filter": {**section, "inputs": [str(tiny_omni3d["root"] / "Omni3D" / "*.json")],
-                         "image_root": str(tiny_omni3d["root"])}}
+    params = {
+        "filter": {
+            **section,
+            "inputs": [str(tiny_omni3d["root"] / "Omni3D" / "*.json")],
+            "image_root": str(tiny_omni3d["root"]),
+        }
+    }
     Params.from_dict(params)  # the repo's filter section, edited, still validates
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
-    out = subprocess.run([sys.executable, "-m", "stages.filter", "--params", str(tmp_path / "params.yaml"),
-                          "--out", str(tmp_path / "ann.parquet"), "--rejects", str(tmp_path / "rej.parquet"),
-                          "--metrics", str(tmp_path / "ret.json")], cwd=REPO, capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "stages.filter",
+            "--params",
+            str(tmp_path / "params.yaml"),
+            "--out",
+            str(tmp_path / "ann.parquet"),
+            "--rejects",
+            str(tmp_path / "rej.parquet"),
+            "--metrics",
+            str(tmp_path / "ret.json"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "17 annotations -> 8 kept" in out.stdout
     assert pq.read_table(tmp_path / "rej.parquet").num_rows == 17 - 8 + 1  # + the missing image's record
 

@@ -13,13 +13,25 @@ import cv2
 import numpy as np
 import pytest
 
-from .chat_server import ChatServer, judgment_dict
 from refineany3d.categories import OMNI3D_50_NAMES
-from refineany3d.curation.judges import (CLOSED_SET, CachedJudge, HeuristicJudge, Judgment,
-                                         MalformedAnswer, OpenAICompatJudge, ResponseCache, ServerConfigError,
-                                         api_key_from_env, keep_decision, parse_judgment, prompt_hash)
+from refineany3d.curation.judges import (
+    CLOSED_SET,
+    CachedJudge,
+    HeuristicJudge,
+    Judgment,
+    MalformedAnswer,
+    OpenAICompatJudge,
+    ResponseCache,
+    ServerConfigError,
+    api_key_from_env,
+    keep_decision,
+    parse_judgment,
+    prompt_hash,
+)
 from refineany3d.curation.judges import base as judges_base
 from refineany3d.curation.semantic import make_request
+
+from .chat_server import ChatServer, judgment_dict
 
 SECRET = "sk-test-NEVER-LOG-THIS-3f9a"
 
@@ -35,8 +47,12 @@ def scene(seed: int = 0, w: int = 640, h: int = 480) -> np.ndarray:
 
 
 def req_for(img: np.ndarray, box=(250.0, 180.0, 390.0, 300.0), category: str = "car", ann_id: int = 1, **meta):
-    cols = {"ann_id": [ann_id], "category_name": [category], "bbox2D_proj": [meta.pop("proj", list(box))],
-            **{k: [v] for k, v in meta.items()}}
+    cols = {
+        "ann_id": [ann_id],
+        "category_name": [category],
+        "bbox2D_proj": [meta.pop("proj", list(box))],
+        **{k: [v] for k, v in meta.items()},
+    }
     return make_request(cols, 0, img, list(box))
 
 
@@ -52,14 +68,17 @@ def test_parse_judgment_accepts_fenced_json_and_normalises_category():
     assert parse_judgment(text).predicted_category == "traffic cone"
 
 
-@pytest.mark.parametrize("text, match", [
-    ("The object is a car.", "no JSON object"),
-    ('{"recognizable": true,', "invalid JSON"),
-    (json.dumps(judgment_dict("spaceship")), "predicted_category"),
-    (json.dumps({**judgment_dict("car"), "occlusion": "total"}), "occlusion"),
-    (json.dumps({**judgment_dict("car"), "extra": 1}), "extra"),
-    (json.dumps({"recognizable": True}), "schema"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("The object is a car.", "no JSON object"),
+        ('{"recognizable": true,', "invalid JSON"),
+        (json.dumps(judgment_dict("spaceship")), "predicted_category"),
+        (json.dumps({**judgment_dict("car"), "occlusion": "total"}), "occlusion"),
+        (json.dumps({**judgment_dict("car"), "extra": 1}), "extra"),
+        (json.dumps({"recognizable": True}), "schema"),
+    ],
+)
 def test_parse_judgment_rejects_bad_answers(text, match):
     with pytest.raises(MalformedAnswer, match=match):
         parse_judgment(text)
@@ -68,10 +87,25 @@ def test_parse_judgment_rejects_bad_answers(text, match):
 def test_keep_rule_names_the_first_failing_field():
     ok = Judgment.model_validate(judgment_dict("car"))
     assert keep_decision(ok, "car")[0]
-    assert keep_decision(ok.model_copy(update={"category_agreement": "uncertain", "occlusion": "partial",
-                                               "image_quality": "fair", "box_tightness": "loose"}), "car")[0]
-    cases = {"recognizable": False, "category_agreement": "conflict", "occlusion": "heavy",
-             "edge_truncation": "heavy", "box_tightness": "wrong", "image_quality": "poor"}
+    assert keep_decision(
+        ok.model_copy(
+            update={
+                "category_agreement": "uncertain",
+                "occlusion": "partial",
+                "image_quality": "fair",
+                "box_tightness": "loose",
+            }
+        ),
+        "car",
+    )[0]
+    cases = {
+        "recognizable": False,
+        "category_agreement": "conflict",
+        "occlusion": "heavy",
+        "edge_truncation": "heavy",
+        "box_tightness": "wrong",
+        "image_quality": "poor",
+    }
     for name, worst in cases.items():
         keep, reason = keep_decision(ok.model_copy(update={name: worst}), "car")
         assert not keep and reason.startswith(f"{name}=")
@@ -102,7 +136,12 @@ def test_heuristic_is_a_named_deterministic_stand_in():
     assert a.judgment == b.judgment
     j = a.judgment
     assert (j.recognizable, j.image_quality, j.occlusion, j.edge_truncation, j.box_tightness) == (
-        True, "good", "none", "none", "tight")
+        True,
+        "good",
+        "none",
+        "none",
+        "tight",
+    )
     assert j.predicted_category == "car" and j.category_agreement == "agree"
 
 
@@ -169,7 +208,9 @@ def test_client_sends_image_schema_and_bearer_key():
     assert np.any(np.all(sent == (255, 0, 0), axis=-1)), "the red 2D box is in the picture"
 
 
-@pytest.mark.parametrize("mode, key", [("vllm_structured_outputs", "structured_outputs"), ("guided_json", "guided_json")])
+@pytest.mark.parametrize(
+    "mode, key", [("vllm_structured_outputs", "structured_outputs"), ("guided_json", "guided_json")]
+)
 def test_client_structured_output_modes(mode, key):
     with ChatServer() as srv:
         assert client(srv, structured_output=mode).judge([req_for(scene())])[0].status == "ok"
@@ -197,7 +238,8 @@ def test_client_asks_again_on_malformed_then_records_it():
     script = {"car": ["malformed", "ok"], "bus": ["malformed"], "van": ["badschema"], "sofa": ["envelope"]}
     with ChatServer(script) as srv:
         outs = client(srv, malformed_retries=2).judge(
-            [req_for(img, category=c, ann_id=k) for k, c in enumerate(["car", "bus", "van", "sofa"])])
+            [req_for(img, category=c, ann_id=k) for k, c in enumerate(["car", "bus", "van", "sofa"])]
+        )
     assert outs[0].status == "ok" and srv.hits_for("car") == 2
     for o, cat in zip(outs[1:], ["bus", "van", "sofa"]):
         assert o.status == "malformed" and "after 3 answer(s)" in o.error and srv.hits_for(cat) == 3
@@ -262,7 +304,9 @@ def test_cache_does_not_store_unavailable(tmp_path):
         judge = CachedJudge(client(srv, max_retries=1), ResponseCache(tmp_path))
         assert judge.judge([req_for(scene())])[0].status == "unavailable"
         assert len(ResponseCache(tmp_path)) == 0
-        assert CachedJudge(client(srv, max_retries=1), ResponseCache(tmp_path)).judge([req_for(scene())])[0].status == "ok"
+        assert (
+            CachedJudge(client(srv, max_retries=1), ResponseCache(tmp_path)).judge([req_for(scene())])[0].status == "ok"
+        )
 
 
 def test_cache_key_changes_with_crop_model_and_prompt(tmp_path, monkeypatch):
@@ -293,8 +337,10 @@ def test_transformers_backend_module_imports_without_loading_transformers():
     import subprocess
     import sys
 
-    code = ("import sys; import refineany3d.curation.judges.transformers_local as t; "
-            "import refineany3d.curation.semantic; print('transformers' in sys.modules)")
+    code = (
+        "import sys; import refineany3d.curation.judges.transformers_local as t; "
+        "import refineany3d.curation.semantic; print('transformers' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 
@@ -306,13 +352,22 @@ def test_transformers_backend_needs_a_checkpoint_folder(tmp_path):
         TransformersJudge(tmp_path / "nope")
 
 
-QWEN_SPECIAL = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>",
-                "<|video_pad|>"]
-QWEN_TEMPLATE = ("{% for m in messages %}<|im_start|>{{ m['role'] }}\n{% if m['content'] is string %}{{ m['content'] }}"
-                 "{% else %}{% for c in m['content'] %}{% if c['type'] == 'image' %}"
-                 "<|vision_start|><|image_pad|><|vision_end|>{% elif c['type'] == 'text' %}{{ c['text'] }}{% endif %}"
-                 "{% endfor %}{% endif %}<|im_end|>\n{% endfor %}{% if add_generation_prompt %}<|im_start|>assistant\n"
-                 "{% endif %}")
+QWEN_SPECIAL = [
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+]
+QWEN_TEMPLATE = (
+    "{% for m in messages %}<|im_start|>{{ m['role'] }}\n{% if m['content'] is string %}{{ m['content'] }}"
+    "{% else %}{% for c in m['content'] %}{% if c['type'] == 'image' %}"
+    "<|vision_start|><|image_pad|><|vision_end|>{% elif c['type'] == 'text' %}{{ c['text'] }}{% endif %}"
+    "{% endfor %}{% endif %}<|im_end|>\n{% endfor %}{% if add_generation_prompt %}<|im_start|>assistant\n"
+    "{% endif %}"
+)
 
 
 def byte_level_tokenizer():
@@ -327,8 +382,9 @@ def byte_level_tokenizer():
     tk.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False)
     tk.decoder = decoders.ByteLevel()
     tk.add_special_tokens(QWEN_SPECIAL)
-    return PreTrainedTokenizerFast(tokenizer_object=tk, eos_token="<|im_end|>", pad_token="<|endoftext|>",
-                                   chat_template=QWEN_TEMPLATE)
+    return PreTrainedTokenizerFast(
+        tokenizer_object=tk, eos_token="<|im_end|>", pad_token="<|endoftext|>", chat_template=QWEN_TEMPLATE
+    )
 
 
 def tiny_qwen3vl_config(tok):
@@ -336,16 +392,39 @@ def tiny_qwen3vl_config(tok):
 
     ids = {k: tok.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     return Qwen3VLConfig(
-        text_config=dict(vocab_size=len(tok), hidden_size=64, intermediate_size=128, num_hidden_layers=2,
-                         num_attention_heads=4, num_key_value_heads=2, head_dim=16,
-                         rope_parameters={"rope_type": "default", "rope_theta": 5e6, "mrope_section": [2, 3, 3],
-                                          "mrope_interleaved": True}),
-        vision_config=dict(depth=2, hidden_size=32, intermediate_size=64, num_heads=2, patch_size=16,
-                           spatial_merge_size=2, temporal_patch_size=2, out_hidden_size=64,
-                           num_position_embeddings=576, deepstack_visual_indexes=[0, 1]),
-        image_token_id=ids["<|image_pad|>"], video_token_id=ids["<|video_pad|>"],
-        vision_start_token_id=ids["<|vision_start|>"], vision_end_token_id=ids["<|vision_end|>"],
-        tie_word_embeddings=False)
+        text_config=dict(
+            vocab_size=len(tok),
+            hidden_size=64,
+            intermediate_size=128,
+            num_hidden_layers=2,
+            num_attention_heads=4,
+            num_key_value_heads=2,
+            head_dim=16,
+            rope_parameters={
+                "rope_type": "default",
+                "rope_theta": 5e6,
+                "mrope_section": [2, 3, 3],
+                "mrope_interleaved": True,
+            },
+        ),
+        vision_config=dict(
+            depth=2,
+            hidden_size=32,
+            intermediate_size=64,
+            num_heads=2,
+            patch_size=16,
+            spatial_merge_size=2,
+            temporal_patch_size=2,
+            out_hidden_size=64,
+            num_position_embeddings=576,
+            deepstack_visual_indexes=[0, 1],
+        ),
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+        tie_word_embeddings=False,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -355,14 +434,28 @@ def tiny_qwen3vl(tmp_path_factory):
     pytest.importorskip("transformers", reason="transformers is not installed (the VLM extras)")
     pytest.importorskip("torchvision", reason="torchvision is not installed (Qwen3VLProcessor needs it)")
     import torch
-    from transformers import (Qwen2VLImageProcessor, Qwen3VLForConditionalGeneration, Qwen3VLProcessor,
-                              Qwen3VLVideoProcessor)
+    from transformers import (
+        Qwen2VLImageProcessor,
+        Qwen3VLForConditionalGeneration,
+        Qwen3VLProcessor,
+        Qwen3VLVideoProcessor,
+    )
 
     tok = byte_level_tokenizer()
-    ip = Qwen2VLImageProcessor(patch_size=16, temporal_patch_size=2, merge_size=2, image_mean=[0.5] * 3,
-                               image_std=[0.5] * 3, size={"shortest_edge": 65536, "longest_edge": 16777216})
-    proc = Qwen3VLProcessor(image_processor=ip, tokenizer=tok, chat_template=QWEN_TEMPLATE,
-                            video_processor=Qwen3VLVideoProcessor(patch_size=16, temporal_patch_size=2, merge_size=2))
+    ip = Qwen2VLImageProcessor(
+        patch_size=16,
+        temporal_patch_size=2,
+        merge_size=2,
+        image_mean=[0.5] * 3,
+        image_std=[0.5] * 3,
+        size={"shortest_edge": 65536, "longest_edge": 16777216},
+    )
+    proc = Qwen3VLProcessor(
+        image_processor=ip,
+        tokenizer=tok,
+        chat_template=QWEN_TEMPLATE,
+        video_processor=Qwen3VLVideoProcessor(patch_size=16, temporal_patch_size=2, merge_size=2),
+    )
     torch.manual_seed(0)
     model = Qwen3VLForConditionalGeneration(tiny_qwen3vl_config(tok))
     model.generation_config.eos_token_id = tok.convert_tokens_to_ids("<|im_end|>")
@@ -402,11 +495,28 @@ def test_transformers_backend_through_the_stage_and_cache(tiny_qwen3vl, tmp_path
 
     cv2.imwrite(str(tmp_path / "a.png"), cv2.cvtColor(scene(), cv2.COLOR_RGB2BGR))
     box = [250.0, 180.0, 390.0, 300.0]
-    rows = [{"ann_id": k, "dataset": "T", "image_root": str(tmp_path), "file_path": "a.png", "category_name": c,
-             "bbox2D_tight": box, "bbox2D_proj": box} for k, c in enumerate(["car", "chair"])]
+    rows = [
+        {
+            "ann_id": k,
+            "dataset": "T",
+            "image_root": str(tmp_path),
+            "file_path": "a.png",
+            "category_name": c,
+            "bbox2D_tight": box,
+            "bbox2D_proj": box,
+        }
+        for k, c in enumerate(["car", "chair"])
+    ]
     pq.write_table(pa.Table.from_pylist(rows), tmp_path / "ann.parquet")
-    cfg = SemanticFilterConfig(backend="transformers", checkpoint=str(tiny_qwen3vl), device="cpu", max_tokens=8,
-                               malformed_retries=0, concurrency=2, cache_dir=str(tmp_path / "cache"))
+    cfg = SemanticFilterConfig(
+        backend="transformers",
+        checkpoint=str(tiny_qwen3vl),
+        device="cpu",
+        max_tokens=8,
+        malformed_retries=0,
+        concurrency=2,
+        cache_dir=str(tmp_path / "cache"),
+    )
     out = Outputs(*(tmp_path / n for n in ("j.parquet", "r.parquet", "m.json", "run.json", "ex.png")))
     first = run_semantic_filter(cfg, tmp_path / "ann.parquet", out, base=tmp_path, progress=False)
     second = run_semantic_filter(cfg, tmp_path / "ann.parquet", out, base=tmp_path, progress=False)

@@ -14,24 +14,40 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from .conftest import image_record, make_annotation, textured_image, write_dataset
 
 from refineany3d.actions import SLOTS, target_action
 from refineany3d.config import FilterConfig, Params, PerturbConfig
 from refineany3d.curation.filter import REJECT_SCHEMA, filter_files, write_parquet
-from refineany3d.curation.perturb import (MANIFEST, SAMPLE_SCHEMA, SAMPLES_PART, read_crop, render_row,
-                                          run_perturb, shard_name)
+from refineany3d.curation.perturb import (
+    MANIFEST,
+    SAMPLE_SCHEMA,
+    SAMPLES_PART,
+    read_crop,
+    render_row,
+    run_perturb,
+    shard_name,
+)
 from refineany3d.errors import DataError
 from refineany3d.geometry import Box3D, Camera
 from refineany3d.render import CropTransform, crop_image, render_sample
+
+from .conftest import image_record, make_annotation, textured_image, write_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 CFG = PerturbConfig(shard_size=3, workers=1, contact_sheet_objects=2)
 
 
 def run(inp: Path, out: Path, cfg: PerturbConfig = CFG) -> dict:
-    return run_perturb(inp, out / "crops", out / "samples.parquet", out / "rejects.parquet", out / "dist.json",
-                       out / "sheet.png", cfg, progress=False)
+    return run_perturb(
+        inp,
+        out / "crops",
+        out / "samples.parquet",
+        out / "rejects.parquet",
+        out / "dist.json",
+        out / "sheet.png",
+        cfg,
+        progress=False,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -77,15 +93,18 @@ def test_targets_match_slots_and_dz_sign_convention(done):
         slot = SLOTS[r["slot"]]
         assert target_action(r["r"]) == slot.action
         assert r["target_tokens"] == slot.action.tokens
-        assert (r["target_direction"], r["target_magnitude"]) == (int(slot.action.direction), int(slot.action.magnitude))
+        assert (r["target_direction"], r["target_magnitude"]) == (
+            int(slot.action.direction),
+            int(slot.action.magnitude),
+        )
         assert slot.lo <= r["r"] <= slot.hi
         assert r["delta_z"] == pytest.approx(r["r"] * r["s_obj"])
         assert r["depth"] == pytest.approx(r["gt_depth"] + r["delta_z"])
         # along the camera ray: the perturbed centre is the GT centre scaled by d'/d
         np.testing.assert_allclose(r["center_cam"], np.array(r["gt_center_cam"]) * r["depth"] / r["gt_depth"])
-        if r["target_direction"] == -1:      # +dz: the box was pushed too far -> move closer
+        if r["target_direction"] == -1:  # +dz: the box was pushed too far -> move closer
             assert r["delta_z"] > 0 and r["depth"] > r["gt_depth"]
-        elif r["target_direction"] == 1:     # -dz: too close -> move farther
+        elif r["target_direction"] == 1:  # -dz: too close -> move farther
             assert r["delta_z"] < 0 and r["depth"] < r["gt_depth"]
         else:
             assert abs(r["r"]) < 0.10
@@ -98,7 +117,9 @@ def test_distribution_is_the_schedules(done):
     assert written["n_samples"] == metrics["n_samples"] == 72
     for tokens, d in written["tokens"].items():
         expected = 3 / 9 if tokens == "<depth_ok>" else 1 / 9
-        assert d["share"] == pytest.approx(expected, abs=1e-6) and d["expected_share"] == pytest.approx(expected, abs=1e-6)
+        assert d["share"] == pytest.approx(expected, abs=1e-6) and d["expected_share"] == pytest.approx(
+            expected, abs=1e-6
+        )
     assert set(written["slots"].values()) == {8}
     assert (out / "sheet.png").stat().st_size > 10_000
 
@@ -150,8 +171,10 @@ def test_impossible_slots_become_rejects_with_the_reason(tmp_path):
     rows = pq.read_table(out / "samples.parquet").to_pylist()
     rejects = pq.read_table(out / "rejects.parquet").to_pylist()
     assert {r["sample_id"] for r in rejects} == {"1_4", "1_5"}
-    assert all(r["stage"] == "perturb" and "5 draws rejected" in r["reason"] and "behind the camera" in r["reason"]
-               for r in rejects)
+    assert all(
+        r["stage"] == "perturb" and "5 draws rejected" in r["reason"] and "behind the camera" in r["reason"]
+        for r in rejects
+    )
     assert sorted(r["slot"] for r in rows) == [0, 1, 2, 3, 6, 7, 8]
     assert metrics["n_sample_rejects"] == 2 and metrics["reject_reasons"] == {"behind_the_camera": 2}
     assert len(rows) + len(rejects) == 9
@@ -167,14 +190,19 @@ def test_degenerate_wireframes_are_rejected(tmp_path):
 def test_bad_rows_become_rejects_not_crashes(kept_parquet, tmp_path):
     t = pq.read_table(kept_parquet)
     rows = t.to_pylist()
-    rows[0]["center_cam"] = [float("nan"), 0.8, 11.0]            # NaN box
-    rows[1]["file_path"] = "images/synth/gone.png"               # missing image file
-    rows[2]["bbox2D_tight"] = [-1.0] * 4                          # no tight box: crop on bbox2D_proj
+    rows[0]["center_cam"] = [float("nan"), 0.8, 11.0]  # NaN box
+    rows[1]["file_path"] = "images/synth/gone.png"  # missing image file
+    rows[2]["bbox2D_tight"] = [-1.0] * 4  # no tight box: crop on bbox2D_proj
     bad = write_parquet(pa.Table.from_pylist(rows, schema=t.schema), tmp_path / "bad.parquet")
     m = run(bad, tmp_path / "o")
     rejects = {r["ann_id"]: r for r in pq.read_table(tmp_path / "o" / "rejects.parquet").to_pylist()}
-    assert "invalid annotation" in rejects[rows[0]["ann_id"]]["reason"] and "NaN" in rejects[rows[0]["ann_id"]]["reason"]
-    assert "image file not found" in rejects[rows[1]["ann_id"]]["reason"] and "gone.png" in rejects[rows[1]["ann_id"]]["reason"]
+    assert (
+        "invalid annotation" in rejects[rows[0]["ann_id"]]["reason"] and "NaN" in rejects[rows[0]["ann_id"]]["reason"]
+    )
+    assert (
+        "image file not found" in rejects[rows[1]["ann_id"]]["reason"]
+        and "gone.png" in rejects[rows[1]["ann_id"]]["reason"]
+    )
     assert rejects[rows[1]["ann_id"]]["record"] == rows[1]["record"] and rejects[rows[1]["ann_id"]]["sample_id"] == ""
     samples = pq.read_table(tmp_path / "o" / "samples.parquet").to_pylist()
     proj_row = next(r for r in samples if r["ann_id"] == rows[2]["ann_id"])
@@ -191,7 +219,9 @@ def test_input_without_annotation_columns_is_a_clear_error(tmp_path):
 
 def test_judged_table_with_extra_columns_is_accepted(kept_parquet, done, tmp_path):
     t = pq.read_table(kept_parquet)
-    judged = t.append_column("keep", pa.array([True] * t.num_rows)).append_column("judge_json", pa.array(["{}"] * t.num_rows))
+    judged = t.append_column("keep", pa.array([True] * t.num_rows)).append_column(
+        "judge_json", pa.array(["{}"] * t.num_rows)
+    )
     run(write_parquet(judged, tmp_path / "judged.parquet"), tmp_path / "o")
     assert pq.read_table(tmp_path / "o" / "samples.parquet").equals(pq.read_table(done[0] / "samples.parquet"))
 
@@ -238,14 +268,31 @@ def test_rendered_samples_option_writes_the_model_inputs(kept_parquet, tmp_path)
 
 
 def test_stage_cli(kept_parquet, tmp_path):
-    params = {"perturb": {**yaml.safe_load((REPO / "params.yaml").read_text())["perturb"], "shard_size": 4, "workers": 2}}
+    params = {
+        "perturb": {**yaml.safe_load((REPO / "params.yaml").read_text())["perturb"], "shard_size": 4, "workers": 2}
+    }
     Params.from_dict(params)  # the repo's perturb section, edited, still validates
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     o = tmp_path / "o"
-    cmd = [sys.executable, "-m", "stages.perturb", "--params", str(tmp_path / "params.yaml"), "--input", str(kept_parquet),
-           "--crops", str(o / "crops"), "--out", str(o / "s.parquet"), "--rejects", str(o / "r.parquet"),
-           "--metrics", str(o / "d.json"), "--plot", str(o / "p.png")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "stages.perturb",
+        "--params",
+        str(tmp_path / "params.yaml"),
+        "--input",
+        str(kept_parquet),
+        "--crops",
+        str(o / "crops"),
+        "--out",
+        str(o / "s.parquet"),
+        "--rejects",
+        str(o / "r.parquet"),
+        "--metrics",
+        str(o / "d.json"),
+        "--plot",
+        str(o / "p.png"),
+    ]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=True)
     assert "8 annotations -> 72 samples" in res.stdout and "in 2 shards" in res.stdout
     assert pq.read_table(o / "s.parquet").num_rows == 72 and (o / "p.png").is_file()
-

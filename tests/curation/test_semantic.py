@@ -19,12 +19,19 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from .chat_server import ChatServer, judgment_dict
 from refineany3d.config import Params, SemanticFilterConfig
 from refineany3d.curation.judges import JudgeUnavailable, prompt_hash
-from refineany3d.curation.semantic import (JUDGMENT_SCHEMA, Outputs, judge_shard, merge_shards, read_annotations,
-                                           run_semantic_filter)
+from refineany3d.curation.semantic import (
+    JUDGMENT_SCHEMA,
+    Outputs,
+    judge_shard,
+    merge_shards,
+    read_annotations,
+    run_semantic_filter,
+)
 from refineany3d.errors import DataError
+
+from .chat_server import ChatServer, judgment_dict
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = "sk-semantic-test-DO-NOT-WRITE-77"
@@ -54,13 +61,32 @@ def scene_image() -> np.ndarray:
 
 
 def ann_row(ann_id: int, dataset: str, image: str, category: str, tight, proj, visibility: float = 1.0) -> dict:
-    return {"ann_id": ann_id, "image_id": hash(image) % 1000, "dataset": dataset, "split": "train",
-            "source_file": f"Omni3D/{dataset}_train.json", "image_root": "images", "file_path": image,
-            "width": 640, "height": 480, "K": K, "category_id": 1, "category_name": category,
-            "center_cam": [0.0, 0.8, 12.0], "dimensions": [1.8, 1.5, 4.0], "R_cam": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
-            "bbox2D_tight": tight, "bbox2D_proj": proj, "bbox2D_trunc": proj, "truncation": 0.0,
-            "visibility": visibility, "depth": 12.0, "s_obj": 2.43, "geom_truncation": 0.0,
-            "iou_tight_proj": 0.95 if tight != UNSET and proj != UNSET else float("nan")}
+    return {
+        "ann_id": ann_id,
+        "image_id": hash(image) % 1000,
+        "dataset": dataset,
+        "split": "train",
+        "source_file": f"Omni3D/{dataset}_train.json",
+        "image_root": "images",
+        "file_path": image,
+        "width": 640,
+        "height": 480,
+        "K": K,
+        "category_id": 1,
+        "category_name": category,
+        "center_cam": [0.0, 0.8, 12.0],
+        "dimensions": [1.8, 1.5, 4.0],
+        "R_cam": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+        "bbox2D_tight": tight,
+        "bbox2D_proj": proj,
+        "bbox2D_trunc": proj,
+        "truncation": 0.0,
+        "visibility": visibility,
+        "depth": 12.0,
+        "s_obj": 2.43,
+        "geom_truncation": 0.0,
+        "iou_tight_proj": 0.95 if tight != UNSET and proj != UNSET else float("nan"),
+    }
 
 
 @pytest.fixture
@@ -70,18 +96,31 @@ def tiny(tmp_path: Path) -> dict:
     (tmp_path / "images").mkdir()
     cv2.imwrite(str(tmp_path / "images" / "a.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     cv2.imwrite(str(tmp_path / "images" / "b.png"), cv2.cvtColor(cv2.GaussianBlur(img, (0, 0), 6.0), cv2.COLOR_RGB2BGR))
-    boxes = {1: (OBJECT_BOX, OBJECT_BOX), 2: (OBJECT_BOX, OBJECT_BOX), 3: ([60.0, 150.0, 230.0, 300.0],) * 2,
-             4: (OBJECT_BOX, OBJECT_BOX), 5: (OBJECT_BOX, OBJECT_BOX), 6: (UNSET, UNSET), 7: (UNSET, OBJECT_BOX)}
-    rows = [ann_row(a, ds, im, cat, *boxes[a], visibility=0.2 if a == 2 else 1.0)
-            for a, (ds, im, cat, _) in CASES.items()]
+    boxes = {
+        1: (OBJECT_BOX, OBJECT_BOX),
+        2: (OBJECT_BOX, OBJECT_BOX),
+        3: ([60.0, 150.0, 230.0, 300.0],) * 2,
+        4: (OBJECT_BOX, OBJECT_BOX),
+        5: (OBJECT_BOX, OBJECT_BOX),
+        6: (UNSET, UNSET),
+        7: (UNSET, OBJECT_BOX),
+    }
+    rows = [
+        ann_row(a, ds, im, cat, *boxes[a], visibility=0.2 if a == 2 else 1.0) for a, (ds, im, cat, _) in CASES.items()
+    ]
     path = tmp_path / "annotations.parquet"
     pq.write_table(pa.Table.from_pylist(rows), path)
     return {"base": tmp_path, "annotations": path, "out": outputs(tmp_path / "out")}
 
 
 def outputs(d: Path) -> Outputs:
-    return Outputs(d / "judged.parquet", d / "rejects_semantic.parquet", d / "retention_semantic.json",
-                   d / "semantic_run.json", d / "semantic_examples.png")
+    return Outputs(
+        d / "judged.parquet",
+        d / "rejects_semantic.parquet",
+        d / "retention_semantic.json",
+        d / "semantic_run.json",
+        d / "semantic_examples.png",
+    )
 
 
 def cfg_for(tmp: Path, **kw) -> SemanticFilterConfig:
@@ -89,8 +128,16 @@ def cfg_for(tmp: Path, **kw) -> SemanticFilterConfig:
 
 
 def openai_cfg(tmp: Path, server: ChatServer, **kw) -> SemanticFilterConfig:
-    opts = dict(backend="openai", base_url=server.base_url, model="Qwen/Qwen3-VL-30B-A3B-Instruct", timeout_s=2.0,
-                max_retries=1, backoff_s=0.01, malformed_retries=1, concurrency=3)
+    opts = dict(
+        backend="openai",
+        base_url=server.base_url,
+        model="Qwen/Qwen3-VL-30B-A3B-Instruct",
+        timeout_s=2.0,
+        max_retries=1,
+        backoff_s=0.01,
+        malformed_retries=1,
+        concurrency=3,
+    )
     opts.update(kw)
     return cfg_for(tmp, **opts)
 
@@ -101,22 +148,30 @@ def same_table(a: pa.Table, b: pa.Table) -> bool:
 
 
 def read_outputs(out: Outputs) -> tuple[pa.Table, pa.Table, dict, dict]:
-    return (pq.read_table(out.judged), pq.read_table(out.rejects), json.loads(out.metrics.read_text()),
-            json.loads(out.run.read_text()))
+    return (
+        pq.read_table(out.judged),
+        pq.read_table(out.rejects),
+        json.loads(out.metrics.read_text()),
+        json.loads(out.run.read_text()),
+    )
 
 
 # ------------------------------------------------------------------------------- heuristic
 
 
 def test_heuristic_run_keeps_and_rejects_with_named_fields(tiny):
-    res = run_semantic_filter(cfg_for(tiny["base"]), tiny["annotations"], tiny["out"], base=tiny["base"], progress=False)
+    res = run_semantic_filter(
+        cfg_for(tiny["base"]), tiny["annotations"], tiny["out"], base=tiny["base"], progress=False
+    )
     judged, rejects, ret, run = read_outputs(tiny["out"])
     table_in = read_annotations(tiny["annotations"])
     assert judged.num_rows + rejects.num_rows == table_in.num_rows == res["records_in"] == len(CASES)
     assert sorted(judged.column("ann_id").to_pylist() + rejects.column("ann_id").to_pylist()) == sorted(CASES)
     assert sorted(judged.column("ann_id").to_pylist()) == [a for a, c in CASES.items() if not c[3]]
     for r in rejects.to_pylist():
-        assert r["stage"] == "semantic_filter" and r["sample_id"] == "" and r["reason"].startswith(CASES[r["ann_id"]][3])
+        assert (
+            r["stage"] == "semantic_filter" and r["sample_id"] == "" and r["reason"].startswith(CASES[r["ann_id"]][3])
+        )
         assert r["record"] == f"Omni3D/{CASES[r['ann_id']][0]}_train.json: ann_id {r['ann_id']}"
     assert rejects.column_names == ["stage", "ann_id", "sample_id", "record", "reason"]
     assert judged.column_names == table_in.column_names + JUDGMENT_SCHEMA.names
@@ -130,8 +185,12 @@ def test_heuristic_run_keeps_and_rejects_with_named_fields(tiny):
     by_ds = {r["dataset"]: r for r in ret["datasets"]}
     assert (by_ds["SynthA"]["after_geometric"], by_ds["SynthA"]["after_semantic"]) == (5, 1)
     assert (by_ds["SynthB"]["after_geometric"], by_ds["SynthB"]["after_semantic"]) == (2, 1)
-    assert by_ds["SynthA"]["rejected_by_field"] == {"image_unreadable": 1, "no_2d_box": 1, "occlusion": 1,
-                                                    "recognizable": 1}
+    assert by_ds["SynthA"]["rejected_by_field"] == {
+        "image_unreadable": 1,
+        "no_2d_box": 1,
+        "occlusion": 1,
+        "recognizable": 1,
+    }
     assert ret["total"]["pct"] == round(100 * 2 / 7, 1)
     assert "STAND-IN" in tiny["out"].metrics.with_suffix(".md").read_text()
     # run description
@@ -169,8 +228,11 @@ def test_bad_input_tables_are_named_errors(tiny, tmp_path):
 
 def test_openai_backend_applies_the_rule_and_caches_across_reruns(tiny, monkeypatch):
     monkeypatch.setenv("REFINEANY3D_API_KEY", SECRET)
-    answers = {"pedestrian": judgment_dict("chair", category_agreement="conflict"),
-               "bus": judgment_dict("bus", box_tightness="wrong"), "van": judgment_dict("van", occlusion="partial")}
+    answers = {
+        "pedestrian": judgment_dict("chair", category_agreement="conflict"),
+        "bus": judgment_dict("bus", box_tightness="wrong"),
+        "van": judgment_dict("van", occlusion="partial"),
+    }
     script = {"car": ["500", "ok"], "chair": ["malformed"]}
     with ChatServer(script, answers) as srv:
         cfg = openai_cfg(tiny["base"], srv)
@@ -198,12 +260,14 @@ def test_openai_backend_applies_the_rule_and_caches_across_reruns(tiny, monkeypa
 def test_openai_outage_fails_the_run_and_a_rerun_asks_only_what_is_missing(tiny):
     with ChatServer({"van": ["500"]}) as srv:
         with pytest.raises(JudgeUnavailable, match="1 request"):
-            run_semantic_filter(openai_cfg(tiny["base"], srv), tiny["annotations"], tiny["out"], base=tiny["base"],
-                                progress=False)
+            run_semantic_filter(
+                openai_cfg(tiny["base"], srv), tiny["annotations"], tiny["out"], base=tiny["base"], progress=False
+            )
     assert not tiny["out"].judged.exists() and not tiny["out"].rejects.exists()
     with ChatServer() as srv2:
-        res = run_semantic_filter(openai_cfg(tiny["base"], srv2), tiny["annotations"], tiny["out"],
-                                  base=tiny["base"], progress=False)
+        res = run_semantic_filter(
+            openai_cfg(tiny["base"], srv2), tiny["annotations"], tiny["out"], base=tiny["base"], progress=False
+        )
     assert [h["category"] for h in srv2.hits] == ["van"] and res["cache"] == {"hits": 4, "misses": 1}
     assert res["kept"] + res["rejected"] == len(CASES)
 
@@ -227,10 +291,24 @@ def test_sharded_run_equals_the_single_run(tiny):
 
 def test_geometric_retention_adds_the_raw_column(tiny, tmp_path):
     geo = tmp_path / "retention.json"
-    geo.write_text(json.dumps({"datasets": [{"dataset": "SynthA", "raw": 50, "after_geometric": 5},
-                                            {"dataset": "SynthB", "raw": 4, "after_geometric": 2}]}))
-    run_semantic_filter(cfg_for(tiny["base"]), tiny["annotations"], tiny["out"], base=tiny["base"],
-                        geometric_retention=geo, progress=False)
+    geo.write_text(
+        json.dumps(
+            {
+                "datasets": [
+                    {"dataset": "SynthA", "raw": 50, "after_geometric": 5},
+                    {"dataset": "SynthB", "raw": 4, "after_geometric": 2},
+                ]
+            }
+        )
+    )
+    run_semantic_filter(
+        cfg_for(tiny["base"]),
+        tiny["annotations"],
+        tiny["out"],
+        base=tiny["base"],
+        geometric_retention=geo,
+        progress=False,
+    )
     ret = json.loads(tiny["out"].metrics.read_text())
     assert ret["total"]["raw"] == 54 and ret["datasets"][0]["pct_geometric"] == 10.0
     assert "Anns (raw)" in tiny["out"].metrics.with_suffix(".md").read_text()
@@ -247,12 +325,30 @@ def write_params(tmp: Path, **section) -> Path:
 def test_stage_cli(tiny):
     out = tiny["out"]
     params = write_params(tiny["base"])
-    cmd = [sys.executable, "-m", "stages.semantic_filter", "--params", str(params), "--annotations",
-           str(tiny["annotations"]), "--judged", str(out.judged), "--rejects", str(out.rejects), "--metrics",
-           str(out.metrics), "--run", str(out.run), "--examples", str(out.examples), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "stages.semantic_filter",
+        "--params",
+        str(params),
+        "--annotations",
+        str(tiny["annotations"]),
+        "--judged",
+        str(out.judged),
+        "--rejects",
+        str(out.rejects),
+        "--metrics",
+        str(out.metrics),
+        "--run",
+        str(out.run),
+        "--examples",
+        str(out.examples),
+        "--no-progress",
+    ]
     # image_root "images" is relative to the working directory, as in the DVC pipeline
-    res = subprocess.run(cmd, cwd=tiny["base"], capture_output=True, text=True, env={**os.environ,
-                         "PYTHONPATH": str(REPO)})
+    res = subprocess.run(
+        cmd, cwd=tiny["base"], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO)}
+    )
     assert res.returncode == 0, res.stderr
     assert "7 in -> 2 kept" in res.stdout and "STAND-IN" in res.stdout
     assert pq.read_table(out.judged).num_rows == 2
@@ -273,8 +369,15 @@ def test_prefect_flow_retries_a_shard_and_matches_the_stage(tiny):
     with ChatServer({"van": ["500", "500", "ok"]}) as srv:
         cfg = openai_cfg(tiny["base"], srv)
         res = semantic_filter_flow.with_options(task_runner=make_task_runner("threads", 2))(
-            asdict(cfg), str(tiny["annotations"]), 2, str(tiny["base"] / "flow_shards"), paths,
-            base=str(tiny["base"]), shard_retries=1, shard_retry_delay_s=0)
+            asdict(cfg),
+            str(tiny["annotations"]),
+            2,
+            str(tiny["base"] / "flow_shards"),
+            paths,
+            base=str(tiny["base"]),
+            shard_retries=1,
+            shard_retry_delay_s=0,
+        )
         asked = {c: srv.hits_for(c) for c in ("car", "pedestrian", "bus", "van", "chair")}
         run_semantic_filter(cfg, tiny["annotations"], tiny["out"], base=tiny["base"], progress=False)
         n_after_stage = len(srv.hits)
@@ -289,8 +392,13 @@ def test_prefect_flow_retries_a_shard_and_matches_the_stage(tiny):
 def test_a_chunk_without_any_answer_stops_the_run_early(tiny):
     with ChatServer({c: ["500"] for c in ("car", "pedestrian", "bus", "van", "chair")}) as srv:
         with pytest.raises(JudgeUnavailable):
-            run_semantic_filter(openai_cfg(tiny["base"], srv, chunk_size=2, max_retries=1), tiny["annotations"],
-                                tiny["out"], base=tiny["base"], progress=False)
+            run_semantic_filter(
+                openai_cfg(tiny["base"], srv, chunk_size=2, max_retries=1),
+                tiny["annotations"],
+                tiny["out"],
+                base=tiny["base"],
+                progress=False,
+            )
     # chunks are whole images: the first holds a.png's 4 crops (2 tries each); b.png's van is never asked
     assert len(srv.hits) == 4 * 2 and srv.hits_for("van") == 0, "it kept asking after a chunk went unanswered"
 

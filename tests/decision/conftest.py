@@ -15,8 +15,9 @@ from refineany3d.curation.filter import filter_files, write_parquet
 from refineany3d.curation.perturb import run_perturb
 from refineany3d.io import kitti_root_to_omni3d, save_omni3d
 
-LOOSE_FILTER = FilterConfig(min_footprint_px=16.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0,
-                            max_geom_truncation=1.0)
+LOOSE_FILTER = FilterConfig(
+    min_footprint_px=16.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0, max_geom_truncation=1.0
+)
 
 
 def build_kitti_samples(roots: dict[str, Path], out: Path) -> dict:
@@ -27,8 +28,16 @@ def build_kitti_samples(roots: dict[str, Path], out: Path) -> dict:
         datasets[name] = (path, root)
         kept.append(filter_files([path], root, LOOSE_FILTER).kept)
     write_parquet(pa.concat_tables(kept), out / "annotations.parquet")
-    m = run_perturb(out / "annotations.parquet", out / "crops", out / "samples.parquet", out / "rejects.parquet",
-                    out / "perturb.json", None, PerturbConfig(shard_size=8), progress=False)
+    m = run_perturb(
+        out / "annotations.parquet",
+        out / "crops",
+        out / "samples.parquet",
+        out / "rejects.parquet",
+        out / "perturb.json",
+        None,
+        PerturbConfig(shard_size=8),
+        progress=False,
+    )
     return {"samples": out / "samples.parquet", "crops": out / "crops", "datasets": datasets, "n": m["n_samples"]}
 
 
@@ -37,8 +46,17 @@ def kitti_samples(tmp_path_factory, kitti_roots) -> dict:
     return build_kitti_samples(kitti_roots, tmp_path_factory.mktemp("kitti_samples"))
 
 
-TINY = dict(input_size=64, width=[8, 12, 16], hidden=32, epochs=2, batch_size=32, splits=["training"],
-            val_fraction=0.3, workers=0, threads=2)
+TINY = dict(
+    input_size=64,
+    width=[8, 12, 16],
+    hidden=32,
+    epochs=2,
+    batch_size=32,
+    splits=["training"],
+    val_fraction=0.3,
+    workers=0,
+    threads=2,
+)
 
 
 @pytest.fixture(scope="session")

@@ -69,8 +69,9 @@ def test_bad_tables_are_errors_naming_the_file(tmp_path, kitti_samples):
         read_samples(tmp_path / "nok.parquet")
     import pyarrow as pa
 
-    bad = table.set_column(table.column_names.index("target_magnitude"), "target_magnitude",
-                           pa.array([5] * table.num_rows, pa.int32()))
+    bad = table.set_column(
+        table.column_names.index("target_magnitude"), "target_magnitude", pa.array([5] * table.num_rows, pa.int32())
+    )
     pq.write_table(bad, tmp_path / "bad.parquet")
     with pytest.raises(DataError, match="invalid target"):
         read_samples(tmp_path / "bad.parquet")

@@ -20,8 +20,15 @@ from refineany3d.refine.base import Query
 def exported(trained_model, tmp_path_factory):
     out = tmp_path_factory.mktemp("export")
     cfg = ExportConfig(parity_samples=16, eval_samples=60)
-    report = export_decision(cfg, trained_model["dir"], trained_model["samples"], out / "decision.onnx",
-                             out / "decision.int8.onnx", out / "export.json", trained_model["crops"])
+    report = export_decision(
+        cfg,
+        trained_model["dir"],
+        trained_model["samples"],
+        out / "decision.onnx",
+        out / "decision.int8.onnx",
+        out / "export.json",
+        trained_model["crops"],
+    )
     return {"out": out, "report": report, **trained_model}
 
 
@@ -30,7 +37,9 @@ def test_parity_and_metrics_file(exported):
     assert r["parity"]["passed"] and r["parity"]["max_abs_diff"] <= 1e-4 and set(r["parity"]["by_batch"]) == {"1", "16"}
     assert r["dynamic_batch"] and "stand-in" in r["note"]
     q = r["int8"]
-    assert q["DirAcc_change"] == pytest.approx(q["DirAcc"] - r["float"]["DirAcc"], abs=0.01) and q["n"] == r["float"]["n"]
+    assert (
+        q["DirAcc_change"] == pytest.approx(q["DirAcc"] - r["float"]["DirAcc"], abs=0.01) and q["n"] == r["float"]["n"]
+    )
     assert (exported["out"] / "decision.int8.onnx").stat().st_size < (exported["out"] / "decision.onnx").stat().st_size
 
 
@@ -51,7 +60,9 @@ def test_onnx_backend_decides_like_torch(exported):
     onnx = make_decider(str(exported["out"] / "decision.onnx"), threads=1)
     torch_dec = make_decider(str(exported["dir"]))
     assert isinstance(onnx, OnnxDecider) and isinstance(torch_dec, TorchDecider)
-    assert onnx.name == "decision-cnn-onnx" and OnnxDecider(exported["out"] / "decision.int8.onnx").name.endswith("int8")
+    assert onnx.name == "decision-cnn-onnx" and OnnxDecider(exported["out"] / "decision.int8.onnx").name.endswith(
+        "int8"
+    )
     assert [d.action for d in onnx.decide(queries)] == [d.action for d in torch_dec.decide(queries)]
 
 
@@ -66,7 +77,14 @@ def test_stage_fails_beyond_the_tolerance_and_writes_no_model(exported, monkeypa
 
     monkeypatch.setattr(export_mod, "onnx_bytes", drifted)
     with pytest.raises(ParityError, match="not written"):
-        export_decision(ExportConfig(parity_samples=4, eval_samples=4, int8=False), exported["dir"], exported["samples"],
-                        tmp_path / "m.onnx", None, tmp_path / "export.json", exported["crops"])
+        export_decision(
+            ExportConfig(parity_samples=4, eval_samples=4, int8=False),
+            exported["dir"],
+            exported["samples"],
+            tmp_path / "m.onnx",
+            None,
+            tmp_path / "export.json",
+            exported["crops"],
+        )
     assert not (tmp_path / "m.onnx").exists()
     assert json.loads((tmp_path / "export.json").read_text())["parity"]["passed"] is False

@@ -5,8 +5,16 @@ import pytest
 import torch
 
 from refineany3d.actions import ALL_ACTIONS, Direction
-from refineany3d.decision.model import (Arch, DecisionCNN, action_targets, count_macs, decode, load_model, preprocess,
-                                        save_checkpoint)
+from refineany3d.decision.model import (
+    Arch,
+    DecisionCNN,
+    action_targets,
+    count_macs,
+    decode,
+    load_model,
+    preprocess,
+    save_checkpoint,
+)
 from refineany3d.errors import DataError
 
 

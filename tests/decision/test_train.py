@@ -10,8 +10,8 @@ from refineany3d.config import DecisionConfig
 from refineany3d.decision.data import read_samples, render_row, split_by_annotation
 from refineany3d.decision.train import table_actions, train_decision
 from refineany3d.errors import DataError
-from refineany3d.refine.base import Query
 from refineany3d.refine.backends import TorchDecider
+from refineany3d.refine.base import Query
 from refineany3d.refine3d import first_step_metrics
 
 from .conftest import TINY
@@ -45,5 +45,10 @@ def test_recorded_val_scores_match_the_torch_backend(trained_model):
 
 def test_training_needs_samples_of_the_splits(kitti_samples, tmp_path):
     with pytest.raises(DataError, match="no samples of splits"):
-        train_decision(DecisionConfig(**{**TINY, "splits": ["train"]}), kitti_samples["samples"], tmp_path,
-                       kitti_samples["crops"], progress=False)
+        train_decision(
+            DecisionConfig(**{**TINY, "splits": ["train"]}),
+            kitti_samples["samples"],
+            tmp_path,
+            kitti_samples["crops"],
+            progress=False,
+        )

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from refineany3d.detector.encoding import (allocentric_yaw, decode_boxes, encode_targets, fit_priors,
-                                           rotation_from)
+from refineany3d.detector.encoding import allocentric_yaw, decode_boxes, encode_targets, fit_priors, rotation_from
 from refineany3d.geometry import Box3D, box3d_iou
 
 K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])

@@ -4,7 +4,6 @@ two detectors -> test predictions, with a real (trivial) backend so the refined 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,11 +31,21 @@ def labelled(tmp_path_factory) -> dict:
 
 def test_retrain_on_auto_labels_and_refined_auto_labels(labelled, tmp_path):
     root = labelled["root"]
-    cfg = DetectorConfig(train=[str(root / "Omni3D/*_train.json")], val=[str(root / "Omni3D/*_val.json")],
-                         image_root=str(root), **TINY)
+    cfg = DetectorConfig(
+        train=[str(root / "Omni3D/*_train.json")], val=[str(root / "Omni3D/*_val.json")], image_root=str(root), **TINY
+    )
     test = sorted((root / "Omni3D").glob("*_test.json"))
-    s = retrain(cfg, "always-ok", labelled["al"], test, root, tmp_path / "data", progress=False, model_root=tmp_path / "models",
-                seeds=[0, 3])
+    s = retrain(
+        cfg,
+        "always-ok",
+        labelled["al"],
+        test,
+        root,
+        tmp_path / "data",
+        progress=False,
+        model_root=tmp_path / "models",
+        seeds=[0, 3],
+    )
     name = labelled["train"][0].stem
     raw = load_omni3d(labelled["al"] / f"{name}.json")
     refined = load_omni3d(tmp_path / "data" / "autolabels_refined" / f"{name}.json")
@@ -62,8 +71,18 @@ def test_refined_dataset_moves_each_label_to_its_refined_box_and_needs_all_of_th
     preds = []
     for a in labels.annotations:
         b = annotation_box(a)
-        preds.append(make_prediction(a["image_id"], a["category_id"], a["category_name"], b.with_depth(b.depth * 1.1), 1.0,
-                                     np.array([0, 0, 10, 10]), ann_id=a["id"], refine={"tokens": ["<depth_farther><step_small>"]}))
+        preds.append(
+            make_prediction(
+                a["image_id"],
+                a["category_id"],
+                a["category_name"],
+                b.with_depth(b.depth * 1.1),
+                1.0,
+                np.array([0, 0, 10, 10]),
+                ann_id=a["id"],
+                refine={"tokens": ["<depth_farther><step_small>"]},
+            )
+        )
     out, info = refined_dataset(labels, preds)
     assert info["moved"] == len(labels.annotations)
     assert out.annotations[0]["center_cam"][2] == pytest.approx(1.1 * labels.annotations[0]["center_cam"][2])

@@ -30,8 +30,12 @@ def street(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def trained(street, tmp_path_factory) -> dict:
-    cfg = DetectorConfig(train=[str(street / "Omni3D/*_train.json")], val=[str(street / "Omni3D/*_val.json")],
-                         image_root=str(street), **TINY)
+    cfg = DetectorConfig(
+        train=[str(street / "Omni3D/*_train.json")],
+        val=[str(street / "Omni3D/*_val.json")],
+        image_root=str(street),
+        **TINY,
+    )
     out = tmp_path_factory.mktemp("detector")
     run = train_detector(cfg, expand_globs(cfg.train), expand_globs(cfg.val), street, out, progress=False)
     return {"cfg": cfg, "dir": out, "run": run}

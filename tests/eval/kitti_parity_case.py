@@ -22,9 +22,15 @@ import numpy as np
 K = np.array([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
 W, H = 1242.0, 375.0
 # class -> (count per frame, mean h, w, l)
-CLASSES = {"Car": (6, 1.5, 1.6, 3.9), "Van": (3, 2.2, 1.9, 5.0), "Pedestrian": (5, 1.75, 0.6, 0.8),
-           "Person_sitting": (1, 1.2, 0.6, 0.9), "Cyclist": (6, 1.7, 0.6, 1.8), "Truck": (1, 3.2, 2.6, 10.0),
-           "Misc": (1, 1.5, 1.2, 2.5)}
+CLASSES = {
+    "Car": (6, 1.5, 1.6, 3.9),
+    "Van": (3, 2.2, 1.9, 5.0),
+    "Pedestrian": (5, 1.75, 0.6, 0.8),
+    "Person_sitting": (1, 1.2, 0.6, 0.9),
+    "Cyclist": (6, 1.7, 0.6, 1.8),
+    "Truck": (1, 3.2, 2.6, 10.0),
+    "Misc": (1, 1.5, 1.2, 2.5),
+}
 
 
 def kitti_corners(x, y, z, h, w, l, ry) -> np.ndarray:

@@ -24,10 +24,23 @@ ONE_THR = Omni3DEvalParams(iou_thresholds=(0.5,), summary_thresholds=(0.5,))
 
 def ann(i, img, center, dims=(1.0, 1.0, 1.0), cid=1, ry=0.0, box2d=(100, 100, 200, 200), **kw):
     b = Box3D(center, dims, rotation_y(ry))
-    a = {"id": i, "image_id": img, "category_id": cid, "category_name": NAMES[cid], "valid3D": True,
-         "behind_camera": False, **b.to_json(), "bbox2D_tight": list(box2d), "bbox2D_proj": list(box2d),
-         "bbox2D_trunc": list(box2d), "truncation": 0.0, "visibility": 1.0, "lidar_pts": -1,
-         "segmentation_pts": -1, "depth_error": -1}
+    a = {
+        "id": i,
+        "image_id": img,
+        "category_id": cid,
+        "category_name": NAMES[cid],
+        "valid3D": True,
+        "behind_camera": False,
+        **b.to_json(),
+        "bbox2D_tight": list(box2d),
+        "bbox2D_proj": list(box2d),
+        "bbox2D_trunc": list(box2d),
+        "truncation": 0.0,
+        "visibility": 1.0,
+        "lidar_pts": -1,
+        "segmentation_pts": -1,
+        "depth_error": -1,
+    }
     a.update(kw)
     return a
 
@@ -35,23 +48,42 @@ def ann(i, img, center, dims=(1.0, 1.0, 1.0), cid=1, ry=0.0, box2d=(100, 100, 20
 def pred(img, center, score, dims=(1.0, 1.0, 1.0), cid=1, ry=0.0, box2d=(100, 100, 200, 200)):
     b = Box3D(center, dims, rotation_y(ry))
     x1, y1, x2, y2 = box2d
-    return {"image_id": img, "category_id": cid, "score": score, "bbox": [x1, y1, x2 - x1, y2 - y1],
-            "bbox3D": b.corners().tolist(), "center_cam": b.center.tolist(), "dimensions": b.dims.tolist(),
-            "pose": b.R.tolist()}
+    return {
+        "image_id": img,
+        "category_id": cid,
+        "score": score,
+        "bbox": [x1, y1, x2 - x1, y2 - y1],
+        "bbox3D": b.corners().tolist(),
+        "center_cam": b.center.tolist(),
+        "dimensions": b.dims.tolist(),
+        "pose": b.R.tolist(),
+    }
 
 
 def dataset(annotations, n_images=1, name="Toy", split="test", cats=(1,), first_image=1):
-    images = [{"id": first_image + i, "dataset_id": 0, "width": 640, "height": 480, "K": K, "file_path": f"{i}.png"}
-              for i in range(n_images)]
-    return Omni3DDataset(info={"id": 0, "name": name, "split": split}, images=images,
-                         categories=[{"id": c, "name": NAMES[c]} for c in cats], annotations=annotations)
+    images = [
+        {"id": first_image + i, "dataset_id": 0, "width": 640, "height": 480, "K": K, "file_path": f"{i}.png"}
+        for i in range(n_images)
+    ]
+    return Omni3DDataset(
+        info={"id": 0, "name": name, "split": split},
+        images=images,
+        categories=[{"id": c, "name": NAMES[c]} for c in cats],
+        annotations=annotations,
+    )
 
 
 # ------------------------------------------------------------------ spec vectors
 
 
-@pytest.mark.parametrize("shift, expected", [(0.5, {"AP3D": 60.0, "AP3D@15": 100.0, "AP3D@25": 100.0, "AP3D@50": 0.0}),
-                                             (0.25, {"AP3D": 100.0}), (0.96 / 1.04, {"AP3D": 0.0})])
+@pytest.mark.parametrize(
+    "shift, expected",
+    [
+        (0.5, {"AP3D": 60.0, "AP3D@15": 100.0, "AP3D@25": 100.0, "AP3D@50": 0.0}),
+        (0.25, {"AP3D": 100.0}),
+        (0.96 / 1.04, {"AP3D": 0.0}),
+    ],
+)
 def test_t5_one_gt_one_detection(shift, expected):
     """T5: unit cubes shifted by d have IoU (1-d)/(1+d): 1/3 -> 60, 0.6 -> 100, 0.04 -> 0."""
     r = evaluate_omni3d([dataset([ann(1, 1, [0, 0, 10])])], [pred(1, [shift, 0, 10], 0.9)])
@@ -63,12 +95,15 @@ def test_t5_one_gt_one_detection(shift, expected):
 FAR = [50.0, 0.0, 10.0]  # a detection that overlaps nothing
 
 
-@pytest.mark.parametrize("n_gt, dets, expected", [
-    (1, [("tp", 0.9), ("dup", 0.8)], 1.0),
-    (1, [("fp", 0.9), ("tp", 0.8)], 0.5),
-    (2, [("tp", 0.9)], 51 / 101),
-    (2, [("tp", 0.9), ("fp", 0.8), ("tp2", 0.7)], (51 + 50 * 2 / 3) / 101),
-])
+@pytest.mark.parametrize(
+    "n_gt, dets, expected",
+    [
+        (1, [("tp", 0.9), ("dup", 0.8)], 1.0),
+        (1, [("fp", 0.9), ("tp", 0.8)], 0.5),
+        (2, [("tp", 0.9)], 51 / 101),
+        (2, [("tp", 0.9), ("fp", 0.8), ("tp2", 0.7)], (51 + 50 * 2 / 3) / 101),
+    ],
+)
 def test_t6_coco_101_point_interpolation(n_gt, dets, expected):
     gts = [ann(1, 1, [0, 0, 10]), ann(2, 1, [3, 0, 10])][:n_gt]
     where = {"tp": [0, 0, 10], "dup": [0, 0, 10], "tp2": [3, 0, 10], "fp": FAR}
@@ -93,12 +128,24 @@ def test_t8_ignore_rule_edges_at_test_thresholds():
     for box in [(0, 100, 50, 130.0), (0, 0, 50, 720.0)]:  # exactly 0.0625 H and exactly 1.5 H
         assert is_ignore(ann(1, 1, [0, 0, 10], box2d=box), H, filt)
     assert not is_ignore(ann(1, 1, [0, 0, 10], box2d=(0, 0, 50, 719.9)), H, filt)
-    cases = [({"truncation": 0.33333333}, True), ({"truncation": 0.3333}, False), ({"truncation": -1}, False),
-             ({"visibility": 0.33333333}, True), ({"visibility": 0.3334}, False), ({"visibility": -1}, False),
-             ({"lidar_pts": -1}, False), ({"lidar_pts": 0}, True), ({"lidar_pts": 3}, False),
-             ({"segmentation_pts": 0}, True), ({"depth_error": 0.5}, False), ({"depth_error": 0.51}, True),
-             ({"behind_camera": True}, True), ({"valid3D": False}, True), ({"dimensions": [0.0, 1, 1]}, True),
-             ({"category_name": "dontcare"}, True)]
+    cases = [
+        ({"truncation": 0.33333333}, True),
+        ({"truncation": 0.3333}, False),
+        ({"truncation": -1}, False),
+        ({"visibility": 0.33333333}, True),
+        ({"visibility": 0.3334}, False),
+        ({"visibility": -1}, False),
+        ({"lidar_pts": -1}, False),
+        ({"lidar_pts": 0}, True),
+        ({"lidar_pts": 3}, False),
+        ({"segmentation_pts": 0}, True),
+        ({"depth_error": 0.5}, False),
+        ({"depth_error": 0.51}, True),
+        ({"behind_camera": True}, True),
+        ({"valid3D": False}, True),
+        ({"dimensions": [0.0, 1, 1]}, True),
+        ({"category_name": "dontcare"}, True),
+    ]
     for override, expected in cases:
         assert is_ignore({**base, **override}, H, filt) is expected, override
 
@@ -147,16 +194,19 @@ def test_max_dets_keeps_the_100_best_per_image_and_category():
     r = evaluate_omni3d([dataset(gts)], preds, ONE_THR)
     assert r["overall"]["AP3D"] == pytest.approx(0.0)
     assert r["counts"]["datasets"]["Toy_test"]["predictions"]["beyond_max_dets"] == 1
-    r = evaluate_omni3d([dataset(gts)], preds, Omni3DEvalParams(iou_thresholds=(0.5,), summary_thresholds=(0.5,),
-                                                                max_dets=101))
+    r = evaluate_omni3d(
+        [dataset(gts)], preds, Omni3DEvalParams(iou_thresholds=(0.5,), summary_thresholds=(0.5,), max_dets=101)
+    )
     assert r["overall"]["AP3D"] > 0
 
 
 def test_proximity_rule_for_non_exhaustive_datasets():
     gts = [ann(1, 1, [0, 0, 10], box2d=(100, 100, 200, 200))]
-    preds = [pred(1, FAR, 0.9, box2d=(400, 300, 450, 350)),  # no 2D overlap with any GT: ignored
-             pred(1, [0, 0, 10], 0.5, box2d=(100, 100, 200, 200)),
-             pred(2, FAR, 0.95, box2d=(100, 100, 200, 200))]  # image without GT: stays a FP
+    preds = [
+        pred(1, FAR, 0.9, box2d=(400, 300, 450, 350)),  # no 2D overlap with any GT: ignored
+        pred(1, [0, 0, 10], 0.5, box2d=(100, 100, 200, 200)),
+        pred(2, FAR, 0.95, box2d=(100, 100, 200, 200)),
+    ]  # image without GT: stays a FP
     kitti = evaluate_omni3d([dataset(gts, n_images=2)], preds[:2], ONE_THR)
     sun = evaluate_omni3d([dataset(gts, n_images=2, name="SUNRGBD")], preds[:2], ONE_THR)
     assert kitti["overall"]["AP3D"] == pytest.approx(50.0)
@@ -247,8 +297,9 @@ def reference_ap(gts, dts, cat_ids, img_ids, thrs, ranges, rec_thrs, prox=False)
         for a, (lo, hi) in enumerate(ranges):
             for img in img_ids:
                 g = [x for x in gts if x["image_id"] == img and x["category_id"] == k]
-                d = sorted([x for x in dts if x["image_id"] == img and x["category_id"] == k],
-                           key=lambda x: -x["score"])[:100]
+                d = sorted(
+                    [x for x in dts if x["image_id"] == img and x["category_id"] == k], key=lambda x: -x["score"]
+                )[:100]
                 if g or d:
                     evals.setdefault((k, a), []).append(reference_image(g, d, thrs, lo, hi, prox))
     precision = -np.ones((len(thrs), len(rec_thrs), len(cat_ids), len(ranges)))
@@ -278,7 +329,9 @@ def reference_image(g, d, thrs, lo, hi, prox):
     gig = [1 if (x["ignore"] or x["depth"] < lo or x["depth"] > hi) else 0 for x in g]
     order = np.argsort(gig, kind="mergesort")
     g, gig = [g[i] for i in order], [gig[i] for i in order]
-    ious = box3d_iou(np.array([x["corners"] for x in d]).reshape(-1, 8, 3), np.array([x["corners"] for x in g]).reshape(-1, 8, 3))
+    ious = box3d_iou(
+        np.array([x["corners"] for x in d]).reshape(-1, 8, 3), np.array([x["corners"] for x in g]).reshape(-1, 8, 3)
+    )
     iou2d = np.array([[iou2d_xyxy(x["box2d"], y["box2d"]) for y in g] for x in d]).reshape(len(d), len(g))
     T = len(thrs)
     dtm, dtig, gtm = np.zeros((T, len(d)), bool), np.zeros((T, len(d)), bool), np.zeros((T, len(g)), bool)
@@ -316,7 +369,11 @@ def random_case(seed, n_images=25):
     for img in range(1, n_images + 1):
         for cid in NAMES:
             for _ in range(int(rng.integers(0, 4))):
-                c = [rng.uniform(-8, 8), rng.uniform(-1, 1), rng.choice([rng.uniform(3, 12), rng.uniform(8, 40), 10.0, 35.0])]
+                c = [
+                    rng.uniform(-8, 8),
+                    rng.uniform(-1, 1),
+                    rng.choice([rng.uniform(3, 12), rng.uniform(8, 40), 10.0, 35.0]),
+                ]
                 dims, ry = rng.uniform(0.5, 3, 3), rng.uniform(-3, 3)
                 u, v = rng.uniform(0, 500), rng.uniform(0, 400)
                 box = (u, v, u + rng.uniform(20, 120), v + rng.uniform(20, 120))
@@ -325,11 +382,29 @@ def random_case(seed, n_images=25):
                 for _ in range(int(rng.choice([0, 1, 1, 1, 2]))):
                     cn = np.asarray(c) + rng.normal(0, 0.3, 3)
                     b2 = tuple(np.asarray(box) + rng.normal(0, 15, 4))
-                    preds.append(pred(img, cn, round(float(rng.uniform()), 1), dims * rng.uniform(0.8, 1.2, 3), cid,
-                                      ry + rng.normal(0, 0.3), b2))
+                    preds.append(
+                        pred(
+                            img,
+                            cn,
+                            round(float(rng.uniform()), 1),
+                            dims * rng.uniform(0.8, 1.2, 3),
+                            cid,
+                            ry + rng.normal(0, 0.3),
+                            b2,
+                        )
+                    )
             for _ in range(int(rng.integers(0, 2))):
-                preds.append(pred(img, [rng.uniform(-8, 8), 0, rng.uniform(3, 50)], round(float(rng.uniform()), 1),
-                                  rng.uniform(0.5, 3, 3), cid, 0.0, (10, 10, 60, 80)))
+                preds.append(
+                    pred(
+                        img,
+                        [rng.uniform(-8, 8), 0, rng.uniform(3, 50)],
+                        round(float(rng.uniform()), 1),
+                        rng.uniform(0.5, 3, 3),
+                        cid,
+                        0.0,
+                        (10, 10, 60, 80),
+                    )
+                )
     return anns, preds
 
 
@@ -340,14 +415,39 @@ def test_matches_loop_reference_on_random_data(seed, name):
     params = Omni3DEvalParams()
     r = evaluate_omni3d([ds], preds, params)
     filt = params.filter
-    gts = [{"image_id": a["image_id"], "category_id": a["category_id"], "ignore": is_ignore(a, 480, filt),
-            "depth": a["center_cam"][2], "corners": a["bbox3D_cam"], "box2d": a["bbox2D_trunc"]} for a in anns]
-    dts = [{"image_id": p["image_id"], "category_id": p["category_id"], "score": p["score"],
-            "depth": float(np.mean(np.asarray(p["bbox3D"])[:, 2])), "corners": p["bbox3D"],
-            "box2d": [p["bbox"][0], p["bbox"][1], p["bbox"][0] + p["bbox"][2], p["bbox"][1] + p["bbox"][3]]} for p in preds]
+    gts = [
+        {
+            "image_id": a["image_id"],
+            "category_id": a["category_id"],
+            "ignore": is_ignore(a, 480, filt),
+            "depth": a["center_cam"][2],
+            "corners": a["bbox3D_cam"],
+            "box2d": a["bbox2D_trunc"],
+        }
+        for a in anns
+    ]
+    dts = [
+        {
+            "image_id": p["image_id"],
+            "category_id": p["category_id"],
+            "score": p["score"],
+            "depth": float(np.mean(np.asarray(p["bbox3D"])[:, 2])),
+            "corners": p["bbox3D"],
+            "box2d": [p["bbox"][0], p["bbox"][1], p["bbox"][0] + p["bbox"][2], p["bbox"][1] + p["bbox"][3]],
+        }
+        for p in preds
+    ]
     cat_ids = sorted(NAMES)
-    prec = reference_ap(gts, dts, cat_ids, list(range(1, 26)), params.iou_thresholds,
-                        params.ranges_array.tolist(), np.asarray(params.recall_thresholds), prox=name == "SUNRGBD")
+    prec = reference_ap(
+        gts,
+        dts,
+        cat_ids,
+        list(range(1, 26)),
+        params.iou_thresholds,
+        params.ranges_array.tolist(),
+        np.asarray(params.recall_thresholds),
+        prox=name == "SUNRGBD",
+    )
     for k, cid in enumerate(cat_ids):
         expected = 100 * np.mean(prec[:, :, k, 0][prec[:, :, k, 0] > -1])
         assert r["per_category"][NAMES[cid]] == pytest.approx(expected, abs=1e-9)
@@ -366,14 +466,39 @@ def test_cli_writes_the_result_json(tmp_path, capsys):
     save_omni3d(dataset([ann(1, 1, [0, 0, 10])], name="KITTI"), tmp_path / "KITTI_test.json")
     save_results([pred(1, [0.5, 0, 10], 0.9)], tmp_path / "pred.json")
     out = tmp_path / "ap.json"
-    rc = main(["eval", "omni3d", "--gt", str(tmp_path / "KITTI_test.json"), "--pred", str(tmp_path / "pred.json"),
-               "--out", str(out), "--group", "Out=KITTI"])
+    rc = main(
+        [
+            "eval",
+            "omni3d",
+            "--gt",
+            str(tmp_path / "KITTI_test.json"),
+            "--pred",
+            str(tmp_path / "pred.json"),
+            "--out",
+            str(out),
+            "--group",
+            "Out=KITTI",
+        ]
+    )
     assert rc == 0 and "AP3D 60.00" in capsys.readouterr().out
     r = json.loads(out.read_text())
     assert set(r["overall"]) == {"AP3D", "AP3D@15", "AP3D@25", "AP3D@50", "AP3D-N", "AP3D-M", "AP3D-F"}
     assert r["per_dataset"]["KITTI_test"]["AP3D"] == pytest.approx(60.0) and r["groups"] == {"Out": None}
-    assert main(["eval", "omni3d", "--gt", str(tmp_path / "missing.json"), "--pred", str(tmp_path / "pred.json"),
-                 "--out", str(out)]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "omni3d",
+                "--gt",
+                str(tmp_path / "missing.json"),
+                "--pred",
+                str(tmp_path / "pred.json"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
 
 
 def test_real_kitti_frames_with_gt_and_pointgnn_predictions(kitti_roots, pointgnn_dir):
@@ -381,9 +506,17 @@ def test_real_kitti_frames_with_gt_and_pointgnn_predictions(kitti_roots, pointgn
 
     ds = kitti_root_to_omni3d(kitti_roots["pr653"], image_id_offset=1)  # annotation ids >= 1000: no id-0 quirk
     evaluated = set(Omni3DFilter().category_names)
-    gt_preds = [{**pred(a["image_id"], a["center_cam"], 1.0), "dimensions": a["dimensions"], "pose": a["R_cam"],
-                 "bbox3D": a["bbox3D_cam"], "category_id": a["category_id"]}
-                for a in ds.annotations if a["valid3D"] and a["category_name"] in evaluated]
+    gt_preds = [
+        {
+            **pred(a["image_id"], a["center_cam"], 1.0),
+            "dimensions": a["dimensions"],
+            "pose": a["R_cam"],
+            "bbox3D": a["bbox3D_cam"],
+            "category_id": a["category_id"],
+        }
+        for a in ds.annotations
+        if a["valid3D"] and a["category_name"] in evaluated
+    ]
     r = evaluate_omni3d([ds], gt_preds)
     present = {n: v for n, v in r["per_category"].items() if v is not None}
     assert present and all(v == pytest.approx(100.0) for v in present.values()), r["per_category"]

@@ -32,13 +32,22 @@ def prefect_server(tmp_path_factory) -> str:
     """A real Prefect server on 127.0.0.1 (own PREFECT_HOME); yields its API URL."""
     home = tmp_path_factory.mktemp("prefect-server-home")
     port = free_port()
-    env = dict(os.environ, PREFECT_HOME=str(home), PREFECT_SERVER_ANALYTICS_ENABLED="false",
-               PREFECT_SERVER_SERVICES_SCHEDULER_LOOP_SECONDS="2", PREFECT_UI_ENABLED="false",
-               PREFECT_SERVER_LOGGING_LEVEL="WARNING")
+    env = dict(
+        os.environ,
+        PREFECT_HOME=str(home),
+        PREFECT_SERVER_ANALYTICS_ENABLED="false",
+        PREFECT_SERVER_SERVICES_SCHEDULER_LOOP_SECONDS="2",
+        PREFECT_UI_ENABLED="false",
+        PREFECT_SERVER_LOGGING_LEVEL="WARNING",
+    )
     env.pop("PREFECT_API_URL", None)
     log = open(home / "server.log", "w")
-    proc = subprocess.Popen([str(Path(PY).parent / "prefect"), "server", "start", "--host", "127.0.0.1", "--port",
-                             str(port), "--no-ui"], env=env, stdout=log, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [str(Path(PY).parent / "prefect"), "server", "start", "--host", "127.0.0.1", "--port", str(port), "--no-ui"],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
     url = f"http://127.0.0.1:{port}/api"
     try:
         wait_healthy(url, proc)
@@ -67,8 +76,9 @@ def synth_street(tmp_path_factory) -> Path:
     from refineany3d.synth import generate, resolve_preset
 
     root = tmp_path_factory.mktemp("synth_street")
-    generate(root, resolve_preset("tiny", 16, novel_camera_images=0), seed=0, workers=2, regimes=("street",),
-             progress=False)
+    generate(
+        root, resolve_preset("tiny", 16, novel_camera_images=0), seed=0, workers=2, regimes=("street",), progress=False
+    )
     return root
 
 
@@ -80,9 +90,17 @@ def job(synth_street, tmp_path) -> dict:
     inbox = tmp_path / "inbox"
     names = drop_into_inbox(synth_street / "Omni3D" / "SynthStreet_test.json", synth_street, inbox, limit=N_IMAGES)
     params = yaml.safe_load((REPO / "params.yaml").read_text())
-    params["autolabel_job"].update(inbox=str(inbox), outbox=str(tmp_path / "outbox"),
-                                   ledger=str(tmp_path / "ledger.sqlite"), work_dir=str(tmp_path / "work"),
-                                   backend="geometric", priors_from=[str(synth_street / "Omni3D" / "SynthStreet_train.json")])
+    params["autolabel_job"].update(
+        inbox=str(inbox),
+        outbox=str(tmp_path / "outbox"),
+        ledger=str(tmp_path / "ledger.sqlite"),
+        work_dir=str(tmp_path / "work"),
+        backend="geometric",
+        priors_from=[str(synth_street / "Omni3D" / "SynthStreet_train.json")],
+    )
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
-    return {"params": tmp_path / "params.yaml", "names": names, **{k: Path(v) for k, v in params["autolabel_job"].items()
-                                                                   if k in ("inbox", "outbox", "ledger")}}
+    return {
+        "params": tmp_path / "params.yaml",
+        "names": names,
+        **{k: Path(v) for k, v in params["autolabel_job"].items() if k in ("inbox", "outbox", "ledger")},
+    }

@@ -41,4 +41,3 @@ def flow_env(api_url: str, **extra: str) -> dict[str, str]:
     env = dict(os.environ, PREFECT_API_URL=api_url, PYTHONPATH=os.pathsep.join([str(REPO / "src"), str(REPO)]))
     env.update(extra)
     return env
-

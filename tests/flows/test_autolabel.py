@@ -85,8 +85,14 @@ def test_two_processes_never_claim_the_same_item(tmp_path):
 
 
 def run_job(job: dict, api_url: str, **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "flows.autolabel", "--once", "--params", str(job["params"])], cwd=REPO,
-                          env=flow_env(api_url, **env), capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [PY, "-m", "flows.autolabel", "--once", "--params", str(job["params"])],
+        cwd=REPO,
+        env=flow_env(api_url, **env),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_killed_between_two_images_each_image_is_processed_exactly_once(job, prefect_server):
@@ -121,8 +127,10 @@ def test_an_output_written_before_a_crash_is_recovered_not_redone(job, prefect_s
     items, _ = scan_inbox(job["inbox"])
     victim = items[0]
     with Ledger(job["ledger"]) as led:  # the crash: output on disk, ledger row still claimed by a dead process
-        led.db.execute("UPDATE items SET state = 'claimed', owner = ?, done_at = NULL WHERE digest = ?",
-                       (dead_owner(), victim.digest))
+        led.db.execute(
+            "UPDATE items SET state = 'claimed', owner = ?, done_at = NULL WHERE digest = ?",
+            (dead_owner(), victim.digest),
+        )
     before = output_path(job["outbox"], victim).stat().st_mtime_ns
     again = run_job(job, prefect_server)
     assert again.returncode == 0 and "1 recovered" in again.stdout, again.stdout

@@ -28,8 +28,12 @@ stages:
 
 
 def dvc_env(repo: Path) -> dict[str, str]:
-    return dict(os.environ, DVC_NO_ANALYTICS="1", DVC_SITE_CACHE_DIR=str(repo.parent / "site"),
-                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    return dict(
+        os.environ,
+        DVC_NO_ANALYTICS="1",
+        DVC_SITE_CACHE_DIR=str(repo.parent / "site"),
+        PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+    )
 
 
 def dvc(repo: Path, *args: str, **kw) -> subprocess.CompletedProcess:
@@ -44,8 +48,9 @@ def test_a_second_repro_fails_clearly_and_the_first_completes(tmp_path):
     assert dvc(repo, "init", "-q").returncode == 0
     (repo / "slow.py").write_text(SLOW)
     (repo / "dvc.yaml").write_text(DVC_YAML)
-    first = subprocess.Popen([str(DVC), "repro"], cwd=repo, env=dvc_env(repo), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    first = subprocess.Popen(
+        [str(DVC), "repro"], cwd=repo, env=dvc_env(repo), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     t_end = time.time() + 60
     while not (repo / "started").exists() and first.poll() is None and time.time() < t_end:
         time.sleep(0.05)
@@ -53,7 +58,9 @@ def test_a_second_repro_fails_clearly_and_the_first_completes(tmp_path):
     second = dvc(repo, "repro", timeout=60)
     assert first.poll() is None, "the second repro must have run while the first was still running"
     assert second.returncode == 255
-    message = second.stderr + second.stdout  # DVC 3.67: "'<repo>/out.txt' is busy, it is being blocked by: (PID n): dvc repro"
+    message = (
+        second.stderr + second.stdout
+    )  # DVC 3.67: "'<repo>/out.txt' is busy, it is being blocked by: (PID n): dvc repro"
     assert "is busy, it is being blocked by" in message or "Unable to acquire lock" in message, message
     out, err = first.communicate(timeout=120)
     assert first.returncode == 0, err

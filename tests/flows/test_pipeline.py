@@ -18,8 +18,17 @@ from pathlib import Path
 import pytest
 import yaml
 
-from flows.pipeline import (FAN_OUT_STAGES, REMOTE_STAGES, Stage, StageFailed, is_transient, order_stages,
-                            read_stages, run_pipeline, select)
+from flows.pipeline import (
+    FAN_OUT_STAGES,
+    REMOTE_STAGES,
+    Stage,
+    StageFailed,
+    is_transient,
+    order_stages,
+    read_stages,
+    run_pipeline,
+    select,
+)
 from refineany3d.curation.judges import JudgeUnavailable
 from refineany3d.errors import DataError
 
@@ -36,9 +45,10 @@ def test_stages_run_after_the_stages_whose_outputs_they_read():
     names = [s.name for s in stages]
     assert set(names) == set(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"])
     for i, s in enumerate(stages):
-        for later in stages[i + 1:]:
-            assert not any(d == o or d.startswith(o.rstrip("/") + "/") for d in s.deps for o in later.outs), \
-                f"{s.name} reads an output of {later.name}, which runs after it"
+        for later in stages[i + 1 :]:
+            assert not any(
+                d == o or d.startswith(o.rstrip("/") + "/") for d in s.deps for o in later.outs
+            ), f"{s.name} reads an output of {later.name}, which runs after it"
     assert names.index("semantic_filter") < names.index("perturb") < names.index("cot")
 
 
@@ -83,10 +93,21 @@ def make_project(root: Path, synth: Path, stages=STAGES, **over) -> Path:
     (root / "dvc.yaml").write_text(yaml.safe_dump({"stages": {k: dvc[k] for k in stages}}, sort_keys=False))
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     inputs = [str(synth / "Omni3D" / f"SynthStreet_{split}.json") for split in ("train", "val", "test")]
-    deep_update(params, {"filter": {"inputs": inputs, "image_root": str(synth), "min_footprint_px": 6.0,
-                                    "min_iou_tight_proj": 0.5, "max_truncation": 0.3, "min_visibility": 0.5},
-                         "perturb": {"shard_size": 1},
-                         "flows": {"dask_workers": 1, "semantic_shards": 1, "remote_retry_delays_s": [0.0]}})
+    deep_update(
+        params,
+        {
+            "filter": {
+                "inputs": inputs,
+                "image_root": str(synth),
+                "min_footprint_px": 6.0,
+                "min_iou_tight_proj": 0.5,
+                "max_truncation": 0.3,
+                "min_visibility": 0.5,
+            },
+            "perturb": {"shard_size": 1},
+            "flows": {"dask_workers": 1, "semantic_shards": 1, "remote_retry_delays_s": [0.0]},
+        },
+    )
     (root / "params.yaml").write_text(yaml.safe_dump(deep_update(params, over), sort_keys=False))
     return root
 
@@ -126,14 +147,16 @@ def reference(synth_street, tmp_path_factory) -> Path:
     return ref
 
 
-def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(synth_street, reference,
-                                                                                  prefect_server, tmp_path):
+def test_killed_in_the_middle_of_perturb_the_rerun_equals_an_uninterrupted_run(
+    synth_street, reference, prefect_server, tmp_path
+):
     ref = reference
     n_shards = len(list((ref / "data" / "crops").glob("*/_manifest.json")))
     assert n_shards >= 8
     flow = make_project(tmp_path / "flow", synth_street)
-    proc = subprocess.Popen(pipeline_cmd(), cwd=flow, env=flow_env(prefect_server), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        pipeline_cmd(), cwd=flow, env=flow_env(prefect_server), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     t_end = time.time() + 180
     while not list((flow / "data" / "crops").glob("*/_manifest.json")) and proc.poll() is None and time.time() < t_end:
         time.sleep(0.005)
@@ -190,9 +213,19 @@ def test_a_remote_task_that_fails_twice_is_retried_and_the_flow_completes(synth_
     run_dvc_commands(root, stages=("filter",))
     rows = pq.read_metadata(root / "data" / "annotations.parquet").num_rows
     with DownThenUp(fail_first=2 * rows) as server:
-        deep_update_file(root / "params.yaml", {"semantic_filter": {
-            "backend": "openai", "base_url": server.base_url, "max_retries": 0, "timeout_s": 10.0,
-            "chunk_size": 1024, "concurrency": 2}})
+        deep_update_file(
+            root / "params.yaml",
+            {
+                "semantic_filter": {
+                    "backend": "openai",
+                    "base_url": server.base_url,
+                    "max_retries": 0,
+                    "timeout_s": 10.0,
+                    "chunk_size": 1024,
+                    "concurrency": 2,
+                }
+            },
+        )
         state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"), only=["semantic_filter"])
     assert state.is_completed(), state.message
     assert server.n >= 3 * rows  # attempts 1 and 2: every row got a 500; attempt 3: every row answered
@@ -217,8 +250,10 @@ def task_runs(flow_run_id, prefix: str, n: int, timeout: float = 30.0) -> list[t
     t_end = time.time() + timeout
     with get_client(sync_client=True) as client:
         while True:
-            runs = client.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])),
-                                         sort=TaskRunSort.EXPECTED_START_TIME_ASC)
+            runs = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id])),
+                sort=TaskRunSort.EXPECTED_START_TIME_ASC,
+            )
             got = [(r.state.name, r.run_count) for r in runs if r.name.startswith(prefix) and r.state.is_final()]
             if len(got) >= n or time.time() > t_end:
                 return got
@@ -226,17 +261,27 @@ def task_runs(flow_run_id, prefix: str, n: int, timeout: float = 30.0) -> list[t
 
 
 def test_a_config_error_is_not_retried_and_a_flow_retry_takes_finished_stages_from_the_run_cache(
-        synth_street, use_server, tmp_path):
+    synth_street, use_server, tmp_path
+):
     import pyarrow.parquet as pq
 
     root = make_project(tmp_path / "p", synth_street, stages=("filter", "semantic_filter"))
     run_dvc_commands(root, stages=("filter",))
     rows = pq.read_metadata(root / "data" / "annotations.parquet").num_rows
     with DownThenUp(fail_first=1, status="400") as server:  # 400: the server refuses (e.g. a wrong model name)
-        deep_update_file(root / "params.yaml", {
-            "semantic_filter": {"backend": "openai", "base_url": server.base_url, "max_retries": 0,
-                                "chunk_size": 1024, "concurrency": 1},
-            "flows": {"flow_retries": 1}})
+        deep_update_file(
+            root / "params.yaml",
+            {
+                "semantic_filter": {
+                    "backend": "openai",
+                    "base_url": server.base_url,
+                    "max_retries": 0,
+                    "chunk_size": 1024,
+                    "concurrency": 1,
+                },
+                "flows": {"flow_retries": 1},
+            },
+        )
         state = run_pipeline(str(root / "params.yaml"), str(root / "dvc.yaml"))
     assert state.is_completed(), state.message
     assert server.n > rows  # the flow retry judged every row

@@ -18,19 +18,30 @@ pytestmark = pytest.mark.slow
 
 def completed_runs(deployment: str) -> list:
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import (DeploymentFilter, DeploymentFilterName, FlowRunFilter,
-                                                FlowRunFilterState, FlowRunFilterStateType)
+    from prefect.client.schemas.filters import (
+        DeploymentFilter,
+        DeploymentFilterName,
+        FlowRunFilter,
+        FlowRunFilterState,
+        FlowRunFilterStateType,
+    )
 
     with get_client(sync_client=True) as client:
         return client.read_flow_runs(
             deployment_filter=DeploymentFilter(name=DeploymentFilterName(any_=[deployment])),
-            flow_run_filter=FlowRunFilter(state=FlowRunFilterState(type=FlowRunFilterStateType(any_=["COMPLETED"]))))
+            flow_run_filter=FlowRunFilter(state=FlowRunFilterState(type=FlowRunFilterStateType(any_=["COMPLETED"]))),
+        )
 
 
 def test_the_served_deployment_runs_on_its_schedule(job, use_server):
-    serve = subprocess.Popen([PY, "-m", "flows.autolabel", "--serve", "--interval", "5", "--params", str(job["params"])],
-                             cwd=REPO, env=flow_env(use_server, PREFECT_RUNNER_POLL_FREQUENCY="2"),
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    serve = subprocess.Popen(
+        [PY, "-m", "flows.autolabel", "--serve", "--interval", "5", "--params", str(job["params"])],
+        cwd=REPO,
+        env=flow_env(use_server, PREFECT_RUNNER_POLL_FREQUENCY="2"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         t_end, runs = time.time() + 240, []
         while not runs and time.time() < t_end and serve.poll() is None:

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from .flowkit import REPO
 from flows.smoke import apply_overlay, metrics_files, source_files
+
+from .flowkit import REPO
 
 
 def test_overlay_merges_sections_and_replaces_values():

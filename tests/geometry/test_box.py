@@ -13,8 +13,16 @@ KITTI_K = np.array([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0
 
 def test_t1_corner_order():
     box = Box3D([0, 0, 10], [2, 1, 4], np.eye(3))
-    expected = [(-2, -0.5, 9), (2, -0.5, 9), (2, 0.5, 9), (-2, 0.5, 9),
-                (-2, -0.5, 11), (2, -0.5, 11), (2, 0.5, 11), (-2, 0.5, 11)]
+    expected = [
+        (-2, -0.5, 9),
+        (2, -0.5, 9),
+        (2, 0.5, 9),
+        (-2, 0.5, 9),
+        (-2, -0.5, 11),
+        (2, -0.5, 11),
+        (2, 0.5, 11),
+        (-2, 0.5, 11),
+    ]
     np.testing.assert_allclose(box.corners(), expected)
 
 
@@ -28,8 +36,16 @@ def test_t12_kitti_pedestrian_corners():
     # Pedestrian 0.00 0 -0.20 712.40 143.00 810.73 307.92 1.89 0.48 1.20 1.84 1.47 8.41 0.01
     h, w, l, x, y, z, ry = 1.89, 0.48, 1.20, 1.84, 1.47, 8.41, 0.01
     box = Box3D([x, y - h / 2, z], [w, h, l], rotation_y(ry))
-    expected = [(1.2376, -0.42, 8.1760), (2.4376, -0.42, 8.1640), (2.4376, 1.47, 8.1640), (1.2376, 1.47, 8.1760),
-                (1.2424, -0.42, 8.6560), (2.4424, -0.42, 8.6440), (2.4424, 1.47, 8.6440), (1.2424, 1.47, 8.6560)]
+    expected = [
+        (1.2376, -0.42, 8.1760),
+        (2.4376, -0.42, 8.1640),
+        (2.4376, 1.47, 8.1640),
+        (1.2376, 1.47, 8.1760),
+        (1.2424, -0.42, 8.6560),
+        (2.4424, -0.42, 8.6440),
+        (2.4424, 1.47, 8.6440),
+        (1.2424, 1.47, 8.6560),
+    ]
     np.testing.assert_allclose(box.corners(), expected, atol=1e-4)
     assert round(ry - math.atan2(x, z), 4) == -0.2054
 
@@ -66,26 +82,32 @@ def test_yaw_roundtrip_and_robust_to_pitch():
         assert yaw_of(rotation_y(ry)) == pytest.approx(ry)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(center=[0, 0, np.nan], dims=[1, 1, 1], R=np.eye(3)), "NaN"),
-    (dict(center=[0, 0, 5], dims=[1, 0, 1], R=np.eye(3)), "positive"),
-    (dict(center=[0, 0, 5], dims=[1, -1, 1], R=np.eye(3)), "positive"),
-    (dict(center=[0, 0, 5], dims=[1, 1, 1], R=np.diag([1, 1, -1])), "not a rotation"),
-    (dict(center=[0, 0, 5], dims=[1, 1, 1], R=np.eye(3) * 2), "not a rotation"),
-    (dict(center=[0, 0, 5], dims=[1, 1, np.inf], R=np.eye(3)), "positive"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(center=[0, 0, np.nan], dims=[1, 1, 1], R=np.eye(3)), "NaN"),
+        (dict(center=[0, 0, 5], dims=[1, 0, 1], R=np.eye(3)), "positive"),
+        (dict(center=[0, 0, 5], dims=[1, -1, 1], R=np.eye(3)), "positive"),
+        (dict(center=[0, 0, 5], dims=[1, 1, 1], R=np.diag([1, 1, -1])), "not a rotation"),
+        (dict(center=[0, 0, 5], dims=[1, 1, 1], R=np.eye(3) * 2), "not a rotation"),
+        (dict(center=[0, 0, 5], dims=[1, 1, np.inf], R=np.eye(3)), "positive"),
+    ],
+)
 def test_box_rejects_bad_values(kwargs, match):
     with pytest.raises(GeometryError, match=match):
         Box3D(kwargs["center"], kwargs["dims"], kwargs["R"])
 
 
-@pytest.mark.parametrize("K, w, h, match", [
-    (np.diag([0.0, 700, 1]), 100, 100, "positive"),
-    (np.diag([-5.0, 700, 1]), 100, 100, "positive"),
-    (np.array([[700, 0, np.nan], [0, 700, 50], [0, 0, 1]]), 100, 100, "NaN"),
-    (np.eye(4), 100, 100, "3x3"),
-    (np.diag([700.0, 700, 1]), 0, 100, "image size"),
-])
+@pytest.mark.parametrize(
+    "K, w, h, match",
+    [
+        (np.diag([0.0, 700, 1]), 100, 100, "positive"),
+        (np.diag([-5.0, 700, 1]), 100, 100, "positive"),
+        (np.array([[700, 0, np.nan], [0, 700, 50], [0, 0, 1]]), 100, 100, "NaN"),
+        (np.eye(4), 100, 100, "3x3"),
+        (np.diag([700.0, 700, 1]), 0, 100, "image size"),
+    ],
+)
 def test_camera_rejects_bad_intrinsics(K, w, h, match):
     with pytest.raises(GeometryError, match=match):
         Camera(K, w, h)

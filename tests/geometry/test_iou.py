@@ -277,9 +277,7 @@ def test_clipping_stays_closed_when_planes_graze_faces() -> None:
     a = np.stack([corners_of(*random_box(rng, 60.0)) for _ in range(200)]).astype(np.float32)
     corners, faces, meta = impl._prepare(a, "a")
     buf = impl._scratch()
-    vols = np.array(
-        [impl._clipped_volume(c, f, m, f, 63, -1.0, buf) for c, f, m in zip(corners, faces, meta)]
-    )
+    vols = np.array([impl._clipped_volume(c, f, m, f, 63, -1.0, buf) for c, f, m in zip(corners, faces, meta)])
     np.testing.assert_allclose(vols, meta[:, 4], rtol=1e-4)
 
 
@@ -369,8 +367,12 @@ def test_random_pairs_against_scipy() -> None:
     vol, iou = box3d_overlap_paired(a, b)
     va = np.array([np.prod(p[1][1]) for p in pairs])
     vb = np.array([np.prod(p[2][1]) for p in pairs])
-    ref = np.array([0.0 if k == "disjoint" else scipy_intersection_volume(pa, pb) if k != "identical" else v
-                    for (k, pa, pb), v in zip(pairs, va)])  # (260,)
+    ref = np.array(
+        [
+            0.0 if k == "disjoint" else scipy_intersection_volume(pa, pb) if k != "identical" else v
+            for (k, pa, pb), v in zip(pairs, va)
+        ]
+    )  # (260,)
     ref_iou = ref / (va + vb - ref)
     np.testing.assert_allclose(vol, ref, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(iou, ref_iou, rtol=1e-6, atol=1e-9)
@@ -518,6 +520,7 @@ def test_kitti_3d_matches_box3d_on_yaw_only_boxes() -> None:
 
 def grid_bev_iou(a: np.ndarray, b: np.ndarray, n: int = 1500) -> float:
     """BEV IoU by sampling an n x n grid of cell centres over both footprints."""
+
     def inside(row, x, z):
         cx, cz, w, l, ry = row[0], row[2], row[4], row[5], row[6]
         c, s = np.cos(ry), np.sin(ry)
@@ -564,9 +567,7 @@ def test_kitti_dontcare_gives_zero() -> None:
 
 def test_iou_2d_values() -> None:
     a = np.array([[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 2.0, 2.0]])
-    b = np.array(
-        [[5.0, 5.0, 15.0, 15.0], [10.0, 0.0, 20.0, 10.0], [0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 1.0, 5.0]]
-    )
+    b = np.array([[5.0, 5.0, 15.0, 15.0], [10.0, 0.0, 20.0, 10.0], [0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 1.0, 5.0]])
     expected = np.array(
         [
             [25.0 / 175.0, 0.0, 1.0, 0.0],  # overlap; touching edge; identical; zero-width box

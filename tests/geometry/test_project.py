@@ -3,8 +3,17 @@
 import numpy as np
 import pytest
 
-from refineany3d.geometry import (EDGES, NEAR_PLANE, Box3D, Camera, clip_edges_near, geometric_truncation,
-                                  projected_envelope, truncated_envelope, wireframe_segments)
+from refineany3d.geometry import (
+    EDGES,
+    NEAR_PLANE,
+    Box3D,
+    Camera,
+    clip_edges_near,
+    geometric_truncation,
+    projected_envelope,
+    truncated_envelope,
+    wireframe_segments,
+)
 
 CAM = Camera(np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]), 640, 480)
 

@@ -9,8 +9,16 @@ import numpy as np
 import pytest
 
 from refineany3d.geometry import iou_2d
-from refineany3d.io import (annotation_box, annotation_to_kitti, image_cam_offset, kitti_results_dir_to_predictions,
-                            kitti_root_to_omni3d, load_omni3d, read_label_file, save_omni3d)
+from refineany3d.io import (
+    annotation_box,
+    annotation_to_kitti,
+    image_cam_offset,
+    kitti_results_dir_to_predictions,
+    kitti_root_to_omni3d,
+    load_omni3d,
+    read_label_file,
+    save_omni3d,
+)
 from refineany3d.io.omni3d import check_annotation
 
 
@@ -92,20 +100,60 @@ def test_cli_convert_viz_and_to_kitti(kitti_roots, pointgnn_dir, tmp_path):
     out = run("convert", "kitti", root, "--out", tmp_path / "ds.json")
     assert "2 images, 16 annotations (10 with 3D)" in out
     assert json.loads((tmp_path / "ds.json").read_text())["images"][0]["file_path"].startswith("training/image_2/")
-    run("convert", "kitti-results", pointgnn_dir, "--dataset", tmp_path / "ds.json", "--out", tmp_path / "p.json",
-        "--only-dataset-frames")
-    out = run("viz", "--dataset", tmp_path / "ds.json", "--image-root", root, "--pred", tmp_path / "p.json",
-              "--out", tmp_path / "viz")
+    run(
+        "convert",
+        "kitti-results",
+        pointgnn_dir,
+        "--dataset",
+        tmp_path / "ds.json",
+        "--out",
+        tmp_path / "p.json",
+        "--only-dataset-frames",
+    )
+    out = run(
+        "viz",
+        "--dataset",
+        tmp_path / "ds.json",
+        "--image-root",
+        root,
+        "--pred",
+        tmp_path / "p.json",
+        "--out",
+        tmp_path / "viz",
+    )
     assert "2 pictures" in out and len(list((tmp_path / "viz").glob("*.png"))) == 2
     run("convert", "to-kitti", "--dataset", tmp_path / "ds.json", "--out", tmp_path / "label_2")
     assert (tmp_path / "label_2" / "000007.txt").read_text() == (root / "training/label_2/000007.txt").read_text()
-    run("convert", "to-kitti", "--dataset", tmp_path / "ds.json", "--pred", tmp_path / "p.json", "--out", tmp_path / "res")
+    run(
+        "convert",
+        "to-kitti",
+        "--dataset",
+        tmp_path / "ds.json",
+        "--pred",
+        tmp_path / "p.json",
+        "--out",
+        tmp_path / "res",
+    )
     rows = read_label_file(tmp_path / "res" / "000008.txt")
     assert len(rows) == 9 and all(r.score is not None for r in rows)
 
 
 def test_cli_reports_bad_input_cleanly(tmp_path):
     (tmp_path / "bad.json").write_text('{"images": [')
-    r = subprocess.run([sys.executable, "-m", "refineany3d.cli", "viz", "--dataset", tmp_path / "bad.json",
-                        "--image-root", tmp_path, "--out", tmp_path / "o"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "refineany3d.cli",
+            "viz",
+            "--dataset",
+            tmp_path / "bad.json",
+            "--image-root",
+            tmp_path,
+            "--out",
+            tmp_path / "o",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "bad.json" in r.stderr and "malformed or truncated JSON" in r.stderr

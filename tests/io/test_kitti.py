@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from refineany3d.errors import DataError
-from refineany3d.io.kitti import (KittiObject, box3d_to_kitti_fields, kitti_to_box3d, parse_label_line,
-                                  read_calib_file, read_label_file, write_label_file)
+from refineany3d.io.kitti import (
+    KittiObject,
+    box3d_to_kitti_fields,
+    kitti_to_box3d,
+    parse_label_line,
+    read_calib_file,
+    read_label_file,
+    write_label_file,
+)
 
 LINE = "Pedestrian 0.00 0 -0.20 712.40 143.00 810.73 307.92 1.89 0.48 1.20 1.84 1.47 8.41 0.01"
 CALIB = """P0: 7.215377e+02 0.000000e+00 6.095593e+02 0.000000e+00 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00
@@ -26,11 +33,14 @@ def test_parse_label_and_result_lines():
     assert obj.to_line() == LINE
 
 
-@pytest.mark.parametrize("line, match", [
-    ("Car 0 0 0 1 2 3", "15 or 16 columns"),
-    (LINE.replace("8.41", "abc"), "non-numeric"),
-    (LINE.replace("8.41", "nan"), "NaN"),
-])
+@pytest.mark.parametrize(
+    "line, match",
+    [
+        ("Car 0 0 0 1 2 3", "15 or 16 columns"),
+        (LINE.replace("8.41", "abc"), "non-numeric"),
+        (LINE.replace("8.41", "nan"), "NaN"),
+    ],
+)
 def test_bad_label_lines_name_file_and_line(tmp_path, line, match):
     p = tmp_path / "000042.txt"
     p.write_text(LINE + "\n" + line + "\n")
@@ -81,7 +91,10 @@ def test_kitti_omni3d_box_roundtrip():
 
 
 def test_write_label_file_is_readable(tmp_path):
-    objs = [parse_label_line(LINE), KittiObject("DontCare", -1, -1, -10, (1, 2, 3, 4), (-1, -1, -1), (-1000, -1000, -1000), -10)]
+    objs = [
+        parse_label_line(LINE),
+        KittiObject("DontCare", -1, -1, -10, (1, 2, 3, 4), (-1, -1, -1), (-1000, -1000, -1000), -10),
+    ]
     write_label_file(tmp_path / "x.txt", objs)
     back = read_label_file(tmp_path / "x.txt")
     assert [o.type for o in back] == ["Pedestrian", "DontCare"]

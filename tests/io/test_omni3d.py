@@ -12,17 +12,44 @@ from refineany3d.io import load_omni3d, load_results, make_prediction, normalise
 
 def make_dataset(tmp_path, **ann_overrides):
     box = Box3D([1.0, 0.5, 12.0], [1.6, 1.5, 3.9], rotation_y(0.3))
-    ann = {"id": 7, "image_id": 3, "category_id": 1, "category_name": "car", "valid3D": True,
-           "behind_camera": False, "bbox2D_tight": [10, 20, 60, 70], "bbox2D_proj": [9, 19, 61, 71],
-           "bbox2D_trunc": [9, 19, 61, 71], "truncation": 0.0, "visibility": 1.0, "lidar_pts": -1,
-           "segmentation_pts": -1, "depth_error": -1, "my_extra_field": {"kept": True}, **box.to_json()}
+    ann = {
+        "id": 7,
+        "image_id": 3,
+        "category_id": 1,
+        "category_name": "car",
+        "valid3D": True,
+        "behind_camera": False,
+        "bbox2D_tight": [10, 20, 60, 70],
+        "bbox2D_proj": [9, 19, 61, 71],
+        "bbox2D_trunc": [9, 19, 61, 71],
+        "truncation": 0.0,
+        "visibility": 1.0,
+        "lidar_pts": -1,
+        "segmentation_pts": -1,
+        "depth_error": -1,
+        "my_extra_field": {"kept": True},
+        **box.to_json(),
+    }
     ann.update(ann_overrides)
-    data = {"info": {"id": 1, "source": "unit", "name": "Unit", "split": "test", "version": "1", "url": ""},
-            "images": [{"id": 3, "dataset_id": 1, "width": 640, "height": 480, "file_path": "imgs//a/./b.png",
-                        "K": [[500, 0, 320], [0, 500, 240], [0, 0, 1]], "src_90_rotate": 0, "src_flagged": False,
-                        "custom_image_key": 5}],
-            "categories": [{"id": 1, "name": "car", "supercategory": "vehicle & road"}],
-            "annotations": [ann], "custom_top_level": [1, 2]}
+    data = {
+        "info": {"id": 1, "source": "unit", "name": "Unit", "split": "test", "version": "1", "url": ""},
+        "images": [
+            {
+                "id": 3,
+                "dataset_id": 1,
+                "width": 640,
+                "height": 480,
+                "file_path": "imgs//a/./b.png",
+                "K": [[500, 0, 320], [0, 500, 240], [0, 0, 1]],
+                "src_90_rotate": 0,
+                "src_flagged": False,
+                "custom_image_key": 5,
+            }
+        ],
+        "categories": [{"id": 1, "name": "car", "supercategory": "vehicle & road"}],
+        "annotations": [ann],
+        "custom_top_level": [1, 2],
+    }
     path = tmp_path / "Unit_test.json"
     path.write_text(json.dumps(data))
     return path
@@ -58,14 +85,17 @@ def test_file_path_escaping_the_root_is_an_error(tmp_path, fp):
         load_omni3d(path)
 
 
-@pytest.mark.parametrize("override, match", [
-    (dict(dimensions=[1.6, 0.0, 3.9]), "positive"),
-    (dict(center_cam=[float("nan"), 0.5, 12.0]), "NaN"),
-    (dict(R_cam=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]), "not a rotation"),
-    (dict(bbox3D_cam=[[0, 0, 0]] * 8), "does not match"),
-    (dict(bbox2D_tight=[1, 2, 3]), "shape"),
-    (dict(image_id=99), "not in images"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        (dict(dimensions=[1.6, 0.0, 3.9]), "positive"),
+        (dict(center_cam=[float("nan"), 0.5, 12.0]), "NaN"),
+        (dict(R_cam=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]), "not a rotation"),
+        (dict(bbox3D_cam=[[0, 0, 0]] * 8), "does not match"),
+        (dict(bbox2D_tight=[1, 2, 3]), "shape"),
+        (dict(image_id=99), "not in images"),
+    ],
+)
 def test_bad_annotation_names_file_and_record(tmp_path, override, match):
     if "center_cam" in override or "dimensions" in override or "R_cam" in override:
         override.setdefault("bbox3D_cam", [[0, 0, 0]] * 8)
@@ -92,8 +122,16 @@ def test_skip_mode_counts_every_left_out_record(tmp_path):
 
 
 def test_invalid3d_annotation_needs_no_box(tmp_path):
-    path = make_dataset(tmp_path, valid3D=False, dimensions=[-1, -1, -1], center_cam=[-1, -1, -1],
-                        R_cam=[[-1] * 3] * 3, bbox3D_cam=[[-1] * 3] * 8, category_name="dontcare", category_id=2)
+    path = make_dataset(
+        tmp_path,
+        valid3D=False,
+        dimensions=[-1, -1, -1],
+        center_cam=[-1, -1, -1],
+        R_cam=[[-1] * 3] * 3,
+        bbox3D_cam=[[-1] * 3] * 8,
+        category_name="dontcare",
+        category_id=2,
+    )
     assert len(load_omni3d(path).annotations) == 1
 
 

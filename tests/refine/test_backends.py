@@ -1,6 +1,5 @@
 """Each decision backend, the registry, and the loop's invariants under every backend."""
 
-
 import numpy as np
 import pytest
 
@@ -9,8 +8,18 @@ from refineany3d.decision.export import onnx_bytes
 from refineany3d.decision.model import Arch, DecisionCNN, save_checkpoint
 from refineany3d.geometry import Box3D, Camera, projected_envelope, rotation_y
 from refineany3d.refine import RefineObject, refine_objects
-from refineany3d.refine.backends import (AlwaysOkDecider, BackendError, GeometricFitDecider, OnnxDecider, OracleDecider,
-                                         RandomDecider, TorchDecider, fit_depth, make_decider, register_backend)
+from refineany3d.refine.backends import (
+    AlwaysOkDecider,
+    BackendError,
+    GeometricFitDecider,
+    OnnxDecider,
+    OracleDecider,
+    RandomDecider,
+    TorchDecider,
+    fit_depth,
+    make_decider,
+    register_backend,
+)
 from refineany3d.refine.loop import make_query
 from refineany3d.render import CropTransform, crop_image
 
@@ -19,9 +28,11 @@ CAM = Camera(K, 1242, 375)
 
 
 def gt_boxes():
-    return [Box3D([2.0, 1.0, 15.0], [1.7, 1.5, 4.1], rotation_y(0.3)),
-            Box3D([-4.0, 0.8, 30.0], [0.6, 1.8, 0.8], rotation_y(-1.2)),
-            Box3D([0.5, 0.2, 6.0], [1.0, 0.9, 1.1], rotation_y(2.5))]
+    return [
+        Box3D([2.0, 1.0, 15.0], [1.7, 1.5, 4.1], rotation_y(0.3)),
+        Box3D([-4.0, 0.8, 30.0], [0.6, 1.8, 0.8], rotation_y(-1.2)),
+        Box3D([0.5, 0.2, 6.0], [1.0, 0.9, 1.1], rotation_y(2.5)),
+    ]
 
 
 def make_obj(gt: Box3D, r: float, image=None) -> RefineObject:
@@ -64,7 +75,9 @@ def test_geometric_ok_step_leaves_the_depth():
 def test_geometric_refiner_jumps_then_says_ok_and_needs_a_2d_box():
     obj = make_obj(gt_boxes()[0], 0.6)
     res = refine_objects([obj], GeometricFitDecider(), t_max=2)[0]
-    assert res.tokens == ["<depth_closer><step_medium>", "<depth_ok>"] and res.box.depth == pytest.approx(15.0, rel=2e-4)
+    assert res.tokens == ["<depth_closer><step_medium>", "<depth_ok>"] and res.box.depth == pytest.approx(
+        15.0, rel=2e-4
+    )
     obj.box2d = None
     with pytest.raises(ValueError, match="2D box"):
         GeometricFitDecider().decide([make_query(obj, obj.box)])

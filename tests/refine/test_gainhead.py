@@ -13,8 +13,16 @@ from refineany3d.geometry import Box3D
 from refineany3d.geometry.box import rotation_y
 from refineany3d.refine.base import Decision
 from refineany3d.refine.fusion import NEVER, FusionModel
-from refineany3d.refine.gainhead import (MLP, MOVES, OK, DatasetGainHead, GainHeadModel, action_gains, best_actions,
-                                         moved)
+from refineany3d.refine.gainhead import (
+    MLP,
+    MOVES,
+    OK,
+    DatasetGainHead,
+    GainHeadModel,
+    action_gains,
+    best_actions,
+    moved,
+)
 from refineany3d.refine.loop import next_depth
 from refineany3d.refine.regressor import FEATURES
 
@@ -56,8 +64,13 @@ def test_the_decision_is_the_best_move_only_when_it_clears_the_margin():
 
 def test_the_model_round_trips_and_a_bad_file_names_itself(tmp_path):
     W = np.arange(len(FEATURES) * 6, dtype=float).reshape(len(FEATURES), 6) / 100
-    model = GainHeadModel(FusionModel(), {"A": DatasetGainHead(one_layer_head(W, np.ones(6)), 0.01),
-                                          "B": DatasetGainHead(one_layer_head(W, np.zeros(6)), NEVER)})
+    model = GainHeadModel(
+        FusionModel(),
+        {
+            "A": DatasetGainHead(one_layer_head(W, np.ones(6)), 0.01),
+            "B": DatasetGainHead(one_layer_head(W, np.zeros(6)), NEVER),
+        },
+    )
     path = tmp_path / "g.json"
     path.write_text(json.dumps(model.to_json()))
     back = GainHeadModel.load(path)

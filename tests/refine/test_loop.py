@@ -87,7 +87,7 @@ def test_refine_images_streams_crops_in_chunks_and_releases_them():
     objs = [make_obj(depth=10.0 + 0.5 * k) for k in range(7)]
     for o in objs:
         o.crop = None  # as refine.predictions builds them: transform only
-    alive, seen = [], []
+    alive, _seen = [], []
 
     class Watch(CountingDecider):
         def decide(self, queries):

@@ -8,8 +8,15 @@ import pytest
 from refineany3d.geometry import Box3D
 from refineany3d.geometry.box import rotation_y
 from refineany3d.refine.fusion import NEVER, DatasetFusion, FusionModel, target_depths
-from refineany3d.refine.scene import (GroundPrior, angles_of, center_ground_depth, fit_ground, ground_depth, ground_hints,
-                                      normal_of)
+from refineany3d.refine.scene import (
+    GroundPrior,
+    angles_of,
+    center_ground_depth,
+    fit_ground,
+    ground_depth,
+    ground_hints,
+    normal_of,
+)
 
 K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
 SIZE = (640, 480)
@@ -41,7 +48,9 @@ def envelope(box: Box3D) -> np.ndarray:
 
 @pytest.fixture()
 def street() -> list[Box3D]:
-    return [box_on_ground(x, z, yaw=0.2 * k) for k, (x, z) in enumerate([(-3, 12), (2.5, 18), (-4, 25), (3, 30), (0.5, 9)])]
+    return [
+        box_on_ground(x, z, yaw=0.2 * k) for k, (x, z) in enumerate([(-3, 12), (2.5, 18), (-4, 25), (3, 30), (0.5, 9)])
+    ]
 
 
 def test_normal_and_angles_are_inverse():

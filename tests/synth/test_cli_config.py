@@ -15,18 +15,37 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_cli_writes_a_small_dataset(tmp_path, capsys):
-    rc = main(["synth", "--out", str(tmp_path / "d"), "--images", "3", "--seed", "1", "--preset", "tiny",
-               "--workers", "1", "--regimes", "tabletop", "--quiet"])
+    rc = main(
+        [
+            "synth",
+            "--out",
+            str(tmp_path / "d"),
+            "--images",
+            "3",
+            "--seed",
+            "1",
+            "--preset",
+            "tiny",
+            "--workers",
+            "1",
+            "--regimes",
+            "tabletop",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     assert "synth: " in capsys.readouterr().out
     assert (tmp_path / "d" / "Omni3D" / "SynthTabletop_train.json").is_file()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--images", "-1"], "--images must be >= 0"),
-    (["--regimes", "street,moon"], "unknown regimes"),
-    (["--workers", "0"], "workers must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--images", "-1"], "--images must be >= 0"),
+        (["--regimes", "street,moon"], "unknown regimes"),
+        (["--workers", "0"], "workers must be >= 1"),
+    ],
+)
 def test_bad_input_is_a_clear_error(tmp_path, capsys, args, message):
     rc = main(["synth", "--out", str(tmp_path / "d"), "--preset", "tiny", "--quiet", *args])
     assert rc == 2 and message in capsys.readouterr().err
@@ -69,6 +88,8 @@ def test_zero_images_still_writes_every_file_empty(tmp_path):
 
     generate(tmp_path, resolve_preset("tiny", images=0), workers=1, regimes=("room",), progress=False)
     files = sorted(p.name for p in (tmp_path / "Omni3D").glob("*.json"))
-    assert files == sorted(f"SynthRoom_{s}.json" for s in ("train", "val", "test", "test_novel", "test_cam0.5",
-                                                             "test_cam0.75", "test_cam1.5"))
+    assert files == sorted(
+        f"SynthRoom_{s}.json"
+        for s in ("train", "val", "test", "test_novel", "test_cam0.5", "test_cam0.75", "test_cam1.5")
+    )
     assert all(not load_omni3d(tmp_path / "Omni3D" / f).images for f in files)

@@ -18,11 +18,27 @@ from refineany3d.synth.layout import sample_scene
 from refineany3d.synth.render import render
 from refineany3d.synth.writer import scene_seed
 
-OMNI3D_ANN_FIELDS = {"id": int, "image_id": int, "category_id": int, "category_name": str, "dataset_id": int,
-                     "valid3D": bool, "bbox2D_tight": list, "bbox2D_proj": list, "bbox2D_trunc": list,
-                     "bbox3D_cam": list, "center_cam": list, "dimensions": list, "R_cam": list,
-                     "behind_camera": bool, "visibility": float, "truncation": float, "segmentation_pts": int,
-                     "lidar_pts": int, "depth_error": float}
+OMNI3D_ANN_FIELDS = {
+    "id": int,
+    "image_id": int,
+    "category_id": int,
+    "category_name": str,
+    "dataset_id": int,
+    "valid3D": bool,
+    "bbox2D_tight": list,
+    "bbox2D_proj": list,
+    "bbox2D_trunc": list,
+    "bbox3D_cam": list,
+    "center_cam": list,
+    "dimensions": list,
+    "R_cam": list,
+    "behind_camera": bool,
+    "visibility": float,
+    "truncation": float,
+    "segmentation_pts": int,
+    "lidar_pts": int,
+    "depth_error": float,
+}
 SPLITS = ["train", "val", "test", "test_novel", "test_cam0.5", "test_cam0.75", "test_cam1.5"]
 
 
@@ -50,8 +66,11 @@ def test_annotations_carry_every_omni3d_field_with_consistent_values(tiny_datase
             assert a["lidar_pts"] == a["segmentation_pts"] >= 0 and a["depth_error"] == -1.0
             assert (a["bbox2D_tight"][0] < 0) == (a["lidar_pts"] == 0)
             assert a["valid3D"] and not a["behind_camera"] and a["center_cam"][2] > 0
-            np.testing.assert_allclose(a["bbox3D_cam"], cuboid_corners(
-                np.array(a["center_cam"]), np.array(a["dimensions"]), np.array(a["R_cam"]))[0], atol=1e-5)
+            np.testing.assert_allclose(
+                a["bbox3D_cam"],
+                cuboid_corners(np.array(a["center_cam"]), np.array(a["dimensions"]), np.array(a["R_cam"]))[0],
+                atol=1e-5,
+            )
     assert n > 100
 
 
@@ -119,7 +138,7 @@ def test_depth_maps_are_16_bit_metric_and_agree_with_the_boxes(tiny_root, tiny_d
             if a["lidar_pts"] == 0:
                 continue
             x1, y1, x2, y2 = (int(v) for v in a["bbox2D_tight"])
-            d = depth[y1:y2 + 1, x1:x2 + 1]
+            d = depth[y1 : y2 + 1, x1 : x2 + 1]
             z = np.array(a["bbox3D_cam"])[:, 2]
             assert ((d >= z.min() - 0.01) & (d <= z.max() + 0.01)).any()  # some surface of the box in its box
 
@@ -136,7 +155,7 @@ def test_depth_png_is_the_z_buffer_and_visible_pixels_lie_on_their_objects(tiny_
     assert np.abs(stored - frame.depth).max() <= 0.5 / 256 + 1e-6
     owner = np.where(frame.tid >= 0, frame.tri_obj[frame.tid], -1)  # (H, W) object index per pixel
     anns = ds.annotations_by_image()[im["id"]]
-    for k, (obj, ann) in enumerate(zip(scene.objects, anns)):
+    for k, (_obj, ann) in enumerate(zip(scene.objects, anns)):
         i, j = np.nonzero(owner == k)
         assert len(i) == ann["lidar_pts"]
         pts = scene.camera.backproject(np.stack([j, i], 1).astype(float), stored[i, j])  # (n, 3)
@@ -161,8 +180,11 @@ def test_objects_never_interpenetrate(tiny_datasets):
 
 
 def file_digests(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_same_seed_gives_byte_identical_files_with_any_worker_count(tiny_root, tmp_path):

@@ -33,8 +33,11 @@ def iou(a: dict) -> float:
 
 
 def test_unoccluded_box_like_rigid_objects_have_tight_proj_iou_above_0_7(clean_objects):
-    boxy = [iou(a) for a, _ in clean_objects if BY_NAME[a["category_name"]].boxy and a["bbox2D_proj"][3] -
-            a["bbox2D_proj"][1] >= 32]
+    boxy = [
+        iou(a)
+        for a, _ in clean_objects
+        if BY_NAME[a["category_name"]].boxy and a["bbox2D_proj"][3] - a["bbox2D_proj"][1] >= 32
+    ]
     assert len(boxy) >= 25
     assert np.mean(np.array(boxy) > 0.7) >= 0.95 and np.median(boxy) > 0.8
 
@@ -50,7 +53,10 @@ def test_fitting_the_projected_envelope_recovers_the_depth_but_the_tight_box_bia
     box = Box3D([1.0, 0.8, 12.0], [1.6, 1.5, 3.9], rotation_y(0.4))
     env = projected_envelope(box, Camera(K, 640, 480))
     assert fit_depth(box, K, env) == pytest.approx(12.0, rel=3e-3)  # sanity: exact target, exact depth
-    errs = [(fit_depth(Box3D(a["center_cam"], a["dimensions"], a["R_cam"]), k, a["bbox2D_tight"])
-             - a["center_cam"][2]) / a["center_cam"][2] for a, k in clean_objects]
+    errs = [
+        (fit_depth(Box3D(a["center_cam"], a["dimensions"], a["R_cam"]), k, a["bbox2D_tight"]) - a["center_cam"][2])
+        / a["center_cam"][2]
+        for a, k in clean_objects
+    ]
     assert np.median(errs) > 0.02  # the tight box is smaller than the cuboid's envelope: fits too far
     assert np.mean(np.abs(errs) > 0.05) > 0.3

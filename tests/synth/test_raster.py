@@ -71,8 +71,13 @@ def test_coverage_pass_matches_main_pass_pixel_for_pixel():
 
 
 def test_clip_near_keeps_only_the_part_in_front():
-    v = tri([[[0, 0, -1.0], [1, 0, 3.0], [0, 1, 3.0]], [[0, 0, -1.0], [1, 0, -2.0], [0, 1, 3.0]],
-             [[0, 0, -1.0], [1, 0, -2.0], [0, 1, -3.0]]])
+    v = tri(
+        [
+            [[0, 0, -1.0], [1, 0, 3.0], [0, 1, 3.0]],
+            [[0, 0, -1.0], [1, 0, -2.0], [0, 1, 3.0]],
+            [[0, 0, -1.0], [1, 0, -2.0], [0, 1, -3.0]],
+        ]
+    )
     out, mats, objs = raster.clip_near(v, np.arange(3, dtype=np.int32), np.arange(3, dtype=np.int32), 0.1)
     assert sorted(objs.tolist()) == [0, 0, 1]  # one vertex behind: 2 triangles; two behind: 1; three: none
     assert out[:, :, 2].min() >= 0.1 - 1e-12

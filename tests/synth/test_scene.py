@@ -37,8 +37,16 @@ def make_scene(items, width=320, height=240) -> Scene:
     cam_w = np.array([0.0, -CAM_H, 0.0])
     light = Light(np.full(3, 0.4), np.array([0.3, -0.8, -0.5]), np.ones(3), np.zeros(3), np.zeros(3), 1.0)
     look = Look(np.ones(3), 0.5, 0.1, 1.0, (0, 0), np.array([0.7, 0.75, 0.8, 0.3, 0.4, 0.8, 0.0, 0.0]))
-    scene = Scene("street", Camera(K * [[width / 320], [height / 240], [1]], width, height), np.eye(3), cam_w,
-                  b.build(to_local=False), mats, light, look)
+    scene = Scene(
+        "street",
+        Camera(K * [[width / 320], [height / 240], [1]], width, height),
+        np.eye(3),
+        cam_w,
+        b.build(to_local=False),
+        mats,
+        light,
+        look,
+    )
     for comp, centre, yaw in items:
         R = rotation_y(yaw)
         t_w = np.asarray(centre, dtype=np.float64) + cam_w
@@ -113,8 +121,11 @@ def test_tight_box_of_a_visible_cuboid_is_its_projection_on_pixel_centres():
     ann = annotate(s, s.camera, render(s))[0]
     x1, y1, x2, y2 = ann["bbox2D_proj"]
     assert ann["bbox2D_tight"] == [np.ceil(x1), np.ceil(y1), np.floor(x2), np.floor(y2)]
-    np.testing.assert_allclose(ann["bbox3D_cam"], cuboid_corners(np.array(ann["center_cam"]),
-                               np.array(ann["dimensions"]), np.array(ann["R_cam"]))[0], atol=1e-6)
+    np.testing.assert_allclose(
+        ann["bbox3D_cam"],
+        cuboid_corners(np.array(ann["center_cam"]), np.array(ann["dimensions"]), np.array(ann["R_cam"]))[0],
+        atol=1e-6,
+    )
 
 
 def test_truncation_is_the_fraction_of_the_silhouette_outside_the_image():
@@ -165,9 +176,13 @@ def test_objects_rest_on_the_ground_or_on_their_support():
 def test_objects_hidden_completely_by_other_objects_are_left_out_and_counted():
     from refineany3d.synth.layout import drop_hidden
 
-    s = scene_with(lambda m: [(cuboid(4.0, 3.0, 1.0, m), [0.0, CAM_H - 1.5, 6.0], 0.0),
-                              (cuboid(1.0, 1.0, 1.0, m), [0.0, CAM_H - 0.5, 12.0], 0.0),
-                              (cuboid(1.0, 1.0, 1.0, m), [5.5, CAM_H - 0.5, 12.0], 0.0)])
+    s = scene_with(
+        lambda m: [
+            (cuboid(4.0, 3.0, 1.0, m), [0.0, CAM_H - 1.5, 6.0], 0.0),
+            (cuboid(1.0, 1.0, 1.0, m), [0.0, CAM_H - 0.5, 12.0], 0.0),
+            (cuboid(1.0, 1.0, 1.0, m), [5.5, CAM_H - 0.5, 12.0], 0.0),
+        ]
+    )
     drop_hidden(s)
     assert s.hidden_dropped == 1 and len(s.objects) == 2
     assert s.objects[1].box.center[0] == 5.5

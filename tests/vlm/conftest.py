@@ -24,9 +24,14 @@ from refineany3d.vlm.tokens import get_scheme  # noqa: E402
 
 def small_cfg(**kw) -> VLMConfig:
     """A test config: tiny model, batch 4, short stages (the paper's lrs would need many steps)."""
-    base = dict(batch_size=4, max_cot_tokens=12, decode_batch_size=8, eval_max_samples=9,
-                stage1=VLMStage1Config(subsample=1.0, max_steps=3, weight_decay=0.1),
-                stage2=VLMStage2Config(lr=2e-3, max_steps=3))
+    base = dict(
+        batch_size=4,
+        max_cot_tokens=12,
+        decode_batch_size=8,
+        eval_max_samples=9,
+        stage1=VLMStage1Config(subsample=1.0, max_steps=3, weight_decay=0.1),
+        stage2=VLMStage2Config(lr=2e-3, max_steps=3),
+    )
     base.update(kw)
     return VLMConfig(**base)
 
@@ -45,12 +50,14 @@ def train_examples(vlm_data):
 @pytest.fixture(scope="session")
 def tiny_base(tmp_path_factory):
     from refineany3d.vlm.builder import build_tiny
+
     return build_tiny(tmp_path_factory.mktemp("tiny") / "base", VLMConfig().tiny, seed=0)
 
 
 @pytest.fixture(scope="session")
 def stage1_dir(tmp_path_factory, vlm_data, train_examples):
     from refineany3d.vlm.train import train_vlm_stage
+
     examples, counts = train_examples
     out = tmp_path_factory.mktemp("s1") / "stage1"
     train_vlm_stage(1, small_cfg(), examples, counts, vlm_data["crops"], out, corpus=[e.answer for e in examples])
@@ -60,6 +67,7 @@ def stage1_dir(tmp_path_factory, vlm_data, train_examples):
 @pytest.fixture(scope="session")
 def stage2_dir(tmp_path_factory, vlm_data, train_examples, stage1_dir):
     from refineany3d.vlm.train import train_vlm_stage
+
     examples, counts = train_examples
     out = tmp_path_factory.mktemp("s2") / "stage2"
     train_vlm_stage(2, small_cfg(), examples, counts, vlm_data["crops"], out, init_dir=stage1_dir)
@@ -69,6 +77,7 @@ def stage2_dir(tmp_path_factory, vlm_data, train_examples, stage1_dir):
 @pytest.fixture(scope="session")
 def refiner_dir(tmp_path_factory, stage2_dir):
     from refineany3d.vlm.export import export_refiner
+
     out = tmp_path_factory.mktemp("refiner") / "refiner"
     export_refiner(stage2_dir, out, t_max=2)
     return out

@@ -23,6 +23,7 @@ def test_tiny_folder_is_an_ordinary_qwen3vl_checkpoint(tiny_base):
     assert model.config.tie_word_embeddings is False
     # the Qwen2 pre-tokenizer: its split regex, digits one by one, a space before a digit on its own
     from transformers.models.qwen2.tokenization_qwen2 import PRETOKENIZE_REGEX
+
     assert PRETOKENIZE_REGEX[:40] in str(proc.tokenizer.backend_tokenizer.pre_tokenizer)
     assert proc.tokenizer.tokenize("depth 123")[-4:] == ["Ġ", "1", "2", "3"]
     assert model.get_input_embeddings().weight.shape[0] >= len(proc.tokenizer) + 64  # padded rows, like Qwen3-VL
@@ -110,5 +111,8 @@ def test_no_silent_resize(tiny_base):
     check_grid(enc["image_grid_thw"], side, 16)
     assert enc["image_grid_thw"].tolist() == [[1, 20, 20]]
     with pytest.raises(RuntimeError, match="resized"):
-        check_grid(proc.image_processor(images=[np.zeros((336, 336, 3), np.uint8)], return_tensors="pt")
-                   ["image_grid_thw"], 336, 16)
+        check_grid(
+            proc.image_processor(images=[np.zeros((336, 336, 3), np.uint8)], return_tensors="pt")["image_grid_thw"],
+            336,
+            16,
+        )

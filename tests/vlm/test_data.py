@@ -70,7 +70,7 @@ def test_collate_pads_right_for_training_and_left_for_decoding(encoder, vlm_data
     assert (b["labels"][short, n:] == -100).all() and (b["attention_mask"][short, n:] == 0).all()
     left = collate(items, pad, padding_side="left")
     assert (left["attention_mask"][short, : width - n] == 0).all()
-    assert torch.equal(left["input_ids"][short, width - n:], items[short]["input_ids"])
+    assert torch.equal(left["input_ids"][short, width - n :], items[short]["input_ids"])
 
 
 def test_stratified_subsample_keeps_every_action(train_examples):

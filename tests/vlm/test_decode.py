@@ -29,7 +29,7 @@ def run_grammar(vocab: ActionVocab, max_free: int, rng: np.random.Generator, adv
         ids = torch.cat([ids, nxt], 1)
         if int(nxt) == vocab.end_id:
             break
-    return ids[0, prompt.shape[1]:].tolist()
+    return ids[0, prompt.shape[1] :].tolist()
 
 
 @pytest.mark.parametrize("max_free", [0, 1, 5])
@@ -83,6 +83,12 @@ def test_joint_scheme_model_decodes(tiny_base, images):
     model, proc = load_vlm(tiny_base)
     scheme = get_scheme("joint")
     add_action_tokens(model, proc.tokenizer, scheme)
-    res = decode_images(model.eval(), Encoder(proc, scheme, 102400), resolve_vocab(proc.tokenizer, scheme), images[:2],
-                        use_cot=True, max_cot_tokens=4)
+    res = decode_images(
+        model.eval(),
+        Encoder(proc, scheme, 102400),
+        resolve_vocab(proc.tokenizer, scheme),
+        images[:2],
+        use_cot=True,
+        max_cot_tokens=4,
+    )
     assert all(r.valid and r.text.count("<act_") == 1 for r in res)

@@ -11,13 +11,28 @@ from refineany3d.actions import STEP_ALPHA
 
 
 def test_export_writes_a_servable_folder_with_the_contract(refiner_dir):
-    for name in ("config.json", "model.safetensors", "tokenizer.json", "tokenizer_config.json", "processor_config.json",
-                 "chat_template.jinja", "generation_config.json", "action_tokens.json", "run.json"):
+    for name in (
+        "config.json",
+        "model.safetensors",
+        "tokenizer.json",
+        "tokenizer_config.json",
+        "processor_config.json",
+        "chat_template.jinja",
+        "generation_config.json",
+        "action_tokens.json",
+        "run.json",
+    ):
         assert (refiner_dir / name).is_file(), name
     c = json.loads((refiner_dir / "action_tokens.json").read_text())
     assert c["scheme"] == "factored" and c["t_max"] == 2 and c["image_side"] == 320
-    assert [t["token"] for t in c["tokens"]] == ["<depth_closer>", "<depth_ok>", "<depth_farther>", "<step_small>",
-                                                 "<step_medium>", "<step_large>"]
+    assert [t["token"] for t in c["tokens"]] == [
+        "<depth_closer>",
+        "<depth_ok>",
+        "<depth_farther>",
+        "<step_small>",
+        "<step_medium>",
+        "<step_large>",
+    ]
     assert [t.get("direction") for t in c["tokens"][:3]] == [-1, 0, 1]
     assert [t["alpha"] for t in c["tokens"][3:]] == list(STEP_ALPHA)
     assert c["label"].startswith("tiny random-init") and c["tiny_model"]
@@ -29,6 +44,7 @@ def test_export_writes_a_servable_folder_with_the_contract(refiner_dir):
 
 def test_the_export_reloads_offline_with_the_auto_classes(refiner_dir):
     from transformers import AutoModelForImageTextToText, AutoProcessor
+
     c = json.loads((refiner_dir / "action_tokens.json").read_text())
     proc = AutoProcessor.from_pretrained(refiner_dir, local_files_only=True)
     model = AutoModelForImageTextToText.from_pretrained(refiner_dir, local_files_only=True)

@@ -14,8 +14,15 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 
-VLM = {"batch_size": 4, "max_cot_tokens": 8, "eval_max_samples": 9, "decode_batch_size": 9, "cpu_threads": 1,
-       "stage1": {"subsample": 0.5, "max_steps": 2}, "stage2": {"lr": 1e-3, "max_steps": 3}}
+VLM = {
+    "batch_size": 4,
+    "max_cot_tokens": 8,
+    "eval_max_samples": 9,
+    "decode_batch_size": 9,
+    "cpu_threads": 1,
+    "stage1": {"subsample": 0.5, "max_steps": 2},
+    "stage2": {"lr": 1e-3, "max_steps": 3},
+}
 
 
 def free_port() -> int:
@@ -26,18 +33,37 @@ def free_port() -> int:
 
 def test_stage_clis_with_a_two_process_stage2(vlm_data, tmp_path):
     from stages import export_vlm, train_stage1
+
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"vlm": VLM, "refine": {"t_max": 2}}))
     data = ["--samples", str(vlm_data["samples"]), "--cot", str(vlm_data["cot"]), "--crops", str(vlm_data["crops"])]
-    train_stage1.main(["--params", str(params), *data, "--out", str(tmp_path / "stage1"),
-                       "--metrics", str(tmp_path / "s1.json")])
+    train_stage1.main(
+        ["--params", str(params), *data, "--out", str(tmp_path / "stage1"), "--metrics", str(tmp_path / "s1.json")]
+    )
     s1 = json.loads((tmp_path / "s1.json").read_text())
     assert s1["stage"] == 1 and s1["steps"] == 2 and s1["label"].startswith("tiny random-init")
 
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", str(free_port()),
-           "-m", "stages.train_stage2", "--params", str(params), *data, "--init", str(tmp_path / "stage1"),
-           "--out", str(tmp_path / "stage2"), "--metrics", str(tmp_path / "s2.json")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        str(free_port()),
+        "-m",
+        "stages.train_stage2",
+        "--params",
+        str(params),
+        *data,
+        "--init",
+        str(tmp_path / "stage1"),
+        "--out",
+        str(tmp_path / "stage2"),
+        "--metrics",
+        str(tmp_path / "s2.json"),
+    ]
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
     run = json.loads((tmp_path / "stage2" / "run.json").read_text())
@@ -50,7 +76,17 @@ def test_stage_clis_with_a_two_process_stage2(vlm_data, tmp_path):
         assert 0.0 <= ev[mode]["full_acc"] <= ev[mode]["dir_acc"] <= 1.0 and ev[mode]["valid_rate"] == 1.0
     assert ev["without_cot"]["mean_generated_tokens"] <= 2
 
-    export_vlm.main(["--params", str(params), "--model", str(tmp_path / "stage2"), "--out", str(tmp_path / "refiner"),
-                     "--metrics", str(tmp_path / "export.json")])
+    export_vlm.main(
+        [
+            "--params",
+            str(params),
+            "--model",
+            str(tmp_path / "stage2"),
+            "--out",
+            str(tmp_path / "refiner"),
+            "--metrics",
+            str(tmp_path / "export.json"),
+        ]
+    )
     ex = json.loads((tmp_path / "export.json").read_text())
     assert ex["contract"]["t_max"] == 2 and ex["self_check"]["action"]

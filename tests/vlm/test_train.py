@@ -75,13 +75,13 @@ def test_loss_falls_when_overfitting_8_samples(stage1_dir, vlm_data, train_examp
     assert losses[-1] < 0.35 * losses[0], losses
 
 
-def test_resume_from_a_checkpoint_gives_the_uninterrupted_result(stage1_dir, vlm_data, train_examples, tmp_path,
-                                                                 make_cfg):
+def test_resume_from_a_checkpoint_gives_the_uninterrupted_result(
+    stage1_dir, vlm_data, train_examples, tmp_path, make_cfg
+):
     examples, counts = train_examples
     cfg = make_cfg(checkpoint_every=2, stage2=VLMStage2Config(lr=2e-3, max_steps=4))
     out = tmp_path / "s2"
-    full = train_vlm_stage(2, cfg, examples[:16], counts, vlm_data["crops"], out, init_dir=stage1_dir,
-                           keep_state=True)
+    full = train_vlm_stage(2, cfg, examples[:16], counts, vlm_data["crops"], out, init_dir=stage1_dir, keep_state=True)
     state = json.loads((tmp_path / "s2.work" / "state.json").read_text())
     assert state["step"] == 2 and full["resumed_from_step"] == 0
     reference = weights(out)
@@ -99,20 +99,23 @@ def test_plain_text_ablation_runs_end_to_end(vlm_data, tmp_path, make_cfg):
     """No new tokens: stage 1 has nothing to train (and says so), stage 2 and the export still work."""
     from refineany3d.vlm.data import load_examples
     from refineany3d.vlm.export import export_refiner
+
     cfg = make_cfg(token_scheme="plain", stage2=VLMStage2Config(lr=2e-3, max_steps=1))
     scheme = get_scheme("plain")
     examples, counts = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True)
     assert examples[0].answer.splitlines()[-1] in {scheme.action_line(a) for a in scheme.actions}
-    s1 = train_vlm_stage(1, cfg, examples, counts, vlm_data["crops"], tmp_path / "s1",
-                         corpus=[e.answer for e in examples])
+    s1 = train_vlm_stage(
+        1, cfg, examples, counts, vlm_data["crops"], tmp_path / "s1", corpus=[e.answer for e in examples]
+    )
     assert s1["steps"] == 0 and "nothing to train" in s1["skipped"]
     s2 = train_vlm_stage(2, cfg, examples[:4], counts, vlm_data["crops"], tmp_path / "s2", init_dir=tmp_path / "s1")
     assert s2["steps"] == 1
     res = export_refiner(tmp_path / "s2", tmp_path / "refiner", t_max=2, max_cot_tokens=4)
     assert res["contract"]["scheme"] == "plain" and res["contract"]["tokens"] == []
     with pytest.raises(ValueError, match="token scheme"):
-        train_vlm_stage(2, make_cfg(), examples[:4], counts, vlm_data["crops"], tmp_path / "bad",
-                        init_dir=tmp_path / "s1")
+        train_vlm_stage(
+            2, make_cfg(), examples[:4], counts, vlm_data["crops"], tmp_path / "bad", init_dir=tmp_path / "s1"
+        )
 
 
 def test_gradient_checkpointing_gives_the_same_step(stage1_dir, vlm_data, train_examples, tmp_path, make_cfg):
@@ -120,8 +123,9 @@ def test_gradient_checkpointing_gives_the_same_step(stage1_dir, vlm_data, train_
     runs = {}
     for gc in (False, True):
         cfg = make_cfg(gradient_checkpointing=gc, stage2=VLMStage2Config(lr=2e-3, max_steps=2))
-        runs[gc] = train_vlm_stage(2, cfg, examples[:8], counts, vlm_data["crops"], tmp_path / f"gc{gc}",
-                                   init_dir=stage1_dir)
+        runs[gc] = train_vlm_stage(
+            2, cfg, examples[:8], counts, vlm_data["crops"], tmp_path / f"gc{gc}", init_dir=stage1_dir
+        )
     assert runs[True]["gradient_checkpointing_active"] and not runs[False]["gradient_checkpointing_active"]
     assert runs[True]["losses"] == pytest.approx(runs[False]["losses"], rel=1e-5)
     a, b = weights(tmp_path / "gcFalse"), weights(tmp_path / "gcTrue")

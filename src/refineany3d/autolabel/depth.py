@@ -59,8 +59,11 @@ def depth_path_of(image: dict, image_root: Path, depth_dir: str) -> Path:
                 return p
         return Path(depth_dir) / f"{stem}.png"
     if not image.get("depth_path"):
-        raise DataError(image.get("file_path", "?"), f"image {image.get('id')}",
-                        "no depth_path in the image record and no autolabel.depth_dir given")
+        raise DataError(
+            image.get("file_path", "?"),
+            f"image {image.get('id')}",
+            "no depth_path in the image record and no autolabel.depth_dir given",
+        )
     return image_root / image["depth_path"]
 
 
@@ -84,7 +87,11 @@ def smooth_field(shape: tuple[int, int], rng: np.random.Generator, px: int) -> n
     pixels) upsampled bicubically, rescaled to standard deviation 1."""
     h, w = shape
     coarse = rng.standard_normal((max(2, h // max(px, 1) + 1), max(2, w // max(px, 1) + 1))).astype(np.float32)
-    n = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC) if px > 1 else rng.standard_normal(shape).astype(np.float32)
+    n = (
+        cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
+        if px > 1
+        else rng.standard_normal(shape).astype(np.float32)
+    )
     return n / max(float(n.std()), 1e-6)
 
 

@@ -76,8 +76,9 @@ def unit_ray(camera: Camera, uv: np.ndarray) -> np.ndarray:
     return ray / np.linalg.norm(ray)
 
 
-def lifted_box(camera: Camera, uv: np.ndarray, z_surface: float, dims: np.ndarray, down: np.ndarray,
-               alpha: float) -> tuple[Box3D, float]:
+def lifted_box(
+    camera: Camera, uv: np.ndarray, z_surface: float, dims: np.ndarray, down: np.ndarray, alpha: float
+) -> tuple[Box3D, float]:
     """The box with its centre on the ray through uv behind the surface point, and the offset."""
     ray = unit_ray(camera, uv)
     probe = ray * z_surface / ray[2]
@@ -117,8 +118,16 @@ def rotations_about(down: np.ndarray, alphas: np.ndarray, center: np.ndarray) ->
     return np.stack([x, np.broadcast_to(g, x.shape), np.cross(x, g)], axis=2)
 
 
-def fit_shape(camera: Camera, box2d: np.ndarray, z_surface: float, prior: np.ndarray, down: np.ndarray,
-              yaw_steps: int, fit_yaw: bool, fit_dims: bool) -> tuple[Box3D, float]:
+def fit_shape(
+    camera: Camera,
+    box2d: np.ndarray,
+    z_surface: float,
+    prior: np.ndarray,
+    down: np.ndarray,
+    yaw_steps: int,
+    fit_yaw: bool,
+    fit_dims: bool,
+) -> tuple[Box3D, float]:
     """The (yaw, dims scale) whose projected envelope (clipped to the image) best matches box2d,
     all candidates at once; returns the box and its surface offset."""
     box2d = np.asarray(box2d, dtype=np.float64)
@@ -139,8 +148,14 @@ def fit_shape(camera: Camera, box2d: np.ndarray, z_surface: float, prior: np.nda
     return Box3D(centers[k], dims[k], R[k]), float(off[k])
 
 
-def fit_down(depth: np.ndarray, camera: Camera, rng: np.random.Generator, iters: int = 128,
-             lower_fraction: float = 0.5, max_points: int = 2000) -> np.ndarray:
+def fit_down(
+    depth: np.ndarray,
+    camera: Camera,
+    rng: np.random.Generator,
+    iters: int = 128,
+    lower_fraction: float = 0.5,
+    max_points: int = 2000,
+) -> np.ndarray:
     """The support plane's downward normal (3,) from the lower part of the depth map (RANSAC,
     inlier band 2% of the depth); DEFAULT_DOWN when too few points or no near-horizontal plane."""
     h, w = depth.shape
@@ -167,8 +182,18 @@ def fit_down(depth: np.ndarray, camera: Camera, rng: np.random.Generator, iters:
     return DEFAULT_DOWN.copy() if count[best] < 0.2 * len(pts) else n[best]
 
 
-def lift_box(depth: np.ndarray, camera: Camera, box2d: np.ndarray, prior: np.ndarray, down: np.ndarray,
-             fraction: float, percentile: float, yaw_steps: int, fit_yaw: bool, fit_dims: bool) -> Lifted | None:
+def lift_box(
+    depth: np.ndarray,
+    camera: Camera,
+    box2d: np.ndarray,
+    prior: np.ndarray,
+    down: np.ndarray,
+    fraction: float,
+    percentile: float,
+    yaw_steps: int,
+    fit_yaw: bool,
+    fit_dims: bool,
+) -> Lifted | None:
     """The lifted 3D box of one 2D box, or None when the region has no valid depth."""
     z_s, n, spread = surface_depth(depth, box2d, fraction, percentile)
     if not np.isfinite(z_s) or z_s <= 0:
@@ -177,5 +202,13 @@ def lift_box(depth: np.ndarray, camera: Camera, box2d: np.ndarray, prior: np.nda
     return Lifted(box, z_s, off, float(1.0 / (1.0 + spread)), n)
 
 
-__all__ = ["Lifted", "fit_down", "fit_shape", "inner_region", "lift_box", "lifted_box", "surface_depth",
-           "surface_offset"]
+__all__ = [
+    "Lifted",
+    "fit_down",
+    "fit_shape",
+    "inner_region",
+    "lift_box",
+    "lifted_box",
+    "surface_depth",
+    "surface_offset",
+]

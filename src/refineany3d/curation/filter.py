@@ -29,10 +29,11 @@ import glob
 import io
 import itertools
 import re
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -51,22 +52,50 @@ _F64_3 = pa.list_(pa.float64(), 3)
 _F64_4 = pa.list_(pa.float64(), 4)
 _F64_9 = pa.list_(pa.float64(), 9)
 
-ANNOTATION_SCHEMA = pa.schema([
-    ("ann_id", pa.int64()), ("image_id", pa.int64()), ("dataset", pa.string()), ("split", pa.string()),
-    ("source_file", pa.string()), ("image_root", pa.string()), ("file_path", pa.string()),
-    ("width", pa.int32()), ("height", pa.int32()), ("K", _F64_9), ("category_id", pa.int32()),
-    ("category_name", pa.string()), ("center_cam", _F64_3), ("dimensions", _F64_3), ("R_cam", _F64_9),
-    ("bbox2D_tight", _F64_4), ("bbox2D_proj", _F64_4), ("bbox2D_trunc", _F64_4),
-    ("truncation", pa.float64()), ("visibility", pa.float64()), ("depth", pa.float64()), ("s_obj", pa.float64()),
-    ("geom_truncation", pa.float64()), ("iou_tight_proj", pa.float64()),
-    # additions of this stage (docs/data_contracts.md)
-    ("footprint_source", pa.string()), ("footprint_w", pa.float64()), ("footprint_h", pa.float64()),
-    ("record", pa.string()),
-])
+ANNOTATION_SCHEMA = pa.schema(
+    [
+        ("ann_id", pa.int64()),
+        ("image_id", pa.int64()),
+        ("dataset", pa.string()),
+        ("split", pa.string()),
+        ("source_file", pa.string()),
+        ("image_root", pa.string()),
+        ("file_path", pa.string()),
+        ("width", pa.int32()),
+        ("height", pa.int32()),
+        ("K", _F64_9),
+        ("category_id", pa.int32()),
+        ("category_name", pa.string()),
+        ("center_cam", _F64_3),
+        ("dimensions", _F64_3),
+        ("R_cam", _F64_9),
+        ("bbox2D_tight", _F64_4),
+        ("bbox2D_proj", _F64_4),
+        ("bbox2D_trunc", _F64_4),
+        ("truncation", pa.float64()),
+        ("visibility", pa.float64()),
+        ("depth", pa.float64()),
+        ("s_obj", pa.float64()),
+        ("geom_truncation", pa.float64()),
+        ("iou_tight_proj", pa.float64()),
+        # additions of this stage (docs/data_contracts.md)
+        ("footprint_source", pa.string()),
+        ("footprint_w", pa.float64()),
+        ("footprint_h", pa.float64()),
+        ("record", pa.string()),
+    ]
+)
 ANNOTATION_COLUMNS = tuple(ANNOTATION_SCHEMA.names)
 
-REJECT_SCHEMA = pa.schema([("stage", pa.string()), ("ann_id", pa.int64()), ("sample_id", pa.string()),
-                           ("record", pa.string()), ("reason", pa.string())])
+REJECT_SCHEMA = pa.schema(
+    [
+        ("stage", pa.string()),
+        ("ann_id", pa.int64()),
+        ("sample_id", pa.string()),
+        ("record", pa.string()),
+        ("reason", pa.string()),
+    ]
+)
 
 _ANN_RECORD = re.compile(r"^annotations\[(\d+)\] \(id (.*)\)$")
 _IMG_RECORD = re.compile(r"^images\[(\d+)\] \(id (.*)\)$")
@@ -146,15 +175,32 @@ def _ints(values: list[Any]) -> np.ndarray:
 
 _U3, _U4, _U33 = [UNSET] * 3, [UNSET] * 4, [[UNSET] * 3] * 3
 # Layout of the per-annotation float block: name -> (first column, width).
-_BLOCK = {"center_cam": (0, 3), "dimensions": (3, 3), "R_cam": (6, 9), "bbox2D_tight": (15, 4),
-          "bbox2D_proj": (19, 4), "bbox2D_trunc": (23, 4), "truncation": (27, 1), "visibility": (28, 1)}
+_BLOCK = {
+    "center_cam": (0, 3),
+    "dimensions": (3, 3),
+    "R_cam": (6, 9),
+    "bbox2D_tight": (15, 4),
+    "bbox2D_proj": (19, 4),
+    "bbox2D_trunc": (23, 4),
+    "truncation": (27, 1),
+    "visibility": (28, 1),
+}
 _BLOCK_WIDTH = 29
 
 
 def _block_row(a: dict) -> list:
     R = a["R_cam"]
-    return (a["center_cam"] + a["dimensions"] + R[0] + R[1] + R[2] + a["bbox2D_tight"] + a["bbox2D_proj"]
-            + a["bbox2D_trunc"] + [a["truncation"], a["visibility"]])
+    return (
+        a["center_cam"]
+        + a["dimensions"]
+        + R[0]
+        + R[1]
+        + R[2]
+        + a["bbox2D_tight"]
+        + a["bbox2D_proj"]
+        + a["bbox2D_trunc"]
+        + [a["truncation"], a["visibility"]]
+    )
 
 
 def _block_fast(anns: list[dict]) -> np.ndarray | None:
@@ -178,8 +224,9 @@ def _block_safe(anns: list[dict]) -> np.ndarray:
             block[:, c] = _scalar_floats(anns, key)
         else:
             default = _U33 if key == "R_cam" else [UNSET] * w
-            block[:, c:c + w] = _floats([np.ravel(np.asarray(a.get(key, default), dtype=object)).tolist()
-                                         for a in anns], w)
+            block[:, c : c + w] = _floats(
+                [np.ravel(np.asarray(a.get(key, default), dtype=object)).tolist() for a in anns], w
+            )
     return block
 
 
@@ -188,7 +235,7 @@ def float_block(anns: list[dict]) -> dict[str, np.ndarray]:
     and visibility (N,) of the annotations (missing -> -1, malformed -> NaN)."""
     block = _block_fast(anns)
     block = _block_safe(anns) if block is None else block
-    return {k: (block[:, c] if w == 1 else block[:, c:c + w]) for k, (c, w) in _BLOCK.items()}
+    return {k: (block[:, c] if w == 1 else block[:, c : c + w]) for k, (c, w) in _BLOCK.items()}
 
 
 def source_name(path: str | Path, image_root: str | Path) -> str:
@@ -237,9 +284,12 @@ def _flatten(ds: Omni3DDataset, raw_index: np.ndarray, source: str, image_root: 
     info = ds.info if isinstance(ds.info, dict) else {}
     ann_id = _ints([a.get("id", -1) for a in anns])
     cols = {
-        "ann_id": ann_id, "image_id": image_id,
-        "dataset": np.full(n, dataset_name(ds), dtype=object), "split": np.full(n, str(info.get("split", "")), dtype=object),
-        "source_file": np.full(n, source, dtype=object), "image_root": np.full(n, image_root, dtype=object),
+        "ann_id": ann_id,
+        "image_id": image_id,
+        "dataset": np.full(n, dataset_name(ds), dtype=object),
+        "split": np.full(n, str(info.get("split", "")), dtype=object),
+        "source_file": np.full(n, source, dtype=object),
+        "image_root": np.full(n, image_root, dtype=object),
         "file_path": np.array([im["file_path"] for im in images] + [""], dtype=object)[ii],
         "width": np.array([int(im["width"]) for im in images] + [0], dtype=np.int32)[ii],
         "height": np.array([int(im["height"]) for im in images] + [0], dtype=np.int32)[ii],
@@ -248,8 +298,10 @@ def _flatten(ds: Omni3DDataset, raw_index: np.ndarray, source: str, image_root: 
         "category_name": np.array([str(a["category_name"]) for a in anns], dtype=object),
         "valid3D": np.array([bool(a.get("valid3D", True)) for a in anns], dtype=bool),
         "behind_camera": np.array([bool(a.get("behind_camera", False)) for a in anns], dtype=bool),
-        "record": np.array([f"{source}: annotations[{j}] (id {a.get('id', '?')})" for j, a in zip(raw_index.tolist(), anns)],
-                           dtype=object),
+        "record": np.array(
+            [f"{source}: annotations[{j}] (id {a.get('id', '?')})" for j, a in zip(raw_index.tolist(), anns)],
+            dtype=object,
+        ),
         **float_block(anns),
     }
     return cols
@@ -266,8 +318,14 @@ def reader_rejects(ds: Omni3DDataset, source: str) -> tuple[list[dict], int]:
         m = _IMG_RECORD.match(sk.record)
         if m:
             image_reason[m.group(2)] = sk.reason
-            rows.append({"stage": STAGE, "ann_id": -1, "record": f"{source}: {sk.record}",
-                         "reason": f"reader: image rejected: {sk.reason}"})
+            rows.append(
+                {
+                    "stage": STAGE,
+                    "ann_id": -1,
+                    "record": f"{source}: {sk.record}",
+                    "reason": f"reader: image rejected: {sk.reason}",
+                }
+            )
     n_ann = 0
     for sk in ds.skipped:
         m = _ANN_RECORD.match(sk.record)
@@ -278,8 +336,15 @@ def reader_rejects(ds: Omni3DDataset, source: str) -> tuple[list[dict], int]:
         img = _NOT_IN_IMAGES.match(reason)
         if img and img.group(1) in image_reason:
             reason = f"image {img.group(1)} rejected: {image_reason[img.group(1)]}"
-        rows.append({"stage": STAGE, "ann_id": _int_or(m.group(2), -1), "record": f"{source}: {sk.record}",
-                     "reason": f"reader: {reason}", "_raw_index": int(m.group(1))})
+        rows.append(
+            {
+                "stage": STAGE,
+                "ann_id": _int_or(m.group(2), -1),
+                "record": f"{source}: {sk.record}",
+                "reason": f"reader: {reason}",
+                "_raw_index": int(m.group(1)),
+            }
+        )
     return rows, n_ann
 
 
@@ -404,8 +469,10 @@ def _fails_behind(c: Cols, g: FilterConfig) -> np.ndarray:
 
 
 def _why_behind(c: Cols, idx: np.ndarray, g: FilterConfig) -> list[str]:
-    return ["behind the camera (behind_camera flag)" if flag else f"behind the camera (a corner has z = {z:.3f} <= 0)"
-            for flag, z in zip(_vals(c, "behind_camera", idx), _vals(c, "min_corner_z", idx))]
+    return [
+        "behind the camera (behind_camera flag)" if flag else f"behind the camera (a corner has z = {z:.3f} <= 0)"
+        for flag, z in zip(_vals(c, "behind_camera", idx), _vals(c, "min_corner_z", idx))
+    ]
 
 
 def _fails_footprint(c: Cols, g: FilterConfig) -> np.ndarray:
@@ -415,10 +482,14 @@ def _fails_footprint(c: Cols, g: FilterConfig) -> np.ndarray:
 
 def _why_footprint(c: Cols, idx: np.ndarray, g: FilterConfig) -> list[str]:
     m = g.min_footprint_px
-    return [f"2D footprint {w:.2f}x{h:.2f} px < {m:g}x{m:g} ({src})" if src else
-            "2D footprint: no 2D box (bbox2D_tight, bbox2D_trunc and bbox2D_proj all unset)"
-            for w, h, src in zip(_vals(c, "footprint_w", idx), _vals(c, "footprint_h", idx),
-                                 _vals(c, "footprint_source", idx))]
+    return [
+        f"2D footprint {w:.2f}x{h:.2f} px < {m:g}x{m:g} ({src})"
+        if src
+        else "2D footprint: no 2D box (bbox2D_tight, bbox2D_trunc and bbox2D_proj all unset)"
+        for w, h, src in zip(
+            _vals(c, "footprint_w", idx), _vals(c, "footprint_h", idx), _vals(c, "footprint_source", idx)
+        )
+    ]
 
 
 def _fails_visibility(c: Cols, g: FilterConfig) -> np.ndarray:
@@ -426,9 +497,12 @@ def _fails_visibility(c: Cols, g: FilterConfig) -> np.ndarray:
 
 
 def _why_visibility(c: Cols, idx: np.ndarray, g: FilterConfig) -> list[str]:
-    return [f"visibility {v:.3f} < {g.min_visibility_nuscenes:g} (nuScenes)" if nus else
-            f"visibility {v:.3f} < {g.min_visibility:g}"
-            for v, nus in zip(_vals(c, "visibility", idx), _vals(c, "is_nuscenes", idx))]
+    return [
+        f"visibility {v:.3f} < {g.min_visibility_nuscenes:g} (nuScenes)"
+        if nus
+        else f"visibility {v:.3f} < {g.min_visibility:g}"
+        for v, nus in zip(_vals(c, "visibility", idx), _vals(c, "is_nuscenes", idx))
+    ]
 
 
 def _fails_iou(c: Cols, g: FilterConfig) -> np.ndarray:
@@ -453,15 +527,27 @@ RULES: tuple[Rule, ...] = (
     ("valid3D", lambda c, g: ~c["valid3D"], lambda c, idx, g: ["valid3D is false"] * len(idx)),
     ("behind_camera", _fails_behind, _why_behind),
     ("footprint", _fails_footprint, _why_footprint),
-    ("metadata_nan", lambda c, g: ~np.isfinite(c["truncation"]) | ~np.isfinite(c["visibility"]),
-     _format("truncation/visibility not a number ({}, {})", "truncation", "visibility")),
-    ("truncation", lambda c, g: ~_meta_pass(c["truncation"], c["truncation"] <= g.max_truncation + EPS, g),
-     _format("truncation {:.3f} > {g.max_truncation:g}", "truncation")),
+    (
+        "metadata_nan",
+        lambda c, g: ~np.isfinite(c["truncation"]) | ~np.isfinite(c["visibility"]),
+        _format("truncation/visibility not a number ({}, {})", "truncation", "visibility"),
+    ),
+    (
+        "truncation",
+        lambda c, g: ~_meta_pass(c["truncation"], c["truncation"] <= g.max_truncation + EPS, g),
+        _format("truncation {:.3f} > {g.max_truncation:g}", "truncation"),
+    ),
     ("visibility", _fails_visibility, _why_visibility),
-    ("iou_tight_proj", _fails_iou, _format("IoU(bbox2D_tight, bbox2D_proj) {:.4f} <= {g.min_iou_tight_proj:g}",
-                                           "iou_tight_proj")),
-    ("geom_truncation", _fails_geom, _format("geometric truncation {:.4f} > {g.max_geom_truncation:g}",
-                                             "geom_truncation")),
+    (
+        "iou_tight_proj",
+        _fails_iou,
+        _format("IoU(bbox2D_tight, bbox2D_proj) {:.4f} <= {g.min_iou_tight_proj:g}", "iou_tight_proj"),
+    ),
+    (
+        "geom_truncation",
+        _fails_geom,
+        _format("geometric truncation {:.4f} > {g.max_geom_truncation:g}", "geom_truncation"),
+    ),
 )
 RULE_KEYS = ("reader",) + tuple(r[0] for r in RULES)
 
@@ -494,8 +580,9 @@ def kept_table(cols: dict[str, np.ndarray], keep: np.ndarray) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=ANNOTATION_SCHEMA)
 
 
-def retention_table(datasets: list[str], cols: dict[str, np.ndarray], rule: np.ndarray,
-                    reader_rows: list[dict]) -> dict:
+def retention_table(
+    datasets: list[str], cols: dict[str, np.ndarray], rule: np.ndarray, reader_rows: list[dict]
+) -> dict:
     """Per-dataset raw -> after-geometric counts (paper Tab. "Per-dataset retention"), with rule counts."""
     rows = []
     for name in sorted(set(datasets)):
@@ -505,12 +592,24 @@ def retention_table(datasets: list[str], cols: dict[str, np.ndarray], rule: np.n
         for k, (key, _, _) in enumerate(RULES):
             by_rule[key] = int(np.sum(mine & (rule == k)))
         raw, kept = int(mine.sum()) + n_reader, int(np.sum(mine & (rule < 0)))
-        rows.append({"dataset": name, "raw": raw, "after_geometric": kept,
-                     "pct": round(100.0 * kept / raw, 1) if raw else 0.0, "rejected_by_rule": by_rule})
+        rows.append(
+            {
+                "dataset": name,
+                "raw": raw,
+                "after_geometric": kept,
+                "pct": round(100.0 * kept / raw, 1) if raw else 0.0,
+                "rejected_by_rule": by_rule,
+            }
+        )
     raw, kept = sum(r["raw"] for r in rows), sum(r["after_geometric"] for r in rows)
     total_rules = {k: sum(r["rejected_by_rule"][k] for r in rows) for k in RULE_KEYS}
-    total = {"dataset": "Total", "raw": raw, "after_geometric": kept,
-             "pct": round(100.0 * kept / raw, 1) if raw else 0.0, "rejected_by_rule": total_rules}
+    total = {
+        "dataset": "Total",
+        "raw": raw,
+        "after_geometric": kept,
+        "pct": round(100.0 * kept / raw, 1) if raw else 0.0,
+        "rejected_by_rule": total_rules,
+    }
     n_img = sum(1 for r in reader_rows if ": images[" in r["record"])
     return {"stage": STAGE, "datasets": rows, "total": total, "images_rejected_by_reader": n_img}
 
@@ -525,8 +624,15 @@ def filter_columns(parts: list[tuple[dict[str, np.ndarray], list[dict], str]], c
     rej = np.nonzero(~keep)[0]
     n = len(rej)
     rule_rejects = pa.Table.from_arrays(
-        [pa.array([STAGE] * n, pa.string()), pa.array(cols["ann_id"][rej], pa.int64()), pa.array([""] * n, pa.string()),
-         pa.array(cols["record"][rej], pa.string()), pa.array(reason[rej], pa.string())], schema=REJECT_SCHEMA)
+        [
+            pa.array([STAGE] * n, pa.string()),
+            pa.array(cols["ann_id"][rej], pa.int64()),
+            pa.array([""] * n, pa.string()),
+            pa.array(cols["record"][rej], pa.string()),
+            pa.array(reason[rej], pa.string()),
+        ],
+        schema=REJECT_SCHEMA,
+    )
     rejects = pa.concat_tables([rejects_table([{**r, "stage": STAGE} for r in reader_rows]), rule_rejects])
     retention = retention_table([p[2] for p in parts], cols, rule, reader_rows)
     return FilterResult(kept_table(cols, keep), rejects, retention)
@@ -568,8 +674,14 @@ def retention_csv(ret: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_filter(cfg: FilterConfig, out: str | Path, rejects_out: str | Path, metrics_out: str | Path,
-               base: str | Path = ".", progress: bool = True) -> FilterResult:
+def run_filter(
+    cfg: FilterConfig,
+    out: str | Path,
+    rejects_out: str | Path,
+    metrics_out: str | Path,
+    base: str | Path = ".",
+    progress: bool = True,
+) -> FilterResult:
     """The DVC stage: resolve filter.inputs, filter, write annotations / rejects / retention (.json/.md/.csv)."""
     files = resolve_inputs(cfg.inputs, base)
     root = cfg.image_root if Path(cfg.image_root).is_absolute() else str(Path(base) / cfg.image_root)
@@ -586,7 +698,21 @@ def run_filter(cfg: FilterConfig, out: str | Path, rejects_out: str | Path, metr
 
 
 __all__ = [
-    "ANNOTATION_COLUMNS", "ANNOTATION_SCHEMA", "REJECT_SCHEMA", "RULES", "RULE_KEYS", "FilterResult",
-    "filter_columns", "filter_files", "first_failing_rule", "flatten_dataset", "load_file", "rejects_table",
-    "resolve_inputs", "retention_csv", "retention_markdown", "run_filter", "write_parquet",
+    "ANNOTATION_COLUMNS",
+    "ANNOTATION_SCHEMA",
+    "REJECT_SCHEMA",
+    "RULES",
+    "RULE_KEYS",
+    "FilterResult",
+    "filter_columns",
+    "filter_files",
+    "first_failing_rule",
+    "flatten_dataset",
+    "load_file",
+    "rejects_table",
+    "resolve_inputs",
+    "retention_csv",
+    "retention_markdown",
+    "run_filter",
+    "write_parquet",
 ]

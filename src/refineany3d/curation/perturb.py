@@ -35,10 +35,11 @@ import json
 import os
 import re
 import shutil
+from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -57,23 +58,61 @@ from .filter import REJECT_SCHEMA, fixed_list, is_set, rejects_table, write_parq
 STAGE = "perturb"
 FORMAT_VERSION = 1
 SAMPLES_PART, REJECTS_PART, MANIFEST = "_samples.parquet", "_rejects.parquet", "_manifest.json"
-REQUIRED_COLUMNS = ("ann_id", "image_id", "dataset", "split", "image_root", "file_path", "K", "category_id",
-                    "category_name", "center_cam", "dimensions", "R_cam", "bbox2D_tight", "bbox2D_proj")
+REQUIRED_COLUMNS = (
+    "ann_id",
+    "image_id",
+    "dataset",
+    "split",
+    "image_root",
+    "file_path",
+    "K",
+    "category_id",
+    "category_name",
+    "center_cam",
+    "dimensions",
+    "R_cam",
+    "bbox2D_tight",
+    "bbox2D_proj",
+)
 _SHARD_DIR = re.compile(r"^\d{5}$")
 
 _F64_3 = pa.list_(pa.float64(), 3)
 _F64_9 = pa.list_(pa.float64(), 9)
-SAMPLE_SCHEMA = pa.schema([
-    ("sample_id", pa.string()), ("ann_id", pa.int64()), ("image_id", pa.int64()), ("slot", pa.int32()),
-    ("r", pa.float64()), ("delta_z", pa.float64()), ("target_direction", pa.int32()),
-    ("target_magnitude", pa.int32()), ("target_tokens", pa.string()), ("depth", pa.float64()),
-    ("gt_depth", pa.float64()), ("s_obj", pa.float64()), ("center_cam", _F64_3), ("gt_center_cam", _F64_3),
-    ("dimensions", _F64_3), ("R_cam", _F64_9), ("K", _F64_9), ("crop_path", pa.string()),
-    ("crop_x0", pa.float64()), ("crop_y0", pa.float64()), ("crop_scale", pa.float64()), ("crop_size", pa.int32()),
-    ("category_id", pa.int32()), ("category_name", pa.string()), ("dataset", pa.string()), ("split", pa.string()),
-    ("shard", pa.int32()), ("attempts", pa.int32()), ("wireframe_w", pa.float64()), ("wireframe_h", pa.float64()),
-    ("rendered_path", pa.string()),
-])
+SAMPLE_SCHEMA = pa.schema(
+    [
+        ("sample_id", pa.string()),
+        ("ann_id", pa.int64()),
+        ("image_id", pa.int64()),
+        ("slot", pa.int32()),
+        ("r", pa.float64()),
+        ("delta_z", pa.float64()),
+        ("target_direction", pa.int32()),
+        ("target_magnitude", pa.int32()),
+        ("target_tokens", pa.string()),
+        ("depth", pa.float64()),
+        ("gt_depth", pa.float64()),
+        ("s_obj", pa.float64()),
+        ("center_cam", _F64_3),
+        ("gt_center_cam", _F64_3),
+        ("dimensions", _F64_3),
+        ("R_cam", _F64_9),
+        ("K", _F64_9),
+        ("crop_path", pa.string()),
+        ("crop_x0", pa.float64()),
+        ("crop_y0", pa.float64()),
+        ("crop_scale", pa.float64()),
+        ("crop_size", pa.int32()),
+        ("category_id", pa.int32()),
+        ("category_name", pa.string()),
+        ("dataset", pa.string()),
+        ("split", pa.string()),
+        ("shard", pa.int32()),
+        ("attempts", pa.int32()),
+        ("wireframe_w", pa.float64()),
+        ("wireframe_h", pa.float64()),
+        ("rendered_path", pa.string()),
+    ]
+)
 _LIST_WIDTH = {"center_cam": 3, "gt_center_cam": 3, "dimensions": 3, "R_cam": 9, "K": 9}
 
 
@@ -182,8 +221,9 @@ def annotation_geometry(row: dict, cfg: PerturbConfig) -> tuple[Box3D, np.ndarra
 # ---------------------------------------------------------------- drawing samples
 
 
-def draw_slot(slot: Slot, box: Box3D, K: np.ndarray, transform: CropTransform, rng: np.random.Generator,
-              cfg: PerturbConfig) -> SlotDraw | str:
+def draw_slot(
+    slot: Slot, box: Box3D, K: np.ndarray, transform: CropTransform, rng: np.random.Generator, cfg: PerturbConfig
+) -> SlotDraw | str:
     """Draw r for a slot until the perturbed box is in front and not degenerate; else the reason.
 
     The ray move translates every corner by the same vector, whose z is dz, so the perturbed
@@ -208,26 +248,57 @@ def draw_slot(slot: Slot, box: Box3D, K: np.ndarray, transform: CropTransform, r
     return f"slot {slot.index}: {cfg.max_attempts} draws rejected, last: {why} (r={r:+.3f})"
 
 
-def sample_record(row: dict, slot: Slot, draw: SlotDraw, box: Box3D, K: np.ndarray, transform: CropTransform,
-                  crop_path: str, shard: int) -> dict:
+def sample_record(
+    row: dict,
+    slot: Slot,
+    draw: SlotDraw,
+    box: Box3D,
+    K: np.ndarray,
+    transform: CropTransform,
+    crop_path: str,
+    shard: int,
+) -> dict:
     """One samples.parquet row: targets, perturbed + GT geometry, and what re-rendering needs."""
     action = slot.action
-    return {"sample_id": f"{row['ann_id']}_{slot.index}", "ann_id": int(row["ann_id"]), "image_id": int(row["image_id"]),
-            "slot": slot.index, "r": draw.r, "delta_z": draw.delta_z, "target_direction": int(action.direction),
-            "target_magnitude": int(action.magnitude), "target_tokens": action.tokens, "depth": draw.box.depth,
-            "gt_depth": box.depth, "s_obj": box.s_obj, "center_cam": draw.box.center, "gt_center_cam": box.center,
-            "dimensions": box.dims, "R_cam": box.R.reshape(9), "K": K.reshape(9), "crop_path": crop_path,
-            **transform.to_dict(), "category_id": int(row["category_id"]), "category_name": row["category_name"],
-            "dataset": row["dataset"], "split": row["split"], "shard": shard, "attempts": draw.attempts,
-            "wireframe_w": draw.extent[0], "wireframe_h": draw.extent[1], "rendered_path": ""}
+    return {
+        "sample_id": f"{row['ann_id']}_{slot.index}",
+        "ann_id": int(row["ann_id"]),
+        "image_id": int(row["image_id"]),
+        "slot": slot.index,
+        "r": draw.r,
+        "delta_z": draw.delta_z,
+        "target_direction": int(action.direction),
+        "target_magnitude": int(action.magnitude),
+        "target_tokens": action.tokens,
+        "depth": draw.box.depth,
+        "gt_depth": box.depth,
+        "s_obj": box.s_obj,
+        "center_cam": draw.box.center,
+        "gt_center_cam": box.center,
+        "dimensions": box.dims,
+        "R_cam": box.R.reshape(9),
+        "K": K.reshape(9),
+        "crop_path": crop_path,
+        **transform.to_dict(),
+        "category_id": int(row["category_id"]),
+        "category_name": row["category_name"],
+        "dataset": row["dataset"],
+        "split": row["split"],
+        "shard": shard,
+        "attempts": draw.attempts,
+        "wireframe_w": draw.extent[0],
+        "wireframe_h": draw.extent[1],
+        "rendered_path": "",
+    }
 
 
 def _reject(ann_id: int, sample_id: str, record: str, reason: str) -> dict:
     return {"stage": STAGE, "ann_id": int(ann_id), "sample_id": sample_id, "record": record, "reason": reason}
 
 
-def perturb_annotation(row: dict, image: np.ndarray, shard_dir: Path, shard: int,
-                       cfg: PerturbConfig) -> tuple[list[dict], list[dict]]:
+def perturb_annotation(
+    row: dict, image: np.ndarray, shard_dir: Path, shard: int, cfg: PerturbConfig
+) -> tuple[list[dict], list[dict]]:
     """The 9 samples (and rejects) of one annotation; writes its crop (and rendered samples)."""
     ann_id = int(row["ann_id"])
     record = str(row.get("record") or f"ann_id {ann_id}")
@@ -250,8 +321,15 @@ def perturb_annotation(row: dict, image: np.ndarray, shard_dir: Path, shard: int
     return samples, rejects
 
 
-def write_rendered(samples: list[dict], crop: np.ndarray, draws: list[SlotDraw], transform: CropTransform,
-                   K: np.ndarray, shard_dir: Path, cfg: PerturbConfig) -> None:
+def write_rendered(
+    samples: list[dict],
+    crop: np.ndarray,
+    draws: list[SlotDraw],
+    transform: CropTransform,
+    K: np.ndarray,
+    shard_dir: Path,
+    cfg: PerturbConfig,
+) -> None:
     """Store each sample's picture (the decoded crop + its wireframe) next to the crop."""
     for rec, draw in zip(samples, draws):
         name = f"{rec['sample_id']}.jpg"
@@ -347,8 +425,10 @@ def perturb_shard(table: pa.Table, shard: int, crops_dir: str | Path, cfg: Pertu
         try:
             image = read_image_rgb(Path(root) / fp)
         except DataError as e:
-            rejects += [_reject(r["ann_id"], "", str(r.get("record") or f"ann_id {r['ann_id']}"), e.reason + f": {e.path}")
-                        for r in rows]
+            rejects += [
+                _reject(r["ann_id"], "", str(r.get("record") or f"ann_id {r['ann_id']}"), e.reason + f": {e.path}")
+                for r in rows
+            ]
             continue
         for row in rows:
             s, r = perturb_annotation(row, image, shard_dir, shard, cfg)
@@ -359,17 +439,25 @@ def perturb_shard(table: pa.Table, shard: int, crops_dir: str | Path, cfg: Pertu
     return write_shard(shard_dir, shard, fingerprint, samples, rejects, table.num_rows, stale)
 
 
-def write_shard(shard_dir: Path, shard: int, fingerprint: str, samples: list[dict], rejects: list[dict],
-                n_in: int, stale: int) -> dict:
+def write_shard(
+    shard_dir: Path, shard: int, fingerprint: str, samples: list[dict], rejects: list[dict], n_in: int, stale: int
+) -> dict:
     """Parts first, manifest last: a shard without a manifest is not done."""
     write_parquet(samples_table(samples), shard_dir / SAMPLES_PART)
     write_parquet(rejects_table(rejects), shard_dir / REJECTS_PART)
-    names = sorted({r["crop_path"].split("/", 1)[1] for r in samples}
-                   | {r["rendered_path"].split("/", 1)[1] for r in samples if r["rendered_path"]})
+    names = sorted(
+        {r["crop_path"].split("/", 1)[1] for r in samples}
+        | {r["rendered_path"].split("/", 1)[1] for r in samples if r["rendered_path"]}
+    )
     files = {name: _size(shard_dir / name) for name in names}
     counts = {"annotations": n_in, "samples": len(samples), "rejects": len(rejects)}
-    manifest = {"shard": shard, "fingerprint": fingerprint, "counts": counts, "files": files,
-                "parts": {n: _sha256(shard_dir / n) for n in (SAMPLES_PART, REJECTS_PART)}}
+    manifest = {
+        "shard": shard,
+        "fingerprint": fingerprint,
+        "counts": counts,
+        "files": files,
+        "parts": {n: _sha256(shard_dir / n) for n in (SAMPLES_PART, REJECTS_PART)},
+    }
     atomic_write_json(shard_dir / MANIFEST, manifest, indent=1)
     return {"shard": shard, "skipped": False, "stale_temps_removed": stale, **counts}
 
@@ -377,8 +465,9 @@ def write_shard(shard_dir: Path, shard: int, fingerprint: str, samples: list[dic
 # ---------------------------------------------------------------- merge, metrics, contact sheet
 
 
-def merge_shards(n_shards: int, crops_dir: str | Path, samples_out: str | Path,
-                 rejects_out: str | Path) -> tuple[pa.Table, pa.Table]:
+def merge_shards(
+    n_shards: int, crops_dir: str | Path, samples_out: str | Path, rejects_out: str | Path
+) -> tuple[pa.Table, pa.Table]:
     """Concatenate the shard parts (in shard order) into samples.parquet and the perturb rejects;
     removes shard folders a previous, larger run left behind."""
     crops_dir = Path(crops_dir)
@@ -419,16 +508,28 @@ def perturb_distribution(samples: pa.Table, rejects: pa.Table, n_annotations: in
     dist = {}
     for a in ALL_ACTIONS:
         c = tokens.count(a.tokens)
-        dist[a.tokens] = {"count": c, "share": round(c / n, 6) if n else 0.0,
-                          "expected_share": round((3 if a.index == 6 else 1) / 9, 6)}
+        dist[a.tokens] = {
+            "count": c,
+            "share": round(c / n, 6) if n else 0.0,
+            "expected_share": round((3 if a.index == 6 else 1) / 9, 6),
+        }
     reasons = rejects.column("reason").to_pylist()
     sample_rej = [s for s in rejects.column("sample_id").to_pylist() if s]
-    return {"stage": STAGE, "n_annotations_in": n_annotations,
-            "n_annotations_with_samples": len(set(samples.column("ann_id").to_pylist())),
-            "n_samples": n, "n_sample_rejects": len(sample_rej), "n_annotation_rejects": len(reasons) - len(sample_rej),
-            "tokens": dist, "slots": {str(k): int(np.sum(slots == k)) for k in range(len(SLOTS))},
-            "resampled_samples": int(np.sum(attempts > 1)), "max_attempts_used": int(attempts.max()) if n else 0,
-            "reject_reasons": {k: sum(1 for r in reasons if _reason_key(r) == k) for k in sorted({_reason_key(r) for r in reasons})}}
+    return {
+        "stage": STAGE,
+        "n_annotations_in": n_annotations,
+        "n_annotations_with_samples": len(set(samples.column("ann_id").to_pylist())),
+        "n_samples": n,
+        "n_sample_rejects": len(sample_rej),
+        "n_annotation_rejects": len(reasons) - len(sample_rej),
+        "tokens": dist,
+        "slots": {str(k): int(np.sum(slots == k)) for k in range(len(SLOTS))},
+        "resampled_samples": int(np.sum(attempts > 1)),
+        "max_attempts_used": int(attempts.max()) if n else 0,
+        "reject_reasons": {
+            k: sum(1 for r in reasons if _reason_key(r) == k) for k in sorted({_reason_key(r) for r in reasons})
+        },
+    }
 
 
 def sample_box(row: dict) -> Box3D:
@@ -471,8 +572,11 @@ def contact_sheet(samples: pa.Table, crops_dir: str | Path, n_objects: int, tile
         for row in sorted(rows, key=lambda r: r["slot"]):
             t = cv2.resize(render_row(row, crops_dir, crop), (tile, tile), interpolation=cv2.INTER_AREA)
             short = row["target_tokens"].replace("<depth_", "").replace("><step_", "/").strip("<>")
-            _label(t, [f"slot {row['slot']}: {short}", f"r={row['r']:+.2f}"] +
-                   ([f"{row['category_name']} #{row['ann_id']}"] if row["slot"] == 0 else []))
+            _label(
+                t,
+                [f"slot {row['slot']}: {short}", f"r={row['r']:+.2f}"]
+                + ([f"{row['category_name']} #{row['ann_id']}"] if row["slot"] == 0 else []),
+            )
             tiles.append(t)
         grid.append(np.concatenate(tiles, axis=1))
     return np.concatenate(grid, axis=0)
@@ -486,8 +590,16 @@ def write_contact_sheet(samples: pa.Table, crops_dir: str | Path, path: str | Pa
     return atomic_write_bytes(path, buf.tobytes())
 
 
-def finish(n_annotations: int, n_shards: int, crops_dir: str | Path, samples_out: str | Path, rejects_out: str | Path,
-           metrics_out: str | Path, plot_out: str | Path | None, cfg: PerturbConfig) -> dict:
+def finish(
+    n_annotations: int,
+    n_shards: int,
+    crops_dir: str | Path,
+    samples_out: str | Path,
+    rejects_out: str | Path,
+    metrics_out: str | Path,
+    plot_out: str | Path | None,
+    cfg: PerturbConfig,
+) -> dict:
     """Merge the shards, write the distribution metrics and the contact sheet; returns the metrics."""
     samples, rejects = merge_shards(n_shards, crops_dir, samples_out, rejects_out)
     metrics = perturb_distribution(samples, rejects, n_annotations)
@@ -527,9 +639,16 @@ def run_shards(shards: list[pa.Table], crops_dir: str | Path, cfg: PerturbConfig
     return sorted(out, key=lambda s: s["shard"])
 
 
-def run_perturb(input_path: str | Path, crops_dir: str | Path, samples_out: str | Path, rejects_out: str | Path,
-                metrics_out: str | Path, plot_out: str | Path | None, cfg: PerturbConfig,
-                progress: bool = True) -> dict[str, Any]:
+def run_perturb(
+    input_path: str | Path,
+    crops_dir: str | Path,
+    samples_out: str | Path,
+    rejects_out: str | Path,
+    metrics_out: str | Path,
+    plot_out: str | Path | None,
+    cfg: PerturbConfig,
+    progress: bool = True,
+) -> dict[str, Any]:
     """The DVC stage: read annotations, perturb every shard (resuming finished ones), merge."""
     table = read_input(input_path)
     shards = plan_shards(table, cfg.shard_size)
@@ -540,8 +659,26 @@ def run_perturb(input_path: str | Path, crops_dir: str | Path, samples_out: str 
 
 
 __all__ = [
-    "REQUIRED_COLUMNS", "SAMPLE_SCHEMA", "SlotDraw", "annotation_rng", "contact_sheet", "draw_slot", "finish",
-    "merge_shards", "perturb_annotation", "perturb_distribution", "perturb_shard", "plan_shards", "read_crop",
-    "read_input", "render_row", "run_perturb", "run_shards", "sample_box", "sample_transform", "shard_fingerprint",
-    "shard_is_done", "write_contact_sheet",
+    "REQUIRED_COLUMNS",
+    "SAMPLE_SCHEMA",
+    "SlotDraw",
+    "annotation_rng",
+    "contact_sheet",
+    "draw_slot",
+    "finish",
+    "merge_shards",
+    "perturb_annotation",
+    "perturb_distribution",
+    "perturb_shard",
+    "plan_shards",
+    "read_crop",
+    "read_input",
+    "render_row",
+    "run_perturb",
+    "run_shards",
+    "sample_box",
+    "sample_transform",
+    "shard_fingerprint",
+    "shard_is_done",
+    "write_contact_sheet",
 ]

@@ -27,10 +27,10 @@ import logging
 import subprocess
 import zlib
 from collections import Counter
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -42,23 +42,50 @@ from ..config import SemanticFilterConfig
 from ..errors import DataError
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..render import CROP_MARGIN, CROP_SIZE, CropTransform, crop_image, draw_box2d
-from .judges import (GRADED_FIELDS, Judge, JudgeOutcome, JudgeRequest, JudgeUnavailable, keep_decision, make_judge,
-                     prompt_hash, prompt_spec)
+from .judges import (
+    GRADED_FIELDS,
+    Judge,
+    JudgeOutcome,
+    JudgeRequest,
+    JudgeUnavailable,
+    keep_decision,
+    make_judge,
+    prompt_hash,
+    prompt_spec,
+)
 from .judges.base import is_set_box
 
 log = logging.getLogger(__name__)
 STAGE = "semantic_filter"
 REQUIRED_COLUMNS = ("ann_id", "dataset", "image_root", "file_path", "category_name", "bbox2D_tight", "bbox2D_proj")
 META_COLUMNS = ("visibility", "truncation", "iou_tight_proj")
-REJECT_SCHEMA = pa.schema([("stage", pa.string()), ("ann_id", pa.int64()), ("sample_id", pa.string()),
-                           ("record", pa.string()), ("reason", pa.string())])  # docs/data_contracts.md
-JUDGMENT_SCHEMA = pa.schema([
-    ("judge_backend", pa.string()), ("judge_model", pa.string()), ("judge_stand_in", pa.bool_()),
-    ("judge_prompt_hash", pa.string()), ("judge_box_source", pa.string()), ("recognizable", pa.bool_()),
-    ("predicted_category", pa.string()), ("category_agreement", pa.string()), ("occlusion", pa.string()),
-    ("edge_truncation", pa.string()), ("box_tightness", pa.string()), ("image_quality", pa.string()),
-    ("judge_rationale", pa.string()), ("keep_reason", pa.string()),
-])
+REJECT_SCHEMA = pa.schema(
+    [
+        ("stage", pa.string()),
+        ("ann_id", pa.int64()),
+        ("sample_id", pa.string()),
+        ("record", pa.string()),
+        ("reason", pa.string()),
+    ]
+)  # docs/data_contracts.md
+JUDGMENT_SCHEMA = pa.schema(
+    [
+        ("judge_backend", pa.string()),
+        ("judge_model", pa.string()),
+        ("judge_stand_in", pa.bool_()),
+        ("judge_prompt_hash", pa.string()),
+        ("judge_box_source", pa.string()),
+        ("recognizable", pa.bool_()),
+        ("predicted_category", pa.string()),
+        ("category_agreement", pa.string()),
+        ("occlusion", pa.string()),
+        ("edge_truncation", pa.string()),
+        ("box_tightness", pa.string()),
+        ("image_quality", pa.string()),
+        ("judge_rationale", pa.string()),
+        ("keep_reason", pa.string()),
+    ]
+)
 ROW = "_row"  # position in the input table; kept in shard files, dropped from the final outputs
 UNAVAILABLE_ABORT = 1.0  # a chunk with this fraction of unreachable answers stops the shard early
 
@@ -79,8 +106,9 @@ class _Acc:
     kept_rows: list[int] = field(default_factory=list)
     kept_cols: list[dict] = field(default_factory=list)
     rejects: list[dict] = field(default_factory=list)
-    field_counts: dict = field(default_factory=lambda: {f: Counter() for f in ("recognizable", "category_agreement",
-                                                                                    *GRADED_FIELDS)})
+    field_counts: dict = field(
+        default_factory=lambda: {f: Counter() for f in ("recognizable", "category_agreement", *GRADED_FIELDS)}
+    )
     unavailable: list[str] = field(default_factory=list)
 
 
@@ -111,8 +139,9 @@ def shard_rows(table: pa.Table, shard_index: int, num_shards: int) -> np.ndarray
     if not 0 <= shard_index < num_shards:
         raise ValueError(f"shard_index {shard_index} not in [0, {num_shards})")
     roots, files = table.column("image_root").to_pylist(), table.column("file_path").to_pylist()
-    return np.array([i for i, (r, f) in enumerate(zip(roots, files)) if shard_of(r, f, num_shards) == shard_index],
-                    dtype=np.int64)
+    return np.array(
+        [i for i, (r, f) in enumerate(zip(roots, files)) if shard_of(r, f, num_shards) == shard_index], dtype=np.int64
+    )
 
 
 def needed_columns(table: pa.Table) -> dict[str, list]:
@@ -155,8 +184,17 @@ def make_request(cols: dict, i: int, image: np.ndarray, box: list[float]) -> Jud
     meta = {k: cols[k][i] for k in META_COLUMNS if k in cols}
     proj = cols["bbox2D_proj"][i]
     meta["bbox2D_proj"] = [float(v) for v in proj] if is_set_box(proj) else None
-    return JudgeRequest(int(cols["ann_id"][i]), str(cols["category_name"][i]), draw_box2d(clean, tf, box), clean,
-                        tf, tuple(box), (image.shape[1], image.shape[0]), meta, source_patch(image, box))
+    return JudgeRequest(
+        int(cols["ann_id"][i]),
+        str(cols["category_name"][i]),
+        draw_box2d(clean, tf, box),
+        clean,
+        tf,
+        tuple(box),
+        (image.shape[1], image.shape[0]),
+        meta,
+        source_patch(image, box),
+    )
 
 
 def source_patch(image: np.ndarray, box: Sequence[float], max_side: int = CROP_SIZE) -> np.ndarray | None:
@@ -170,13 +208,17 @@ def source_patch(image: np.ndarray, box: Sequence[float], max_side: int = CROP_S
     patch = image[y1:y2, x1:x2]
     f = max_side / max(patch.shape[:2])
     if f < 1:
-        patch = cv2.resize(patch, (max(int(round(patch.shape[1] * f)), 1), max(int(round(patch.shape[0] * f)), 1)),
-                           interpolation=cv2.INTER_AREA)
+        patch = cv2.resize(
+            patch,
+            (max(int(round(patch.shape[1] * f)), 1), max(int(round(patch.shape[0] * f)), 1)),
+            interpolation=cv2.INTER_AREA,
+        )
     return np.ascontiguousarray(patch)
 
 
-def iter_chunks(cols: dict, rows: Sequence[int], chunk_size: int, base: Path
-                ) -> Iterator[tuple[list[tuple[int, JudgeRequest, str]], list[tuple[int, str]]]]:
+def iter_chunks(
+    cols: dict, rows: Sequence[int], chunk_size: int, base: Path
+) -> Iterator[tuple[list[tuple[int, JudgeRequest, str]], list[tuple[int, str]]]]:
     """Chunks of (row, request, box source) grouped by image (each image read once), plus the rows
     that cannot become a request (row, reason)."""
     by_image: dict[Path, list[int]] = {}
@@ -204,8 +246,14 @@ def iter_chunks(cols: dict, rows: Sequence[int], chunk_size: int, base: Path
 # ------------------------------------------------------------------------------------- judging
 
 
-def judge_rows(table: pa.Table, rows: Sequence[int], judge: Judge, chunk_size: int = 64, base: str | Path = ".",
-               progress: bool = True) -> ShardResult:
+def judge_rows(
+    table: pa.Table,
+    rows: Sequence[int],
+    judge: Judge,
+    chunk_size: int = 64,
+    base: str | Path = ".",
+    progress: bool = True,
+) -> ShardResult:
     """Judge the given rows; kept / rejected tables carry `_row`. Raises JudgeUnavailable (after
     judging and caching everything reachable) when some rows got no answer."""
     cols = needed_columns(table)
@@ -223,15 +271,18 @@ def judge_rows(table: pa.Table, rows: Sequence[int], judge: Judge, chunk_size: i
             break
     bar.close()
     if acc.unavailable:
-        raise JudgeUnavailable(f"{len(acc.unavailable)} request(s) got no answer from {judge.backend} "
-                               f"({judge.model}); first: {acc.unavailable[0]}. Answers so far are cached: rerun.")
+        raise JudgeUnavailable(
+            f"{len(acc.unavailable)} request(s) got no answer from {judge.backend} "
+            f"({judge.model}); first: {acc.unavailable[0]}. Answers so far are cached: rerun."
+        )
     result = ShardResult(kept_table(table, acc), rejects_table(acc.rejects), shard_stats(acc, len(rows), judge))
     check_counts(len(rows), result)
     return result
 
 
-def collect(acc: _Acc, cols: dict, i: int, req: JudgeRequest, source: str, out: JudgeOutcome, judge: Judge,
-            stand_in: bool) -> None:
+def collect(
+    acc: _Acc, cols: dict, i: int, req: JudgeRequest, source: str, out: JudgeOutcome, judge: Judge, stand_in: bool
+) -> None:
     """File one outcome under kept, rejected or unavailable."""
     if out.status == "unavailable":
         acc.unavailable.append(f"ann_id {req.ann_id}: {out.error}")
@@ -247,16 +298,30 @@ def collect(acc: _Acc, cols: dict, i: int, req: JudgeRequest, source: str, out: 
         acc.rejects.append(reject_row(cols, i, reason))
         return
     acc.kept_rows.append(i)
-    acc.kept_cols.append({"judge_backend": judge.backend, "judge_model": judge.model, "judge_stand_in": stand_in,
-                          "judge_prompt_hash": prompt_hash(), "judge_box_source": source,
-                          **{k: getattr(j, k) for k in ("recognizable", "predicted_category", "category_agreement",
-                                                        *GRADED_FIELDS)},
-                          "judge_rationale": j.rationale, "keep_reason": reason})
+    acc.kept_cols.append(
+        {
+            "judge_backend": judge.backend,
+            "judge_model": judge.model,
+            "judge_stand_in": stand_in,
+            "judge_prompt_hash": prompt_hash(),
+            "judge_box_source": source,
+            **{k: getattr(j, k) for k in ("recognizable", "predicted_category", "category_agreement", *GRADED_FIELDS)},
+            "judge_rationale": j.rationale,
+            "keep_reason": reason,
+        }
+    )
 
 
 def reject_row(cols: dict, i: int, reason: str) -> dict:
-    return {"stage": STAGE, "ann_id": int(cols["ann_id"][i]), "sample_id": "", "record": record_name(cols, i),
-            "reason": reason, ROW: int(i), "dataset": str(cols["dataset"][i])}
+    return {
+        "stage": STAGE,
+        "ann_id": int(cols["ann_id"][i]),
+        "sample_id": "",
+        "record": record_name(cols, i),
+        "reason": reason,
+        ROW: int(i),
+        "dataset": str(cols["dataset"][i]),
+    }
 
 
 def reason_key(reason: str) -> str:
@@ -284,23 +349,31 @@ def rejects_table(rows: list[dict]) -> pa.Table:
 
 def shard_stats(acc: _Acc, n_in: int, judge: Judge) -> dict:
     cache = {"hits": getattr(judge, "hits", 0), "misses": getattr(judge, "misses", 0)}
-    return {"records_in": n_in, "kept": len(acc.kept_rows), "rejected": len(acc.rejects),
-            "field_counts": {k: dict(sorted(v.items())) for k, v in acc.field_counts.items()}, "cache": cache}
+    return {
+        "records_in": n_in,
+        "kept": len(acc.kept_rows),
+        "rejected": len(acc.rejects),
+        "field_counts": {k: dict(sorted(v.items())) for k, v in acc.field_counts.items()},
+        "cache": cache,
+    }
 
 
 def check_counts(n_in: int, result: ShardResult) -> None:
     """Records in = kept + rejected, each exactly once (a violation is a bug here, never data)."""
     rows = result.kept.column(ROW).to_pylist() + result.rejects.column(ROW).to_pylist()
     if len(rows) != n_in or len(set(rows)) != n_in:
-        raise RuntimeError(f"semantic_filter lost or duplicated records: {n_in} in, {result.kept.num_rows} kept + "
-                           f"{result.rejects.num_rows} rejected ({len(set(rows))} distinct)")
+        raise RuntimeError(
+            f"semantic_filter lost or duplicated records: {n_in} in, {result.kept.num_rows} kept + "
+            f"{result.rejects.num_rows} rejected ({len(set(rows))} distinct)"
+        )
 
 
 # ------------------------------------------------------------------------------------- outputs
 
 
-def retention(table_in: pa.Table, kept: pa.Table, rejects: pa.Table, judge_desc: dict,
-              geometric: dict | None = None) -> dict:
+def retention(
+    table_in: pa.Table, kept: pa.Table, rejects: pa.Table, judge_desc: dict, geometric: dict | None = None
+) -> dict:
     """Per-dataset after-geometric -> after-semantic counts (paper Tab. "Per-dataset retention",
     last two columns), rejects by field; raw counts too when the filter's retention is given."""
     n_in = Counter(table_in.column("dataset").to_pylist())
@@ -313,28 +386,55 @@ def retention(table_in: pa.Table, kept: pa.Table, rejects: pa.Table, judge_desc:
     total_fields = sum((by_field.get(ds, Counter()) for ds in n_in), Counter())
     total_raw = sum(raw.get(ds, 0) for ds in n_in) if raw else None
     total = retention_row("Total", sum(n_in.values()), sum(n_kept.values()), total_fields, total_raw)
-    return {"stage": STAGE, "judge_backend": judge_desc.get("backend"), "judge_model": judge_desc.get("model"),
-            "stand_in": bool(judge_desc.get("stand_in", False)), "prompt_hash": prompt_hash(),
-            "datasets": rows, "total": total}
+    return {
+        "stage": STAGE,
+        "judge_backend": judge_desc.get("backend"),
+        "judge_model": judge_desc.get("model"),
+        "stand_in": bool(judge_desc.get("stand_in", False)),
+        "prompt_hash": prompt_hash(),
+        "datasets": rows,
+        "total": total,
+    }
 
 
 def retention_row(name: str, n_geo: int, n_sem: int, fields: Counter, raw: int | None) -> dict:
-    row = {"dataset": name, "after_geometric": n_geo, "after_semantic": n_sem,
-           "pct": round(100.0 * n_sem / n_geo, 1) if n_geo else 0.0, "rejected_by_field": dict(sorted(fields.items()))}
+    row = {
+        "dataset": name,
+        "after_geometric": n_geo,
+        "after_semantic": n_sem,
+        "pct": round(100.0 * n_sem / n_geo, 1) if n_geo else 0.0,
+        "rejected_by_field": dict(sorted(fields.items())),
+    }
     if raw is not None:
-        row = {"dataset": name, "raw": raw, "pct_geometric": round(100.0 * n_geo / raw, 1) if raw else 0.0,
-               **{k: v for k, v in row.items() if k != "dataset"}}
+        row = {
+            "dataset": name,
+            "raw": raw,
+            "pct_geometric": round(100.0 * n_geo / raw, 1) if raw else 0.0,
+            **{k: v for k, v in row.items() if k != "dataset"},
+        }
     return row
 
 
 def retention_markdown(ret: dict) -> str:
     """The paper's table layout (raw columns only when the filter's retention was given)."""
     has_raw = "raw" in ret["total"]
-    head = "| Dataset | Anns (raw) | After geom. | % | After VLM | % |" if has_raw else "| Dataset | After geom. | After VLM | % |"
-    lines = [f"Judge: {ret['judge_backend']} ({ret['judge_model']})" + (" - STAND-IN, not a VLM" if ret["stand_in"] else ""),
-             "", head, "|---" + "|---:" * (5 if has_raw else 3) + "|"]
+    head = (
+        "| Dataset | Anns (raw) | After geom. | % | After VLM | % |"
+        if has_raw
+        else "| Dataset | After geom. | After VLM | % |"
+    )
+    lines = [
+        f"Judge: {ret['judge_backend']} ({ret['judge_model']})" + (" - STAND-IN, not a VLM" if ret["stand_in"] else ""),
+        "",
+        head,
+        "|---" + "|---:" * (5 if has_raw else 3) + "|",
+    ]
     for r in ret["datasets"] + [ret["total"]]:
-        mid = f"{r['raw']:,} | {r['after_geometric']:,} | {r['pct_geometric']:.1f}" if has_raw else f"{r['after_geometric']:,}"
+        mid = (
+            f"{r['raw']:,} | {r['after_geometric']:,} | {r['pct_geometric']:.1f}"
+            if has_raw
+            else f"{r['after_geometric']:,}"
+        )
         lines.append(f"| {r['dataset']} | {mid} | {r['after_semantic']:,} | {r['pct']:.1f} |")
     return "\n".join(lines) + "\n"
 
@@ -342,27 +442,46 @@ def retention_markdown(ret: dict) -> str:
 def git_state(base: Path) -> dict:
     """HEAD SHA and whether the tree has uncommitted changes ("unknown" outside a git checkout)."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=base, capture_output=True, text=True, timeout=10,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=base,
-                               capture_output=True, text=True, timeout=30, check=True).stdout.strip() != ""
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=base, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = (
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=base,
+                capture_output=True,
+                text=True,
+                timeout=30,
+                check=True,
+            ).stdout.strip()
+            != ""
+        )
         return {"sha": sha, "dirty": dirty}
     except (OSError, subprocess.SubprocessError):
         return {"sha": "unknown", "dirty": None}
 
 
-def run_description(cfg: SemanticFilterConfig, judge_desc: dict, annotations: Path, base: Path, counts: dict,
-                    cache: dict) -> dict:
+def run_description(
+    cfg: SemanticFilterConfig, judge_desc: dict, annotations: Path, base: Path, counts: dict, cache: dict
+) -> dict:
     """Everything needed to say how this output was made (no secret: the key env var's name only)."""
-    return {"stage": STAGE, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "git": git_state(base), "params": asdict(cfg), "judge": judge_desc,
-            "prompt": {**prompt_spec(), "hash": prompt_hash()},
-            "crop": {"size": CROP_SIZE, "margin": CROP_MARGIN, "box": "bbox2D_tight, else bbox2D_proj; drawn in red"},
-            "inputs": {"annotations": str(annotations)}, "counts": counts, "cache": cache}
+    return {
+        "stage": STAGE,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "git": git_state(base),
+        "params": asdict(cfg),
+        "judge": judge_desc,
+        "prompt": {**prompt_spec(), "hash": prompt_hash()},
+        "crop": {"size": CROP_SIZE, "margin": CROP_MARGIN, "box": "bbox2D_tight, else bbox2D_proj; drawn in red"},
+        "inputs": {"annotations": str(annotations)},
+        "counts": counts,
+        "cache": cache,
+    }
 
 
-def contact_sheet(table_in: pa.Table, kept: pa.Table, rejects: pa.Table, n: int, base: Path, cols_per_row: int = 4
-                  ) -> np.ndarray:
+def contact_sheet(
+    table_in: pa.Table, kept: pa.Table, rejects: pa.Table, n: int, base: Path, cols_per_row: int = 4
+) -> np.ndarray:
     """RGB sheet of judged crops (red box as the judge saw it), half kept and half rejected, each
     captioned with ann_id, category and verdict; deterministic (lowest input rows first)."""
     picks = example_rows(kept, rejects, n)
@@ -372,7 +491,7 @@ def contact_sheet(table_in: pa.Table, kept: pa.Table, rejects: pa.Table, n: int,
         tiles = [caption_tile(np.zeros((CROP_SIZE, CROP_SIZE, 3), np.uint8), ["no records"])]
     while len(tiles) % cols_per_row and len(tiles) > cols_per_row:
         tiles.append(np.full_like(tiles[0], 255))
-    rows = [np.hstack(tiles[k:k + cols_per_row]) for k in range(0, len(tiles), cols_per_row)]
+    rows = [np.hstack(tiles[k : k + cols_per_row]) for k in range(0, len(tiles), cols_per_row)]
     return np.vstack(rows)
 
 
@@ -399,7 +518,7 @@ def example_crop(cols: dict, i: int, base: Path) -> np.ndarray:
 
 def caption_tile(crop: np.ndarray, lines: list[str], band: int = 44) -> np.ndarray:
     tile = np.full((crop.shape[0] + band, crop.shape[1], 3), 255, np.uint8)
-    tile[:crop.shape[0]] = crop
+    tile[: crop.shape[0]] = crop
     color = (0, 128, 0) if lines and lines[0].startswith("KEEP") else (200, 0, 0)
     for k, text in enumerate(lines[:2]):
         cv2.putText(tile, text, (6, crop.shape[0] + 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, 1, cv2.LINE_AA)
@@ -433,16 +552,28 @@ class Outputs:
     examples: Path = Path("plots/semantic_examples.png")
 
 
-def write_outputs(cfg: SemanticFilterConfig, annotations: Path, table_in: pa.Table, parts: list[ShardResult],
-                  judge_desc: dict, out: Outputs, base: Path, geometric: dict | None = None) -> dict:
+def write_outputs(
+    cfg: SemanticFilterConfig,
+    annotations: Path,
+    table_in: pa.Table,
+    parts: list[ShardResult],
+    judge_desc: dict,
+    out: Outputs,
+    base: Path,
+    geometric: dict | None = None,
+) -> dict:
     """Merge shard results (input order), check counts, write all outputs atomically; returns counts."""
     kept = pa.concat_tables([p.kept for p in parts]).sort_by(ROW)
     rejects = pa.concat_tables([p.rejects for p in parts]).sort_by(ROW)
     check_counts(table_in.num_rows, ShardResult(kept, rejects))
     ret = retention(table_in, kept, rejects, judge_desc, geometric)
     cache = {k: sum(p.stats.get("cache", {}).get(k, 0) for p in parts) for k in ("hits", "misses")}
-    counts = {"records_in": table_in.num_rows, "kept": kept.num_rows, "rejected": rejects.num_rows,
-              "field_counts": merge_field_counts(parts)}
+    counts = {
+        "records_in": table_in.num_rows,
+        "kept": kept.num_rows,
+        "rejected": rejects.num_rows,
+        "field_counts": merge_field_counts(parts),
+    }
     sheet = contact_sheet(table_in, kept, rejects, cfg.examples, base)
     write_parquet(kept.drop_columns([ROW]), out.judged)
     write_parquet(rejects.drop_columns([ROW, "dataset"]), out.rejects)
@@ -450,8 +581,13 @@ def write_outputs(cfg: SemanticFilterConfig, annotations: Path, table_in: pa.Tab
     atomic_write_text(Path(out.metrics).with_suffix(".md"), retention_markdown(ret))
     atomic_write_json(out.run, run_description(cfg, judge_desc, annotations, base, counts, cache), indent=2)
     write_png(sheet, out.examples)
-    return {**counts, "cache": cache, "retention": ret["total"], "judge_backend": ret["judge_backend"],
-            "stand_in": ret["stand_in"]}
+    return {
+        **counts,
+        "cache": cache,
+        "retention": ret["total"],
+        "judge_backend": ret["judge_backend"],
+        "stand_in": ret["stand_in"],
+    }
 
 
 def merge_field_counts(parts: list[ShardResult]) -> dict:
@@ -472,9 +608,15 @@ def load_geometric(path: str | Path | None) -> dict | None:
 # --------------------------------------------------------------------------------- entry points
 
 
-def run_semantic_filter(cfg: SemanticFilterConfig, annotations: str | Path = "data/annotations.parquet",
-                        out: Outputs = Outputs(), base: str | Path = ".", geometric_retention: str | Path | None = None,
-                        judge: Judge | None = None, progress: bool = True) -> dict:
+def run_semantic_filter(
+    cfg: SemanticFilterConfig,
+    annotations: str | Path = "data/annotations.parquet",
+    out: Outputs = Outputs(),
+    base: str | Path = ".",
+    geometric_retention: str | Path | None = None,
+    judge: Judge | None = None,
+    progress: bool = True,
+) -> dict:
     """The DVC stage: judge every row of `annotations` and write all outputs; returns counts."""
     base, annotations = Path(base), Path(annotations)
     table = read_annotations(annotations)
@@ -489,11 +631,22 @@ def run_semantic_filter(cfg: SemanticFilterConfig, annotations: str | Path = "da
 
 def shard_paths(shard_dir: str | Path, shard_index: int) -> tuple[Path, Path, Path]:
     d = Path(shard_dir)
-    return d / f"kept-{shard_index:05d}.parquet", d / f"rejects-{shard_index:05d}.parquet", d / f"stats-{shard_index:05d}.json"
+    return (
+        d / f"kept-{shard_index:05d}.parquet",
+        d / f"rejects-{shard_index:05d}.parquet",
+        d / f"stats-{shard_index:05d}.json",
+    )
 
 
-def judge_shard(cfg: SemanticFilterConfig, annotations: str | Path, shard_index: int, num_shards: int,
-                shard_dir: str | Path, base: str | Path = ".", progress: bool = False) -> dict:
+def judge_shard(
+    cfg: SemanticFilterConfig,
+    annotations: str | Path,
+    shard_index: int,
+    num_shards: int,
+    shard_dir: str | Path,
+    base: str | Path = ".",
+    progress: bool = False,
+) -> dict:
     """One shard (images with crc32(path) % num_shards == shard_index): judge and write its kept /
     rejects / stats files under shard_dir (atomic). What a Prefect task calls; returns its stats."""
     base = Path(base)
@@ -511,8 +664,15 @@ def judge_shard(cfg: SemanticFilterConfig, annotations: str | Path, shard_index:
     return stats
 
 
-def merge_shards(cfg: SemanticFilterConfig, annotations: str | Path, shard_dir: str | Path, num_shards: int,
-                 out: Outputs = Outputs(), base: str | Path = ".", geometric_retention: str | Path | None = None) -> dict:
+def merge_shards(
+    cfg: SemanticFilterConfig,
+    annotations: str | Path,
+    shard_dir: str | Path,
+    num_shards: int,
+    out: Outputs = Outputs(),
+    base: str | Path = ".",
+    geometric_retention: str | Path | None = None,
+) -> dict:
     """Concatenate the shard files into the stage outputs (every shard must be present)."""
     table = read_annotations(annotations)
     parts, desc = [], {}
@@ -523,8 +683,21 @@ def merge_shards(cfg: SemanticFilterConfig, annotations: str | Path, shard_dir: 
         stats = json.loads(stats_p.read_text())
         desc = stats.pop("judge")
         parts.append(ShardResult(pq.read_table(kept_p), pq.read_table(rej_p), stats))
-    return write_outputs(cfg, Path(annotations), table, parts, desc, out, Path(base), load_geometric(geometric_retention))
+    return write_outputs(
+        cfg, Path(annotations), table, parts, desc, out, Path(base), load_geometric(geometric_retention)
+    )
 
 
-__all__ = ["JUDGMENT_SCHEMA", "Outputs", "REJECT_SCHEMA", "ShardResult", "judge_rows", "judge_shard", "merge_shards",
-           "read_annotations", "retention", "run_semantic_filter", "shard_rows"]
+__all__ = [
+    "JUDGMENT_SCHEMA",
+    "Outputs",
+    "REJECT_SCHEMA",
+    "ShardResult",
+    "judge_rows",
+    "judge_shard",
+    "merge_shards",
+    "read_annotations",
+    "retention",
+    "run_semantic_filter",
+    "shard_rows",
+]

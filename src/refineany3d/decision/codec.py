@@ -7,7 +7,7 @@ imports only this and onnxruntime, so a refine run never pays torch's import (~0
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np

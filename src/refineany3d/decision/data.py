@@ -11,7 +11,8 @@ chosen by a seeded hash of ann_id, so no object is seen in both.
 
 Augmentations (all before the wireframe is drawn, except the mirror, so the wireframe always
 stays the crisp green line the loop draws): a fresh r drawn in the sample's own slot every time
-(same target action, so one stored sample stands for its whole slot range), crop jitter (zoom/shift the fixed crop with the
+(same target action, so one stored sample stands for its whole slot range), crop jitter (zoom/shift the fixed crop
+with the
 crop transform updated to match, black padding as `crop_image` pads), a down-and-up resample
 (low-resolution objects), brightness/contrast/saturation jitter, and a left-right mirror of the
 rendered sample.
@@ -36,8 +37,24 @@ from ..render import CropTransform, render_sample, wireframe_extent
 from .model import preprocess
 
 MIN_WIREFRAME_PX = PerturbConfig().min_wireframe_px
-REQUIRED_COLUMNS = ("sample_id", "ann_id", "slot", "r", "target_direction", "target_magnitude", "crop_path", "crop_x0",
-                    "crop_y0", "crop_scale", "crop_size", "K", "center_cam", "dimensions", "R_cam", "split")
+REQUIRED_COLUMNS = (
+    "sample_id",
+    "ann_id",
+    "slot",
+    "r",
+    "target_direction",
+    "target_magnitude",
+    "crop_path",
+    "crop_x0",
+    "crop_y0",
+    "crop_scale",
+    "crop_size",
+    "K",
+    "center_cam",
+    "dimensions",
+    "R_cam",
+    "split",
+)
 
 
 @dataclass
@@ -63,7 +80,7 @@ class SampleTable:
     def __len__(self) -> int:
         return len(self.ann_id)
 
-    def subset(self, idx: np.ndarray) -> "SampleTable":
+    def subset(self, idx: np.ndarray) -> SampleTable:
         arrays = {k: v[idx] for k, v in vars(self).items() if isinstance(v, np.ndarray)}
         return SampleTable(**arrays, root=self.root, source=self.source)
 
@@ -84,7 +101,9 @@ class SampleTable:
         return p if p.is_absolute() else self.root / p
 
 
-def read_samples(path: str | Path, crops_root: str | Path | None = None, splits: list[str] | None = None) -> SampleTable:
+def read_samples(
+    path: str | Path, crops_root: str | Path | None = None, splits: list[str] | None = None
+) -> SampleTable:
     """Read samples.parquet (rows of the given dataset splits). Crop paths are relative to the
     crops folder (the perturb stage's `<shard>/<ann_id>.jpg`), default: `crops/` beside the parquet."""
     path = Path(path)
@@ -96,14 +115,24 @@ def read_samples(path: str | Path, crops_root: str | Path | None = None, splits:
         raise DataError(path, None, f"samples table lacks columns {missing}")
     col = {c: t.column(c).to_pylist() for c in REQUIRED_COLUMNS}
     table = SampleTable(
-        np.asarray(col["sample_id"], dtype=object), np.asarray(col["ann_id"], dtype=np.int64),
-        np.asarray(col["slot"], dtype=np.int64), np.asarray(col["r"], dtype=np.float64),
+        np.asarray(col["sample_id"], dtype=object),
+        np.asarray(col["ann_id"], dtype=np.int64),
+        np.asarray(col["slot"], dtype=np.int64),
+        np.asarray(col["r"], dtype=np.float64),
         np.asarray(col["target_direction"], dtype=np.int64),
-        np.asarray(col["target_magnitude"], dtype=np.int64), np.asarray(col["crop_path"], dtype=object),
+        np.asarray(col["target_magnitude"], dtype=np.int64),
+        np.asarray(col["crop_path"], dtype=object),
         np.stack([np.asarray(col[k], dtype=np.float64) for k in ("crop_x0", "crop_y0", "crop_scale", "crop_size")], 1)
-        if len(t) else np.zeros((0, 4)),
-        _matrix(col["K"], 9), _matrix(col["center_cam"], 3), _matrix(col["dimensions"], 3), _matrix(col["R_cam"], 9),
-        np.asarray(col["split"], dtype=object), Path(crops_root) if crops_root else path.parent / "crops", str(path))
+        if len(t)
+        else np.zeros((0, 4)),
+        _matrix(col["K"], 9),
+        _matrix(col["center_cam"], 3),
+        _matrix(col["dimensions"], 3),
+        _matrix(col["R_cam"], 9),
+        np.asarray(col["split"], dtype=object),
+        Path(crops_root) if crops_root else path.parent / "crops",
+        str(path),
+    )
     check_targets(table)
     if splits is not None:
         table = table.subset(np.isin(table.split, list(splits)))
@@ -120,8 +149,11 @@ def check_targets(t: SampleTable) -> None:
     bad = ~np.isin(t.direction, (-1, 0, 1)) | (ok & (t.magnitude != -1)) | (~ok & ~np.isin(t.magnitude, (0, 1, 2)))
     if bad.any():
         i = int(np.nonzero(bad)[0][0])
-        raise DataError(t.source, f"sample {t.sample_id[i]}",
-                        f"invalid target direction {t.direction[i]} / magnitude {t.magnitude[i]} ({int(bad.sum())} rows)")
+        raise DataError(
+            t.source,
+            f"sample {t.sample_id[i]}",
+            f"invalid target direction {t.direction[i]} / magnitude {t.magnitude[i]} ({int(bad.sum())} rows)",
+        )
 
 
 def split_by_annotation(ann_id: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -145,17 +177,24 @@ def load_crop(path: Path, size: int) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def jitter_crop(crop: np.ndarray, t: CropTransform, rng: np.random.Generator, amount: float) -> tuple[np.ndarray, CropTransform]:
+def jitter_crop(
+    crop: np.ndarray, t: CropTransform, rng: np.random.Generator, amount: float
+) -> tuple[np.ndarray, CropTransform]:
     """Zoom by exp(U(-a, a)) about the centre and shift by U(-a, a) * size: the warped crop and
     the matching transform (image px -> new crop px), as if the crop box had been drawn off."""
     z = float(np.exp(rng.uniform(-amount, amount)))
     dx, dy = rng.uniform(-amount, amount, size=2) * t.size
     c = t.size / 2.0
     A = np.array([[z, 0.0, (1 - z) * c + dx], [0.0, z, (1 - z) * c + dy]])  # old crop px -> new crop px
-    warped = cv2.warpAffine(crop, A, (t.size, t.size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                            borderValue=(0, 0, 0))
-    new = CropTransform(t.x0 + c / t.scale - (c + dx) / (z * t.scale), t.y0 + c / t.scale - (c + dy) / (z * t.scale),
-                        z * t.scale, t.size)
+    warped = cv2.warpAffine(
+        crop, A, (t.size, t.size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0)
+    )
+    new = CropTransform(
+        t.x0 + c / t.scale - (c + dx) / (z * t.scale),
+        t.y0 + c / t.scale - (c + dy) / (z * t.scale),
+        z * t.scale,
+        t.size,
+    )
     return warped, new
 
 
@@ -191,8 +230,9 @@ def redraw_box(t: SampleTable, i: int, rng: np.random.Generator, min_px: float =
     return box
 
 
-def render_row(t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None,
-               box: Box3D | None = None) -> np.ndarray:
+def render_row(
+    t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None, box: Box3D | None = None
+) -> np.ndarray:
     """Sample i as the model sees it at 336 px: the crop with the (given, else stored) box's wireframe."""
     transform = t.transform(i)
     crop = load_crop(t.crop_file(i), transform.size)
@@ -217,7 +257,9 @@ class RenderedSamples(torch.utils.data.Dataset):
     set_epoch(e) before each epoch (DataLoader workers are re-created per epoch, so they see it).
     """
 
-    def __init__(self, table: SampleTable, input_size: int, augment: DecisionAugmentConfig | None = None, seed: int = 0):
+    def __init__(
+        self, table: SampleTable, input_size: int, augment: DecisionAugmentConfig | None = None, seed: int = 0
+    ):
         self.table, self.size, self.augment, self.seed, self.epoch = table, input_size, augment, seed, 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -238,5 +280,15 @@ class RenderedSamples(torch.utils.data.Dataset):
         return x, int(t.direction[i]) + 1, int(t.magnitude[i]), np.float32(r)
 
 
-__all__ = ["REQUIRED_COLUMNS", "RenderedSamples", "SampleTable", "color_jitter", "degrade", "jitter_crop",
-           "load_crop", "read_samples", "render_row", "split_by_annotation"]
+__all__ = [
+    "REQUIRED_COLUMNS",
+    "RenderedSamples",
+    "SampleTable",
+    "color_jitter",
+    "degrade",
+    "jitter_crop",
+    "load_crop",
+    "read_samples",
+    "render_row",
+    "split_by_annotation",
+]

@@ -44,9 +44,17 @@ def onnx_bytes(model: DecisionCNN, opset: int, metadata: dict[str, str]) -> byte
     x = torch.zeros(2, 3, s, s)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "m.onnx"
-        torch.onnx.export(model.eval(), (x,), str(path), input_names=[INPUT_NAME], output_names=OUTPUT_NAMES,
-                          opset_version=opset, dynamo=True, verbose=False,
-                          dynamic_shapes={"x": {0: torch.export.Dim("batch", min=1, max=65536)}})
+        torch.onnx.export(
+            model.eval(),
+            (x,),
+            str(path),
+            input_names=[INPUT_NAME],
+            output_names=OUTPUT_NAMES,
+            opset_version=opset,
+            dynamo=True,
+            verbose=False,
+            dynamic_shapes={"x": {0: torch.export.Dim("batch", min=1, max=65536)}},
+        )
         proto = onnx.load(str(path))
     onnx.helper.set_model_props(proto, metadata)
     onnx.checker.check_model(proto)
@@ -76,7 +84,7 @@ def session(model_bytes: bytes, threads: int):
 
 
 def run_session(sess, x: np.ndarray, batch: int) -> tuple[np.ndarray, np.ndarray]:
-    outs = [sess.run(None, {INPUT_NAME: x[i:i + batch]}) for i in range(0, len(x), batch)]
+    outs = [sess.run(None, {INPUT_NAME: x[i : i + batch]}) for i in range(0, len(x), batch)]
     return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
 
 
@@ -115,35 +123,62 @@ def quantize_int8(model_bytes: bytes, metadata: dict[str, str]) -> bytes:
     return proto.SerializeToString()
 
 
-def export_decision(cfg: ExportConfig, model_path: str | Path, samples: str | Path, out: str | Path,
-                    int8_out: str | Path | None, metrics_out: str | Path, crops_root: str | Path | None = None) -> dict:
+def export_decision(
+    cfg: ExportConfig,
+    model_path: str | Path,
+    samples: str | Path,
+    out: str | Path,
+    int8_out: str | Path | None,
+    metrics_out: str | Path,
+    crops_root: str | Path | None = None,
+) -> dict:
     """Export, check parity (raise ParityError beyond cfg.parity_atol), optionally quantise; write metrics."""
     from .train import git_revision
 
     model, ckpt = load_model(model_path)
-    meta = {"format": CHECKPOINT_FORMAT, "input_size": str(model.arch.input_size), "note": STAND_IN_NOTE,
-            "git_sha": git_revision()["sha"], "inputs": "float32 RGB in [0, 1], (batch, 3, S, S)"}
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "input_size": str(model.arch.input_size),
+        "note": STAND_IN_NOTE,
+        "git_sha": git_revision()["sha"],
+        "inputs": "float32 RGB in [0, 1], (batch, 3, S, S)",
+    }
     blob = onnx_bytes(model, cfg.opset, meta)
     sess = session(blob, cfg.threads)
     n = max(cfg.parity_samples, cfg.eval_samples) if cfg.eval_samples else 0
     x, targets = validation_images(ckpt, Path(samples), Path(crops_root) if crops_root else None, n)
-    par = {**parity(model, sess, x[:cfg.parity_samples]), "atol": cfg.parity_atol}
+    par = {**parity(model, sess, x[: cfg.parity_samples]), "atol": cfg.parity_atol}
     par["passed"] = par["max_abs_diff"] <= cfg.parity_atol
-    report = {"model": "decision-cnn", "note": STAND_IN_NOTE, "checkpoint": str(model_path), "onnx": str(out),
-              "opset": cfg.opset, "dynamic_batch": True, "input_size": model.arch.input_size, "parity": par}
+    report = {
+        "model": "decision-cnn",
+        "note": STAND_IN_NOTE,
+        "checkpoint": str(model_path),
+        "onnx": str(out),
+        "opset": cfg.opset,
+        "dynamic_batch": True,
+        "input_size": model.arch.input_size,
+        "parity": par,
+    }
     if not par["passed"]:
         atomic_write_json(metrics_out, report, indent=2)
-        raise ParityError(f"export: max |logit(torch) - logit(onnx)| = {par['max_abs_diff']:.3g} > {cfg.parity_atol}; "
-                          f"{out} not written")
+        raise ParityError(
+            f"export: max |logit(torch) - logit(onnx)| = {par['max_abs_diff']:.3g} > {cfg.parity_atol}; "
+            f"{out} not written"
+        )
     atomic_write_bytes(out, blob)
     report["float"] = accuracy(sess, x, targets)
     if cfg.int8 and int8_out:
         q = quantize_int8(blob, meta)
         atomic_write_bytes(int8_out, q)
         acc = accuracy(session(q, cfg.threads), x, targets)
-        report["int8"] = {"path": str(int8_out), **acc, "DirAcc_change": round(acc["DirAcc"] - report["float"]["DirAcc"], 2),
-                          "FullAcc_change": round(acc["FullAcc"] - report["float"]["FullAcc"], 2),
-                          "bytes": len(q), "float_bytes": len(blob)}
+        report["int8"] = {
+            "path": str(int8_out),
+            **acc,
+            "DirAcc_change": round(acc["DirAcc"] - report["float"]["DirAcc"], 2),
+            "FullAcc_change": round(acc["FullAcc"] - report["float"]["FullAcc"], 2),
+            "bytes": len(q),
+            "float_bytes": len(blob),
+        }
     atomic_write_json(metrics_out, report, indent=2)
     return report
 

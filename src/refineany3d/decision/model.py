@@ -25,9 +25,9 @@ A checkpoint (`decision.pt`) is a plain dict {format, arch, state_dict, ...}, lo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -37,8 +37,10 @@ from ..actions import Action
 from .codec import DIRECTIONS, MAGNITUDES, decode, preprocess  # noqa: F401 - torch-free, re-exported here
 
 CHECKPOINT_FORMAT = "refineany3d-decision-cnn-1"
-STAND_IN_NOTE = ("small CNN decision model: the paper's lightweight discriminative action classifier, "
-                 "the CPU stand-in for the VLM (same rendered input, same action tokens)")
+STAND_IN_NOTE = (
+    "small CNN decision model: the paper's lightweight discriminative action classifier, "
+    "the CPU stand-in for the VLM (same rendered input, same action tokens)"
+)
 MEAN = (0.45, 0.45, 0.45)
 STD = (0.25, 0.25, 0.25)
 HEAD_CHANNELS = 32
@@ -57,8 +59,10 @@ class Arch:
 
     def __post_init__(self) -> None:
         if self.patch not in (2, 4) or len(self.width) < 2 or self.input_size % self.downsample:
-            raise ValueError(f"invalid decision CNN {self}: patch must be 2 or 4, width >= 2 stages, "
-                             f"input_size a multiple of {self.downsample}")
+            raise ValueError(
+                f"invalid decision CNN {self}: patch must be 2 or 4, width >= 2 stages, "
+                f"input_size a multiple of {self.downsample}"
+            )
 
     @property
     def downsample(self) -> int:
@@ -73,15 +77,22 @@ class Arch:
         return {**asdict(self), "width": list(self.width)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Arch":
-        return cls(int(d["input_size"]), tuple(int(w) for w in d["width"]), int(d["hidden"]), int(d.get("patch", 2)),
-                   bool(d.get("coords", False)), bool(d.get("global_pool", False)))
+    def from_dict(cls, d: dict) -> Arch:
+        return cls(
+            int(d["input_size"]),
+            tuple(int(w) for w in d["width"]),
+            int(d["hidden"]),
+            int(d.get("patch", 2)),
+            bool(d.get("coords", False)),
+            bool(d.get("global_pool", False)),
+        )
 
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequential:
     pad = 1 if kernel == 3 else 0
-    return nn.Sequential(nn.Conv2d(c_in, c_out, kernel, stride, pad, bias=False), nn.BatchNorm2d(c_out),
-                         nn.ReLU(inplace=True))
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, kernel, stride, pad, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)
+    )
 
 
 def stem(arch: Arch) -> nn.Sequential:
@@ -146,8 +157,15 @@ def save_checkpoint(model: DecisionCNN, path: str | Path, extra: dict | None = N
     from ..io.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
-    torch.save({"format": CHECKPOINT_FORMAT, "arch": model.arch.to_dict(),
-                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, **(extra or {})}, buf)
+    torch.save(
+        {
+            "format": CHECKPOINT_FORMAT,
+            "arch": model.arch.to_dict(),
+            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            **(extra or {}),
+        },
+        buf,
+    )
     return atomic_write_bytes(path, buf.getvalue())
 
 
@@ -167,8 +185,12 @@ def load_model(path: str | Path) -> tuple[DecisionCNN, dict]:
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - UnpicklingError, RuntimeError (not a zip), EOFError, ...
-        raise DataError(p, None, f"not a readable torch checkpoint ({type(e).__name__}: "
-                                 f"{str(e).strip().splitlines()[0][:160] if str(e).strip() else 'no detail'})") from None
+        raise DataError(
+            p,
+            None,
+            f"not a readable torch checkpoint ({type(e).__name__}: "
+            f"{str(e).strip().splitlines()[0][:160] if str(e).strip() else 'no detail'})",
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise DataError(p, None, f"not a decision model checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
     try:
@@ -192,5 +214,16 @@ def count_macs(arch: Arch) -> int:
     return int(macs)
 
 
-__all__ = ["Arch", "CHECKPOINT_FORMAT", "DecisionCNN", "STAND_IN_NOTE", "action_targets",
-           "count_macs", "decode", "load_model", "preprocess", "resolve_checkpoint", "save_checkpoint"]
+__all__ = [
+    "Arch",
+    "CHECKPOINT_FORMAT",
+    "DecisionCNN",
+    "STAND_IN_NOTE",
+    "action_targets",
+    "count_macs",
+    "decode",
+    "load_model",
+    "preprocess",
+    "resolve_checkpoint",
+    "save_checkpoint",
+]

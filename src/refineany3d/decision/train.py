@@ -4,7 +4,8 @@
 
 Samples are rendered on the fly (refineany3d.decision.data); the loss is cross-entropy on the
 direction head plus cross-entropy on the magnitude head over non-ok targets (the VLM's two
-tokens), plus a smooth-L1 regression of the shift ratio r by an auxiliary training-only head; AdamW with linear warm-up (5% of steps) and cosine decay. After every epoch the
+tokens), plus a smooth-L1 regression of the shift ratio r by an auxiliary training-only head; AdamW with linear
+warm-up (5% of steps) and cosine decay. After every epoch the
 validation split (held-out annotations) is scored with the Refine3D first-step metrics
 (DirAcc, FullAcc); the best epoch's weights are kept, and (decision.calibrate) additive logit
 biases fitted on the validation split are folded into the heads (`calibrate`). The run folder gets `decision.pt` and
@@ -28,8 +29,8 @@ from tqdm import tqdm
 from ..actions import ALL_ACTIONS, Action
 from ..config import DecisionConfig
 from ..errors import DataError
-from ..io.atomic import atomic_write_json
 from ..eval.decisions import first_step_metrics
+from ..io.atomic import atomic_write_json
 from .data import RenderedSamples, SampleTable, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 
@@ -39,9 +40,18 @@ WARMUP_FRACTION = 0.05
 def git_revision(cwd: str | Path = ".") -> dict:
     """{'sha': HEAD or 'unknown', 'dirty': uncommitted changes?} of the repository at cwd."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
-                                    capture_output=True, text=True, check=True).stdout.strip())
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=cwd,
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+        )
         return {"sha": sha, "dirty": dirty}
     except (OSError, subprocess.CalledProcessError):
         return {"sha": "unknown", "dirty": None}
@@ -57,8 +67,15 @@ def worker_init(_: int) -> None:
 
 def make_loader(ds: RenderedSamples, batch: int, shuffle: bool, workers: int, seed: int) -> torch.utils.data.DataLoader:
     gen = torch.Generator().manual_seed(seed)
-    return torch.utils.data.DataLoader(ds, batch_size=batch, shuffle=shuffle, num_workers=workers, generator=gen,
-                                       worker_init_fn=worker_init if workers else None, drop_last=False)
+    return torch.utils.data.DataLoader(
+        ds,
+        batch_size=batch,
+        shuffle=shuffle,
+        num_workers=workers,
+        generator=gen,
+        worker_init_fn=worker_init if workers else None,
+        drop_last=False,
+    )
 
 
 def lr_lambda(total_steps: int):
@@ -145,23 +162,34 @@ def calibrate(model: DecisionCNN, ds: RenderedSamples, loader) -> dict:
         return float(np.mean(pd == td) + np.mean(full))
 
     zero = np.zeros(3)
-    bd = max(([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
-             key=lambda v: (score(np.array(v), zero), -abs(v[0]) - abs(v[2])))
-    bm = max(([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
-             key=lambda v: (score(np.array(bd), np.array(v)), -abs(v[0]) - abs(v[2])))
+    bd = max(
+        ([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
+        key=lambda v: (score(np.array(v), zero), -abs(v[0]) - abs(v[2])),
+    )
+    bm = max(
+        ([a, 0.0, b] for a in CALIBRATION_GRID for b in CALIBRATION_GRID),
+        key=lambda v: (score(np.array(bd), np.array(v)), -abs(v[0]) - abs(v[2])),
+    )
     before = evaluate(model, ds, loader)
     with torch.no_grad():
         model.direction.bias += torch.tensor(bd, dtype=torch.float32)
         model.magnitude.bias += torch.tensor(bm, dtype=torch.float32)
     after = evaluate(model, ds, loader)
-    return {"direction_bias": [float(v) for v in bd], "magnitude_bias": [float(v) for v in bm],
-            "before": {k: before[k] for k in ("DirAcc", "FullAcc")}, "after": {k: after[k] for k in ("DirAcc", "FullAcc")}}
+    return {
+        "direction_bias": [float(v) for v in bd],
+        "magnitude_bias": [float(v) for v in bm],
+        "before": {k: before[k] for k in ("DirAcc", "FullAcc")},
+        "after": {k: after[k] for k in ("DirAcc", "FullAcc")},
+    }
 
 
 def data_counts(t: SampleTable, idx: np.ndarray) -> dict:
     sub = t.subset(idx)
-    return {"samples": int(len(sub)), "annotations": int(len(np.unique(sub.ann_id))),
-            "per_slot": {int(s): int((sub.slot == s).sum()) for s in np.unique(sub.slot)}}
+    return {
+        "samples": int(len(sub)),
+        "annotations": int(len(np.unique(sub.ann_id))),
+        "per_slot": {int(s): int((sub.slot == s).sum()) for s in np.unique(sub.slot)},
+    }
 
 
 def prepare(cfg: DecisionConfig, samples: Path, crops_root: Path | None) -> tuple[SampleTable, np.ndarray, np.ndarray]:
@@ -171,14 +199,21 @@ def prepare(cfg: DecisionConfig, samples: Path, crops_root: Path | None) -> tupl
         raise DataError(samples, None, f"no samples of splits {cfg.splits}")
     tr, va = split_by_annotation(table.ann_id, cfg.val_fraction, cfg.seed)
     if len(tr) == 0 or len(va) == 0:
-        raise DataError(samples, None, f"need at least 2 annotations to split train/val, got {len(np.unique(table.ann_id))}")
+        raise DataError(
+            samples, None, f"need at least 2 annotations to split train/val, got {len(np.unique(table.ann_id))}"
+        )
     if cfg.max_samples and len(tr) > cfg.max_samples:
         tr = np.sort(np.random.default_rng(cfg.seed).choice(tr, cfg.max_samples, replace=False))
     return table, tr, va
 
 
-def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path, crops_root: str | Path | None = None,
-                   progress: bool = True) -> dict:
+def train_decision(
+    cfg: DecisionConfig,
+    samples: str | Path,
+    out_dir: str | Path,
+    crops_root: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
     """Train, keep the best validation epoch, write out_dir/{decision.pt, run.json}; returns run.json."""
     t_start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
@@ -202,10 +237,20 @@ def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path
         train_loss = train_epoch(model, train_dl, opt, sched, loss, bar)
         t1 = time.perf_counter()
         val = evaluate(model, val_ds, val_dl)
-        history.append({"epoch": epoch + 1, "train_loss": round(train_loss, 4), "val_DirAcc": val["DirAcc"],
-                        "val_FullAcc": val["FullAcc"], "train_s": round(t1 - t0, 1), "val_s": round(time.perf_counter() - t1, 1)})
-        bar.write(f"epoch {epoch + 1}/{cfg.epochs}: loss {train_loss:.3f}  val DirAcc {val['DirAcc']:.1f}  "
-                  f"FullAcc {val['FullAcc']:.1f}  ({t1 - t0:.0f} s)")
+        history.append(
+            {
+                "epoch": epoch + 1,
+                "train_loss": round(train_loss, 4),
+                "val_DirAcc": val["DirAcc"],
+                "val_FullAcc": val["FullAcc"],
+                "train_s": round(t1 - t0, 1),
+                "val_s": round(time.perf_counter() - t1, 1),
+            }
+        )
+        bar.write(
+            f"epoch {epoch + 1}/{cfg.epochs}: loss {train_loss:.3f}  val DirAcc {val['DirAcc']:.1f}  "
+            f"FullAcc {val['FullAcc']:.1f}  ({t1 - t0:.0f} s)"
+        )
         if best is None or val["DirAcc"] + val["FullAcc"] > best["DirAcc"] + best["FullAcc"]:
             best, best_state = {**val, "epoch": epoch + 1}, {k: v.clone() for k, v in model.state_dict().items()}
     bar.close()
@@ -214,10 +259,17 @@ def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path
         cal = calibrate(model, val_ds, val_dl)
         best = {**best, **evaluate(model, val_ds, val_dl), "calibration": cal}
     run = run_record(cfg, samples, table, tr, va, arch, history, best, time.perf_counter() - t_start)
-    save_checkpoint(model, out_dir / "decision.pt", {"note": STAND_IN_NOTE, "val": {k: best[k] for k in ("DirAcc", "FullAcc")},
-                                                     "epoch": best["epoch"], "git": run["git"],
-                                                     "split": {"splits": list(cfg.splits), "val_fraction": cfg.val_fraction,
-                                                               "seed": cfg.seed}})
+    save_checkpoint(
+        model,
+        out_dir / "decision.pt",
+        {
+            "note": STAND_IN_NOTE,
+            "val": {k: best[k] for k in ("DirAcc", "FullAcc")},
+            "epoch": best["epoch"],
+            "git": run["git"],
+            "split": {"splits": list(cfg.splits), "val_fraction": cfg.val_fraction, "seed": cfg.seed},
+        },
+    )
     atomic_write_json(out_dir / "run.json", run, indent=2)
     return run
 
@@ -225,13 +277,25 @@ def train_decision(cfg: DecisionConfig, samples: str | Path, out_dir: str | Path
 def run_record(cfg, samples, table, tr, va, arch, history, best, seconds) -> dict:
     """run.json: what was trained on what, by which code, how it went."""
     return {
-        "model": "decision-cnn", "note": STAND_IN_NOTE, "params": asdict(cfg), "git": git_revision(),
-        "samples": str(samples), "train": data_counts(table, tr), "val": data_counts(table, va),
-        "arch": arch.to_dict(), "parameters": int(sum(p.numel() for p in DecisionCNN(arch).parameters())),
-        "macs_per_sample": count_macs(arch), "history": history,
-        "best": {k: best[k] for k in ("epoch", "DirAcc", "FullAcc", "n", "confusion_action", "confusion_direction",
-                                      "calibration") if k in best},
-        "seconds": round(seconds, 1), "torch": torch.__version__, "threads": cfg.threads,
+        "model": "decision-cnn",
+        "note": STAND_IN_NOTE,
+        "params": asdict(cfg),
+        "git": git_revision(),
+        "samples": str(samples),
+        "train": data_counts(table, tr),
+        "val": data_counts(table, va),
+        "arch": arch.to_dict(),
+        "parameters": int(sum(p.numel() for p in DecisionCNN(arch).parameters())),
+        "macs_per_sample": count_macs(arch),
+        "history": history,
+        "best": {
+            k: best[k]
+            for k in ("epoch", "DirAcc", "FullAcc", "n", "confusion_action", "confusion_direction", "calibration")
+            if k in best
+        },
+        "seconds": round(seconds, 1),
+        "torch": torch.__version__,
+        "threads": cfg.threads,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "timing_note": "wall-clock on a CPU shared with other jobs: noisy",
     }

@@ -16,9 +16,9 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -35,8 +35,11 @@ def fold_of_images(image_ids: Sequence[int], folds: int, seed: int) -> dict[int,
 
 def subset_json(raw: dict, keep: set[int]) -> dict:
     """The dataset JSON restricted to the given image ids (annotations follow their image)."""
-    return {**raw, "images": [im for im in raw["images"] if int(im["id"]) in keep],
-            "annotations": [a for a in raw.get("annotations", []) if int(a["image_id"]) in keep]}
+    return {
+        **raw,
+        "images": [im for im in raw["images"] if int(im["id"]) in keep],
+        "annotations": [a for a in raw.get("annotations", []) if int(a["image_id"]) in keep],
+    }
 
 
 def write_folds(train_files: Sequence[Path], folds: int, seed: int, work: Path) -> list[tuple[list[Path], list[Path]]]:
@@ -55,8 +58,15 @@ def write_folds(train_files: Sequence[Path], folds: int, seed: int, work: Path) 
     return out
 
 
-def crossfit_predictions(cfg: DetectorConfig, train_files: Sequence[Path], image_root: str | Path, folds: int, seed: int,
-                         out_dir: str | Path, progress: bool = True) -> dict:
+def crossfit_predictions(
+    cfg: DetectorConfig,
+    train_files: Sequence[Path],
+    image_root: str | Path,
+    folds: int,
+    seed: int,
+    out_dir: str | Path,
+    progress: bool = True,
+) -> dict:
     """Train K detectors, predict each held-out fold, merge per train file; returns a summary."""
     from .predict import predict_files
     from .train import train_detector
@@ -82,8 +92,13 @@ def crossfit_predictions(cfg: DetectorConfig, train_files: Sequence[Path], image
         runs.append({"fold": k, "train_objects": run["train"]["objects"], "seconds": run["seconds"]})
     for name, preds in merged.items():
         atomic_write_json(out_dir / name, preds)
-    return {"folds": folds, "seed": seed, "runs": runs, "predictions": {n: len(p) for n, p in merged.items()},
-            "seconds": round(time.perf_counter() - t0, 1)}
+    return {
+        "folds": folds,
+        "seed": seed,
+        "runs": runs,
+        "predictions": {n: len(p) for n, p in merged.items()},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
 
 
 __all__ = ["crossfit_predictions", "fold_of_images"]

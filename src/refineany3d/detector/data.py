@@ -55,12 +55,23 @@ class ObjectTable:
     def __len__(self) -> int:
         return len(self.image_id)
 
-    def subset(self, idx: np.ndarray) -> "ObjectTable":
+    def subset(self, idx: np.ndarray) -> ObjectTable:
         idx = np.asarray(idx, dtype=np.int64)
         pick = lambda seq: [seq[i] for i in idx]  # noqa: E731
-        return ObjectTable(self.crops[idx], self.cache[idx], self.box2d[idx], self.K[idx], self.image_size[idx],
-                           pick(self.category), self.image_id[idx], self.ann_id[idx], self.score2d[idx],
-                           pick(self.source), pick(self.boxes) if self.boxes else [], list(self.rejects))
+        return ObjectTable(
+            self.crops[idx],
+            self.cache[idx],
+            self.box2d[idx],
+            self.K[idx],
+            self.image_size[idx],
+            pick(self.category),
+            self.image_id[idx],
+            self.ann_id[idx],
+            self.score2d[idx],
+            pick(self.source),
+            pick(self.boxes) if self.boxes else [],
+            list(self.rejects),
+        )
 
 
 def cache_size(crop_size: int) -> int:
@@ -92,10 +103,12 @@ def geometric_features(box2d: np.ndarray, K: np.ndarray, image_size: np.ndarray)
     c = K[:, [0, 1], [2, 2]]  # (N, 2) cx, cy
     ctr, size = (b[:, :2] + b[:, 2:]) / 2.0, np.maximum(b[:, 2:] - b[:, :2], 1.0)
     wh = np.asarray(image_size, dtype=np.float64).reshape(-1, 2)
-    touch = np.stack([b[:, 0] <= 1.0, b[:, 2] >= wh[:, 0] - 2.0,
-                      (b[:, 1] <= 1.0) | (b[:, 3] >= wh[:, 1] - 2.0)], axis=1).astype(np.float64)
-    feats = np.concatenate([(ctr - c) / f, size / f * 4.0, np.log(size / f) / 3.0, np.log(f[:, :1] / 500.0), touch],
-                           axis=1)  # (N, 2 + 2 + 2 + 1 + 3)
+    touch = np.stack(
+        [b[:, 0] <= 1.0, b[:, 2] >= wh[:, 0] - 2.0, (b[:, 1] <= 1.0) | (b[:, 3] >= wh[:, 1] - 2.0)], axis=1
+    ).astype(np.float64)
+    feats = np.concatenate(
+        [(ctr - c) / f, size / f * 4.0, np.log(size / f) / 3.0, np.log(f[:, :1] / 500.0), touch], axis=1
+    )  # (N, 2 + 2 + 2 + 1 + 3)
     return feats.astype(np.float32)
 
 
@@ -123,8 +136,14 @@ def final_crops(table: ObjectTable, idx: np.ndarray, box2d: np.ndarray, margin: 
         t = CropTransform.around_box(b, margin, size)
         s = t.scale / sc
         A = np.array([[s, 0.0, t.scale * (x0c - t.x0)], [0.0, s, t.scale * (y0c - t.y0)]])
-        out[j] = cv2.warpAffine(table.crops[i], A, (size, size), flags=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        out[j] = cv2.warpAffine(
+            table.crops[i],
+            A,
+            (size, size),
+            flags=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(0, 0, 0),
+        )
     return out
 
 
@@ -133,16 +152,49 @@ class _Builder:
 
     def __init__(self, margin: float, crop_size: int):
         self.margin, self.size = margin * CACHE_FACTOR, cache_size(crop_size)
-        self.rows: dict[str, list] = {k: [] for k in ("crops", "cache", "box2d", "K", "image_size", "category",
-                                                       "image_id", "ann_id", "score2d", "source", "boxes")}
+        self.rows: dict[str, list] = {
+            k: []
+            for k in (
+                "crops",
+                "cache",
+                "box2d",
+                "K",
+                "image_size",
+                "category",
+                "image_id",
+                "ann_id",
+                "score2d",
+                "source",
+                "boxes",
+            )
+        }
         self.rejects: list[dict] = []
 
-    def add(self, rgb: np.ndarray, image: dict, box2d: np.ndarray, category: str, ann_id: int, score: float,
-            source: str, box: Box3D | None) -> None:
+    def add(
+        self,
+        rgb: np.ndarray,
+        image: dict,
+        box2d: np.ndarray,
+        category: str,
+        ann_id: int,
+        score: float,
+        source: str,
+        box: Box3D | None,
+    ) -> None:
         t = CropTransform.around_box(box2d, self.margin, self.size)
-        values = (crop_image(rgb, t), (t.x0, t.y0, t.scale), box2d, np.asarray(image["K"], dtype=np.float64),
-                  (int(image["width"]), int(image["height"])), category, int(image["id"]), int(ann_id), float(score),
-                  source, box)
+        values = (
+            crop_image(rgb, t),
+            (t.x0, t.y0, t.scale),
+            box2d,
+            np.asarray(image["K"], dtype=np.float64),
+            (int(image["width"]), int(image["height"])),
+            category,
+            int(image["id"]),
+            int(ann_id),
+            float(score),
+            source,
+            box,
+        )
         for key, v in zip(self.rows, values):
             self.rows[key].append(v)
 
@@ -154,10 +206,18 @@ class _Builder:
         n = len(r["image_id"])
         return ObjectTable(
             np.stack(r["crops"]) if n else np.zeros((0, self.size, self.size, 3), np.uint8),
-            np.asarray(r["cache"], dtype=np.float64).reshape(-1, 3), np.asarray(r["box2d"], dtype=np.float64).reshape(-1, 4),
-            np.asarray(r["K"], dtype=np.float64).reshape(-1, 3, 3), np.asarray(r["image_size"], dtype=np.int64).reshape(-1, 2),
-            r["category"], np.asarray(r["image_id"], dtype=np.int64), np.asarray(r["ann_id"], dtype=np.int64),
-            np.asarray(r["score2d"], dtype=np.float64), r["source"], r["boxes"], self.rejects)
+            np.asarray(r["cache"], dtype=np.float64).reshape(-1, 3),
+            np.asarray(r["box2d"], dtype=np.float64).reshape(-1, 4),
+            np.asarray(r["K"], dtype=np.float64).reshape(-1, 3, 3),
+            np.asarray(r["image_size"], dtype=np.int64).reshape(-1, 2),
+            r["category"],
+            np.asarray(r["image_id"], dtype=np.int64),
+            np.asarray(r["ann_id"], dtype=np.int64),
+            np.asarray(r["score2d"], dtype=np.float64),
+            r["source"],
+            r["boxes"],
+            self.rejects,
+        )
 
 
 def usable_box(b: np.ndarray | None, image: dict, min_px: float) -> str:
@@ -168,8 +228,16 @@ def usable_box(b: np.ndarray | None, image: dict, min_px: float) -> str:
     return "" if min(w, h) >= min_px else f"2D box {w:.1f} x {h:.1f} px inside the image < {min_px:g} px"
 
 
-def add_annotations(builder: _Builder, ds: Omni3DDataset, image_root: Path, mode: str, min_px: float,
-                    labelled: bool, max_truncation: float, ignore: tuple[str, ...]) -> None:
+def add_annotations(
+    builder: _Builder,
+    ds: Omni3DDataset,
+    image_root: Path,
+    mode: str,
+    min_px: float,
+    labelled: bool,
+    max_truncation: float,
+    ignore: tuple[str, ...],
+) -> None:
     """Rows of one dataset's annotations (GT 2D boxes); with `labelled`, only usable 3D labels."""
     by_image = ds.annotations_by_image()
     for image in ds.images:
@@ -182,12 +250,14 @@ def add_annotations(builder: _Builder, ds: Omni3DDataset, image_root: Path, mode
                 continue
             rgb = load_rgb(image_root / image["file_path"]) if rgb is None else rgb
             b = clip_to_image(annotation_box2d(ann, mode), image)
-            builder.add(rgb, image, b, ann["category_name"], ann["id"], 1.0, ds.path,
-                        annotation_box(ann) if labelled else None)
+            builder.add(
+                rgb, image, b, ann["category_name"], ann["id"], 1.0, ds.path, annotation_box(ann) if labelled else None
+            )
 
 
-def annotation_problem(ann: dict, image: dict, mode: str, min_px: float, labelled: bool, max_truncation: float,
-                       ignore: tuple[str, ...]) -> str:
+def annotation_problem(
+    ann: dict, image: dict, mode: str, min_px: float, labelled: bool, max_truncation: float, ignore: tuple[str, ...]
+) -> str:
     """Why an annotation cannot be a row ('' when it can)."""
     if ann["category_name"] in ignore:
         return f"ignored category {ann['category_name']!r}"
@@ -206,8 +276,9 @@ def clip_to_image(b: np.ndarray, image: dict) -> np.ndarray:
     return np.array([max(b[0], 0.0), max(b[1], 0.0), min(b[2], w - 1.0), min(b[3], h - 1.0)])
 
 
-def add_detections(builder: _Builder, ds: Omni3DDataset, image_root: Path, dets: list[dict], det_path: str,
-                   min_px: float) -> None:
+def add_detections(
+    builder: _Builder, ds: Omni3DDataset, image_root: Path, dets: list[dict], det_path: str, min_px: float
+) -> None:
     """Rows of supplied 2D detections (results records on this dataset's images)."""
     images = ds.image_by_id()
     by_image: dict[int, list[tuple[int, dict]]] = {}
@@ -224,13 +295,30 @@ def add_detections(builder: _Builder, ds: Omni3DDataset, image_root: Path, dets:
                 builder.reject(det_path, f"prediction[{i}]", why)
                 continue
             rgb = load_rgb(image_root / image["file_path"]) if rgb is None else rgb
-            builder.add(rgb, image, clip_to_image(b, image), d.get("category_name", ""), -1, float(d.get("score", 1.0)),
-                        ds.path, None)
+            builder.add(
+                rgb,
+                image,
+                clip_to_image(b, image),
+                d.get("category_name", ""),
+                -1,
+                float(d.get("score", 1.0)),
+                ds.path,
+                None,
+            )
 
 
-def read_objects(datasets: list[Path], image_root: str | Path, mode: str = "tight", crop_size: int = 64,
-                 margin: float = 1.3, min_px: float = 4.0, labelled: bool = True, max_truncation: float = 1.0,
-                 ignore: tuple[str, ...] = ("dontcare",), detections: str | Path | None = None) -> ObjectTable:
+def read_objects(
+    datasets: list[Path],
+    image_root: str | Path,
+    mode: str = "tight",
+    crop_size: int = 64,
+    margin: float = 1.3,
+    min_px: float = 4.0,
+    labelled: bool = True,
+    max_truncation: float = 1.0,
+    ignore: tuple[str, ...] = ("dontcare",),
+    detections: str | Path | None = None,
+) -> ObjectTable:
     """All rows of the dataset files: GT 2D boxes (labelled: with their 3D targets), or the
     supplied 2D detections on those files' images."""
     if mode not in BOX_FIELDS:
@@ -246,5 +334,13 @@ def read_objects(datasets: list[Path], image_root: str | Path, mode: str = "tigh
     return builder.build()
 
 
-__all__ = ["BOX_FIELDS", "ObjectTable", "annotation_box2d", "cache_size", "final_crops", "geometric_features",
-           "jitter_box", "read_objects"]
+__all__ = [
+    "BOX_FIELDS",
+    "ObjectTable",
+    "annotation_box2d",
+    "cache_size",
+    "final_crops",
+    "geometric_features",
+    "jitter_box",
+    "read_objects",
+]

@@ -82,9 +82,12 @@ class Priors:
         return {"names": list(self.names), "dims": self.dims.tolist(), "fallback": self.fallback.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Priors":
-        return cls(list(d["names"]), np.asarray(d["dims"], dtype=np.float64).reshape(-1, 3),
-                   np.asarray(d["fallback"], dtype=np.float64))
+    def from_dict(cls, d: dict) -> Priors:
+        return cls(
+            list(d["names"]),
+            np.asarray(d["dims"], dtype=np.float64).reshape(-1, 3),
+            np.asarray(d["fallback"], dtype=np.float64),
+        )
 
 
 def fit_priors(names: list[str], dims: np.ndarray, min_count: int = 1) -> Priors:
@@ -122,8 +125,13 @@ def encode_targets(boxes: list[Box3D], K: np.ndarray, box2d: np.ndarray, prior: 
     dims = np.array([b.dims for b in boxes]).reshape(-1, 3)
     R = np.array([b.R for b in boxes]).reshape(-1, 3, 3)
     alpha = np.array([allocentric_yaw(R[i], center[i]) for i in range(len(boxes))])
-    return {"dims": np.log(dims / prior), "rot": np.stack([np.sin(2 * alpha), np.cos(2 * alpha)], axis=1),
-            "down": R[:, :, 1], "center": center, **box_targets(center, K, box2d, prior)}
+    return {
+        "dims": np.log(dims / prior),
+        "rot": np.stack([np.sin(2 * alpha), np.cos(2 * alpha)], axis=1),
+        "down": R[:, :, 1],
+        "center": center,
+        **box_targets(center, K, box2d, prior),
+    }
 
 
 def decode_boxes(out: dict[str, np.ndarray], K: np.ndarray, box2d: np.ndarray, prior: np.ndarray) -> list[Box3D]:
@@ -138,5 +146,15 @@ def decode_boxes(out: dict[str, np.ndarray], K: np.ndarray, box2d: np.ndarray, p
     return [Box3D(center[i], dims[i], rotation_from(out["down"][i], alpha[i], center[i])) for i in range(len(z))]
 
 
-__all__ = ["Priors", "allocentric_yaw", "box_geometry", "decode_boxes", "depth_baseline", "encode_targets",
-           "box_targets", "fit_priors", "ray_frame", "rotation_from"]
+__all__ = [
+    "Priors",
+    "allocentric_yaw",
+    "box_geometry",
+    "decode_boxes",
+    "depth_baseline",
+    "encode_targets",
+    "box_targets",
+    "fit_priors",
+    "ray_frame",
+    "rotation_from",
+]

@@ -49,9 +49,14 @@ class DetectorArch:
         return {**asdict(self), "width": list(self.width)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "DetectorArch":
-        return cls(int(d["crop_size"]), tuple(int(w) for w in d["width"]), int(d["embed_dim"]), int(d["hidden"]),
-                   int(d["n_categories"]))
+    def from_dict(cls, d: dict) -> DetectorArch:
+        return cls(
+            int(d["crop_size"]),
+            tuple(int(w) for w in d["width"]),
+            int(d["embed_dim"]),
+            int(d["hidden"]),
+            int(d["n_categories"]),
+        )
 
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int) -> nn.Sequential:
@@ -66,15 +71,27 @@ class Mono3DNet(nn.Module):
         self.arch = arch
         a, b, c, d = arch.width
         self.features = nn.Sequential(
-            conv_bn_relu(3, a, 2), conv_bn_relu(a, b, 2), conv_bn_relu(b, b, 1), conv_bn_relu(b, c, 2),
-            conv_bn_relu(c, c, 1), conv_bn_relu(c, d, 2), conv_bn_relu(d, d, 1),
-            nn.Conv2d(d, HEAD_CHANNELS, 1), nn.ReLU(inplace=True), nn.Flatten())
+            conv_bn_relu(3, a, 2),
+            conv_bn_relu(a, b, 2),
+            conv_bn_relu(b, b, 1),
+            conv_bn_relu(b, c, 2),
+            conv_bn_relu(c, c, 1),
+            conv_bn_relu(c, d, 2),
+            conv_bn_relu(d, d, 1),
+            nn.Conv2d(d, HEAD_CHANNELS, 1),
+            nn.ReLU(inplace=True),
+            nn.Flatten(),
+        )
         cells = (arch.crop_size // 16) ** 2
         self.geom = nn.Sequential(nn.Linear(N_GEOM, 64), nn.ReLU(inplace=True))
         self.embed = nn.Embedding(arch.n_categories + 1, arch.embed_dim)
         width = HEAD_CHANNELS * cells + 64 + arch.embed_dim
-        self.trunk = nn.Sequential(nn.Linear(width, arch.hidden), nn.ReLU(inplace=True),
-                                   nn.Linear(arch.hidden, arch.hidden), nn.ReLU(inplace=True))
+        self.trunk = nn.Sequential(
+            nn.Linear(width, arch.hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(arch.hidden, arch.hidden),
+            nn.ReLU(inplace=True),
+        )
         self.head = nn.Linear(arch.hidden + N_GEOM + arch.embed_dim, sum(OUTPUTS.values()))
 
     def forward(self, crop: torch.Tensor, geom: torch.Tensor, cat: torch.Tensor) -> torch.Tensor:
@@ -87,7 +104,7 @@ def split_outputs(y: torch.Tensor | np.ndarray) -> dict:
     """(B, 12) -> named slices (depth and log_b as (B,))."""
     out, k = {}, 0
     for name, n in OUTPUTS.items():
-        out[name] = y[:, k] if n == 1 else y[:, k:k + n]
+        out[name] = y[:, k] if n == 1 else y[:, k : k + n]
         k += n
     return out
 
@@ -103,8 +120,16 @@ def save_detector(model: Mono3DNet, priors: Priors, path: str | Path, extra: dic
     from ..io.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
-    torch.save({"format": CHECKPOINT_FORMAT, "arch": model.arch.to_dict(), "priors": priors.to_dict(),
-                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, **(extra or {})}, buf)
+    torch.save(
+        {
+            "format": CHECKPOINT_FORMAT,
+            "arch": model.arch.to_dict(),
+            "priors": priors.to_dict(),
+            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            **(extra or {}),
+        },
+        buf,
+    )
     return atomic_write_bytes(path, buf.getvalue())
 
 
@@ -124,5 +149,13 @@ def load_detector(path: str | Path) -> tuple[Mono3DNet, Priors, dict]:
     return model.eval(), Priors.from_dict(ckpt["priors"]), ckpt
 
 
-__all__ = ["CHECKPOINT_FORMAT", "DetectorArch", "Mono3DNet", "OUTPUTS", "load_detector", "save_detector",
-           "split_outputs", "to_input"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "DetectorArch",
+    "Mono3DNet",
+    "OUTPUTS",
+    "load_detector",
+    "save_detector",
+    "split_outputs",
+    "to_input",
+]

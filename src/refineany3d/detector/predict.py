@@ -1,7 +1,8 @@
 """Run the trained detector on dataset images and write Omni3D results JSON (stage `detect`).
 
     from refineany3d.detector.predict import predict_files
-    summary = predict_files("models/detector", cfg, [Path(".../SynthStreet_test.json")], "data/omni3d", "data/detections")
+    summary = predict_files("models/detector", cfg, [Path(".../SynthStreet_test.json")], "data/omni3d",
+                            "data/detections")
 
 One results file per dataset file, named like it (`<out>/SynthStreet_test.json`): a record per 2D
 box (GT boxes by default - "w/ GT 2D box" - or the supplied 2D detections) with the predicted
@@ -30,7 +31,9 @@ from .train import Batches, predict_outputs
 MODEL_NAME = "mono3d-cnn"
 
 
-def predict_table(model: Mono3DNet, priors: Priors, table: ObjectTable, cfg: DetectorConfig) -> tuple[list[Box3D], np.ndarray]:
+def predict_table(
+    model: Mono3DNet, priors: Priors, table: ObjectTable, cfg: DetectorConfig
+) -> tuple[list[Box3D], np.ndarray]:
     """Boxes and scores (N,) of every row of an (unlabelled) object table."""
     if len(table) == 0:
         return [], np.zeros(0)
@@ -53,13 +56,29 @@ def records(table: ObjectTable, boxes: list[Box3D], scores: np.ndarray, ids: dic
         name = table.category[i]
         cid = ids.get(name, NAME_TO_ID.get(name))
         cid = category_id(name) if cid is None else cid
-        out.append(make_prediction(int(table.image_id[i]), cid, name, box, float(s), table.box2d[i],
-                                   ann_id=int(table.ann_id[i]), detector=f"{MODEL_NAME}[{labels}]"))
+        out.append(
+            make_prediction(
+                int(table.image_id[i]),
+                cid,
+                name,
+                box,
+                float(s),
+                table.box2d[i],
+                ann_id=int(table.ann_id[i]),
+                detector=f"{MODEL_NAME}[{labels}]",
+            )
+        )
     return out
 
 
-def predict_files(model_path: str | Path, cfg: DetectorConfig, files: list[Path], image_root: str | Path,
-                  out_dir: str | Path, progress: bool = True) -> dict:
+def predict_files(
+    model_path: str | Path,
+    cfg: DetectorConfig,
+    files: list[Path],
+    image_root: str | Path,
+    out_dir: str | Path,
+    progress: bool = True,
+) -> dict:
     """Predict every file; returns {file stem: {predictions, skipped boxes}} plus totals."""
     from tqdm import tqdm
 
@@ -69,8 +88,16 @@ def predict_files(model_path: str | Path, cfg: DetectorConfig, files: list[Path]
     detections = None if cfg.boxes2d == "gt" else cfg.boxes2d
     summary = {"files": {}, "boxes2d": cfg.boxes2d, "labels": labels}
     for path in tqdm(files, desc="detect", unit="file", disable=not progress):
-        table = read_objects([path], image_root, cfg.box2d_field, cfg.crop_size, cfg.crop_margin, cfg.min_box_px,
-                             labelled=False, detections=detections)
+        table = read_objects(
+            [path],
+            image_root,
+            cfg.box2d_field,
+            cfg.crop_size,
+            cfg.crop_margin,
+            cfg.min_box_px,
+            labelled=False,
+            detections=detections,
+        )
         boxes, scores = predict_table(model, priors, table, cfg)
         save_results(records(table, boxes, scores, category_ids(path), labels), Path(out_dir) / path.name)
         summary["files"][path.stem] = {"predictions": len(boxes), "skipped": len(table.rejects)}
@@ -82,19 +109,38 @@ def predict_files(model_path: str | Path, cfg: DetectorConfig, files: list[Path]
 __all__ = ["MODEL_NAME", "predict_files", "predict_table", "train_and_predict"]
 
 
-def train_and_predict(cfg: DetectorConfig, model_dir: str | Path, out_dir: str | Path, metrics_out: str | Path | None = None,
-                      progress: bool = True) -> dict:
+def train_and_predict(
+    cfg: DetectorConfig,
+    model_dir: str | Path,
+    out_dir: str | Path,
+    metrics_out: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
     """The `detect` stage: train on detector.train (GT labels), predict detector.predict files;
     writes model_dir/{detector.pt, run.json}, out_dir/<file>.json and the metrics summary."""
     from ..io.atomic import atomic_write_json
     from .train import expand_globs, train_detector
 
-    run = train_detector(cfg, expand_globs(cfg.train), expand_globs(cfg.val) if cfg.val else [], cfg.image_root,
-                         model_dir, progress, labels="gt")
+    run = train_detector(
+        cfg,
+        expand_globs(cfg.train),
+        expand_globs(cfg.val) if cfg.val else [],
+        cfg.image_root,
+        model_dir,
+        progress,
+        labels="gt",
+    )
     pred = predict_files(model_dir, cfg, expand_globs(cfg.predict), cfg.image_root, out_dir, progress)
-    record = {"model": MODEL_NAME, "labels": "gt", "boxes2d": cfg.boxes2d, "train": run["train"],
-              "parameters": run["parameters"], "final_val": run["final_val"], "train_seconds": run["seconds"],
-              "predictions": pred}
+    record = {
+        "model": MODEL_NAME,
+        "labels": "gt",
+        "boxes2d": cfg.boxes2d,
+        "train": run["train"],
+        "parameters": run["parameters"],
+        "final_val": run["final_val"],
+        "train_seconds": run["seconds"],
+        "predictions": pred,
+    }
     if metrics_out:
         atomic_write_json(metrics_out, record, indent=1)
     return record

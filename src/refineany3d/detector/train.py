@@ -67,8 +67,10 @@ class Batches:
         if self.targets is None:
             return x, {}
         bt = box_targets(self.targets["center"][idx], t.K[idx], box2d, self.prior[idx])
-        target = {k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in
-                  {**{k: self.targets[k][idx] for k in ("dims", "rot", "down")}, **bt}.items()}
+        target = {
+            k: torch.from_numpy(np.asarray(v, dtype=np.float32))
+            for k, v in {**{k: self.targets[k][idx] for k in ("dims", "rot", "down")}, **bt}.items()
+        }
         return x, target
 
 
@@ -76,23 +78,29 @@ def losses(y: torch.Tensor, target: dict) -> dict[str, torch.Tensor]:
     """Per-term mean losses of outputs y (B, 12) against the targets."""
     o = split_outputs(y)
     log_b = o["log_b"].clamp(min=MIN_LOG_B)
-    return {"depth": ((o["depth"] - target["depth"]).abs() * torch.exp(-log_b) + log_b).mean(),
-            "dims": F.smooth_l1_loss(o["dims"], target["dims"], beta=0.05),
-            "rot": F.l1_loss(o["rot"], target["rot"]),
-            "down": F.l1_loss(F.normalize(o["down"], dim=1), target["down"]),
-            "offset": F.smooth_l1_loss(o["offset"], target["offset"], beta=0.05)}
+    return {
+        "depth": ((o["depth"] - target["depth"]).abs() * torch.exp(-log_b) + log_b).mean(),
+        "dims": F.smooth_l1_loss(o["dims"], target["dims"], beta=0.05),
+        "rot": F.l1_loss(o["rot"], target["rot"]),
+        "down": F.l1_loss(F.normalize(o["down"], dim=1), target["down"]),
+        "offset": F.smooth_l1_loss(o["offset"], target["offset"], beta=0.05),
+    }
 
 
 def lr_factor(total: int):
     warm = max(1, int(WARMUP * total))
-    return lambda s: (s + 1) / warm if s < warm else 0.5 * (1 + math.cos(math.pi * min(1.0, (s - warm) / max(1, total - warm))))
+    return (
+        lambda s: (s + 1) / warm
+        if s < warm
+        else 0.5 * (1 + math.cos(math.pi * min(1.0, (s - warm) / max(1, total - warm))))
+    )
 
 
 def train_epoch(model, batches: Batches, order: np.ndarray, opt, sched, rng, bar) -> dict:
     model.train()
     sums, n = {k: 0.0 for k in LOSS_WEIGHTS}, 0
     for i in range(0, len(order), batches.cfg.batch_size):
-        idx = order[i:i + batches.cfg.batch_size]
+        idx = order[i : i + batches.cfg.batch_size]
         if len(idx) < 2:  # BatchNorm needs two samples
             continue
         x, target = batches.batch(idx, rng)
@@ -129,10 +137,13 @@ def error_summary(out: dict[str, np.ndarray], batches: Batches) -> dict:
     a_pred = 0.5 * np.arctan2(out["rot"][:, 0], out["rot"][:, 1])
     a_gt = 0.5 * np.arctan2(t["rot"][:, 0], t["rot"][:, 1])
     d_yaw = np.degrees(np.abs((a_pred - a_gt + np.pi / 2) % np.pi - np.pi / 2))
-    return {"n": int(len(z_err)), "depth_rel_err_median": round(float(np.median(z_err)), 4) if len(z_err) else None,
-            "depth_rel_err_mean": round(float(np.mean(z_err)), 4) if len(z_err) else None,
-            "dims_log_err_median": round(float(np.median(np.abs(out["dims"] - t["dims"]))), 4) if len(z_err) else None,
-            "yaw_err_deg_median": round(float(np.median(d_yaw)), 2) if len(z_err) else None}
+    return {
+        "n": int(len(z_err)),
+        "depth_rel_err_median": round(float(np.median(z_err)), 4) if len(z_err) else None,
+        "depth_rel_err_mean": round(float(np.mean(z_err)), 4) if len(z_err) else None,
+        "dims_log_err_median": round(float(np.median(np.abs(out["dims"] - t["dims"]))), 4) if len(z_err) else None,
+        "yaw_err_deg_median": round(float(np.median(d_yaw)), 2) if len(z_err) else None,
+    }
 
 
 def subsample(n: int, cap: int, seed: int) -> np.ndarray:
@@ -143,8 +154,14 @@ def subsample(n: int, cap: int, seed: int) -> np.ndarray:
 
 def load_training_data(cfg: DetectorConfig, train_files: list[Path], val_files: list[Path], image_root: Path):
     """(train table, val table or None, priors)."""
-    read = dict(mode=cfg.box2d_field, crop_size=cfg.crop_size, margin=cfg.crop_margin, min_px=cfg.min_box_px,
-                labelled=True, max_truncation=cfg.max_truncation)
+    read = dict(
+        mode=cfg.box2d_field,
+        crop_size=cfg.crop_size,
+        margin=cfg.crop_margin,
+        min_px=cfg.min_box_px,
+        labelled=True,
+        max_truncation=cfg.max_truncation,
+    )
     train = read_objects(train_files, image_root, **read)
     train = train.subset(subsample(len(train), cfg.max_train_objects, cfg.seed)) if len(train) else train
     if len(train) < 2:
@@ -154,8 +171,15 @@ def load_training_data(cfg: DetectorConfig, train_files: list[Path], val_files: 
     return train, val if val is not None and len(val) else None, priors
 
 
-def train_detector(cfg: DetectorConfig, train_files: list[Path], val_files: list[Path], image_root: str | Path,
-                   out_dir: str | Path, progress: bool = True, labels: str = "gt") -> dict:
+def train_detector(
+    cfg: DetectorConfig,
+    train_files: list[Path],
+    val_files: list[Path],
+    image_root: str | Path,
+    out_dir: str | Path,
+    progress: bool = True,
+    labels: str = "gt",
+) -> dict:
     """Train; write out_dir/{detector.pt, run.json}; returns run.json. `labels` names the label
     set (gt / autolabel / refined autolabel) in the records."""
     t0 = time.perf_counter()
@@ -178,9 +202,16 @@ def train_detector(cfg: DetectorConfig, train_files: list[Path], val_files: list
         if vb is not None:
             rec["val"] = error_summary(predict_outputs(model, vb), vb)
         history.append(rec)
-        bar.write(f"epoch {epoch + 1}/{cfg.epochs}: loss {sum(loss.values()):.3f}"
-                  + (f"  val depth err {rec['val']['depth_rel_err_median']:.3f} yaw {rec['val']['yaw_err_deg_median']:.1f} deg"
-                     if vb is not None else "") + f" ({rec['train_s']:.0f} s)")
+        bar.write(
+            f"epoch {epoch + 1}/{cfg.epochs}: loss {sum(loss.values()):.3f}"
+            + (
+                f"  val depth err {rec['val']['depth_rel_err_median']:.3f}"
+                f" yaw {rec['val']['yaw_err_deg_median']:.1f} deg"
+                if vb is not None
+                else ""
+            )
+            + f" ({rec['train_s']:.0f} s)"
+        )
     bar.close()
     run = run_record(cfg, train, val, train_files, val_files, arch, history, labels, time.perf_counter() - t0)
     save_detector(model, priors, Path(out_dir) / "detector.pt", {"labels": labels, "git": run["git"]})
@@ -191,14 +222,23 @@ def train_detector(cfg: DetectorConfig, train_files: list[Path], val_files: list
 def run_record(cfg, train: ObjectTable, val, train_files, val_files, arch, history, labels, seconds) -> dict:
     from ..decision.train import git_revision
 
-    return {"model": "mono3d-detector", "labels": labels, "params": asdict(cfg), "git": git_revision(),
-            "train_files": [str(p) for p in train_files], "val_files": [str(p) for p in val_files],
-            "train": {"objects": len(train), "rejects": len(train.rejects),
-                      "reject_reasons": reason_counts(train.rejects)},
-            "val": {"objects": len(val) if val is not None else 0}, "arch": arch.to_dict(),
-            "parameters": int(sum(p.numel() for p in Mono3DNet(arch).parameters())), "history": history,
-            "final_val": history[-1].get("val") if history else None, "seconds": round(seconds, 1),
-            "torch": torch.__version__, "threads": cfg.threads}
+    return {
+        "model": "mono3d-detector",
+        "labels": labels,
+        "params": asdict(cfg),
+        "git": git_revision(),
+        "train_files": [str(p) for p in train_files],
+        "val_files": [str(p) for p in val_files],
+        "train": {"objects": len(train), "rejects": len(train.rejects), "reject_reasons": reason_counts(train.rejects)},
+        "val": {"objects": len(val) if val is not None else 0},
+        "arch": arch.to_dict(),
+        "parameters": int(sum(p.numel() for p in Mono3DNet(arch).parameters())),
+        "history": history,
+        "final_val": history[-1].get("val") if history else None,
+        "seconds": round(seconds, 1),
+        "torch": torch.__version__,
+        "threads": cfg.threads,
+    }
 
 
 def reason_counts(rejects: list[dict]) -> dict[str, int]:

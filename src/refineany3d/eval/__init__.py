@@ -9,10 +9,16 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "evaluate_omni3d": "omni3d", "evaluate_omni3d_files": "omni3d",
-    "DEFAULT_GROUPS": "omni3d_rules", "Omni3DEvalParams": "omni3d_rules", "Omni3DFilter": "omni3d_rules",
-    "eval_box2d": "omni3d_rules", "is_ignore": "omni3d_rules",
-    "KittiEvalParams": "kitti", "evaluate_kitti": "kitti", "evaluate_kitti_folders": "kitti",
+    "evaluate_omni3d": "omni3d",
+    "evaluate_omni3d_files": "omni3d",
+    "DEFAULT_GROUPS": "omni3d_rules",
+    "Omni3DEvalParams": "omni3d_rules",
+    "Omni3DFilter": "omni3d_rules",
+    "eval_box2d": "omni3d_rules",
+    "is_ignore": "omni3d_rules",
+    "KittiEvalParams": "kitti",
+    "evaluate_kitti": "kitti",
+    "evaluate_kitti_folders": "kitti",
     "read_kitti_folders": "kitti",
 }
 

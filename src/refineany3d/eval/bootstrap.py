@@ -17,8 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .coco import GroupEvals, accumulate
-from .omni3d import (Omni3DEvalParams, _split_predictions, build_groups, evaluate_dataset, prepare_detections,
-                     prepare_gt, summarize)
+from .omni3d import (
+    Omni3DEvalParams,
+    _split_predictions,
+    build_groups,
+    evaluate_dataset,
+    prepare_detections,
+    prepare_gt,
+    summarize,
+)
 
 
 @dataclass
@@ -59,8 +66,14 @@ def resample(ie: ImageEvals, counts: np.ndarray) -> GroupEvals:
     gidx = np.repeat(np.arange(ie.group_image.size), counts[ie.group_image])  # (n',)
     n = ie.det_count[gidx]
     rows = np.repeat(ie.det_start[gidx], n) + (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n))
-    return GroupEvals(ev.group_cat[gidx], ev.group_npig[gidx], ev.dt_cat[rows], ev.dt_score[rows],
-                      ev.dt_matched[:, :, rows], ev.dt_ignored[:, :, rows])
+    return GroupEvals(
+        ev.group_cat[gidx],
+        ev.group_npig[gidx],
+        ev.dt_cat[rows],
+        ev.dt_score[rows],
+        ev.dt_matched[:, :, rows],
+        ev.dt_ignored[:, :, rows],
+    )
 
 
 def ap_of(parts: list[GroupEvals], cat_ids: np.ndarray, params: Omni3DEvalParams) -> float:
@@ -69,8 +82,15 @@ def ap_of(parts: list[GroupEvals], cat_ids: np.ndarray, params: Omni3DEvalParams
     return float(summarize(precision, params)["AP3D"])
 
 
-def paired_bootstrap(datasets, before: list[dict], after: list[dict], n_boot: int = 500, seed: int = 0,
-                     params: Omni3DEvalParams | None = None, names: list[str] | None = None) -> dict:
+def paired_bootstrap(
+    datasets,
+    before: list[dict],
+    after: list[dict],
+    n_boot: int = 500,
+    seed: int = 0,
+    params: Omni3DEvalParams | None = None,
+    names: list[str] | None = None,
+) -> dict:
     """Delta AP3D (after - before) overall and per dataset with a 95 % percentile CI and the share
     of replicates <= 0; `names` labels the datasets (default their info.name)."""
     params = params or Omni3DEvalParams()
@@ -90,9 +110,12 @@ def paired_bootstrap(datasets, before: list[dict], after: list[dict], n_boot: in
     out = {}
     for k, key in enumerate(["overall"] + names):
         col = deltas[:, k][np.isfinite(deltas[:, k])]
-        out[key] = {"delta": round(point[k], 2), "lo": round(float(np.percentile(col, 2.5)), 2) if col.size else None,
-                    "hi": round(float(np.percentile(col, 97.5)), 2) if col.size else None,
-                    "p_le_0": round(float(np.mean(col <= 0)), 3) if col.size else None}
+        out[key] = {
+            "delta": round(point[k], 2),
+            "lo": round(float(np.percentile(col, 2.5)), 2) if col.size else None,
+            "hi": round(float(np.percentile(col, 97.5)), 2) if col.size else None,
+            "p_le_0": round(float(np.mean(col <= 0)), 3) if col.size else None,
+        }
     out["n_boot"], out["seed"] = n_boot, seed
     return out
 

@@ -1,9 +1,9 @@
 """`refineany3d eval ...`: the evaluators' subcommands (registered by refineany3d.cli.build_parser).
 
-    refineany3d eval omni3d --gt A_test.json [B_test.json ...] --pred results.json --out ap.json
-        [--categories car,chair] [--group Omni3D_In=SynthRoom,SynthTabletop ...] [--proximity SUNRGBD,Objectron]
-    refineany3d eval kitti --gt training/label_2 --pred results/data --out ap.json
-        [--split ImageSets/val.txt] [--classes Car,Pedestrian,Cyclist] [--overlaps strict|loose] [--missing-pred empty]
+refineany3d eval omni3d --gt A_test.json [B_test.json ...] --pred results.json --out ap.json
+    [--categories car,chair] [--group Omni3D_In=SynthRoom,SynthTabletop ...] [--proximity SUNRGBD,Objectron]
+refineany3d eval kitti --gt training/label_2 --pred results/data --out ap.json
+    [--split ImageSets/val.txt] [--classes Car,Pedestrian,Cyclist] [--overlaps strict|loose] [--missing-pred empty]
 """
 
 from __future__ import annotations
@@ -17,19 +17,29 @@ from ..errors import DataError
 def add_eval(sub) -> None:
     """Add the `eval` group (omni3d, kitti) to the top-level subparsers."""
     ev = sub.add_parser("eval", help="evaluate predictions: Omni3D AP3D, KITTI AP").add_subparsers(
-        dest="what", required=True)
+        dest="what", required=True
+    )
     o = ev.add_parser("omni3d", help="Omni3D AP3D (per dataset and pooled) of an Omni3D results JSON")
     o.add_argument("--gt", type=Path, nargs="+", required=True, help="Omni3D dataset JSONs (one per split)")
     o.add_argument("--pred", type=Path, required=True, help="Omni3D results JSON (global category ids)")
     o.add_argument("--out", type=Path, required=True)
     o.add_argument("--categories", help="comma-separated evaluated class names (default: the 50 Omni3D classes)")
-    o.add_argument("--group", action="append", metavar="NAME=DS1,DS2",
-                   help="a pooled summary row over these dataset names (info.name); repeat; replaces the "
-                        "default Omni3D / Omni3D_In / Omni3D_Out rows of the real Omni3D datasets")
-    o.add_argument("--proximity", help="comma-separated substrings of dataset names that use the proximity "
-                                       "rule (default: Objectron,SUNRGBD)")
-    o.add_argument("--no-zero-id-quirk", action="store_true",
-                   help="count a match to a GT with annotation id 0 as a match (pycocotools does not)")
+    o.add_argument(
+        "--group",
+        action="append",
+        metavar="NAME=DS1,DS2",
+        help="a pooled summary row over these dataset names (info.name); repeat; replaces the "
+        "default Omni3D / Omni3D_In / Omni3D_Out rows of the real Omni3D datasets",
+    )
+    o.add_argument(
+        "--proximity",
+        help="comma-separated substrings of dataset names that use the proximity " "rule (default: Objectron,SUNRGBD)",
+    )
+    o.add_argument(
+        "--no-zero-id-quirk",
+        action="store_true",
+        help="count a match to a GT with annotation id 0 as a match (pycocotools does not)",
+    )
     o.set_defaults(func=run_eval_omni3d)
     k = ev.add_parser("kitti", help="official KITTI AP (bbox / BEV / 3D, R40 and R11) of a result folder")
     k.add_argument("--gt", type=Path, required=True, help="GT label_2 folder")
@@ -37,10 +47,18 @@ def add_eval(sub) -> None:
     k.add_argument("--out", type=Path, required=True)
     k.add_argument("--split", type=Path, help="frame id list (default: every GT label file)")
     k.add_argument("--classes", default="Car,Pedestrian,Cyclist")
-    k.add_argument("--overlaps", choices=("strict", "loose"), default="strict",
-                   help="strict: Car 0.7, Pedestrian/Cyclist 0.5 (official); loose: BEV/3D 0.5/0.25/0.25")
-    k.add_argument("--missing-pred", choices=("error", "empty"), default="error",
-                   help="a frame without a result file: an error (as the devkit) or no detections")
+    k.add_argument(
+        "--overlaps",
+        choices=("strict", "loose"),
+        default="strict",
+        help="strict: Car 0.7, Pedestrian/Cyclist 0.5 (official); loose: BEV/3D 0.5/0.25/0.25",
+    )
+    k.add_argument(
+        "--missing-pred",
+        choices=("error", "empty"),
+        default="error",
+        help="a frame without a result file: an error (as the devkit) or no detections",
+    )
     k.set_defaults(func=run_eval_kitti)
 
 
@@ -83,9 +101,11 @@ def run_eval_omni3d(args: argparse.Namespace) -> str:
     result = evaluate_omni3d_files(args.gt, args.pred, args.out, omni3d_params(args))
     o = result["overall"]
     dropped = sum(d["predictions"]["dropped_category_not_in_dataset"] for d in result["counts"]["datasets"].values())
-    return (f"eval omni3d: {len(result['per_dataset'])} datasets, {result['counts']['predictions']} predictions "
-            f"({dropped} of classes outside their dataset, dropped): AP3D {_fmt(o['AP3D'])} "
-            f"AP3D@15 {_fmt(o['AP3D@15'])} AP3D@25 {_fmt(o['AP3D@25'])} AP3D@50 {_fmt(o['AP3D@50'])} -> {args.out}")
+    return (
+        f"eval omni3d: {len(result['per_dataset'])} datasets, {result['counts']['predictions']} predictions "
+        f"({dropped} of classes outside their dataset, dropped): AP3D {_fmt(o['AP3D'])} "
+        f"AP3D@15 {_fmt(o['AP3D@15'])} AP3D@25 {_fmt(o['AP3D@25'])} AP3D@50 {_fmt(o['AP3D@50'])} -> {args.out}"
+    )
 
 
 def run_eval_kitti(args: argparse.Namespace) -> str:
@@ -98,13 +118,18 @@ def run_eval_kitti(args: argparse.Namespace) -> str:
     result, folders = evaluate_kitti_folders(args.gt, args.pred, args.out, args.split, params, args.missing_pred)
     rows = [f"{c} 3d_R40 moderate {_fmt(r['3d_R40']['moderate'])}" for c, r in result.items()]
     skipped = [c for c in params.classes if c not in result]
-    notes = [f"{len(folders.pred_missing)} frames without a result file read as empty" if folders.pred_missing else "",
-             f"{len(folders.pred_not_evaluated)} result files of other frames not evaluated"
-             if folders.pred_not_evaluated else "",
-             f"not evaluated (no detection of the class): {','.join(skipped)}" if skipped else ""]
+    notes = [
+        f"{len(folders.pred_missing)} frames without a result file read as empty" if folders.pred_missing else "",
+        f"{len(folders.pred_not_evaluated)} result files of other frames not evaluated"
+        if folders.pred_not_evaluated
+        else "",
+        f"not evaluated (no detection of the class): {','.join(skipped)}" if skipped else "",
+    ]
     notes = "; ".join(n for n in notes if n)
-    return (f"eval kitti: {len(folders.frames)} frames; {'; '.join(rows) or 'no class evaluated'}"
-            f"{'; ' + notes if notes else ''} -> {args.out}")
+    return (
+        f"eval kitti: {len(folders.frames)} frames; {'; '.join(rows) or 'no class evaluated'}"
+        f"{'; ' + notes if notes else ''} -> {args.out}"
+    )
 
 
 def _fmt(x: float | None) -> str:

@@ -40,12 +40,18 @@ class GroupEvals:
     dt_ignored: np.ndarray  # (A, T, N) bool
 
     @staticmethod
-    def concat(parts: list["GroupEvals"], n_ranges: int, n_thresholds: int) -> "GroupEvals":
+    def concat(parts: list[GroupEvals], n_ranges: int, n_thresholds: int) -> GroupEvals:
         """Pool several datasets' results, keeping their order (Omni3D's summarize_all)."""
         if not parts:
             z = np.zeros(0, dtype=np.int64)
-            return GroupEvals(z, np.zeros((0, n_ranges), np.int64), z, np.zeros(0),
-                              np.zeros((n_ranges, n_thresholds, 0), bool), np.zeros((n_ranges, n_thresholds, 0), bool))
+            return GroupEvals(
+                z,
+                np.zeros((0, n_ranges), np.int64),
+                z,
+                np.zeros(0),
+                np.zeros((n_ranges, n_thresholds, 0), bool),
+                np.zeros((n_ranges, n_thresholds, 0), bool),
+            )
         return GroupEvals(
             np.concatenate([p.group_cat for p in parts]),
             np.concatenate([p.group_npig for p in parts]),
@@ -111,8 +117,26 @@ def _far_from_gt(prox, base, gn):
 
 
 @njit(cache=True, parallel=True)
-def match_groups(g_gs, g_gn, g_ds, g_dn, g_is, g_prox, gt_ig, gt_depth, gt_zero_id, dt_depth,
-                 iou, prox, ranges, thresholds, zero_id_quirk, out_matched, out_ignored, out_npig):
+def match_groups(
+    g_gs,
+    g_gn,
+    g_ds,
+    g_dn,
+    g_is,
+    g_prox,
+    gt_ig,
+    gt_depth,
+    gt_zero_id,
+    dt_depth,
+    iou,
+    prox,
+    ranges,
+    thresholds,
+    zero_id_quirk,
+    out_matched,
+    out_ignored,
+    out_npig,
+):
     """Greedy COCO matching of every group, for each depth range (A) and IoU threshold (T).
 
     g_*: per group GT start / count, detection start / count, start in the flat iou / prox
@@ -190,7 +214,7 @@ def accumulate(evals: GroupEvals, cat_ids: np.ndarray, rec_thrs: np.ndarray) -> 
     tps = evals.dt_matched & ~evals.dt_ignored  # (A, T, N)
     fps = ~evals.dt_matched & ~evals.dt_ignored  # (A, T, N)
     for k in range(k_count):
-        rows = order[bounds[k]:bounds[k + 1]]
+        rows = order[bounds[k] : bounds[k + 1]]
         for a in range(n_ranges):
             if not has_group[k] or npig[k, a] == 0:
                 continue

@@ -5,15 +5,17 @@ shift study all read one definition without importing each other."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from ..actions import ALL_ACTIONS, Action, Direction
 
 DIRECTION_ORDER = (Direction.CLOSER, Direction.OK, Direction.FARTHER)
-ACTION_LABELS = [a.direction.name.lower() + ("" if a.direction is Direction.OK else "/" + a.magnitude.name.lower())
-                 for a in ALL_ACTIONS]  # closer/small ... farther/large, ok
+ACTION_LABELS = [
+    a.direction.name.lower() + ("" if a.direction is Direction.OK else "/" + a.magnitude.name.lower())
+    for a in ALL_ACTIONS
+]  # closer/small ... farther/large, ok
 TOKEN_TO_ACTION = {a.tokens: a for a in ALL_ACTIONS}
 
 
@@ -29,10 +31,13 @@ def first_step_metrics(pred: Sequence[Action], target: Sequence[Action]) -> dict
     conf_dir = np.zeros((3, 3), dtype=np.int64)
     for p, t in zip(pred, target):
         conf_dir[d_index[t.direction], d_index[p.direction]] += 1
-    return {"DirAcc": round(100.0 * float(np.trace(conf_dir)) / max(n, 1), 2),
-            "FullAcc": round(100.0 * float(np.trace(conf)) / max(n, 1), 2), "n": n,
-            "confusion_action": conf.tolist(), "confusion_direction": conf_dir.tolist()}
-
+    return {
+        "DirAcc": round(100.0 * float(np.trace(conf_dir)) / max(n, 1), 2),
+        "FullAcc": round(100.0 * float(np.trace(conf)) / max(n, 1), 2),
+        "n": n,
+        "confusion_action": conf.tolist(),
+        "confusion_direction": conf_dir.tolist(),
+    }
 
 
 __all__ = ["ACTION_LABELS", "DIRECTION_ORDER", "TOKEN_TO_ACTION", "first_step_metrics"]

@@ -47,10 +47,20 @@ NEIGHBOUR_CLASS = {"car": "van", "pedestrian": "person_sitting"}
 # Min overlap per class for (bbox, bev, 3d): the official leaderboard set and the Python ports'
 # second, loose set (mmdet3d kitti_eval overlap_0_5).
 MIN_OVERLAPS = {
-    "strict": {"Car": (0.7, 0.7, 0.7), "Pedestrian": (0.5, 0.5, 0.5), "Cyclist": (0.5, 0.5, 0.5),
-               "Van": (0.7, 0.7, 0.7), "Person_sitting": (0.5, 0.5, 0.5)},
-    "loose": {"Car": (0.7, 0.5, 0.5), "Pedestrian": (0.5, 0.25, 0.25), "Cyclist": (0.5, 0.25, 0.25),
-              "Van": (0.7, 0.5, 0.5), "Person_sitting": (0.5, 0.25, 0.25)},
+    "strict": {
+        "Car": (0.7, 0.7, 0.7),
+        "Pedestrian": (0.5, 0.5, 0.5),
+        "Cyclist": (0.5, 0.5, 0.5),
+        "Van": (0.7, 0.7, 0.7),
+        "Person_sitting": (0.5, 0.5, 0.5),
+    },
+    "loose": {
+        "Car": (0.7, 0.5, 0.5),
+        "Pedestrian": (0.5, 0.25, 0.25),
+        "Cyclist": (0.5, 0.25, 0.25),
+        "Van": (0.7, 0.5, 0.5),
+        "Person_sitting": (0.5, 0.25, 0.25),
+    },
 }
 DEFAULT_CLASSES = ("Car", "Pedestrian", "Cyclist")
 NO_DETECTION = -10000000.0
@@ -92,17 +102,19 @@ class KittiRows:
     score: np.ndarray  # (N,) 0 for GT
 
     @staticmethod
-    def from_frames(frames: list[list[KittiObject]]) -> "KittiRows":
+    def from_frames(frames: list[list[KittiObject]]) -> KittiRows:
         objs = [o for f in frames for o in f]
         start = np.concatenate([[0], np.cumsum([len(f) for f in frames])]).astype(np.int64)
         return KittiRows(
-            start=start, name=[o.type.lower() for o in objs],
+            start=start,
+            name=[o.type.lower() for o in objs],
             bbox=np.array([o.bbox for o in objs], dtype=np.float64).reshape(-1, 4),
             truncated=np.array([o.truncated for o in objs], dtype=np.float64),
             occluded=np.array([o.occluded for o in objs], dtype=np.int64),
             alpha=np.array([o.alpha for o in objs], dtype=np.float64),
             box7=np.array([(*o.location, *o.hwl, o.ry) for o in objs], dtype=np.float64).reshape(-1, 7),
-            score=np.array([o.score or 0.0 for o in objs], dtype=np.float64))
+            score=np.array([o.score or 0.0 for o in objs], dtype=np.float64),
+        )
 
 
 @dataclass
@@ -166,15 +178,20 @@ def compute_overlaps(gt: KittiRows, dt: KittiRows) -> PairOverlaps:
 # --------------------------------------------------------------------------------------------
 
 
-def clean_data(gt: KittiRows, dt: KittiRows, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def clean_data(
+    gt: KittiRows, dt: KittiRows, cls: str, difficulty: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(GT state (G,) in {-1, 0, 1}, detection state (D,), DontCare flag (G,), number of valid GT)."""
     cls = cls.lower()
     neighbour = NEIGHBOUR_CLASS.get(cls)
     names = np.array(gt.name, dtype=object)
     is_cls = names == cls
     height = gt.bbox[:, 3] - gt.bbox[:, 1]
-    hard = ((gt.occluded > MAX_OCCLUSION[difficulty]) | (gt.truncated > MAX_TRUNCATION[difficulty])
-            | (height <= MIN_HEIGHT[difficulty]))
+    hard = (
+        (gt.occluded > MAX_OCCLUSION[difficulty])
+        | (gt.truncated > MAX_TRUNCATION[difficulty])
+        | (height <= MIN_HEIGHT[difficulty])
+    )
     gt_state = np.full(names.size, -1, dtype=np.int64)
     gt_state[is_cls & ~hard] = 0
     gt_state[(is_cls & hard) | (names == neighbour)] = 1
@@ -209,8 +226,9 @@ def _assign(ov, gn, dn, det_state, scores, valid_score, min_overlap, compute_fp,
 
 
 @njit(cache=True)
-def _frame_statistics(ov, frac, gn, dn, gt_state, det_state, dc, scores, d_alpha, g_alpha, min_overlap,
-                      thresh, compute_fp, tp_scores):
+def _frame_statistics(
+    ov, frac, gn, dn, gt_state, det_state, dc, scores, d_alpha, g_alpha, min_overlap, thresh, compute_fp, tp_scores
+):
     """computeStatistics for one frame: (tp, fp, fn, similarity, n_tp_scores); TP scores are
     written to tp_scores. similarity is -1 when the frame has no TP and no FP."""
     assigned = np.zeros(dn, dtype=np.bool_)
@@ -253,23 +271,36 @@ def _frame_statistics(ov, frac, gn, dn, gt_state, det_state, dc, scores, d_alpha
 
 
 @njit(cache=True)
-def first_pass(ov, frac, p_start, g_start, d_start, gt_state, det_state, dc, scores, d_alpha, g_alpha,
-               min_overlap):
+def first_pass(ov, frac, p_start, g_start, d_start, gt_state, det_state, dc, scores, d_alpha, g_alpha, min_overlap):
     """TP scores of all frames (compute_fp = false, threshold 0)."""
     out = np.empty(gt_state.size)
     n = 0
     for f in range(g_start.size - 1):
         g0, g1, d0, d1, p0 = g_start[f], g_start[f + 1], d_start[f], d_start[f + 1], p_start[f]
-        _, _, _, _, k = _frame_statistics(ov[p0:], frac[p0:], g1 - g0, d1 - d0, gt_state[g0:g1], det_state[d0:d1],
-                                          dc[g0:g1], scores[d0:d1], d_alpha[d0:d1], g_alpha[g0:g1], min_overlap,
-                                          0.0, False, out[n:])
+        _, _, _, _, k = _frame_statistics(
+            ov[p0:],
+            frac[p0:],
+            g1 - g0,
+            d1 - d0,
+            gt_state[g0:g1],
+            det_state[d0:d1],
+            dc[g0:g1],
+            scores[d0:d1],
+            d_alpha[d0:d1],
+            g_alpha[g0:g1],
+            min_overlap,
+            0.0,
+            False,
+            out[n:],
+        )
         n += k
     return out[:n]
 
 
 @njit(cache=True, parallel=True)
-def second_pass(ov, frac, p_start, g_start, d_start, gt_state, det_state, dc, scores, d_alpha, g_alpha,
-                min_overlap, thresholds):
+def second_pass(
+    ov, frac, p_start, g_start, d_start, gt_state, det_state, dc, scores, d_alpha, g_alpha, min_overlap, thresholds
+):
     """Summed (tp, fp, fn, similarity) (n_thresholds, 4) over all frames at each threshold
     (thresholds in parallel; frames in order within each, so sums are deterministic)."""
     pr = np.zeros((thresholds.size, 4))
@@ -278,8 +309,21 @@ def second_pass(ov, frac, p_start, g_start, d_start, gt_state, det_state, dc, sc
         for f in range(g_start.size - 1):
             g0, g1, d0, d1, p0 = g_start[f], g_start[f + 1], d_start[f], d_start[f + 1], p_start[f]
             tp, fp, fn, sim, _ = _frame_statistics(
-                ov[p0:], frac[p0:], g1 - g0, d1 - d0, gt_state[g0:g1], det_state[d0:d1], dc[g0:g1], scores[d0:d1],
-                d_alpha[d0:d1], g_alpha[g0:g1], min_overlap, thresholds[t], True, scratch)
+                ov[p0:],
+                frac[p0:],
+                g1 - g0,
+                d1 - d0,
+                gt_state[g0:g1],
+                det_state[d0:d1],
+                dc[g0:g1],
+                scores[d0:d1],
+                d_alpha[d0:d1],
+                g_alpha[g0:g1],
+                min_overlap,
+                thresholds[t],
+                True,
+                scratch,
+            )
             pr[t, 0] += tp
             pr[t, 1] += fp
             pr[t, 2] += fn
@@ -320,12 +364,32 @@ def ap_r11(precision: np.ndarray) -> float:
 # --------------------------------------------------------------------------------------------
 
 
-def eval_class_metric(gt: KittiRows, dt: KittiRows, ov: PairOverlaps, metric: str, cls: str, difficulty: int,
-                      min_overlap: float, compute_aos: bool) -> tuple[np.ndarray, np.ndarray]:
+def eval_class_metric(
+    gt: KittiRows,
+    dt: KittiRows,
+    ov: PairOverlaps,
+    metric: str,
+    cls: str,
+    difficulty: int,
+    min_overlap: float,
+    compute_aos: bool,
+) -> tuple[np.ndarray, np.ndarray]:
     """(precision (41,), aos (41,)) of one class, difficulty and metric, max-filtered."""
     gt_state, det_state, dc, n_gt = clean_data(gt, dt, cls, difficulty)
-    args = (ov.iou[metric], ov.det_frac[metric], ov.start, gt.start, dt.start, gt_state, det_state, dc, dt.score,
-            dt.alpha, gt.alpha, float(min_overlap))
+    args = (
+        ov.iou[metric],
+        ov.det_frac[metric],
+        ov.start,
+        gt.start,
+        dt.start,
+        gt_state,
+        det_state,
+        dc,
+        dt.score,
+        dt.alpha,
+        gt.alpha,
+        float(min_overlap),
+    )
     precision, aos = np.zeros(N_SAMPLE_PTS), np.zeros(N_SAMPLE_PTS)
     if n_gt == 0:
         return precision, aos  # no valid GT: no TP score, no threshold, AP 0
@@ -341,8 +405,9 @@ def eval_class_metric(gt: KittiRows, dt: KittiRows, ov: PairOverlaps, metric: st
     return max_filtered(precision), max_filtered(aos)
 
 
-def evaluate_kitti(gt_frames: list[list[KittiObject]], dt_frames: list[list[KittiObject]],
-                   params: KittiEvalParams | None = None) -> dict:
+def evaluate_kitti(
+    gt_frames: list[list[KittiObject]], dt_frames: list[list[KittiObject]], params: KittiEvalParams | None = None
+) -> dict:
     """{class: {"bbox_R40" | "bev_R40" | "3d_R40" | "bbox_R11" | ... | "aos_R40" | "aos_R11":
     {"easy", "moderate", "hard"}}} for the classes that have at least one detection."""
     params = params or KittiEvalParams()
@@ -409,8 +474,9 @@ def _check_results(path: Path, objs: list[KittiObject]) -> list[KittiObject]:
     return objs
 
 
-def read_kitti_folders(gt_dir: str | Path, pred_dir: str | Path, split: str | Path | None = None,
-                       missing_pred: str = "error") -> tuple[list[list[KittiObject]], list[list[KittiObject]], KittiFolders]:
+def read_kitti_folders(
+    gt_dir: str | Path, pred_dir: str | Path, split: str | Path | None = None, missing_pred: str = "error"
+) -> tuple[list[list[KittiObject]], list[list[KittiObject]], KittiFolders]:
     """GT label_2 and result files of the evaluated frames (the split list, else every GT file).
 
     missing_pred: 'error' (the devkit refuses a submission without a result file for every
@@ -437,15 +503,22 @@ def read_kitti_folders(gt_dir: str | Path, pred_dir: str | Path, split: str | Pa
             dts.append([])
             missing.append(fid)
         else:
-            raise DataError(ppath, f"frame {fid}", "result file not found (use missing_pred='empty' to read it as none)")
+            raise DataError(
+                ppath, f"frame {fid}", "result file not found (use missing_pred='empty' to read it as none)"
+            )
     evaluated = set(frames)
     extra = sorted(p.stem for p in pred_dir.glob("*.txt") if p.stem not in evaluated)
     return gts, dts, KittiFolders(frames, missing, extra)
 
 
-def evaluate_kitti_folders(gt_dir: str | Path, pred_dir: str | Path, out_path: str | Path | None = None,
-                           split: str | Path | None = None, params: KittiEvalParams | None = None,
-                           missing_pred: str = "error") -> tuple[dict, KittiFolders]:
+def evaluate_kitti_folders(
+    gt_dir: str | Path,
+    pred_dir: str | Path,
+    out_path: str | Path | None = None,
+    split: str | Path | None = None,
+    params: KittiEvalParams | None = None,
+    missing_pred: str = "error",
+) -> tuple[dict, KittiFolders]:
     """Read, evaluate and (optionally) write the result JSON atomically."""
     gts, dts, folders = read_kitti_folders(gt_dir, pred_dir, split, missing_pred)
     result = evaluate_kitti(gts, dts, params)

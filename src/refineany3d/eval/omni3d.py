@@ -40,8 +40,22 @@ from .omni3d_rules import Omni3DEvalParams, dataset_categories, eval_box2d, is_i
 
 # pytorch3d's box faces and triangles (iou_box3d.py), for the detection validity check.
 BOX_PLANES = np.array([[0, 1, 2, 3], [3, 2, 6, 7], [0, 1, 5, 4], [0, 3, 7, 4], [1, 2, 6, 5], [4, 5, 6, 7]])
-BOX_TRIANGLES = np.array([[0, 1, 2], [0, 3, 2], [4, 5, 6], [4, 6, 7], [1, 5, 6], [1, 6, 2],
-                          [0, 4, 7], [0, 7, 3], [3, 2, 6], [3, 6, 7], [0, 1, 5], [0, 4, 5]])
+BOX_TRIANGLES = np.array(
+    [
+        [0, 1, 2],
+        [0, 3, 2],
+        [4, 5, 6],
+        [4, 6, 7],
+        [1, 5, 6],
+        [1, 6, 2],
+        [0, 4, 7],
+        [0, 7, 3],
+        [3, 2, 6],
+        [3, 6, 7],
+        [0, 1, 5],
+        [0, 4, 5],
+    ]
+)
 EPS_COPLANAR = 1e-4  # metres, Omni3D's box3d_overlap
 EPS_NONZERO = 1e-8  # square metres
 
@@ -134,8 +148,14 @@ def prepare_gt(ds: Omni3DDataset, params: Omni3DEvalParams) -> DatasetGT:
     cats = evaluated_categories(ds, filt.category_names)
     keep_names = set(filt.category_names) | set(filt.ignore_names)
     heights = {int(im["id"]): float(im["height"]) for im in ds.images}
-    counts = {"annotations": len(ds.annotations), "evaluated": 0, "ignored": 0, "no_2d_box": 0,
-              "other_category": 0, "id_zero": 0}
+    counts = {
+        "annotations": len(ds.annotations),
+        "evaluated": 0,
+        "ignored": 0,
+        "no_2d_box": 0,
+        "other_category": 0,
+        "id_zero": 0,
+    }
     rows = []
     for ann in ds.annotations:
         if ann["category_name"] not in keep_names or int(ann["category_id"]) not in cats:
@@ -147,8 +167,9 @@ def prepare_gt(ds: Omni3DDataset, params: Omni3DEvalParams) -> DatasetGT:
             continue
         ignore = is_ignore(ann, heights[int(ann["image_id"])], filt)
         depth = float(ann["center_cam"][2]) if "center_cam" in ann else -1.0
-        rows.append((int(ann["category_id"]), int(ann["image_id"]), int(ann["id"]), ignore, depth, box,
-                     _gt_corners(ann)))
+        rows.append(
+            (int(ann["category_id"]), int(ann["image_id"]), int(ann["id"]), ignore, depth, box, _gt_corners(ann))
+        )
         counts["evaluated"] += 1
         counts["ignored"] += int(ignore)
         counts["id_zero"] += int(int(ann["id"]) == 0)
@@ -160,13 +181,22 @@ def _gt_arrays(ds, name, base, cats, heights, rows, counts) -> DatasetGT:
     rows = [rows[i] for i in order]
     corners = np.array([r[6] for r in rows], dtype=np.float64).reshape(-1, 8, 3)  # (G, 8, 3)
     return DatasetGT(
-        name=name, base=base, path=ds.path, cat_ids=np.array(list(cats), dtype=np.int64), cat_names=cats,
+        name=name,
+        base=base,
+        path=ds.path,
+        cat_ids=np.array(list(cats), dtype=np.int64),
+        cat_names=cats,
         image_ids=np.array(sorted(heights), dtype=np.int64),
-        cat=np.array([r[0] for r in rows], dtype=np.int64), image=np.array([r[1] for r in rows], dtype=np.int64),
-        ann_id=np.array([r[2] for r in rows], dtype=np.int64), ignore=np.array([r[3] for r in rows], dtype=bool),
+        cat=np.array([r[0] for r in rows], dtype=np.int64),
+        image=np.array([r[1] for r in rows], dtype=np.int64),
+        ann_id=np.array([r[2] for r in rows], dtype=np.int64),
+        ignore=np.array([r[3] for r in rows], dtype=bool),
         depth=np.array([r[4] for r in rows], dtype=np.float64),
         box2d=np.array([r[5] for r in rows], dtype=np.float64).reshape(-1, 4),
-        corners=corners, usable=_intersectable(corners), counts=counts)
+        corners=corners,
+        usable=_intersectable(corners),
+        counts=counts,
+    )
 
 
 def _intersectable(corners: np.ndarray) -> np.ndarray:
@@ -183,7 +213,7 @@ def _intersectable(corners: np.ndarray) -> np.ndarray:
         pass
     for i in np.flatnonzero(ok):
         try:
-            box3d_iou_paired(corners[i:i + 1], corners[i:i + 1])
+            box3d_iou_paired(corners[i : i + 1], corners[i : i + 1])
         except GeometryError:
             ok[i] = False
     return ok
@@ -192,6 +222,7 @@ def _intersectable(corners: np.ndarray) -> np.ndarray:
 def reference_valid(corners: np.ndarray) -> np.ndarray:
     """(N,) pytorch3d / Omni3D detection checks: on each of the 6 faces the 4th corner lies within
     1e-4 m of the plane through the first three, and all 12 triangles have area > 1e-8."""
+
     def unit(v):
         return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)  # F.normalize
 
@@ -224,8 +255,11 @@ def prepare_detections(gt: DatasetGT, preds: list[tuple[int, dict]], pred_path: 
             continue
         name = pred.get("category_name")
         if name is not None and name != gt.cat_names[cid]:
-            raise DataError(pred_path, f"prediction[{index}]",
-                            f"category_id {cid} is {gt.cat_names[cid]!r} in {gt.path}, but category_name is {name!r}")
+            raise DataError(
+                pred_path,
+                f"prediction[{index}]",
+                f"category_id {cid} is {gt.cat_names[cid]!r} in {gt.path}, but category_name is {name!r}",
+            )
         try:
             corners, box_fields = _pred_box(pred)
         except (ValueError, KeyError) as e:
@@ -236,14 +270,23 @@ def prepare_detections(gt: DatasetGT, preds: list[tuple[int, dict]], pred_path: 
     order = sorted(range(len(rows)), key=lambda i: (rows[i][0], rows[i][1], -rows[i][2], rows[i][3]))
     corners = np.array([rows[i][5] for i in order], dtype=np.float64).reshape(-1, 8, 3)  # (D, 8, 3)
     usable, n_rebuilt = _detection_boxes(corners, [rebuilt[i] for i in order])
-    counts = {"predictions": len(preds), "evaluated": len(rows), "dropped_category_not_in_dataset": dropped,
-              "boxes_invalid_iou0": int((~usable).sum()), "boxes_rebuilt_from_pose": n_rebuilt}
+    counts = {
+        "predictions": len(preds),
+        "evaluated": len(rows),
+        "dropped_category_not_in_dataset": dropped,
+        "boxes_invalid_iou0": int((~usable).sum()),
+        "boxes_rebuilt_from_pose": n_rebuilt,
+    }
     return DatasetDT(
         cat=np.array([rows[i][0] for i in order], dtype=np.int64),
         image=np.array([rows[i][1] for i in order], dtype=np.int64),
         score=np.array([rows[i][2] for i in order], dtype=np.float64),
-        depth=corners[:, :, 2].mean(axis=1), box2d=np.array([rows[i][4] for i in order]).reshape(-1, 4),
-        corners=corners, usable=usable, counts=counts)
+        depth=corners[:, :, 2].mean(axis=1),
+        box2d=np.array([rows[i][4] for i in order]).reshape(-1, 4),
+        corners=corners,
+        usable=usable,
+        counts=counts,
+    )
 
 
 def _detection_boxes(corners: np.ndarray, box_fields: list[list]) -> tuple[np.ndarray, int]:
@@ -341,9 +384,26 @@ def evaluate_dataset(gt: DatasetGT, dt: DatasetDT, params: Omni3DEvalParams) -> 
     ignored = np.zeros_like(matched)
     npig = np.zeros((groups.cat.size, ranges.shape[0]), dtype=np.int64)
     if groups.cat.size:
-        match_groups(groups.gs, groups.gn, groups.ds, groups.dn, groups.iou_start,
-                     np.full(groups.cat.size, proximity), gt.ignore, gt.depth, gt.ann_id == 0,
-                     dt.depth[groups.kept], iou, prox, ranges, thr, params.zero_id_quirk, matched, ignored, npig)
+        match_groups(
+            groups.gs,
+            groups.gn,
+            groups.ds,
+            groups.dn,
+            groups.iou_start,
+            np.full(groups.cat.size, proximity),
+            gt.ignore,
+            gt.depth,
+            gt.ann_id == 0,
+            dt.depth[groups.kept],
+            iou,
+            prox,
+            ranges,
+            thr,
+            params.zero_id_quirk,
+            matched,
+            ignored,
+            npig,
+        )
     evals = GroupEvals(groups.cat, npig, dt.cat[groups.kept], dt.score[groups.kept], matched, ignored)
     info = {"proximity_rule": proximity, "beyond_max_dets": int(dt.cat.size - n_kept)}
     return evals, info
@@ -415,8 +475,12 @@ def _dataset_row(gt: DatasetGT, evals: GroupEvals, params: Omni3DEvalParams) -> 
     return row
 
 
-def evaluate_omni3d(datasets: list[Omni3DDataset], predictions: list[dict], params: Omni3DEvalParams | None = None,
-                    pred_path: str = "<predictions>") -> dict:
+def evaluate_omni3d(
+    datasets: list[Omni3DDataset],
+    predictions: list[dict],
+    params: Omni3DEvalParams | None = None,
+    pred_path: str = "<predictions>",
+) -> dict:
     """Per-dataset and pooled Omni3D AP3D of `predictions` against the dataset JSONs.
 
     Every prediction must be on an image of one of the datasets (DataError otherwise)."""
@@ -448,8 +512,11 @@ def _split_predictions(gts: list[DatasetGT], predictions: list[dict], pred_path:
     for i, pred in enumerate(predictions):
         k = owner.get(int(pred["image_id"]))
         if k is None:
-            raise DataError(pred_path, f"prediction[{i}] (image_id {pred['image_id']})",
-                            "image is in none of the GT files (results must correspond to the GT set)")
+            raise DataError(
+                pred_path,
+                f"prediction[{i}] (image_id {pred['image_id']})",
+                "image is in none of the GT files (results must correspond to the GT set)",
+            )
         out[k].append((i, pred))
     return out
 
@@ -465,8 +532,13 @@ def _pooled_result(gts, parts, per_dataset, counts, params) -> dict:
     precision, _ = accumulate(pooled, cat_ids, np.asarray(params.recall_thresholds))
     ap = _named(per_category_ap(precision, cat_ids), cat_names)
     groups = {g: mean_over(ap, names) for g, names in group_categories(params, gts).items()}
-    result = {"overall": summarize(precision, params), "groups": groups, "per_dataset": per_dataset,
-              "per_category": ap, "counts": counts}
+    result = {
+        "overall": summarize(precision, params),
+        "groups": groups,
+        "per_dataset": per_dataset,
+        "per_category": ap,
+        "counts": counts,
+    }
     return _json_safe(result)
 
 
@@ -474,17 +546,21 @@ def _json_safe(obj):
     """NaN -> None (JSON null), recursively; numpy scalars -> Python."""
     if isinstance(obj, dict):
         return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
+    if isinstance(obj, list | tuple):
         return [_json_safe(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
+    if isinstance(obj, float | np.floating):
         return _finite_or_none(float(obj))
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
 
 
-def evaluate_omni3d_files(gt_paths: list[str | Path], pred_path: str | Path, out_path: str | Path | None = None,
-                          params: Omni3DEvalParams | None = None) -> dict:
+def evaluate_omni3d_files(
+    gt_paths: list[str | Path],
+    pred_path: str | Path,
+    out_path: str | Path | None = None,
+    params: Omni3DEvalParams | None = None,
+) -> dict:
     """Load the dataset JSONs and the results JSON, evaluate, and write the result JSON atomically."""
     datasets = [load_omni3d(p) for p in gt_paths]
     predictions, _ = load_results(pred_path)

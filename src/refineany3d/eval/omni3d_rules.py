@@ -24,11 +24,52 @@ from ..categories import IGNORE_NAMES, OMNI3D_50_NAMES
 _KITTI = ("pedestrian", "car", "cyclist", "van", "truck")
 _NUSCENES = ("pedestrian", "car", "truck", "traffic cone", "barrier", "motorcycle", "bicycle", "bus", "trailer")
 _OBJECTRON = ("bicycle", "books", "bottle", "camera", "cereal box", "chair", "cup", "laptop", "shoes")
-_ARKIT = ("table", "bed", "sofa", "television", "refrigerator", "chair", "oven", "machine", "stove", "shelves",
-          "sink", "cabinet", "bathtub", "toilet")
-_HYPERSIM_TEST = ("books", "chair", "towel", "blinds", "window", "lamp", "shelves", "mirror", "sink", "cabinet",
-                  "bathtub", "door", "desk", "box", "bookcase", "picture", "table", "counter", "bed", "night stand",
-                  "pillow", "sofa", "television", "floor mat", "curtain", "clothes", "stationery", "refrigerator")
+_ARKIT = (
+    "table",
+    "bed",
+    "sofa",
+    "television",
+    "refrigerator",
+    "chair",
+    "oven",
+    "machine",
+    "stove",
+    "shelves",
+    "sink",
+    "cabinet",
+    "bathtub",
+    "toilet",
+)
+_HYPERSIM_TEST = (
+    "books",
+    "chair",
+    "towel",
+    "blinds",
+    "window",
+    "lamp",
+    "shelves",
+    "mirror",
+    "sink",
+    "cabinet",
+    "bathtub",
+    "door",
+    "desk",
+    "box",
+    "bookcase",
+    "picture",
+    "table",
+    "counter",
+    "bed",
+    "night stand",
+    "pillow",
+    "sofa",
+    "television",
+    "floor mat",
+    "curtain",
+    "clothes",
+    "stationery",
+    "refrigerator",
+)
 _HYPERSIM = _HYPERSIM_TEST + ("toilet",)
 _SUNRGBD = _HYPERSIM + ("bicycle", "bottle", "cup", "laptop", "shoes", "bin", "stove", "oven", "machine")
 
@@ -102,7 +143,11 @@ class Omni3DEvalParams:
     max_dets: int = 100
     """Detections kept per image and category, by score."""
     depth_ranges: tuple[tuple[str, float, float], ...] = (
-        ("all", 0.0, 1e5), ("near", 0.0, 10.0), ("medium", 10.0, 35.0), ("far", 35.0, 1e5))
+        ("all", 0.0, 1e5),
+        ("near", 0.0, 10.0),
+        ("medium", 10.0, 35.0),
+        ("far", 35.0, 1e5),
+    )
     """(label, lo, hi) in metres; both ends inclusive. The first must be 'all'."""
     summary_thresholds: tuple[float, ...] = (0.15, 0.25, 0.50)
     proximity_thresh: float = 0.3

@@ -19,8 +19,8 @@ and test, so that each backend's gain can be read as a share of its headroom.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -34,8 +34,10 @@ from .scene_fusion import fused_predictions, split_objects
 
 
 def gt_depth_on_ray(preds: list[dict], gts) -> list[dict]:
-    return [p if g is None else with_box(p, prediction_box(p).with_depth(annotation_box(g).depth))
-            for p, g in zip(preds, gts)]
+    return [
+        p if g is None else with_box(p, prediction_box(p).with_depth(annotation_box(g).depth))
+        for p, g in zip(preds, gts)
+    ]
 
 
 def visual_depths(test: TestSet, preds: list[dict], gts) -> np.ndarray:
@@ -80,13 +82,16 @@ def error_stats(test: TestSet, preds: list[dict], gts) -> dict:
         es = np.array([np.mean(np.log(p.dims / g.dims)) for p, g in zip(pb, gb)])
         dy = np.array([yaw_of(p.R) - yaw_of(g.R) for p, g in zip(pb, gb)])
         fold = lambda x, period: np.degrees(np.abs((x + period / 2) % period - period / 2))  # noqa: E731
-        out[name] = {"n": len(m), "corr_depth_err_size_err": round(float(np.corrcoef(ed, es)[0, 1]), 3),
-                     "depth_log_err_rms": round(float(np.sqrt(np.mean(ed ** 2))), 4),
-                     "size_log_err_rms": round(float(np.sqrt(np.mean(es ** 2))), 4),
-                     "yaw_err_median_deg": round(float(np.median(fold(dy, 2 * np.pi))), 2),
-                     "yaw_err_median_mod180_deg": round(float(np.median(fold(dy, np.pi))), 2),
-                     "yaw_err_median_mod90_deg": round(float(np.median(fold(dy, np.pi / 2))), 2),
-                     "yaw_err_over_90deg_pct": round(100 * float(np.mean(fold(dy, 2 * np.pi) > 90)), 1)}
+        out[name] = {
+            "n": len(m),
+            "corr_depth_err_size_err": round(float(np.corrcoef(ed, es)[0, 1]), 3),
+            "depth_log_err_rms": round(float(np.sqrt(np.mean(ed**2))), 4),
+            "size_log_err_rms": round(float(np.sqrt(np.mean(es**2))), 4),
+            "yaw_err_median_deg": round(float(np.median(fold(dy, 2 * np.pi))), 2),
+            "yaw_err_median_mod180_deg": round(float(np.median(fold(dy, np.pi))), 2),
+            "yaw_err_median_mod90_deg": round(float(np.median(fold(dy, np.pi / 2))), 2),
+            "yaw_err_over_90deg_pct": round(100 * float(np.mean(fold(dy, 2 * np.pi) > 90)), 1),
+        }
     return out
 
 
@@ -120,19 +125,30 @@ def oracle_plane_predictions(test: TestSet, preds: list[dict], model: FusionMode
 def ceilings_of(test: TestSet, preds: list[dict], groups: dict, model: FusionModel | None, w: float) -> dict:
     gts = evaluated_only(preds, matched_gt(test, preds))
     dv = visual_depths(test, preds, gts)
-    rows = {"detector": ap3d(test, preds, groups), "a_gt_depth_on_ray": ap3d(test, gt_depth_on_ray(preds, gts), groups),
-            "b_perfect_visual_judge": ap3d(test, moved(preds, dv), groups),
-            "c_shrunk_visual_judge": ap3d(test, moved(preds, dv, w), groups)}
+    rows = {
+        "detector": ap3d(test, preds, groups),
+        "a_gt_depth_on_ray": ap3d(test, gt_depth_on_ray(preds, gts), groups),
+        "b_perfect_visual_judge": ap3d(test, moved(preds, dv), groups),
+        "c_shrunk_visual_judge": ap3d(test, moved(preds, dv, w), groups),
+    }
     if model is not None:
         rows["d_scene_fusion"] = ap3d(test, fused_predictions(test, preds, model)[0], groups)
         rows["d_scene_fusion_oracle_plane"] = ap3d(test, oracle_plane_predictions(test, preds, model), groups)
-    compact = {k: {"AP3D": v["overall"]["AP3D"], "per_dataset": {n: r["AP3D"] for n, r in v["per_dataset"].items()}}
-               for k, v in rows.items()}
+    compact = {
+        k: {"AP3D": v["overall"]["AP3D"], "per_dataset": {n: r["AP3D"] for n, r in v["per_dataset"].items()}}
+        for k, v in rows.items()
+    }
     return {"rows": compact, "errors": error_stats(test, preds, gts), "w": round(w, 4), "n_predictions": len(preds)}
 
 
-def run_ceilings(val_files: Sequence[Path], test_files: Sequence[Path], image_root, det_dir, groups: dict,
-                 fusion_path: str | Path | None) -> dict:
+def run_ceilings(
+    val_files: Sequence[Path],
+    test_files: Sequence[Path],
+    image_root,
+    det_dir,
+    groups: dict,
+    fusion_path: str | Path | None,
+) -> dict:
     """Both splits; w is fitted on val and applied to both."""
     from .closed_set import load_predictions
 

@@ -26,20 +26,26 @@ import cv2
 import numpy as np
 
 from ..actions import ALL_ACTIONS, target_action
+from ..eval.decisions import TOKEN_TO_ACTION, first_step_metrics
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..io.omni3d import annotation_box, prediction_box
-from ..eval.decisions import TOKEN_TO_ACTION, first_step_metrics
 from .common import TestSet, ap3d, evaluated_only, kitti_ap, matched_gt, refine_all, refined_predictions, with_box
 
-DEPTH_BINS = {"SynthStreet": [0, 10, 20, 30, 45, 1e9], "SynthRoom": [0, 2, 3, 4, 5.5, 1e9],
-              "SynthTabletop": [0, 0.45, 0.6, 0.75, 0.9, 1e9]}
+DEPTH_BINS = {
+    "SynthStreet": [0, 10, 20, 30, 45, 1e9],
+    "SynthRoom": [0, 2, 3, 4, 5.5, 1e9],
+    "SynthTabletop": [0, 0.45, 0.6, 0.75, 0.9, 1e9],
+}
 DEFAULT_BINS = [0, 2, 5, 10, 20, 40, 1e9]
-STAND_INS = {"decision-cnn": "small CNN decision model: the CPU stand-in for the VLM",
-             "geometric-fit": "non-learned baseline (paper App. A.1), given the GT tight 2D box",
-             "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model",
-             "always-ok": "trivial baseline: never moves a box", "random": "trivial baseline: random actions",
-             "oracle": "reads the GT depth: a bookkeeping check, never a result",
-             "scene-fusion": "non-visual: the detector's depth fused with the ground plane fitted from its own boxes"}
+STAND_INS = {
+    "decision-cnn": "small CNN decision model: the CPU stand-in for the VLM",
+    "geometric-fit": "non-learned baseline (paper App. A.1), given the GT tight 2D box",
+    "vlm-tiny": "tiny random-init Qwen3-VL trained on CPU — not the paper's model",
+    "always-ok": "trivial baseline: never moves a box",
+    "random": "trivial baseline: random actions",
+    "oracle": "reads the GT depth: a bookkeeping check, never a result",
+    "scene-fusion": "non-visual: the detector's depth fused with the ground plane fitted from its own boxes",
+}
 GATE_NOTE = "; moves only when p(direction) >= tau, tau calibrated on the val split"
 
 
@@ -86,9 +92,14 @@ def termination(results) -> dict:
     second = sum(r.exit_step == 2 for r in results)
     later = sum(r.exit_step > 2 for r in results)
     cap = sum(r.exit_step == 0 for r in results)
-    return {"exit_1st_call_pct": round(100 * first / n, 1), "exit_2nd_call_pct": round(100 * second / n, 1),
-            "exit_later_pct": round(100 * later / n, 1), "cap_pct": round(100 * cap / n, 1),
-            "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0, "n": len(results)}
+    return {
+        "exit_1st_call_pct": round(100 * first / n, 1),
+        "exit_2nd_call_pct": round(100 * second / n, 1),
+        "exit_later_pct": round(100 * later / n, 1),
+        "cap_pct": round(100 * cap / n, 1),
+        "mean_calls": round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0,
+        "n": len(results),
+    }
 
 
 def depth_stats(preds: list[dict], gts: list[dict | None], depths: np.ndarray) -> dict:
@@ -99,9 +110,12 @@ def depth_stats(preds: list[dict], gts: list[dict | None], depths: np.ndarray) -
     z = np.array([annotation_box(gts[i]).depth for i in idx])
     d = depths[idx]
     s = np.array([prediction_box(preds[i]).s_obj for i in idx])
-    return {"n": len(idx), "rel_err_median": round(float(np.median(np.abs(d - z) / z)), 4),
-            "rel_err_mean": round(float(np.mean(np.abs(d - z) / z)), 4),
-            "err_over_s_obj_mean": round(float(np.mean(np.abs(d - z) / s)), 4)}
+    return {
+        "n": len(idx),
+        "rel_err_median": round(float(np.median(np.abs(d - z) / z)), 4),
+        "rel_err_mean": round(float(np.mean(np.abs(d - z) / z)), 4),
+        "err_over_s_obj_mean": round(float(np.mean(np.abs(d - z) / s)), 4),
+    }
 
 
 def improvement(before: np.ndarray, after: np.ndarray, gts: list[dict | None]) -> dict:
@@ -109,9 +123,11 @@ def improvement(before: np.ndarray, after: np.ndarray, gts: list[dict | None]) -
     z = np.array([annotation_box(gts[i]).depth for i in idx])
     eb, ea = np.abs(before[idx] - z), np.abs(after[idx] - z)
     n = max(len(idx), 1)
-    return {"improved_pct": round(100 * float(np.sum(ea < eb - 1e-9)) / n, 1),
-            "worsened_pct": round(100 * float(np.sum(ea > eb + 1e-9)) / n, 1),
-            "unchanged_pct": round(100 * float(np.sum(np.abs(ea - eb) <= 1e-9)) / n, 1)}
+    return {
+        "improved_pct": round(100 * float(np.sum(ea < eb - 1e-9)) / n, 1),
+        "worsened_pct": round(100 * float(np.sum(ea > eb + 1e-9)) / n, 1),
+        "unchanged_pct": round(100 * float(np.sum(np.abs(ea - eb) <= 1e-9)) / n, 1),
+    }
 
 
 def binned_errors(test: TestSet, preds: list[dict], gts: list[dict | None], depths: np.ndarray) -> dict:
@@ -127,8 +143,14 @@ def binned_errors(test: TestSet, preds: list[dict], gts: list[dict | None], dept
         rows = []
         for lo, hi in zip(bins[:-1], bins[1:]):
             m = (z >= lo) & (z < hi)
-            rows.append({"lo": lo, "hi": hi if hi < 1e8 else None, "n": int(m.sum()),
-                         "err": round(float(np.median(e[m])), 4) if m.any() else None})
+            rows.append(
+                {
+                    "lo": lo,
+                    "hi": hi if hi < 1e8 else None,
+                    "n": int(m.sum()),
+                    "err": round(float(np.median(e[m])), 4) if m.any() else None,
+                }
+            )
         out[name] = rows
     return out
 
@@ -136,12 +158,15 @@ def binned_errors(test: TestSet, preds: list[dict], gts: list[dict | None], dept
 def shift_metrics(preds: list[dict], gts: list[dict | None], first_tokens: list[str]) -> dict:
     """First-step DirAcc / FullAcc of decisions on boxes whose label is the direction to the GT depth."""
     idx = [i for i, g in enumerate(gts) if g is not None]
-    targets = [target_action((prediction_box(preds[i]).depth - annotation_box(gts[i]).depth)
-                             / prediction_box(preds[i]).s_obj) for i in idx]
+    targets = [
+        target_action((prediction_box(preds[i]).depth - annotation_box(gts[i]).depth) / prediction_box(preds[i]).s_obj)
+        for i in idx
+    ]
     pred = [TOKEN_TO_ACTION[first_tokens[i]] for i in idx]
     m = first_step_metrics(pred, targets)
-    m["target_share_pct"] = {a.tokens: round(100 * sum(t == a for t in targets) / max(len(targets), 1), 1)
-                             for a in ALL_ACTIONS}
+    m["target_share_pct"] = {
+        a.tokens: round(100 * sum(t == a for t in targets) / max(len(targets), 1), 1) for a in ALL_ACTIONS
+    }
     return m
 
 
@@ -159,7 +184,9 @@ def best_action_metrics(gts: list[dict | None], labels: list, first_tokens: list
     idx = [i for i, g in enumerate(gts) if g is not None]
     pred = [TOKEN_TO_ACTION[first_tokens[i]] for i in idx]
     out = {k: v for k, v in first_step_metrics(pred, labels).items() if k in ("DirAcc", "FullAcc", "n")}
-    out["label_share_pct"] = {a.tokens: round(100 * sum(t == a for t in labels) / max(len(labels), 1), 1) for a in ALL_ACTIONS}
+    out["label_share_pct"] = {
+        a.tokens: round(100 * sum(t == a for t in labels) / max(len(labels), 1), 1) for a in ALL_ACTIONS
+    }
     for name, want in (("in_training_domain", True), ("occluded_truncated_or_small", False)):
         keep = [k for k, i in enumerate(idx) if is_clean(gts[i]) == want]
         m = first_step_metrics([pred[k] for k in keep], [labels[k] for k in keep])
@@ -175,8 +202,11 @@ def is_clean(gt: dict, cfg=None) -> bool:
     cfg = cfg or FilterConfig()
     t = gt.get("bbox2D_tight") or [-1, -1, -1, -1]
     vis, trunc = float(gt.get("visibility", -1)), float(gt.get("truncation", -1))
-    return ((vis < 0 or vis >= cfg.min_visibility) and trunc <= cfg.max_truncation
-            and min(t[2] - t[0], t[3] - t[1]) >= cfg.min_footprint_px)
+    return (
+        (vis < 0 or vis >= cfg.min_visibility)
+        and trunc <= cfg.max_truncation
+        and min(t[2] - t[0], t[3] - t[1]) >= cfg.min_footprint_px
+    )
 
 
 def shift_by_domain(preds: list[dict], gts: list[dict | None], first_tokens: list[str]) -> dict:
@@ -190,9 +220,14 @@ def shift_by_domain(preds: list[dict], gts: list[dict | None], first_tokens: lis
     return out
 
 
-FACTORS = {"depth only": (False, False, False), "+ dims": (True, False, False), "+ rotation": (False, True, False),
-           "+ lateral position": (False, False, True), "+ dims + rotation": (True, True, False),
-           "all (the detector's box)": (True, True, True)}
+FACTORS = {
+    "depth only": (False, False, False),
+    "+ dims": (True, False, False),
+    "+ rotation": (False, True, False),
+    "+ lateral position": (False, False, True),
+    "+ dims + rotation": (True, True, False),
+    "all (the detector's box)": (True, True, True),
+}
 
 
 def factor_box(pred: dict, gt: dict, dims: bool, rot: bool, lateral: bool):
@@ -240,14 +275,30 @@ def iou_change(preds: list[dict], after: list, gts: list[dict | None]) -> dict:
     before = np.array([iou(prediction_box(preds[i]), gts[i]) for i in idx])
     now = np.array([iou(after[i], gts[i]) for i in idx])
     d = now - before
-    return {"n": len(idx), "mean_iou_before": round(float(before.mean()), 4), "mean_iou_after": round(float(now.mean()), 4),
-            "mean_delta_iou": round(float(d.mean()), 4), "improved_pct": round(100 * float(np.mean(d > 1e-9)), 1),
-            "worsened_pct": round(100 * float(np.mean(d < -1e-9)), 1),
-            "unchanged_pct": round(100 * float(np.mean(np.abs(d) <= 1e-9)), 1)}
+    return {
+        "n": len(idx),
+        "mean_iou_before": round(float(before.mean()), 4),
+        "mean_iou_after": round(float(now.mean()), 4),
+        "mean_delta_iou": round(float(d.mean()), 4),
+        "improved_pct": round(100 * float(np.mean(d > 1e-9)), 1),
+        "worsened_pct": round(100 * float(np.mean(d < -1e-9)), 1),
+        "unchanged_pct": round(100 * float(np.mean(np.abs(d) <= 1e-9)), 1),
+    }
 
 
-def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, workdir: Path, progress: bool,
-                n_boot: int = 200, seed: int = 0, best_labels: list | None = None) -> tuple[dict, list]:
+def run_backend(
+    test: TestSet,
+    preds: list[dict],
+    gts,
+    spec: str,
+    decider,
+    cfg,
+    workdir: Path,
+    progress: bool,
+    n_boot: int = 200,
+    seed: int = 0,
+    best_labels: list | None = None,
+) -> tuple[dict, list]:
     from ..eval.bootstrap import paired_bootstrap
 
     t0 = time.perf_counter()
@@ -259,32 +310,53 @@ def run_backend(test: TestSet, preds: list[dict], gts, spec: str, decider, cfg, 
     dep_preds, dep_gts = depth_only_predictions(preds, gts)
     dep_results = refine_all(test, dep_preds, decider, cfg.t_max, None, cfg.chunk, progress)
     dep_refined = refined_predictions(dep_preds, dep_results, decider.name)
-    row = {"spec": spec, "backend": display_name(spec, decider), "stand_in": stand_in_note(decider.name),
-           "after": ap3d(test, refined, cfg.groups),
-           "kitti_after": {o: kitti_ap(test, cfg.kitti_dataset, refined, workdir, o) for o in ("strict", "loose")},
-           "termination": termination(results), "depth_after": depth_stats(preds, gts, after_d),
-           "change": improvement(before_d, after_d, gts), "iou_change": iou_change(preds, [r.box for r in results], gts),
-           "delta_ci": paired_bootstrap(test.datasets, preds, refined, n_boot, seed,
-                                        names=[test.name_of(k) for k in range(len(test.datasets))]),
-           "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
-           "shift": {"detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
-                     "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
-                     "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
-                     "detector_boxes_best_action": best_action_metrics(
-                         gts, best_action_labels(preds, gts) if best_labels is None else best_labels,
-                         [r.tokens[0] for r in results]),
-                     "error_factors": error_factor_study(test, preds, gts, decider, cfg.chunk),
-                     "depth_only_ap3d": {"before": ap3d(test, dep_preds, cfg.groups)["overall"],
-                                         "after": ap3d(test, dep_refined, cfg.groups)["overall"]}},
-           "seconds": round(seconds, 1)}
+    row = {
+        "spec": spec,
+        "backend": display_name(spec, decider),
+        "stand_in": stand_in_note(decider.name),
+        "after": ap3d(test, refined, cfg.groups),
+        "kitti_after": {o: kitti_ap(test, cfg.kitti_dataset, refined, workdir, o) for o in ("strict", "loose")},
+        "termination": termination(results),
+        "depth_after": depth_stats(preds, gts, after_d),
+        "change": improvement(before_d, after_d, gts),
+        "iou_change": iou_change(preds, [r.box for r in results], gts),
+        "delta_ci": paired_bootstrap(
+            test.datasets, preds, refined, n_boot, seed, names=[test.name_of(k) for k in range(len(test.datasets))]
+        ),
+        "depth_error_by_distance": binned_errors(test, preds, gts, after_d),
+        "shift": {
+            "detector_boxes": shift_metrics(preds, gts, [r.tokens[0] for r in results]),
+            "depth_only_gt_boxes": shift_metrics(dep_preds, dep_gts, [r.tokens[0] for r in dep_results]),
+            "detector_boxes_by_domain": shift_by_domain(preds, gts, [r.tokens[0] for r in results]),
+            "detector_boxes_best_action": best_action_metrics(
+                gts,
+                best_action_labels(preds, gts) if best_labels is None else best_labels,
+                [r.tokens[0] for r in results],
+            ),
+            "error_factors": error_factor_study(test, preds, gts, decider, cfg.chunk),
+            "depth_only_ap3d": {
+                "before": ap3d(test, dep_preds, cfg.groups)["overall"],
+                "after": ap3d(test, dep_refined, cfg.groups)["overall"],
+            },
+        },
+        "seconds": round(seconds, 1),
+    }
     return row, results
 
 
 def delta(after: dict, before: dict) -> dict:
-    out = {k: None if after["overall"][k] is None or before["overall"][k] is None
-           else round(after["overall"][k] - before["overall"][k], 2) for k in before["overall"]}
-    out["per_dataset"] = {n: None if after["per_dataset"][n]["AP3D"] is None or v["AP3D"] is None
-                          else round(after["per_dataset"][n]["AP3D"] - v["AP3D"], 2) for n, v in before["per_dataset"].items()}
+    out = {
+        k: None
+        if after["overall"][k] is None or before["overall"][k] is None
+        else round(after["overall"][k] - before["overall"][k], 2)
+        for k in before["overall"]
+    }
+    out["per_dataset"] = {
+        n: None
+        if after["per_dataset"][n]["AP3D"] is None or v["AP3D"] is None
+        else round(after["per_dataset"][n]["AP3D"] - v["AP3D"], 2)
+        for n, v in before["per_dataset"].items()
+    }
     return out
 
 
@@ -299,8 +371,16 @@ def load_predictions(test: TestSet, det_dir: Path, suffix: str = "") -> list[dic
     return preds
 
 
-def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir: str | Path, detector_run: dict | None = None,
-                   progress: bool = True, n_boot: int = 200, seed: int = 0) -> dict:
+def run_closed_set(
+    cfg,
+    det_dir: str | Path,
+    metrics_dir: str | Path,
+    plots_dir: str | Path,
+    detector_run: dict | None = None,
+    progress: bool = True,
+    n_boot: int = 200,
+    seed: int = 0,
+) -> dict:
     """Experiment (a); writes metrics/closed_set.json, plot CSVs and the gallery; returns the record."""
     from ..detector.train import expand_globs
 
@@ -309,17 +389,26 @@ def run_closed_set(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir:
     preds = load_predictions(test, Path(det_dir))
     gts = evaluated_only(preds, matched_gt(test, preds, cfg.oracle_match_iou))
     before_d = np.array([prediction_box(p).depth for p in preds])
-    record = {"experiment": "closed_set", "protocol": "Omni3D AP3D (refineany3d.eval.omni3d); KITTI R40 via convert to-kitti",
-              "detector": {"name": (preds[0].get("detector") if preds else None), "predictions": len(preds),
-                           "matched": sum(g is not None for g in gts), "matched_note": "per-object statistics are over "
-                           "predictions matched to a GT box of an evaluated (Omni3D-50) class",
-                           "boxes2d": "GT 2D boxes (the paper's w/ GT 2D box setting)",
-                           "train": (detector_run or {}).get("train")},
-              "test_files": [str(f) for f in test.files], "t_max": cfg.t_max,
-              "before": ap3d(test, preds, cfg.groups),
-              "kitti_before": {o: kitti_ap(test, cfg.kitti_dataset, preds, metrics_dir, o) for o in ("strict", "loose")},
-              "depth_before": depth_stats(preds, gts, before_d),
-              "depth_error_by_distance_before": binned_errors(test, preds, gts, before_d), "backends": {}}
+    record = {
+        "experiment": "closed_set",
+        "protocol": "Omni3D AP3D (refineany3d.eval.omni3d); KITTI R40 via convert to-kitti",
+        "detector": {
+            "name": (preds[0].get("detector") if preds else None),
+            "predictions": len(preds),
+            "matched": sum(g is not None for g in gts),
+            "matched_note": "per-object statistics are over "
+            "predictions matched to a GT box of an evaluated (Omni3D-50) class",
+            "boxes2d": "GT 2D boxes (the paper's w/ GT 2D box setting)",
+            "train": (detector_run or {}).get("train"),
+        },
+        "test_files": [str(f) for f in test.files],
+        "t_max": cfg.t_max,
+        "before": ap3d(test, preds, cfg.groups),
+        "kitti_before": {o: kitti_ap(test, cfg.kitti_dataset, preds, metrics_dir, o) for o in ("strict", "loose")},
+        "depth_before": depth_stats(preds, gts, before_d),
+        "depth_error_by_distance_before": binned_errors(test, preds, gts, before_d),
+        "backends": {},
+    }
     backends, skipped = make_backends(cfg.backends, cfg.optional, cfg.threads)
     record["skipped_backends"] = skipped
     best = best_action_labels(preds, gts)
@@ -346,8 +435,10 @@ def gallery_picks(preds: list[dict], gts, results, n: int) -> list[int]:
     idx = [i for i, g in enumerate(gts) if g is not None]
     z = {i: annotation_box(gts[i]).depth for i in idx}
     gain = {i: abs(results[i].depths[0] - z[i]) - abs(results[i].box.depth - z[i]) for i in idx}
-    moved = sorted((i for i in idx if results[i].box.depth != results[i].depths[0]),
-                   key=lambda i: -abs(results[i].box.depth - results[i].depths[0]) / prediction_box(preds[i]).s_obj)
+    moved = sorted(
+        (i for i in idx if results[i].box.depth != results[i].depths[0]),
+        key=lambda i: -abs(results[i].box.depth - results[i].depths[0]) / prediction_box(preds[i]).s_obj,
+    )
     good = [i for i in moved if gain[i] > 0][: max(n - n // 2 - 1, 0)]
     bad = [i for i in moved if gain[i] <= 0][: n // 2]
     ok = [i for i in idx if results[i].exit_step == 1][:1]
@@ -374,9 +465,18 @@ def write_gallery(test: TestSet, preds: list[dict], gts, backend: str, results, 
         ok, buf = cv2.imencode(".png", cv2.cvtColor(pic, cv2.COLOR_RGB2BGR))
         atomic_write_bytes(folder / name, buf.tobytes())
         z = annotation_box(gts[i]).depth
-        items.append({"file": name, "category": p.get("category_name", ""), "backend": backend, "tokens": r.tokens,
-                      "depth_in": round(r.depths[0], 3), "depth_out": round(r.box.depth, 3), "depth_gt": round(z, 3),
-                      "depths": [round(d, 3) for d in r.depths]})
+        items.append(
+            {
+                "file": name,
+                "category": p.get("category_name", ""),
+                "backend": backend,
+                "tokens": r.tokens,
+                "depth_in": round(r.depths[0], 3),
+                "depth_out": round(r.box.depth, 3),
+                "depth_gt": round(z, 3),
+                "depths": [round(d, 3) for d in r.depths],
+            }
+        )
     atomic_write_json(folder / "gallery.json", items, indent=1)
     return items
 
@@ -384,8 +484,10 @@ def write_gallery(test: TestSet, preds: list[dict], gts, backend: str, results, 
 def write_plot_data(record: dict, folder: Path) -> None:
     """CSV files for `dvc plots` (and the report): depth error vs distance, per-category AP."""
     rows = ["dataset,bin,variant,err,n"]
-    variants = {"detector": record["depth_error_by_distance_before"],
-                **{b["backend"]: b["depth_error_by_distance"] for b in record["backends"].values()}}
+    variants = {
+        "detector": record["depth_error_by_distance_before"],
+        **{b["backend"]: b["depth_error_by_distance"] for b in record["backends"].values()},
+    }
     for variant, per_ds in variants.items():
         for ds, bins in per_ds.items():
             for b in bins:

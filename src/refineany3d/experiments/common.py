@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -40,7 +40,7 @@ class TestSet:
     anns: dict[int, dict] = field(default_factory=dict)  # annotation id -> annotation
 
     @classmethod
-    def load(cls, files: Sequence[Path], image_root: str | Path) -> "TestSet":
+    def load(cls, files: Sequence[Path], image_root: str | Path) -> TestSet:
         ts = cls([Path(f) for f in files], Path(image_root))
         for k, f in enumerate(ts.files):
             ds = load_omni3d(f)
@@ -80,13 +80,18 @@ def ap3d(test: TestSet, preds: list[dict], groups: dict[str, list[str]] | None =
     for k, ds in enumerate(test.datasets):
         row = res["per_dataset"][f"{ds.info.get('name')}_{ds.info.get('split')}"]
         per_dataset[test.name_of(k)] = {key: _round(row[key]) for key in SUMMARY_KEYS}
-    return {"overall": {k: _round(res["overall"][k]) for k in SUMMARY_KEYS}, "per_dataset": per_dataset,
-            "groups": {k: _round(v) for k, v in res["groups"].items()},
-            "per_category": {k: _round(v) for k, v in res["per_category"].items()}, "n_predictions": len(preds)}
+    return {
+        "overall": {k: _round(res["overall"][k]) for k in SUMMARY_KEYS},
+        "per_dataset": per_dataset,
+        "groups": {k: _round(v) for k, v in res["groups"].items()},
+        "per_category": {k: _round(v) for k, v in res["per_category"].items()},
+        "n_predictions": len(preds),
+    }
 
 
-def kitti_ap(test: TestSet, name: str, preds: list[dict], workdir: Path | None = None,
-             overlaps: str = "strict") -> dict | None:
+def kitti_ap(
+    test: TestSet, name: str, preds: list[dict], workdir: Path | None = None, overlaps: str = "strict"
+) -> dict | None:
     """KITTI AP (3d / bev / bbox at R40, 3d at R11) of the predictions on sub-dataset `name`,
     through `convert to-kitti` label / result folders; overlaps strict (official: Car 0.7,
     Pedestrian / Cyclist 0.5) or loose (0.5 / 0.25); None when that sub-dataset is absent."""
@@ -105,15 +110,25 @@ def kitti_ap(test: TestSet, name: str, preds: list[dict], workdir: Path | None =
         ds = test.datasets[ks[0]]
         gt = {**ds.to_json(), "annotations": [{**a, "kitti_type": kitti_type(a)} for a in ds.annotations]}
         atomic_write_json(tmp / "gt.json", gt)
-        atomic_write_json(tmp / "pred.json", [{**p, "kitti_type": kitti_type(p)} for p in preds if int(p["image_id"]) in ids])
+        atomic_write_json(
+            tmp / "pred.json", [{**p, "kitti_type": kitti_type(p)} for p in preds if int(p["image_id"]) in ids]
+        )
         write_kitti_folder(tmp / "gt.json", tmp / "label_2")
         write_kitti_folder(tmp / "gt.json", tmp / "results", tmp / "pred.json")
-        present = {ln.split(" ", 1)[0] for f in (tmp / "label_2").glob("*.txt") for ln in f.read_text().splitlines() if ln}
+        present = {
+            ln.split(" ", 1)[0] for f in (tmp / "label_2").glob("*.txt") for ln in f.read_text().splitlines() if ln
+        }
         classes = tuple(c for c in ("Car", "Pedestrian", "Cyclist") if c in present)
         if not classes:
             return {}
-        result, _ = evaluate_kitti_folders(tmp / "label_2", tmp / "results", None, None, KittiEvalParams(classes=classes, overlap_set=overlaps),
-                                           "empty")
+        result, _ = evaluate_kitti_folders(
+            tmp / "label_2",
+            tmp / "results",
+            None,
+            None,
+            KittiEvalParams(classes=classes, overlap_set=overlaps),
+            "empty",
+        )
     keep = ("3d_R40", "bev_R40", "bbox_R40", "3d_R11")
     return {c: {k: {d: _round(v) for d, v in r[k].items()} for k in keep if k in r} for c, r in result.items()}
 
@@ -161,8 +176,11 @@ def evaluated_only(preds: list[dict], gts: list[dict | None]) -> list[dict | Non
 def greedy_match(test: TestSet, preds: list[dict], image_id: int, idx: list[int], thr: float, out: list) -> None:
     from ..geometry.iou import box3d_iou
 
-    gts = [a for a in test.datasets[test.owner[image_id]].annotations
-           if int(a["image_id"]) == image_id and annotation_box(a) is not None]
+    gts = [
+        a
+        for a in test.datasets[test.owner[image_id]].annotations
+        if int(a["image_id"]) == image_id and annotation_box(a) is not None
+    ]
     if not gts:
         return
     used = set()
@@ -181,8 +199,15 @@ def greedy_match(test: TestSet, preds: list[dict], image_id: int, idx: list[int]
 # ---------------------------------------------------------------- refinement
 
 
-def refine_all(test: TestSet, preds: list[dict], decider, t_max: int = 2, forced_steps: int | None = None,
-               chunk: int = 256, progress: bool = False) -> list[RefineResult]:
+def refine_all(
+    test: TestSet,
+    preds: list[dict],
+    decider,
+    t_max: int = 2,
+    forced_steps: int | None = None,
+    chunk: int = 256,
+    progress: bool = False,
+) -> list[RefineResult]:
     """Refine every prediction (same order), image by image, `chunk` objects per batched loop."""
     from tqdm import tqdm
 
@@ -199,8 +224,9 @@ def refine_all(test: TestSet, preds: list[dict], decider, t_max: int = 2, forced
         for image_id, group in by_image.items():
             image = test.images[image_id]
             rgb = load_rgb(test.image_root / image["file_path"])
-            objs = objects_of_image(image, rgb, test.camera(image_id), group, records, "<predictions>",
-                                    test.name_of(test.owner[image_id]))
+            objs = objects_of_image(
+                image, rgb, test.camera(image_id), group, records, "<predictions>", test.name_of(test.owner[image_id])
+            )
             yield rgb, [(i, o) for (i, _), o in zip(group, objs)]
 
     bar = tqdm(total=len(preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress, leave=False)
@@ -212,20 +238,37 @@ def refine_all(test: TestSet, preds: list[dict], decider, t_max: int = 2, forced
 def with_box(pred: dict, box: Box3D, **extra) -> dict:
     """The prediction with its 3D box replaced (center_cam, dimensions, pose, bbox3D, depth)."""
     out = dict(pred)
-    out.update(center_cam=box.center.tolist(), dimensions=box.dims.tolist(), pose=box.R.tolist(),
-               bbox3D=box.corners().tolist(), depth=box.depth, **extra)
+    out.update(
+        center_cam=box.center.tolist(),
+        dimensions=box.dims.tolist(),
+        pose=box.R.tolist(),
+        bbox3D=box.corners().tolist(),
+        depth=box.depth,
+        **extra,
+    )
     out.pop("R_cam", None)
     return out
 
 
-def refined_predictions(preds: list[dict], results: list[RefineResult], backend: str, step: int | None = None) -> list[dict]:
+def refined_predictions(
+    preds: list[dict], results: list[RefineResult], backend: str, step: int | None = None
+) -> list[dict]:
     """Predictions moved to their refined depth (or the depth after `step` steps of a forced run)."""
     out = []
     for p, r in zip(preds, results):
         box = prediction_box(p)
         d = r.box.depth if step is None else r.depths[min(step, len(r.depths) - 1)]
-        out.append(with_box(p, box.with_depth(d), refine={"backend": backend, "depth_in": r.depths[0],
-                                                           "tokens": r.tokens if step is None else r.tokens[:step]}))
+        out.append(
+            with_box(
+                p,
+                box.with_depth(d),
+                refine={
+                    "backend": backend,
+                    "depth_in": r.depths[0],
+                    "tokens": r.tokens if step is None else r.tokens[:step],
+                },
+            )
+        )
     return out
 
 
@@ -233,5 +276,16 @@ def read_json(path: str | Path):
     return json.loads(Path(path).read_text())
 
 
-__all__ = ["SUMMARY_KEYS", "TestSet", "ap3d", "evaluated_only", "greedy_match", "kitti_ap", "matched_gt", "read_json", "refine_all",
-           "refined_predictions", "with_box"]
+__all__ = [
+    "SUMMARY_KEYS",
+    "TestSet",
+    "ap3d",
+    "evaluated_only",
+    "greedy_match",
+    "kitti_ap",
+    "matched_gt",
+    "read_json",
+    "refine_all",
+    "refined_predictions",
+    "with_box",
+]

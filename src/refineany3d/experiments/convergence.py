@@ -15,8 +15,13 @@ from ..io.atomic import atomic_write_json, atomic_write_text
 from .closed_set import display_name, load_predictions, make_backends, stand_in_note, termination
 from .common import TestSet, ap3d, refine_all, refined_predictions
 
-PAPER = {"exit_1st_call_pct": 37.8, "exit_2nd_call_pct": 46.4, "cap_pct": 15.8, "mean_calls": 1.62,
-         "source": "paper App. Inference Analysis (VLM on MonoCoP, KITTI val)"}
+PAPER = {
+    "exit_1st_call_pct": 37.8,
+    "exit_2nd_call_pct": 46.4,
+    "cap_pct": 15.8,
+    "mean_calls": 1.62,
+    "source": "paper App. Inference Analysis (VLM on MonoCoP, KITTI val)",
+}
 
 
 def sweep(test: TestSet, preds: list[dict], decider, ks: list[int], cfg, progress: bool) -> list[dict]:
@@ -31,23 +36,39 @@ def sweep(test: TestSet, preds: list[dict], decider, ks: list[int], cfg, progres
     return curve
 
 
-def run_convergence(cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir: str | Path, progress: bool = True) -> dict:
+def run_convergence(
+    cfg, det_dir: str | Path, metrics_dir: str | Path, plots_dir: str | Path, progress: bool = True
+) -> dict:
     from ..detector.train import expand_globs
 
     test = TestSet.load(expand_globs(cfg.test), cfg.image_root)
     preds = load_predictions(test, Path(det_dir))
-    backends, skipped = make_backends(cfg.convergence_backends,
-                                      [b for b in cfg.convergence_backends if b in cfg.optional], cfg.threads)
-    record = {"experiment": "convergence", "t_max": cfg.t_max, "K": sorted(cfg.convergence_k), "paper": PAPER,
-              "predictions": len(preds), "skipped_backends": skipped, "backends": {}}
+    backends, skipped = make_backends(
+        cfg.convergence_backends, [b for b in cfg.convergence_backends if b in cfg.optional], cfg.threads
+    )
+    record = {
+        "experiment": "convergence",
+        "t_max": cfg.t_max,
+        "K": sorted(cfg.convergence_k),
+        "paper": PAPER,
+        "predictions": len(preds),
+        "skipped_backends": skipped,
+        "backends": {},
+    }
     for spec, decider in backends:
         selfterm = refine_all(test, preds, decider, cfg.t_max, None, cfg.chunk, progress)
-        record["backends"][spec] = {"backend": display_name(spec, decider), "stand_in": stand_in_note(decider.name),
-                                    "curve": sweep(test, preds, decider, cfg.convergence_k, cfg, progress),
-                                    "self_termination": termination(selfterm)}
+        record["backends"][spec] = {
+            "backend": display_name(spec, decider),
+            "stand_in": stand_in_note(decider.name),
+            "curve": sweep(test, preds, decider, cfg.convergence_k, cfg, progress),
+            "self_termination": termination(selfterm),
+        }
     atomic_write_json(Path(metrics_dir) / "convergence.json", record, indent=1)
-    rows = ["K,backend,AP3D"] + [f"{c['K']},{b['backend'].replace(',', ';')},{'' if c['AP3D'] is None else c['AP3D']}"
-                                  for b in record["backends"].values() for c in b["curve"]]
+    rows = ["K,backend,AP3D"] + [
+        f"{c['K']},{b['backend'].replace(',', ';')},{'' if c['AP3D'] is None else c['AP3D']}"
+        for b in record["backends"].values()
+        for c in b["curve"]
+    ]
     atomic_write_text(Path(plots_dir) / "experiments" / "convergence.csv", "\n".join(rows) + "\n")
     return record
 

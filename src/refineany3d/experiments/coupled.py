@@ -66,11 +66,13 @@ def residual_of(pred: dict, gt: dict, K: np.ndarray) -> dict:
     p, g = prediction_box(pred), annotation_box(gt)
     x, y, w, h = (float(v) for v in pred["bbox"])
     size = np.array([max(w, 1.0), max(h, 1.0)])
-    return {"dims": np.log(p.dims / g.dims), "yaw": float(wrap_half_pi(allocentric_yaw(p.R, p.center)
-                                                                        - allocentric_yaw(g.R, g.center))),
-            "tilt": rotation_between(g.R[:, 1], p.R[:, 1]),
-            "offset": (projected_center(K, p.center) - projected_center(K, g.center)) / size,
-            "r": (p.depth - g.depth) / p.s_obj}
+    return {
+        "dims": np.log(p.dims / g.dims),
+        "yaw": float(wrap_half_pi(allocentric_yaw(p.R, p.center) - allocentric_yaw(g.R, g.center))),
+        "tilt": rotation_between(g.R[:, 1], p.R[:, 1]),
+        "offset": (projected_center(K, p.center) - projected_center(K, g.center)) / size,
+        "r": (p.depth - g.depth) / p.s_obj,
+    }
 
 
 def detector_residuals(val: TestSet, preds: list[dict]) -> dict[str, list[dict]]:
@@ -93,12 +95,15 @@ def residual_summary(res: dict[str, list[dict]]) -> dict:
         off = np.array([r["offset"] for r in rows])
         tilt = np.degrees([np.arccos(np.clip((np.trace(r["tilt"]) - 1) / 2, -1, 1)) for r in rows])
         rr = np.abs([r["r"] for r in rows])
-        out[name] = {"n": len(rows), "dims_log_abs_median": round(float(np.median(np.abs(dims))), 4),
-                     "yaw_abs_err_deg_median": round(float(np.median(yaw)), 2),
-                     "tilt_err_deg_median": round(float(np.median(tilt)), 2),
-                     "offset_abs_median_box_units": round(float(np.median(np.abs(off))), 4),
-                     "depth_err_over_s_obj_median": round(float(np.median(rr)), 4),
-                     "depth_ok_share_pct": round(100 * float(np.mean(rr < 0.10)), 1)}
+        out[name] = {
+            "n": len(rows),
+            "dims_log_abs_median": round(float(np.median(np.abs(dims))), 4),
+            "yaw_abs_err_deg_median": round(float(np.median(yaw)), 2),
+            "tilt_err_deg_median": round(float(np.median(tilt)), 2),
+            "offset_abs_median_box_units": round(float(np.median(np.abs(off))), 4),
+            "depth_err_over_s_obj_median": round(float(np.median(rr)), 4),
+            "depth_ok_share_pct": round(100 * float(np.mean(rr < 0.10)), 1),
+        }
     return out
 
 
@@ -156,7 +161,9 @@ def coupled_rows(table, residuals: dict[str, list[dict]], cfg: CoupledConfig, mi
         if not pool:
             counts["no_residuals_for_dataset"] += 1
             continue
-        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, int(cols["ann_id"][i]) % 2**63, int(cols["slot"][i])]))
+        rng = np.random.default_rng(
+            np.random.SeedSequence([cfg.seed, int(cols["ann_id"][i]) % 2**63, int(cols["slot"][i])])
+        )
         res = pool[int(rng.integers(len(pool)))]
         K = np.asarray(cols["K"][i], dtype=np.float64).reshape(3, 3)
         gt = Box3D(cols["gt_center_cam"][i], cols["dimensions"][i], np.asarray(cols["R_cam"][i]).reshape(3, 3))
@@ -172,7 +179,11 @@ def coupled_rows(table, residuals: dict[str, list[dict]], cfg: CoupledConfig, mi
         r = (new.depth - float(cols["gt_depth"][i])) / new.s_obj
         action = target_action(r)
         counts["target_changed"] += int(action.tokens != cols["target_tokens"][i])
-        cols["center_cam"][i], cols["dimensions"][i], cols["R_cam"][i] = new.center.tolist(), new.dims.tolist(), new.R.reshape(9).tolist()
+        cols["center_cam"][i], cols["dimensions"][i], cols["R_cam"][i] = (
+            new.center.tolist(),
+            new.dims.tolist(),
+            new.R.reshape(9).tolist(),
+        )
         cols["target_direction"][i], cols["target_magnitude"][i] = int(action.direction), int(action.magnitude)
         cols["target_tokens"][i], cols["depth"][i], cols["s_obj"][i] = action.tokens, new.depth, new.s_obj
         cols["r"][i], cols["delta_z"][i], cols["slot"][i] = r, r * new.s_obj, slot_of(r)
@@ -180,8 +191,15 @@ def coupled_rows(table, residuals: dict[str, list[dict]], cfg: CoupledConfig, mi
     return cols, counts
 
 
-def build_coupled_samples(samples: str | Path, val_files: list[Path], image_root: str | Path, val_det_dir: str | Path,
-                          out: str | Path, cfg: CoupledConfig, min_wire_px: float = 8.0) -> dict:
+def build_coupled_samples(
+    samples: str | Path,
+    val_files: list[Path],
+    image_root: str | Path,
+    val_det_dir: str | Path,
+    out: str | Path,
+    cfg: CoupledConfig,
+    min_wire_px: float = 8.0,
+) -> dict:
     """Write the coupled samples table (samples.parquet schema); returns counts + the residual summary."""
     import pyarrow as pa
 
@@ -199,25 +217,51 @@ def build_coupled_samples(samples: str | Path, val_files: list[Path], image_root
     return {"counts": counts, "residuals": residual_summary(residuals)}
 
 
-def train_coupled(params, samples: Path, crops: Path, val_det_dir: Path, out_samples: Path, model_dir: Path,
-                  onnx_out: Path, metrics_out: Path, progress: bool = True) -> dict:
+def train_coupled(
+    params,
+    samples: Path,
+    crops: Path,
+    val_det_dir: Path,
+    out_samples: Path,
+    model_dir: Path,
+    onnx_out: Path,
+    metrics_out: Path,
+    progress: bool = True,
+) -> dict:
     """Coupled samples -> the decision model's trainer (decision params) -> ONNX export
     (export params, parity-checked); writes metrics_out and returns it."""
     from ..decision.export import export_decision
     from ..decision.train import train_decision
     from ..detector.train import expand_globs
 
-    built = build_coupled_samples(samples, expand_globs(params.detector.val), params.detector.image_root, val_det_dir,
-                                  out_samples, params.coupled, params.perturb.min_wireframe_px)
+    built = build_coupled_samples(
+        samples,
+        expand_globs(params.detector.val),
+        params.detector.image_root,
+        val_det_dir,
+        out_samples,
+        params.coupled,
+        params.perturb.min_wireframe_px,
+    )
     run = train_decision(params.decision, out_samples, model_dir, crops, progress)
     exp = export_decision(params.export, model_dir, out_samples, onnx_out, None, model_dir / "export.json", crops)
-    record = {"model": "decision-cnn (coupled perturbations)", "samples": built["counts"],
-              "detector_residuals_val": built["residuals"], "coupled": vars(params.coupled),
-              "train": {"best": {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}, "seconds": run["seconds"]},
-              "export": {"parity": exp["parity"], "float": {k: exp["float"][k] for k in ("DirAcc", "FullAcc")}}}
+    record = {
+        "model": "decision-cnn (coupled perturbations)",
+        "samples": built["counts"],
+        "detector_residuals_val": built["residuals"],
+        "coupled": vars(params.coupled),
+        "train": {"best": {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}, "seconds": run["seconds"]},
+        "export": {"parity": exp["parity"], "float": {k: exp["float"][k] for k in ("DirAcc", "FullAcc")}},
+    }
     atomic_write_json(metrics_out, record, indent=1)
     return record
 
 
-__all__ = ["build_coupled_samples", "detector_residuals", "jitter_box", "residual_summary", "rotation_between",
-           "train_coupled"]
+__all__ = [
+    "build_coupled_samples",
+    "detector_residuals",
+    "jitter_box",
+    "residual_summary",
+    "rotation_between",
+    "train_coupled",
+]

@@ -17,20 +17,31 @@ The test split is never read here. The number of configurations tried is recorde
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from ..io.omni3d import annotation_box, prediction_box
 from ..refine.fusion import NEVER, FusionModel, image_hints
-from ..refine.gainhead import MLP, MOVES, Z_CLIP, DatasetGainHead, GainHeadDecider, GainHeadModel, action_gains, best_actions, moved
+from ..refine.gainhead import (
+    MLP,
+    MOVES,
+    Z_CLIP,
+    DatasetGainHead,
+    GainHeadDecider,
+    GainHeadModel,
+    action_gains,
+    best_actions,
+    moved,
+)
 from ..refine.regressor import FEATURES, features
 from .common import TestSet, ap3d, evaluated_only, matched_gt, refine_all, refined_predictions
 
 
-def image_states(test: TestSet, preds: list[dict], gts: list[dict | None], rows: list[int], cal,
-                 with_moves: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def image_states(
+    test: TestSet, preds: list[dict], gts: list[dict | None], rows: list[int], cal, with_moves: bool
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Features (F,) and gains (7,) of the matched boxes of ONE image (and their moved copies)."""
     from ..refine.predictions import prediction_box2d
 
@@ -45,14 +56,17 @@ def image_states(test: TestSet, preds: list[dict], gts: list[dict | None], rows:
         if gts[i] is None or preds[i].get("score") is None:
             continue
         for s in [box] + ([moved(box, a) for a in MOVES] if with_moves else []):
-            X.append(features(s, b2, float(preds[i]["score"]), cam.K, size, hint, cal, preds[i].get("category_name", "")))
+            X.append(
+                features(s, b2, float(preds[i]["score"]), cam.K, size, hint, cal, preds[i].get("category_name", ""))
+            )
             states.append(s)
             gt_boxes.append(annotation_box(gts[i]))
     return X, list(action_gains(states, gt_boxes))
 
 
-def gain_table(test: TestSet, preds: list[dict], fusion: FusionModel, with_moves: bool,
-               progress: str = "") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def gain_table(
+    test: TestSet, preds: list[dict], fusion: FusionModel, with_moves: bool, progress: str = ""
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per dataset: (M, F) features and (M, 7) gains of every matched box (and its moved copies)."""
     from tqdm import tqdm
 
@@ -61,7 +75,9 @@ def gain_table(test: TestSet, preds: list[dict], fusion: FusionModel, with_moves
     gts = evaluated_only(preds, matched_gt(test, preds))
     tables: dict[str, tuple[list, list]] = {}
     groups = by_image(list(range(len(preds))), preds)
-    for image_id, rows in tqdm(groups.items(), desc=f"gain table {progress}", unit="img", disable=not progress, leave=False):
+    for image_id, rows in tqdm(
+        groups.items(), desc=f"gain table {progress}", unit="img", disable=not progress, leave=False
+    ):
         name = test.name_of(test.owner[image_id])
         cal = fusion.for_dataset(name)
         if cal is None:
@@ -73,8 +89,16 @@ def gain_table(test: TestSet, preds: list[dict], fusion: FusionModel, with_moves
     return {k: (np.array(x).reshape(-1, len(FEATURES)), np.array(g).reshape(-1, 7)) for k, (x, g) in tables.items()}
 
 
-def fit_mlp(X: np.ndarray, G: np.ndarray, hidden: Sequence[int], epochs: int, lr: float, weight_decay: float,
-            batch: int, seed: int) -> MLP:
+def fit_mlp(
+    X: np.ndarray,
+    G: np.ndarray,
+    hidden: Sequence[int],
+    epochs: int,
+    lr: float,
+    weight_decay: float,
+    batch: int,
+    seed: int,
+) -> MLP:
     """An MLP from (M, F) features to the (M, 6) gains of the moving actions, fitted in IoU points."""
     import torch
 
@@ -83,8 +107,13 @@ def fit_mlp(X: np.ndarray, G: np.ndarray, hidden: Sequence[int], epochs: int, lr
     Z = torch.tensor(np.clip((X - mu) / sd, -Z_CLIP, Z_CLIP), dtype=torch.float32)  # (M, F), as at inference
     T = torch.tensor(100.0 * G[:, :6], dtype=torch.float32)  # (M, 6) IoU points
     sizes = [X.shape[1], *hidden, 6]
-    net = torch.nn.Sequential(*[m for k in range(len(sizes) - 1) for m in
-                                ([torch.nn.Linear(sizes[k], sizes[k + 1])] + ([torch.nn.ReLU()] if k < len(sizes) - 2 else []))])
+    net = torch.nn.Sequential(
+        *[
+            m
+            for k in range(len(sizes) - 1)
+            for m in ([torch.nn.Linear(sizes[k], sizes[k + 1])] + ([torch.nn.ReLU()] if k < len(sizes) - 2 else []))
+        ]
+    )
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
     steps = epochs * max(1, -(-len(Z) // batch))
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
@@ -110,11 +139,14 @@ def head_quality(mlp: MLP, X: np.ndarray, G: np.ndarray) -> dict:
     true_best = best_actions(G)
     pred_best = best_actions(np.concatenate([P, np.zeros((len(P), 1))], axis=1))
     chosen = G[np.arange(len(G)), [a.index for a in pred_best]]
-    return {"objects": int(len(G)), "mse_iou_pts": round(float(np.mean((100 * (P - G[:, :6])) ** 2)), 3),
-            "mse_iou_pts_zero": round(float(np.mean((100 * G[:, :6]) ** 2)), 3),
-            "best_action_agreement_pct": round(100 * float(np.mean([a == b for a, b in zip(true_best, pred_best)])), 1),
-            "mean_gain_margin0_iou_pts": round(100 * float(np.mean(chosen)), 3),
-            "mean_gain_best_iou_pts": round(100 * float(np.mean(G.max(axis=1))), 3)}
+    return {
+        "objects": int(len(G)),
+        "mse_iou_pts": round(float(np.mean((100 * (P - G[:, :6])) ** 2)), 3),
+        "mse_iou_pts_zero": round(float(np.mean((100 * G[:, :6]) ** 2)), 3),
+        "best_action_agreement_pct": round(100 * float(np.mean([a == b for a, b in zip(true_best, pred_best)])), 1),
+        "mean_gain_margin0_iou_pts": round(100 * float(np.mean(chosen)), 3),
+        "mean_gain_best_iou_pts": round(100 * float(np.mean(G.max(axis=1))), 3),
+    }
 
 
 def refined_val(val: TestSet, vp: list[dict], model: GainHeadModel, t_max: int, chunk: int) -> list[dict]:
@@ -122,8 +154,17 @@ def refined_val(val: TestSet, vp: list[dict], model: GainHeadModel, t_max: int, 
     return refined_predictions(vp, refine_all(val, vp, decider, t_max, None, chunk), decider.name)
 
 
-def select_margins(val: TestSet, vp: list[dict], model: GainHeadModel, margins: Sequence[float], groups: dict,
-                   t_max: int, chunk: int, n_boot: int, seed: int) -> dict:
+def select_margins(
+    val: TestSet,
+    vp: list[dict],
+    model: GainHeadModel,
+    margins: Sequence[float],
+    groups: dict,
+    t_max: int,
+    chunk: int,
+    n_boot: int,
+    seed: int,
+) -> dict:
     """Per dataset the val-AP3D-best margin (ties: the larger), then "never" where the bootstrap
     lower bound of the val gain is below 0. Sets the margins on the model; returns the record."""
     from ..eval.bootstrap import paired_bootstrap
@@ -140,19 +181,35 @@ def select_margins(val: TestSet, vp: list[dict], model: GainHeadModel, margins: 
         head.margin = mg
         chosen[name] = {"margin": mg, "val_AP3D": scores[mg][name]["AP3D"], "val_AP3D_detector": base[name]["AP3D"]}
     after = refined_val(val, vp, model, t_max, chunk)
-    ci = paired_bootstrap(val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))])
+    ci = paired_bootstrap(
+        val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
+    )
     for name, c in chosen.items():
         c["val_delta_ci"] = ci.get(name)
         if (ci.get(name) or {}).get("lo") is None or ci[name]["lo"] < 0:
             model.datasets[name].margin = NEVER
             c["never_move"] = "val bootstrap lower bound of dAP3D < 0"
-    return {"chosen": chosen, "grid": [{"margin": k, **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()],
-            "configurations_tried": len(scores)}
+    return {
+        "chosen": chosen,
+        "grid": [{"margin": k, **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()],
+        "configurations_tried": len(scores),
+    }
 
 
-def train_gain_heads(train_files: Sequence[Path], val_files: Sequence[Path], image_root, crossfit_dir, det_dir,
-                     fusion_path, cfg, groups: dict, t_max: int, chunk: int, n_boot: int,
-                     progress: bool = True) -> tuple[dict[int, GainHeadModel], dict]:
+def train_gain_heads(
+    train_files: Sequence[Path],
+    val_files: Sequence[Path],
+    image_root,
+    crossfit_dir,
+    det_dir,
+    fusion_path,
+    cfg,
+    groups: dict,
+    t_max: int,
+    chunk: int,
+    n_boot: int,
+    progress: bool = True,
+) -> tuple[dict[int, GainHeadModel], dict]:
     """One gain-head model per seed of cfg.seeds (a GainHeadConfig) and the training record."""
     from .closed_set import load_predictions
 
@@ -176,18 +233,30 @@ def train_gain_heads(train_files: Sequence[Path], val_files: Sequence[Path], ima
             model.datasets[name] = DatasetGainHead(mlp)
             quality[name] = {"train_states": int(len(X)), **head_quality(mlp, *vtables[name])}
         selection = select_margins(val, vp, model, cfg.margins, groups, t_max, chunk, n_boot, seed)
-        model.info = {"trained_on": "cross-fitted detector boxes of the train split and their action-moved copies",
-                      "crossfit_dir": str(crossfit_dir), "selected_on": [str(f) for f in val_files], "seed": seed,
-                      "configurations_tried": selection["configurations_tried"],
-                      "note": "non-visual learned refiner (refineany3d.refine.gainhead)"}
+        model.info = {
+            "trained_on": "cross-fitted detector boxes of the train split and their action-moved copies",
+            "crossfit_dir": str(crossfit_dir),
+            "selected_on": [str(f) for f in val_files],
+            "seed": seed,
+            "configurations_tried": selection["configurations_tried"],
+            "note": "non-visual learned refiner (refineany3d.refine.gainhead)",
+        }
         final = refined_val(val, vp, model, t_max, chunk)
-        seeds[seed] = {"val_AP3D_gain_head": ap3d(val, final, groups)["overall"], "selection": selection,
-                       "val_head_quality": quality}
+        seeds[seed] = {
+            "val_AP3D_gain_head": ap3d(val, final, groups)["overall"],
+            "selection": selection,
+            "val_head_quality": quality,
+        }
         models[seed] = model
-    record = {"val_AP3D_detector": ap3d(val, vp, groups)["overall"], "seeds": seeds,
-              "configurations_tried": sum(s["selection"]["configurations_tried"] for s in seeds.values()),
-              "train_predictions": len(tp), "hidden": list(cfg.hidden), "epochs": cfg.epochs,
-              "seconds": round(time.perf_counter() - t0, 1)}
+    record = {
+        "val_AP3D_detector": ap3d(val, vp, groups)["overall"],
+        "seeds": seeds,
+        "configurations_tried": sum(s["selection"]["configurations_tried"] for s in seeds.values()),
+        "train_predictions": len(tp),
+        "hidden": list(cfg.hidden),
+        "epochs": cfg.epochs,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     return models, record
 
 

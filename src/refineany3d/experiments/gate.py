@@ -18,16 +18,24 @@ The gated decider itself is refineany3d.refine.backends.gated (the backend name 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..refine.backends.gated import GatedDecider, gate_path, make_gated
 
 GRID = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
 
 
-def calibrate_gate(model: str, val, preds: list[dict], groups: dict, t_max: int = 2, chunk: int = 256,
-                   grid: Sequence[float] = GRID, threads: int = 2) -> dict:
+def calibrate_gate(
+    model: str,
+    val,
+    preds: list[dict],
+    groups: dict,
+    t_max: int = 2,
+    chunk: int = 256,
+    grid: Sequence[float] = GRID,
+    threads: int = 2,
+) -> dict:
     """Val AP3D for each tau of the grid; the best tau (the smallest among ties)."""
     from ..refine.backends import make_decider
     from .common import ap3d, refine_all, refined_predictions
@@ -40,14 +48,29 @@ def calibrate_gate(model: str, val, preds: list[dict], groups: dict, t_max: int 
         res = refine_all(val, preds, dec, t_max, None, chunk)
         scores[f"{tau:.2f}"] = ap3d(val, refined_predictions(preds, res, dec.name), groups)["overall"]["AP3D"]
     best = max(grid, key=lambda t: (scores[f"{t:.2f}"], -t))
-    return {"model": model, "backend": inner.name, "tau": float(best), "val_AP3D_detector": base,
-            "val_AP3D_by_tau": scores, "val_AP3D_best": scores[f"{best:.2f}"],
-            "note": "tau calibrated on the val split (detector val predictions vs val GT); 1.01 = never move"}
+    return {
+        "model": model,
+        "backend": inner.name,
+        "tau": float(best),
+        "val_AP3D_detector": base,
+        "val_AP3D_by_tau": scores,
+        "val_AP3D_best": scores[f"{best:.2f}"],
+        "note": "tau calibrated on the val split (detector val predictions vs val GT); 1.01 = never move",
+    }
 
 
-def calibrate_models(models: list[str], val_files: list[Path], image_root: str | Path, det_dir: str | Path, groups: dict,
-                     t_max: int, chunk: int, metrics_out: str | Path | None = None, threads: int = 2,
-                     grid: Sequence[float] = GRID) -> dict:
+def calibrate_models(
+    models: list[str],
+    val_files: list[Path],
+    image_root: str | Path,
+    det_dir: str | Path,
+    groups: dict,
+    t_max: int,
+    chunk: int,
+    metrics_out: str | Path | None = None,
+    threads: int = 2,
+    grid: Sequence[float] = GRID,
+) -> dict:
     """The `calibrate_gate` stage: a gate per model -> <model>.gate.json (+ a metrics summary)."""
     from ..io.atomic import atomic_write_json
     from .closed_set import load_predictions

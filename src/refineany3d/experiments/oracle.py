@@ -27,9 +27,15 @@ from ..io.omni3d import annotation_box, prediction_box
 from .closed_set import load_predictions
 from .common import TestSet, ap3d, matched_gt, with_box
 
-PAPER = {"baseline": 36.00, "oracle_dims": 35.91, "oracle_rotation": 36.22, "autolabel_depth": 32.54,
-         "oracle_depth": 65.92, "source": "paper App. Table oracle (Cube R-CNN on Omni3D; rotation = angle; "
-                                          "autolabel depth = MoGe2 foundation depth)"}
+PAPER = {
+    "baseline": 36.00,
+    "oracle_dims": 35.91,
+    "oracle_rotation": 36.22,
+    "autolabel_depth": 32.54,
+    "oracle_depth": 65.92,
+    "source": "paper App. Table oracle (Cube R-CNN on Omni3D; rotation = angle; "
+    "autolabel depth = MoGe2 foundation depth)",
+}
 
 
 def replace(box: Box3D, gt: Box3D, what: str) -> Box3D:
@@ -82,25 +88,40 @@ def run_oracle(cfg, al_cfg, det_dir: str | Path, metrics_dir: str | Path) -> dic
     preds.sort(key=lambda p: int(p["image_id"]))
     gts = matched_gt(test, preds, cfg.oracle_match_iou)
     base = ap3d(test, preds, cfg.groups)
-    rows = {"baseline": {"AP3D": base["overall"]["AP3D"], "per_dataset": base["per_dataset"], "overall": base["overall"]}}
+    rows = {
+        "baseline": {"AP3D": base["overall"]["AP3D"], "per_dataset": base["per_dataset"], "overall": base["overall"]}
+    }
     for v in VARIANTS:
         what = v.replace("oracle_", "")
-        p = [pr if g is None else with_box(pr, replace(prediction_box(pr), annotation_box(g), what))
-             for pr, g in zip(preds, gts)]
+        p = [
+            pr if g is None else with_box(pr, replace(prediction_box(pr), annotation_box(g), what))
+            for pr, g in zip(preds, gts)
+        ]
         rows[v] = summary_row(ap3d(test, p, cfg.groups), base)
     fp, info = foundation_variant(test, preds, gts, al_cfg)
     rows["autolabel_depth"] = {**summary_row(ap3d(test, fp, cfg.groups), base), **info}
-    record = {"experiment": "oracle", "predictions": len(preds), "matched": sum(g is not None for g in gts),
-              "matching": "ann_id (the GT 2D box the prediction was made from), else greedy 3D IoU "
-                          f">= {cfg.oracle_match_iou}", "depth_source": al_cfg.depth_source, "rows": rows, "paper": PAPER}
+    record = {
+        "experiment": "oracle",
+        "predictions": len(preds),
+        "matched": sum(g is not None for g in gts),
+        "matching": "ann_id (the GT 2D box the prediction was made from), else greedy 3D IoU "
+        f">= {cfg.oracle_match_iou}",
+        "depth_source": al_cfg.depth_source,
+        "rows": rows,
+        "paper": PAPER,
+    }
     atomic_write_json(Path(metrics_dir) / "oracle.json", record, indent=1)
     return record
 
 
 def summary_row(res: dict, base: dict) -> dict:
     a, b = res["overall"]["AP3D"], base["overall"]["AP3D"]
-    return {"AP3D": a, "delta": None if a is None or b is None else round(a - b, 2),
-            "per_dataset": res["per_dataset"], "overall": res["overall"]}
+    return {
+        "AP3D": a,
+        "delta": None if a is None or b is None else round(a - b, 2),
+        "per_dataset": res["per_dataset"],
+        "overall": res["overall"],
+    }
 
 
 __all__ = ["PAPER", "VARIANTS", "autolabel_depth", "replace", "run_oracle"]

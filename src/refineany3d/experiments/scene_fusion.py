@@ -24,15 +24,15 @@ folds (a square table rotated by 90 degrees draws the same wireframe).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from ..geometry.box import Box3D, yaw_of
+from ..geometry.box import Box3D
 from ..io.omni3d import annotation_box, load_omni3d, prediction_box
 from ..refine.fusion import NEVER, DatasetFusion, FusionModel, image_hints, target_depths
-from ..refine.scene import GroundPrior, angles_of, down_axis, fit_ground, ground_hints
+from ..refine.scene import GroundPrior, angles_of, down_axis, fit_ground
 from .common import TestSet, ap3d, evaluated_only, matched_gt, with_box
 
 MAD = 1.4826
@@ -67,8 +67,13 @@ def gt_planes(ds) -> list[tuple[int, float, float, float]]:
 
 def prior_from_planes(planes: list[tuple[int, float, float, float]]) -> GroundPrior:
     a = np.array([p[1:] for p in planes])  # (N, 3) pitch, roll, height
-    return GroundPrior(float(np.median(a[:, 2])), max(robust_sd(a[:, 2]), 0.01), float(np.median(a[:, 0])),
-                       max(robust_sd(a[:, 0]), 0.002), max(robust_sd(a[:, 1]), 0.002))
+    return GroundPrior(
+        float(np.median(a[:, 2])),
+        max(robust_sd(a[:, 2]), 0.01),
+        float(np.median(a[:, 0])),
+        max(robust_sd(a[:, 0]), 0.002),
+        max(robust_sd(a[:, 1]), 0.002),
+    )
 
 
 def train_priors(train_files: Sequence[Path], fixed: dict[str, dict]) -> dict[str, GroundPrior]:
@@ -105,8 +110,13 @@ def all_hints(test: TestSet, preds: list[dict], idx: list[int], cal: DatasetFusi
     out = {}
     for image_id, rows in by_image(idx, preds).items():
         cam = test.camera(image_id)
-        hints = image_hints(cal, [prediction_box(preds[i]) for i in rows], [xyxy(preds[i]) for i in rows], cam.K,
-                            (cam.width, cam.height))
+        hints = image_hints(
+            cal,
+            [prediction_box(preds[i]) for i in rows],
+            [xyxy(preds[i]) for i in rows],
+            cam.K,
+            (cam.width, cam.height),
+        )
         out.update(zip(rows, hints))
     return out
 
@@ -123,16 +133,20 @@ def tilt_sd(test: TestSet, preds: list[dict], idx: list[int]) -> float:
     for image_id, rows in by_image(idx, preds).items():
         ds = test.datasets[test.owner[image_id]]
         if image_id not in planes:
-            boxes = [annotation_box(a) for a in ds.annotations if int(a["image_id"]) == image_id
-                     and annotation_box(a) is not None]
+            boxes = [
+                annotation_box(a)
+                for a in ds.annotations
+                if int(a["image_id"]) == image_id and annotation_box(a) is not None
+            ]
             planes[image_id] = fit_ground(boxes, WIDE, GT_REL_SD).pitch if len(boxes) >= 2 else None
         if planes[image_id] is not None:
             errs += [angles_of(down_axis(prediction_box(preds[i])))[0] - planes[image_id] for i in rows]
     return max(robust_sd(np.array(errs)), 0.005) if errs else 0.05
 
 
-def calibrate_dataset(test: TestSet, preds: list[dict], gts: list[dict | None], idx: list[int],
-                      prior: GroundPrior) -> tuple[DatasetFusion, dict]:
+def calibrate_dataset(
+    test: TestSet, preds: list[dict], gts: list[dict | None], idx: list[int], prior: GroundPrior
+) -> tuple[DatasetFusion, dict]:
     """Moment-matched sds and biases of one sub-dataset on val (no margin, shrink 1)."""
     m = [i for i in idx if gts[i] is not None]
     d = np.array([prediction_box(preds[i]).depth for i in m])
@@ -141,15 +155,23 @@ def calibrate_dataset(test: TestSet, preds: list[dict], gts: list[dict | None], 
     rel = max(robust_sd(e), 0.005)
     b = -np.log(np.clip([float(preds[i]["score"]) for i in m], 1e-9, 1 - 1e-9))
     det_scale = float(np.median(np.abs(e - np.median(e)) / (np.sqrt(2) * b)) / 0.6745) if m else 1.0
-    prior = GroundPrior(prior.height, prior.height_sd, prior.pitch, prior.pitch_sd, prior.roll_sd,
-                        tilt_sd(test, preds, idx))
+    prior = GroundPrior(
+        prior.height, prior.height_sd, prior.pitch, prior.pitch_sd, prior.roll_sd, tilt_sd(test, preds, idx)
+    )
     cal = DatasetFusion(prior, det_scale=det_scale, det_floor=0.005, rel_sd=rel)
     hints = all_hints(test, preds, m, cal)
-    stats = {"n_matched": len(m), "det_rel_sd": round(rel, 4), "det_scale": round(det_scale, 4),
-             "tilt_sd_deg": round(float(np.degrees(prior.tilt_sd)), 3)}
+    stats = {
+        "n_matched": len(m),
+        "det_rel_sd": round(rel, 4),
+        "det_scale": round(det_scale, 4),
+        "tilt_sd_deg": round(float(np.degrees(prior.tilt_sd)), 3),
+    }
     for name in ("row", "center"):
-        pairs = [(getattr(hints[i], name), getattr(hints[i], f"{name}_sd"), zz, preds[i].get("category_name", ""))
-                 for i, zz in zip(m, z) if hints.get(i) is not None and getattr(hints[i], name) is not None]
+        pairs = [
+            (getattr(hints[i], name), getattr(hints[i], f"{name}_sd"), zz, preds[i].get("category_name", ""))
+            for i, zz in zip(m, z)
+            if hints.get(i) is not None and getattr(hints[i], name) is not None
+        ]
         if len(pairs) < 10:
             setattr(cal, f"use_{name}", False)
             stats[name] = {"n": len(pairs)}
@@ -160,13 +182,18 @@ def calibrate_dataset(test: TestSet, preds: list[dict], gts: list[dict | None], 
         by_cat = category_biases(r, [c for *_, c in pairs], bias)
         resid = r - np.array([by_cat.get(c, bias) for *_, c in pairs])
         spread = robust_sd(resid)
-        floor = float(np.sqrt(max(spread ** 2 - np.median(sd) ** 2, 0.01 ** 2)))
+        floor = float(np.sqrt(max(spread**2 - np.median(sd) ** 2, 0.01**2)))
         setattr(cal, f"{name}_bias", bias)
         setattr(cal, f"{name}_bias_by_category", by_cat)
         setattr(cal, f"{name}_floor", floor)
-        stats[name] = {"n": len(pairs), "bias": round(bias, 4), "robust_sd": round(spread, 4),
-                       "median_fit_sd": round(float(np.median(sd)), 4), "floor": round(floor, 4),
-                       "coverage": round(len(pairs) / max(len(m), 1), 3)}
+        stats[name] = {
+            "n": len(pairs),
+            "bias": round(bias, 4),
+            "robust_sd": round(spread, 4),
+            "median_fit_sd": round(float(np.median(sd)), 4),
+            "floor": round(floor, 4),
+            "coverage": round(len(pairs) / max(len(m), 1), 3),
+        }
     return cal, stats
 
 
@@ -188,9 +215,15 @@ def fused_predictions(test: TestSet, preds: list[dict], model: FusionModel) -> t
     for image_id, rows in by_image(list(range(len(preds))), preds).items():
         cal = model.for_dataset(test.name_of(test.owner[image_id]))
         cam = test.camera(image_id)
-        targets = target_depths(cal, [prediction_box(preds[i]) for i in rows], [xyxy(preds[i]) for i in rows],
-                                [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height),
-                                categories=[preds[i].get("category_name", "") for i in rows])
+        targets = target_depths(
+            cal,
+            [prediction_box(preds[i]) for i in rows],
+            [xyxy(preds[i]) for i in rows],
+            [float(preds[i]["score"]) for i in rows],
+            cam.K,
+            (cam.width, cam.height),
+            categories=[preds[i].get("category_name", "") for i in rows],
+        )
         for i, t in zip(rows, targets):
             if t is not None:
                 out[i] = with_box(preds[i], prediction_box(preds[i]).with_depth(t))
@@ -198,9 +231,20 @@ def fused_predictions(test: TestSet, preds: list[dict], model: FusionModel) -> t
     return out, moved
 
 
-def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], image_root, det_dir, groups: dict,
-                     fixed_priors: dict[str, dict], shrinks: Sequence[float], margins: Sequence[float],
-                     n_boot: int, seed: int, default: str | None = None, suffix: str = "") -> tuple[FusionModel, dict]:
+def calibrate_fusion(
+    val_files: Sequence[Path],
+    train_files: Sequence[Path],
+    image_root,
+    det_dir,
+    groups: dict,
+    fixed_priors: dict[str, dict],
+    shrinks: Sequence[float],
+    margins: Sequence[float],
+    n_boot: int,
+    seed: int,
+    default: str | None = None,
+    suffix: str = "",
+) -> tuple[FusionModel, dict]:
     """The calibrate_fusion stage's work; returns the model and a metrics record. The boxes to
     refine are `<val stem><suffix>.json` in det_dir: the detector's (suffix "") or the
     auto-labeler's (data/autolabels, suffix "_results"), each source calibrated on its own."""
@@ -228,20 +272,30 @@ def calibrate_fusion(val_files: Sequence[Path], train_files: Sequence[Path], ima
     for name, choice in grid["chosen"].items():
         model.datasets[name].shrink, model.datasets[name].margin = choice["shrink"], choice["margin"]
     after, _ = fused_predictions(val, preds, model)
-    ci = paired_bootstrap(val.datasets, preds, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))])
+    ci = paired_bootstrap(
+        val.datasets, preds, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
+    )
     for name in grid["chosen"]:
         lo = (ci.get(name) or {}).get("lo")
         grid["chosen"][name]["val_delta_ci"] = ci.get(name)
         if lo is None or lo < 0:
             model.datasets[name].margin = NEVER
             grid["chosen"][name]["never_move"] = "val bootstrap lower bound of dAP3D < 0"
-    model.info = {"priors_from": [str(f) for f in train_files], "calibrated_on": [str(f) for f in val_files],
-                  "configurations_tried": grid["configurations_tried"],
-                  "note": "non-visual refiner: detector depth x ground plane (refineany3d.refine.fusion)"}
+    model.info = {
+        "priors_from": [str(f) for f in train_files],
+        "calibrated_on": [str(f) for f in val_files],
+        "configurations_tried": grid["configurations_tried"],
+        "note": "non-visual refiner: detector depth x ground plane (refineany3d.refine.fusion)",
+    }
     final, _ = fused_predictions(val, preds, model)
-    record = {"val_AP3D_detector": base["overall"], "val_AP3D_fusion": ap3d(val, final, groups)["overall"],
-              "selection": grid, **stats, "priors": {k: vars(v) for k, v in priors.items()},
-              "seconds": round(time.perf_counter() - t0, 1)}
+    record = {
+        "val_AP3D_detector": base["overall"],
+        "val_AP3D_fusion": ap3d(val, final, groups)["overall"],
+        "selection": grid,
+        **stats,
+        "priors": {k: vars(v) for k, v in priors.items()},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     return model, record
 
 
@@ -261,10 +315,17 @@ def select_configuration(val: TestSet, preds, model: FusionModel, groups, shrink
         if name not in model.datasets:
             continue
         key = max(scores, key=lambda k: ((scores[k][name]["AP3D"] or -1), k[1], -k[0]))
-        chosen[name] = {"shrink": key[0], "margin": key[1], "val_AP3D": scores[key][name]["AP3D"],
-                        "val_AP3D_detector": base["per_dataset"][name]["AP3D"]}
-    return {"chosen": chosen, "configurations_tried": len(scores),
-            "grid": [{"shrink": k[0], "margin": k[1], **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()]}
+        chosen[name] = {
+            "shrink": key[0],
+            "margin": key[1],
+            "val_AP3D": scores[key][name]["AP3D"],
+            "val_AP3D_detector": base["per_dataset"][name]["AP3D"],
+        }
+    return {
+        "chosen": chosen,
+        "configurations_tried": len(scores),
+        "grid": [{"shrink": k[0], "margin": k[1], **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()],
+    }
 
 
 __all__ = ["calibrate_fusion", "fused_predictions", "train_priors"]

@@ -12,8 +12,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -39,16 +39,26 @@ def feature_table(test: TestSet, preds: list[dict], fusion: FusionModel) -> tupl
         if cal is None:
             continue
         cam = test.camera(image_id)
-        X[rows] = image_features(cal, [prediction_box(preds[i]) for i in rows], [xyxy(preds[i]) for i in rows],
-                                 [float(preds[i]["score"]) for i in rows], cam.K, (cam.width, cam.height),
-                                 [preds[i].get("category_name", "") for i in rows])
+        X[rows] = image_features(
+            cal,
+            [prediction_box(preds[i]) for i in rows],
+            [xyxy(preds[i]) for i in rows],
+            [float(preds[i]["score"]) for i in rows],
+            cam.K,
+            (cam.width, cam.height),
+            [preds[i].get("category_name", "") for i in rows],
+        )
     return X, names
 
 
 def targets(preds: list[dict], gts: list[dict | None]) -> np.ndarray:
     """(N,) log(d* / d) clipped, NaN where unmatched."""
-    return np.array([np.clip(np.log(annotation_box(g).depth / prediction_box(p).depth), -CLIP, CLIP) if g is not None
-                     else np.nan for p, g in zip(preds, gts)])
+    return np.array(
+        [
+            np.clip(np.log(annotation_box(g).depth / prediction_box(p).depth), -CLIP, CLIP) if g is not None else np.nan
+            for p, g in zip(preds, gts)
+        ]
+    )
 
 
 def fit_ridge(X: np.ndarray, t: np.ndarray, lam: float) -> np.ndarray:
@@ -75,9 +85,20 @@ def moved_predictions(preds: list[dict], X: np.ndarray, names: list[str], model:
     return out
 
 
-def train_regressor(train_files: Sequence[Path], val_files: Sequence[Path], image_root, crossfit_dir, det_dir,
-                    fusion_path, groups: dict, ridges: Sequence[float], shrinks: Sequence[float], margins: Sequence[float],
-                    n_boot: int, seed: int) -> tuple[RegressorModel, dict]:
+def train_regressor(
+    train_files: Sequence[Path],
+    val_files: Sequence[Path],
+    image_root,
+    crossfit_dir,
+    det_dir,
+    fusion_path,
+    groups: dict,
+    ridges: Sequence[float],
+    shrinks: Sequence[float],
+    margins: Sequence[float],
+    n_boot: int,
+    seed: int,
+) -> tuple[RegressorModel, dict]:
     from ..eval.bootstrap import paired_bootstrap
     from .closed_set import load_predictions
 
@@ -99,15 +120,22 @@ def train_regressor(train_files: Sequence[Path], val_files: Sequence[Path], imag
         if tr.sum() < 50 or va.sum() < 10:
             stats[name] = {"skipped": f"{int(tr.sum())} train / {int(va.sum())} val matched objects"}
             continue
-        mse = {lam: float(np.mean((np.clip(Xv[va] @ fit_ridge(Xt[tr], tt[tr], lam), -CLIP, CLIP) - tv[va]) ** 2))
-               for lam in ridges}
+        mse = {
+            lam: float(np.mean((np.clip(Xv[va] @ fit_ridge(Xt[tr], tt[tr], lam), -CLIP, CLIP) - tv[va]) ** 2))
+            for lam in ridges
+        }
         lam = min(mse, key=lambda k: (mse[k], -k))
         model.datasets[name] = DatasetRegressor(fit_ridge(Xt[tr], tt[tr], lam), ridge=lam, clip=CLIP)
         r2 = 1 - mse[lam] / float(np.var(tv[va]) + np.mean(tv[va]) ** 2)
-        stats[name] = {"train_objects": int(tr.sum()), "val_objects": int(va.sum()), "ridge": lam,
-                       "val_mse_by_ridge": {str(k): round(v, 6) for k, v in mse.items()},
-                       "val_mse_no_move": round(float(np.mean(tv[va] ** 2)), 6), "val_r2_vs_no_move": round(r2, 4),
-                       "weights": dict(zip(FEATURES, np.round(model.datasets[name].weights, 5).tolist()))}
+        stats[name] = {
+            "train_objects": int(tr.sum()),
+            "val_objects": int(va.sum()),
+            "ridge": lam,
+            "val_mse_by_ridge": {str(k): round(v, 6) for k, v in mse.items()},
+            "val_mse_no_move": round(float(np.mean(tv[va] ** 2)), 6),
+            "val_r2_vs_no_move": round(r2, 4),
+            "weights": dict(zip(FEATURES, np.round(model.datasets[name].weights, 5).tolist())),
+        }
     base = ap3d(val, vp, groups)
     scores = {}
     for s in shrinks:
@@ -119,25 +147,44 @@ def train_regressor(train_files: Sequence[Path], val_files: Sequence[Path], imag
     for name, reg in model.datasets.items():
         key = max(scores, key=lambda k: ((scores[k][name]["AP3D"] or -1), k[1], -k[0]))
         reg.shrink, reg.margin = key
-        chosen[name] = {"shrink": key[0], "margin": key[1], "val_AP3D": scores[key][name]["AP3D"],
-                        "val_AP3D_detector": base["per_dataset"][name]["AP3D"]}
+        chosen[name] = {
+            "shrink": key[0],
+            "margin": key[1],
+            "val_AP3D": scores[key][name]["AP3D"],
+            "val_AP3D_detector": base["per_dataset"][name]["AP3D"],
+        }
     after = moved_predictions(vp, Xv, nv, model)
-    ci = paired_bootstrap(val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))])
+    ci = paired_bootstrap(
+        val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
+    )
     for name, c in chosen.items():
         c["val_delta_ci"] = ci.get(name)
         if (ci.get(name) or {}).get("lo") is None or ci[name]["lo"] < 0:
             model.datasets[name].margin = NEVER
             c["never_move"] = "val bootstrap lower bound of dAP3D < 0"
     tried = len(ridges) * len(model.datasets) + len(scores)
-    model.info = {"trained_on": "cross-fitted detector boxes of the train split", "crossfit_dir": str(crossfit_dir),
-                  "selected_on": [str(f) for f in val_files], "configurations_tried": tried,
-                  "note": "non-visual learned refiner (refineany3d.refine.regressor)"}
+    model.info = {
+        "trained_on": "cross-fitted detector boxes of the train split",
+        "crossfit_dir": str(crossfit_dir),
+        "selected_on": [str(f) for f in val_files],
+        "configurations_tried": tried,
+        "note": "non-visual learned refiner (refineany3d.refine.regressor)",
+    }
     final = moved_predictions(vp, Xv, nv, model)
-    record = {"val_AP3D_detector": base["overall"], "val_AP3D_regressor": ap3d(val, final, groups)["overall"],
-              "selection": {"chosen": chosen, "configurations_tried": tried,
-                            "grid": [{"shrink": k[0], "margin": k[1], **{n: v["AP3D"] for n, v in r.items()}}
-                                     for k, r in scores.items()]},
-              "datasets": stats, "train_predictions": len(tp), "seconds": round(time.perf_counter() - t0, 1)}
+    record = {
+        "val_AP3D_detector": base["overall"],
+        "val_AP3D_regressor": ap3d(val, final, groups)["overall"],
+        "selection": {
+            "chosen": chosen,
+            "configurations_tried": tried,
+            "grid": [
+                {"shrink": k[0], "margin": k[1], **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()
+            ],
+        },
+        "datasets": stats,
+        "train_predictions": len(tp),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     return model, record
 
 

@@ -118,7 +118,7 @@ class Box3D:
         """Corners (8, 3) in Omni3D / pytorch3d order."""
         return cuboid_corners(self.center, self.dims, self.R)[0]
 
-    def with_depth(self, new_depth: float) -> "Box3D":
+    def with_depth(self, new_depth: float) -> Box3D:
         """The same box moved along its camera ray to depth new_depth (x, y scaled by d'/d)."""
         if self.depth <= 0:
             raise GeometryError(f"cannot move a box along its ray when its depth is {self.depth} <= 0")
@@ -126,7 +126,7 @@ class Box3D:
             raise GeometryError(f"new depth must be positive and finite, got {new_depth!r}")
         return Box3D(self.center * (new_depth / self.depth), self.dims, self.R)
 
-    def shifted_depth(self, delta: float) -> "Box3D":
+    def shifted_depth(self, delta: float) -> Box3D:
         """Ray move by delta metres of depth (positive = farther)."""
         return self.with_depth(self.depth + delta)
 

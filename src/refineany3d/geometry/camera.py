@@ -66,7 +66,7 @@ class Camera:
         b[..., [1, 3]] = np.clip(b[..., [1, 3]], 0.0, self.height - 1.0)
         return b
 
-    def scaled(self, s: float) -> "Camera":
+    def scaled(self, s: float) -> Camera:
         """Camera of the image resized by s: K_s = diag(s, s, 1) K (the paper's novel-camera split)."""
         if not np.isfinite(s) or s <= 0:
             raise GeometryError(f"scale must be a positive finite number, got {s!r}")

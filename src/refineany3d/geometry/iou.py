@@ -586,9 +586,7 @@ def _kitti_prepare(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     pz = z[:, None] - s[:, None] * dx + c[:, None] * dz  # (N, 4)
     corners = np.stack([px, pz], axis=-1)  # (N, 4, 2)
     lines = _edge_halfplanes(corners, x, z)  # (N, 4, 3)
-    meta = np.stack(
-        [x, z, 0.5 * np.hypot(l, w), valid.astype(np.float64), y, h, l * w, h * w * l], axis=-1
-    )  # (N, 8)
+    meta = np.stack([x, z, 0.5 * np.hypot(l, w), valid.astype(np.float64), y, h, l * w, h * w * l], axis=-1)  # (N, 8)
     corners[~valid] = 0.0
     lines[~valid] = 0.0
     return np.ascontiguousarray(corners), np.ascontiguousarray(lines), np.ascontiguousarray(meta)

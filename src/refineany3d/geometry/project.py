@@ -32,9 +32,7 @@ def clip_edges_near(corners: np.ndarray, near: float = NEAR_PLANE) -> tuple[np.n
     return clip_segments_near(corners[EDGES[:, 0]], corners[EDGES[:, 1]], near)
 
 
-def wireframe_segments(
-    box: Box3D, camera: Camera, near: float = NEAR_PLANE
-) -> tuple[np.ndarray, np.ndarray]:
+def wireframe_segments(box: Box3D, camera: Camera, near: float = NEAR_PLANE) -> tuple[np.ndarray, np.ndarray]:
     """Pixel segments (K, 2, 2) of the visible edges and which of the 12 edges each is (K,)."""
     seg3d, ids = clip_edges_near(box.corners(), near)
     if len(seg3d) == 0:

@@ -12,7 +12,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-
 TEMP_SUFFIX = ".tmp"
 
 

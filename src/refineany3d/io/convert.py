@@ -25,21 +25,45 @@ from ..errors import DataError, GeometryError
 from ..geometry.box import Box3D
 from ..geometry.camera import Camera
 from ..geometry.project import projected_envelope, truncated_envelope
-from .kitti import (DEFAULT_CAM_OFFSET, UNSET_DIMS, UNSET_LOC, UNSET_RY, KittiObject, box3d_to_kitti_fields,
-                    check_kitti_object, kitti_to_box3d, read_calib_file, read_label_file)
+from .kitti import (
+    DEFAULT_CAM_OFFSET,
+    UNSET_DIMS,
+    UNSET_LOC,
+    UNSET_RY,
+    KittiObject,
+    box3d_to_kitti_fields,
+    check_kitti_object,
+    kitti_to_box3d,
+    read_calib_file,
+    read_label_file,
+)
 from .omni3d import Omni3DDataset, annotation_box, prediction_box
 
-KITTI_TO_OMNI3D = {"Car": "car", "Van": "van", "Truck": "truck", "Pedestrian": "pedestrian",
-                   "Person_sitting": "person", "Cyclist": "cyclist", "Tram": "tram", "Misc": "misc",
-                   "DontCare": "dontcare"}
+KITTI_TO_OMNI3D = {
+    "Car": "car",
+    "Van": "van",
+    "Truck": "truck",
+    "Pedestrian": "pedestrian",
+    "Person_sitting": "person",
+    "Cyclist": "cyclist",
+    "Tram": "tram",
+    "Misc": "misc",
+    "DontCare": "dontcare",
+}
 OMNI3D_TO_KITTI = {v: k for k, v in KITTI_TO_OMNI3D.items()}
 OCCLUDED_TO_VISIBILITY = {0: 1.0, 1: 0.6, 2: 0.3, 3: -1.0}
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 UNSET3 = [-1.0, -1.0, -1.0]
 
 
-def kitti_root_to_omni3d(root: str | Path, split: str = "training", cam_offset: str = DEFAULT_CAM_OFFSET,
-                         dataset_id: int = 0, name: str = "KITTI", image_id_offset: int = 0) -> Omni3DDataset:
+def kitti_root_to_omni3d(
+    root: str | Path,
+    split: str = "training",
+    cam_offset: str = DEFAULT_CAM_OFFSET,
+    dataset_id: int = 0,
+    name: str = "KITTI",
+    image_id_offset: int = 0,
+) -> Omni3DDataset:
     """Convert a KITTI-layout folder into an in-memory Omni3D dataset (see module docstring)."""
     root = Path(root)
     label_dir = root / split / "label_2"
@@ -53,10 +77,16 @@ def kitti_root_to_omni3d(root: str | Path, split: str = "training", cam_offset: 
     if not images:
         raise DataError(label_dir, None, "no label files")
     names = [KITTI_TO_OMNI3D[t] for t in KITTI_TO_OMNI3D]
-    info = {"id": dataset_id, "source": name, "name": name, "split": split, "version": "kitti-convert-1",
-            "url": "", "kitti_cam_offset_mode": cam_offset}
-    return Omni3DDataset(info=info, images=images, categories=categories_json(names), annotations=anns,
-                         path=str(root))
+    info = {
+        "id": dataset_id,
+        "source": name,
+        "name": name,
+        "split": split,
+        "version": "kitti-convert-1",
+        "url": "",
+        "kitti_cam_offset_mode": cam_offset,
+    }
+    return Omni3DDataset(info=info, images=images, categories=categories_json(names), annotations=anns, path=str(root))
 
 
 def frame_subset(ds: Omni3DDataset, first: str, last: str, part: str) -> Omni3DDataset:
@@ -67,8 +97,9 @@ def frame_subset(ds: Omni3DDataset, first: str, last: str, part: str) -> Omni3DD
     if not images:
         raise DataError(ds.path, None, f"partition {part!r}: no frame id in [{first}, {last}]")
     info = dict(ds.info, partition=part, frames=[first, last])
-    return Omni3DDataset(info, images, ds.categories, [a for a in ds.annotations if int(a["image_id"]) in ids],
-                         dict(ds.extra))
+    return Omni3DDataset(
+        info, images, ds.categories, [a for a in ds.annotations if int(a["image_id"]) in ids], dict(ds.extra)
+    )
 
 
 def find_image(root: Path, split: str, stem: str) -> Path:
@@ -93,8 +124,9 @@ def image_size(path: Path, record: str) -> tuple[int, int]:
         raise DataError(path, record, f"not a readable image ({type(e).__name__})") from None
 
 
-def convert_frame(root: Path, split: str, stem: str, cam_offset: str, dataset_id: int,
-                  image_id_offset: int) -> tuple[dict, list[dict]]:
+def convert_frame(
+    root: Path, split: str, stem: str, cam_offset: str, dataset_id: int, image_id_offset: int
+) -> tuple[dict, list[dict]]:
     """The image record and the annotations of one KITTI frame."""
     image_path = find_image(root, split, stem)
     calib_path = root / split / "calib" / f"{stem}.txt"
@@ -110,18 +142,31 @@ def convert_frame(root: Path, split: str, stem: str, cam_offset: str, dataset_id
     except np.linalg.LinAlgError:
         raise DataError(calib_path, "P2", "P2[:, :3] is singular (not a camera matrix)") from None
     if not stem.isdigit():
-        raise DataError(label_path_of(root, split, stem), f"frame {stem}",
-                        "KITTI frames are named by number (NNNNNN.txt): the image id is the number")
+        raise DataError(
+            label_path_of(root, split, stem),
+            f"frame {stem}",
+            "KITTI frames are named by number (NNNNNN.txt): the image id is the number",
+        )
     image_id = image_id_offset + int(stem)
-    image = {"id": image_id, "dataset_id": dataset_id, "width": width, "height": height,
-             "file_path": image_path.relative_to(root).as_posix(), "K": camera.K.tolist(),
-             "src_90_rotate": 0, "src_flagged": False, "kitti_cam_offset": delta.tolist()}
+    image = {
+        "id": image_id,
+        "dataset_id": dataset_id,
+        "width": width,
+        "height": height,
+        "file_path": image_path.relative_to(root).as_posix(),
+        "K": camera.K.tolist(),
+        "src_90_rotate": 0,
+        "src_flagged": False,
+        "kitti_cam_offset": delta.tolist(),
+    }
     label_path = root / split / "label_2" / f"{stem}.txt"
     anns = []
     for row, obj in enumerate(read_label_file(label_path)):
         check_kitti_object(obj, label_path, row + 1)
         ann = kitti_object_to_annotation(obj, camera, delta, label_path, row)
-        ann.update(id=image_id * 1000 + row + 1, image_id=image_id, dataset_id=dataset_id)  # never 0: COCO-style evaluators treat id 0 as "unmatched"
+        ann.update(
+            id=image_id * 1000 + row + 1, image_id=image_id, dataset_id=dataset_id
+        )  # never 0: COCO-style evaluators treat id 0 as "unmatched"
         anns.append(ann)
     return image, anns
 
@@ -131,21 +176,44 @@ def kitti_object_to_annotation(obj: KittiObject, camera: Camera, delta: np.ndarr
     name = KITTI_TO_OMNI3D.get(obj.type)
     if name is None:
         raise DataError(path, f"line {row + 1}", f"unknown KITTI type {obj.type!r}")
-    ann = {"category_id": category_id(name), "category_name": name, "bbox2D_tight": [float(v) for v in obj.bbox],
-           "truncation": float(obj.truncated), "visibility": OCCLUDED_TO_VISIBILITY.get(obj.occluded, -1.0),
-           "segmentation_pts": -1, "lidar_pts": -1, "depth_error": -1.0, "kitti_type": obj.type,
-           "kitti_truncated": obj.truncated, "kitti_occluded": obj.occluded, "kitti_alpha": obj.alpha}
+    ann = {
+        "category_id": category_id(name),
+        "category_name": name,
+        "bbox2D_tight": [float(v) for v in obj.bbox],
+        "truncation": float(obj.truncated),
+        "visibility": OCCLUDED_TO_VISIBILITY.get(obj.occluded, -1.0),
+        "segmentation_pts": -1,
+        "lidar_pts": -1,
+        "depth_error": -1.0,
+        "kitti_type": obj.type,
+        "kitti_truncated": obj.truncated,
+        "kitti_occluded": obj.occluded,
+        "kitti_alpha": obj.alpha,
+    }
     if obj.is_dontcare:
-        ann.update(valid3D=False, behind_camera=False, bbox2D_proj=[-1.0] * 4, bbox2D_trunc=[-1.0] * 4,
-                   center_cam=UNSET3, dimensions=UNSET3, R_cam=[UNSET3] * 3, bbox3D_cam=[UNSET3] * 8)
+        ann.update(
+            valid3D=False,
+            behind_camera=False,
+            bbox2D_proj=[-1.0] * 4,
+            bbox2D_trunc=[-1.0] * 4,
+            center_cam=UNSET3,
+            dimensions=UNSET3,
+            R_cam=[UNSET3] * 3,
+            bbox3D_cam=[UNSET3] * 8,
+        )
         return ann
     try:
         box = kitti_to_box3d(obj, delta)
     except GeometryError as e:
         raise DataError(path, f"line {row + 1} ({obj.type})", str(e)) from None
     proj, trunc = projected_envelope(box, camera), truncated_envelope(box, camera)
-    ann.update(valid3D=True, behind_camera=box.is_behind(), **box.to_json(),
-               bbox2D_proj=_box_or_unset(proj), bbox2D_trunc=_box_or_unset(trunc))
+    ann.update(
+        valid3D=True,
+        behind_camera=box.is_behind(),
+        **box.to_json(),
+        bbox2D_proj=_box_or_unset(proj),
+        bbox2D_trunc=_box_or_unset(trunc),
+    )
     return ann
 
 
@@ -163,8 +231,16 @@ def annotation_to_kitti(ann: dict, delta: np.ndarray) -> KittiObject:
     occ = int(ann.get("kitti_occluded", visibility_to_occluded(ann.get("visibility", -1.0))))
     box = annotation_box(ann)
     if box is None:
-        return KittiObject(ktype, trunc, occ, float(ann.get("kitti_alpha", UNSET_RY)),
-                           tuple(ann["bbox2D_tight"]), UNSET_DIMS, UNSET_LOC, UNSET_RY)
+        return KittiObject(
+            ktype,
+            trunc,
+            occ,
+            float(ann.get("kitti_alpha", UNSET_RY)),
+            tuple(ann["bbox2D_tight"]),
+            UNSET_DIMS,
+            UNSET_LOC,
+            UNSET_RY,
+        )
     hwl, loc, ry, alpha = box3d_to_kitti_fields(box, delta)
     alpha = float(ann.get("kitti_alpha", alpha))  # the labelled alpha, when the row came from KITTI
     bbox = ann["bbox2D_tight"] if ann.get("bbox2D_tight", [-1])[0] != -1 else ann["bbox2D_trunc"]
@@ -199,8 +275,9 @@ def kitti_result_to_prediction(obj: KittiObject, image: dict, delta: np.ndarray)
     name = KITTI_TO_OMNI3D.get(obj.type, obj.type.lower())
     x1, y1, x2, y2 = obj.bbox
     score = 1.0 if obj.score is None else obj.score
-    return make_prediction(image["id"], category_id(name), name, box, score, np.array([x1, y1, x2, y2]),
-                           kitti_type=obj.type)
+    return make_prediction(
+        image["id"], category_id(name), name, box, score, np.array([x1, y1, x2, y2]), kitti_type=obj.type
+    )
 
 
 def result_files(result_dir: str | Path) -> list[Path]:
@@ -226,13 +303,15 @@ def result_row_prediction(obj: KittiObject, image: dict, path: Path, lineno: int
     except ValueError as e:  # GeometryError
         raise DataError(path, f"line {lineno} ({obj.type})", str(e)) from None
     if p["center_cam"][2] <= 0:
-        raise DataError(path, f"line {lineno} ({obj.type})",
-                        f"box centre is behind the camera (z = {p['center_cam'][2]:.3f})")
+        raise DataError(
+            path, f"line {lineno} ({obj.type})", f"box centre is behind the camera (z = {p['center_cam'][2]:.3f})"
+        )
     return p
 
 
-def kitti_results_dir_to_predictions(result_dir: str | Path, ds: Omni3DDataset,
-                                     only_dataset_frames: bool = False) -> tuple[list[dict], list[str]]:
+def kitti_results_dir_to_predictions(
+    result_dir: str | Path, ds: Omni3DDataset, only_dataset_frames: bool = False
+) -> tuple[list[dict], list[str]]:
     """Read a KITTI result folder (NNNNNN.txt per frame) against a converted dataset's images.
 
     A result file whose frame is not in the dataset is an error, or, with only_dataset_frames,
@@ -252,13 +331,27 @@ def kitti_results_dir_to_predictions(result_dir: str | Path, ds: Omni3DDataset,
             continue
         for i, obj in enumerate(read_label_file(path)):
             if obj.is_dontcare:
-                raise DataError(path, f"line {i + 1} (DontCare)", "a DontCare row is not a prediction; "
-                                "result files hold detections only")
+                raise DataError(
+                    path,
+                    f"line {i + 1} (DontCare)",
+                    "a DontCare row is not a prediction; " "result files hold detections only",
+                )
             preds.append(result_row_prediction(obj, image, path, i + 1))
     return preds, other_frames
 
 
-__all__ = ["KITTI_TO_OMNI3D", "frame_subset", "OCCLUDED_TO_VISIBILITY", "annotation_to_kitti", "image_cam_offset",
-           "kitti_object_to_annotation", "kitti_result_to_prediction", "kitti_results_dir_to_predictions",
-           "result_files", "result_row_prediction",
-           "kitti_root_to_omni3d", "prediction_to_kitti", "visibility_to_occluded"]
+__all__ = [
+    "KITTI_TO_OMNI3D",
+    "frame_subset",
+    "OCCLUDED_TO_VISIBILITY",
+    "annotation_to_kitti",
+    "image_cam_offset",
+    "kitti_object_to_annotation",
+    "kitti_result_to_prediction",
+    "kitti_results_dir_to_predictions",
+    "result_files",
+    "result_row_prediction",
+    "kitti_root_to_omni3d",
+    "prediction_to_kitti",
+    "visibility_to_occluded",
+]

@@ -19,7 +19,9 @@ def kitti_type_of(pred: dict) -> str:
     return pred.get("kitti_type") or OMNI3D_TO_KITTI.get(name, name.capitalize() or str(pred["category_id"]))
 
 
-def write_kitti_folder(dataset_path: str | Path, out_dir: str | Path, pred_path: str | Path | None = None) -> tuple[int, int]:
+def write_kitti_folder(
+    dataset_path: str | Path, out_dir: str | Path, pred_path: str | Path | None = None
+) -> tuple[int, int]:
     """Write NNNNNN.txt per image (named by the image file's stem); returns (files, rows).
     Two images with the same stem, or a prediction of an image the dataset does not have, are a
     DataError before anything is written."""
@@ -34,9 +36,14 @@ def write_kitti_folder(dataset_path: str | Path, out_dir: str | Path, pred_path:
         for i, pred in enumerate(load_results(pred_path)[0]):
             image = images.get(int(pred["image_id"]))
             if image is None:
-                raise DataError(pred_path, f"prediction[{i}] (image_id {pred['image_id']})",
-                                f"image_id {pred['image_id']} is not in the dataset {dataset_path}")
-            rows[int(image["id"])].append(prediction_to_kitti(pred, ds.camera(image), image_cam_offset(image), kitti_type_of(pred)))
+                raise DataError(
+                    pred_path,
+                    f"prediction[{i}] (image_id {pred['image_id']})",
+                    f"image_id {pred['image_id']} is not in the dataset {dataset_path}",
+                )
+            rows[int(image["id"])].append(
+                prediction_to_kitti(pred, ds.camera(image), image_cam_offset(image), kitti_type_of(pred))
+            )
     for image_id, objs in rows.items():
         write_label_file(Path(out_dir) / f"{Path(images[image_id]['file_path']).stem}.txt", objs)
     return len(rows), sum(len(v) for v in rows.values())

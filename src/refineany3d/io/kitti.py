@@ -133,8 +133,15 @@ class KittiCalib:
         raise ValueError(f"cam offset must be one of {CAM_OFFSETS}, got {mode!r}")
 
 
-CALIB_SHAPES = {"P0": (3, 4), "P1": (3, 4), "P2": (3, 4), "P3": (3, 4), "R0_rect": (3, 3),
-                "Tr_velo_to_cam": (3, 4), "Tr_imu_to_velo": (3, 4)}
+CALIB_SHAPES = {
+    "P0": (3, 4),
+    "P1": (3, 4),
+    "P2": (3, 4),
+    "P3": (3, 4),
+    "R0_rect": (3, 3),
+    "Tr_velo_to_cam": (3, 4),
+    "Tr_imu_to_velo": (3, 4),
+}
 
 
 def read_calib_file(path: str | Path) -> KittiCalib:
@@ -154,7 +161,9 @@ def read_calib_file(path: str | Path) -> KittiCalib:
             raise DataError(path, f"line {i + 1} ({key})", f"non-numeric value ({e})") from None
         shape = CALIB_SHAPES[key]
         if vals.size != shape[0] * shape[1] or not np.all(np.isfinite(vals)):
-            raise DataError(path, f"line {i + 1} ({key})", f"expected {shape[0] * shape[1]} finite numbers, got {vals.size}")
+            raise DataError(
+                path, f"line {i + 1} ({key})", f"expected {shape[0] * shape[1]} finite numbers, got {vals.size}"
+            )
         calib.P[key] = vals.reshape(shape)
     if "P2" not in calib.P:
         raise DataError(path, None, "no P2 row")

@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 import math
 import posixpath
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -62,8 +63,13 @@ class Omni3DDataset:
         return out
 
     def to_json(self) -> dict:
-        return {"info": self.info, "images": self.images, "categories": self.categories,
-                "annotations": self.annotations, **self.extra}
+        return {
+            "info": self.info,
+            "images": self.images,
+            "categories": self.categories,
+            "annotations": self.annotations,
+            **self.extra,
+        }
 
 
 def annotation_box(ann: dict) -> Box3D | None:
@@ -113,27 +119,43 @@ def load_omni3d(path: str | Path, image_root: str | Path | None = None, on_error
         raise DataError(path, None, "not an Omni3D dataset JSON (needs 'images' and 'annotations')")
     info = raw.get("info", {})
     info = info[0] if isinstance(info, list) and info else info
-    ds = Omni3DDataset(info=info, images=[], categories=list(raw.get("categories", [])), annotations=[],
-                       extra={k: v for k, v in raw.items() if k not in TOP_KEYS}, path=str(path))
+    ds = Omni3DDataset(
+        info=info,
+        images=[],
+        categories=list(raw.get("categories", [])),
+        annotations=[],
+        extra={k: v for k, v in raw.items() if k not in TOP_KEYS},
+        path=str(path),
+    )
     if not isinstance(raw["images"], list) or not isinstance(raw["annotations"], list):
         raise DataError(path, None, "'images' and 'annotations' must be lists")
     image_seen: dict[int, int] = {}
-    ds.images = _keep_valid(ds, raw["images"], "images",
-                            lambda r, i: (check_image(r, image_root), unique_id(r["id"], i, image_seen, "images")),
-                            on_error)
+    ds.images = _keep_valid(
+        ds,
+        raw["images"],
+        "images",
+        lambda r, i: (check_image(r, image_root), unique_id(r["id"], i, image_seen, "images")),
+        on_error,
+    )
     known = {int(im["id"]) for im in ds.images}
     fast_ok = batch_valid_3d(raw["annotations"])
     ann_seen: dict[int, int] = {}
-    ds.annotations = _keep_valid(ds, raw["annotations"], "annotations",
-                                 lambda r, i: (check_annotation(r, known, skip_3d=id(r) in fast_ok),
-                                               unique_id(r["id"], i, ann_seen, "annotations") if "id" in r else None),
-                                 on_error)
+    ds.annotations = _keep_valid(
+        ds,
+        raw["annotations"],
+        "annotations",
+        lambda r, i: (
+            check_annotation(r, known, skip_3d=id(r) in fast_ok),
+            unique_id(r["id"], i, ann_seen, "annotations") if "id" in r else None,
+        ),
+        on_error,
+    )
     return ds
 
 
 def as_id(value: Any, name: str = "id") -> int:
     """An integer id (an int, or a float with an integral value); a string, bool or fraction raises."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
     if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
         raise ValueError(f"{name} must be an integer, got {value!r}")
@@ -148,7 +170,7 @@ def unique_id(value: Any, index: int, seen: dict[int, int], kind: str) -> None:
     seen[key] = index
 
 
-def images_by_stem(ds: "Omni3DDataset") -> dict[str, dict]:
+def images_by_stem(ds: Omni3DDataset) -> dict[str, dict]:
     """{file stem: image}, for readers and writers that match KITTI files (NNNNNN.txt) to images
     by stem; two images with the same stem raise a DataError naming both (one file would
     silently take the other's rows)."""
@@ -158,15 +180,22 @@ def images_by_stem(ds: "Omni3DDataset") -> dict[str, dict]:
         stem = Path(im["file_path"]).stem
         if stem in out:
             j = where[stem]
-            raise DataError(ds.path, f"images[{i}] (id {im['id']})",
-                            f"file stem {stem!r} is also the stem of images[{j}] (id {out[stem]['id']}, "
-                            f"{out[stem]['file_path']}); KITTI files are named by stem, so each image needs its own")
+            raise DataError(
+                ds.path,
+                f"images[{i}] (id {im['id']})",
+                f"file stem {stem!r} is also the stem of images[{j}] (id {out[stem]['id']}, "
+                f"{out[stem]['file_path']}); KITTI files are named by stem, so each image needs its own",
+            )
         out[stem], where[stem] = im, i
     return out
 
 
-def batch_valid_3d(records: list, rot_keys: tuple[str, ...] = ("R_cam",), corners_key: str = "bbox3D_cam",
-                   behind_key: str | None = "behind_camera") -> set[int]:
+def batch_valid_3d(
+    records: list,
+    rot_keys: tuple[str, ...] = ("R_cam",),
+    corners_key: str = "bbox3D_cam",
+    behind_key: str | None = "behind_camera",
+) -> set[int]:
     """ids (Python object ids) of the valid3D records whose 3D box passes every check, found
     vectorised over all records at once. The rest are checked one by one by check_annotation,
     which also writes the error message; the two paths apply the same rules."""
@@ -245,8 +274,12 @@ def check_annotation(ann: dict, image_ids: set[int], skip_3d: bool = False) -> N
 
 
 def check_finite(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    if len(shape) == 1 and isinstance(value, list) and len(value) == shape[0] and \
-            all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+    if (
+        len(shape) == 1
+        and isinstance(value, list)
+        and len(value) == shape[0]
+        and all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+    ):
         return value  # fast path for the common plain-list case
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != shape:
@@ -309,14 +342,24 @@ def prediction_box(pred: dict) -> Box3D:
     return Box3D(pred["center_cam"], pred["dimensions"], R)
 
 
-def make_prediction(image_id: int, category_id: int, category_name: str, box: Box3D, score: float,
-                    bbox_xyxy: np.ndarray, **extra: Any) -> dict:
+def make_prediction(
+    image_id: int, category_id: int, category_name: str, box: Box3D, score: float, bbox_xyxy: np.ndarray, **extra: Any
+) -> dict:
     """One results-format record; bbox is written as XYWH as Omni3D's evaluator expects."""
     x1, y1, x2, y2 = (float(v) for v in bbox_xyxy)
-    return {"image_id": int(image_id), "category_id": int(category_id), "category_name": category_name,
-            "bbox": [x1, y1, x2 - x1, y2 - y1], "score": float(score), "bbox3D": box.corners().tolist(),
-            "center_cam": box.center.tolist(), "dimensions": box.dims.tolist(), "pose": box.R.tolist(),
-            "depth": box.depth, **extra}
+    return {
+        "image_id": int(image_id),
+        "category_id": int(category_id),
+        "category_name": category_name,
+        "bbox": [x1, y1, x2 - x1, y2 - y1],
+        "score": float(score),
+        "bbox3D": box.corners().tolist(),
+        "center_cam": box.center.tolist(),
+        "dimensions": box.dims.tolist(),
+        "pose": box.R.tolist(),
+        "depth": box.depth,
+        **extra,
+    }
 
 
 def save_results(preds: list[dict], path: str | Path) -> Path:
@@ -324,8 +367,19 @@ def save_results(preds: list[dict], path: str | Path) -> Path:
 
 
 __all__ = [
-    "Omni3DDataset", "Skipped", "annotation_box", "as_id", "check_annotation", "check_image", "images_by_stem",
+    "Omni3DDataset",
+    "Skipped",
+    "annotation_box",
+    "as_id",
+    "check_annotation",
+    "check_image",
+    "images_by_stem",
     "load_omni3d",
-    "load_results", "make_prediction", "normalise_file_path", "prediction_box", "read_json",
-    "save_omni3d", "save_results",
+    "load_results",
+    "make_prediction",
+    "normalise_file_path",
+    "prediction_box",
+    "read_json",
+    "save_omni3d",
+    "save_results",
 ]

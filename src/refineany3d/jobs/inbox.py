@@ -33,8 +33,7 @@ import numpy as np
 from ..categories import categories_json, category_id
 from ..config import AutolabelConfig
 from ..errors import DataError
-from ..io.omni3d import UNSET_BOX2D, Omni3DDataset, load_results, prediction_box, read_json, \
-    save_omni3d, save_results
+from ..io.omni3d import UNSET_BOX2D, Omni3DDataset, load_results, prediction_box, read_json, save_omni3d, save_results
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEPTH_SUFFIX = "_depth"  # <stem>_depth.png / .npy: a depth map, never an image of its own
@@ -149,8 +148,13 @@ def item_image(item: InboxItem, sidecar: dict, inbox: Path) -> dict:
             width, height = im.size
     except OSError:
         raise DataError(item.image, None, "not a readable image") from None
-    image = {"id": image_id_of(item.digest), "file_path": item.name, "width": width, "height": height,
-             "K": np.asarray(sidecar["K"], dtype=np.float64).tolist()}
+    image = {
+        "id": image_id_of(item.digest),
+        "file_path": item.name,
+        "width": width,
+        "height": height,
+        "K": np.asarray(sidecar["K"], dtype=np.float64).tolist(),
+    }
     if item.depth is not None:
         image["depth_path"] = str(item.depth.relative_to(inbox))
     return image
@@ -161,10 +165,20 @@ def item_dataset(item: InboxItem, sidecar: dict, inbox: Path) -> Omni3DDataset:
     image = item_image(item, sidecar, inbox)
     anns = []
     for i, obj in enumerate(sidecar.get("objects", [])):
-        anns.append({"id": i + 1, "image_id": image["id"], "category_id": _category_id(obj, f"objects[{i}]", item.sidecar),
-                     "category_name": obj["category"], "bbox2D_tight": [float(v) for v in obj["bbox2D"]],
-                     "bbox2D_proj": list(UNSET_BOX2D), "bbox2D_trunc": list(UNSET_BOX2D), "valid3D": False,
-                     "truncation": -1.0, "visibility": -1.0})
+        anns.append(
+            {
+                "id": i + 1,
+                "image_id": image["id"],
+                "category_id": _category_id(obj, f"objects[{i}]", item.sidecar),
+                "category_name": obj["category"],
+                "bbox2D_tight": [float(v) for v in obj["bbox2D"]],
+                "bbox2D_proj": list(UNSET_BOX2D),
+                "bbox2D_trunc": list(UNSET_BOX2D),
+                "valid3D": False,
+                "truncation": -1.0,
+                "visibility": -1.0,
+            }
+        )
     names = [a["category_name"] for a in anns] + [p.get("category_name", "") for p in sidecar.get("predictions", [])]
     try:
         cats = categories_json(sorted({n for n in names if n}))
@@ -180,7 +194,9 @@ def write_predictions(item: InboxItem, sidecar: dict, image_id: int, path: Path)
     preds = []
     for i, p in enumerate(sidecar["predictions"]):
         if not isinstance(p, dict):
-            raise DataError(item.sidecar, f"predictions[{i}]", "a prediction is a JSON object (an Omni3D results record)")
+            raise DataError(
+                item.sidecar, f"predictions[{i}]", "a prediction is a JSON object (an Omni3D results record)"
+            )
         p = dict(p, image_id=image_id)
         if "category_id" not in p and isinstance(p.get("category_name"), str):
             p["category_id"] = _category_id({"category": p["category_name"]}, f"predictions[{i}]", item.sidecar)
@@ -196,12 +212,18 @@ def write_predictions(item: InboxItem, sidecar: dict, image_id: int, path: Path)
 # ---------------------------------------------------------------- the work
 
 
-def label_item(ds_path: Path, inbox: Path, work: Path, cfg: AutolabelConfig, priors, sidecar: dict) -> tuple[Path, dict]:
+def label_item(
+    ds_path: Path, inbox: Path, work: Path, cfg: AutolabelConfig, priors, sidecar: dict
+) -> tuple[Path, dict]:
     """Lift the 2D boxes (autolabel_file with the sidecar's depth map); (results JSON, its summary)."""
     from ..autolabel.run import autolabel_file
 
-    cfg = replace(cfg, depth_source="files", depth_dir="",
-                  depth_png_scale=float(sidecar.get("depth_png_scale", cfg.depth_png_scale)))
+    cfg = replace(
+        cfg,
+        depth_source="files",
+        depth_dir="",
+        depth_png_scale=float(sidecar.get("depth_png_scale", cfg.depth_png_scale)),
+    )
     summary = autolabel_file(ds_path, inbox, work, cfg, priors, progress=False)
     return work / f"{ds_path.stem}_results.json", summary
 
@@ -212,16 +234,37 @@ def refined_annotations(refined: list[dict], image_id: int) -> list[dict]:
     for i, p in enumerate(refined):
         x, y, w, h = (float(v) for v in p["bbox"])
         box = prediction_box(p)
-        anns.append({"id": i + 1, "image_id": image_id, "category_id": int(p["category_id"]),
-                     "category_name": p["category_name"], "bbox2D_tight": [x, y, x + w, y + h],
-                     "bbox2D_proj": list(UNSET_BOX2D), "bbox2D_trunc": list(UNSET_BOX2D), "valid3D": True,
-                     "behind_camera": False, **box.to_json(), "depth": box.depth, "score": float(p["score"]),
-                     "refine": p.get("refine", {})})
+        anns.append(
+            {
+                "id": i + 1,
+                "image_id": image_id,
+                "category_id": int(p["category_id"]),
+                "category_name": p["category_name"],
+                "bbox2D_tight": [x, y, x + w, y + h],
+                "bbox2D_proj": list(UNSET_BOX2D),
+                "bbox2D_trunc": list(UNSET_BOX2D),
+                "valid3D": True,
+                "behind_camera": False,
+                **box.to_json(),
+                "depth": box.depth,
+                "score": float(p["score"]),
+                "refine": p.get("refine", {}),
+            }
+        )
     return anns
 
 
-def process_item(item: InboxItem, inbox: str | Path, outbox: str | Path, work_dir: str | Path, spec: str,
-                 autolabel_cfg: AutolabelConfig, priors=None, t_max: int = 2, threads: int = 2) -> dict:
+def process_item(
+    item: InboxItem,
+    inbox: str | Path,
+    outbox: str | Path,
+    work_dir: str | Path,
+    spec: str,
+    autolabel_cfg: AutolabelConfig,
+    priors=None,
+    t_max: int = 2,
+    threads: int = 2,
+) -> dict:
     """Auto-label (objects) or take (predictions), refine, write the outbox file; returns a summary."""
     from ..refine.predictions import refine_predictions
 
@@ -242,13 +285,28 @@ def process_item(item: InboxItem, inbox: str | Path, outbox: str | Path, work_di
     refined_path = work / "refined.json"
     r = refine_predictions(pred_path, ds_path, inbox, spec, refined_path, t_max=t_max, threads=threads, progress=False)
     refined = load_results(refined_path)[0] if r["objects"] else []
-    info = {"name": "autolabel-job", "job": JOB, "source_image": item.name, "source_digest": item.digest,
-            "boxes_from": source, "refine_backend": r["backend"], "t_max": t_max,
-            "autolabel_rejects": summary.get("rejects", 0), "autolabel_reject_examples": rejects}
+    info = {
+        "name": "autolabel-job",
+        "job": JOB,
+        "source_image": item.name,
+        "source_digest": item.digest,
+        "boxes_from": source,
+        "refine_backend": r["backend"],
+        "t_max": t_max,
+        "autolabel_rejects": summary.get("rejects", 0),
+        "autolabel_reject_examples": rejects,
+    }
     out = Omni3DDataset(info, ds.images, ds.categories, refined_annotations(refined, image_id))
     path = save_omni3d(out, output_path(outbox, item))
-    return {"name": item.name, "output": str(path), "boxes_from": source, "objects": r["objects"],
-            "moved": r["moved"], "rejects": summary.get("rejects", 0), "backend": r["backend"]}
+    return {
+        "name": item.name,
+        "output": str(path),
+        "boxes_from": source,
+        "objects": r["objects"],
+        "moved": r["moved"],
+        "rejects": summary.get("rejects", 0),
+        "backend": r["backend"],
+    }
 
 
 # ---------------------------------------------------------------- one decider per process
@@ -279,8 +337,9 @@ def cached_backend(spec: str) -> str:
 # ---------------------------------------------------------------- filling an inbox (demo, tests)
 
 
-def drop_into_inbox(dataset: str | Path, image_root: str | Path, inbox: str | Path, limit: int = 0,
-                    box_field: str = "bbox2D_tight") -> list[str]:
+def drop_into_inbox(
+    dataset: str | Path, image_root: str | Path, inbox: str | Path, limit: int = 0, box_field: str = "bbox2D_tight"
+) -> list[str]:
     """Put the images of an Omni3D dataset into an inbox the way an uploader must: image and depth
     map first, the sidecar (K + the 2D boxes of the annotations, no 3D) last, each by rename.
     Images need a `depth_path`. Returns the image names dropped."""
@@ -290,20 +349,36 @@ def drop_into_inbox(dataset: str | Path, image_root: str | Path, inbox: str | Pa
     ds, root, inbox = load_omni3d(dataset), Path(image_root), Path(inbox)
     by_image = ds.annotations_by_image()
     names = []
-    for image in ds.images[:limit or None]:
+    for image in ds.images[: limit or None]:
         if not image.get("depth_path"):
             raise DataError(dataset, f"image {image['id']}", "needs a depth_path to be auto-labeled")
         stem = f"{Path(image['file_path']).stem}_{image['id']}"
         src, depth = root / image["file_path"], root / image["depth_path"]
-        objects = [{"category": a["category_name"], "bbox2D": a[box_field]} for a in by_image[int(image["id"])]
-                   if a.get(box_field, UNSET_BOX2D)[0] != -1 and a["category_name"] != "dontcare"]
+        objects = [
+            {"category": a["category_name"], "bbox2D": a[box_field]}
+            for a in by_image[int(image["id"])]
+            if a.get(box_field, UNSET_BOX2D)[0] != -1 and a["category_name"] != "dontcare"
+        ]
         atomic_write_bytes(inbox / f"{stem}{src.suffix}", src.read_bytes())
         atomic_write_bytes(inbox / f"{stem}_depth{depth.suffix}", depth.read_bytes())
-        atomic_write_json(inbox / f"{stem}.json", {"K": image["K"], "depth": f"{stem}_depth{depth.suffix}",
-                                                   "objects": objects})
+        atomic_write_json(
+            inbox / f"{stem}.json", {"K": image["K"], "depth": f"{stem}_depth{depth.suffix}", "objects": objects}
+        )
         names.append(f"{stem}{src.suffix}")
     return names
 
 
-__all__ = ["InboxItem", "cached_backend", "digest_files", "drop_into_inbox", "image_id_of", "item_dataset", "output_complete", "output_path",
-           "process_item", "read_sidecar", "refined_annotations", "scan_inbox"]
+__all__ = [
+    "InboxItem",
+    "cached_backend",
+    "digest_files",
+    "drop_into_inbox",
+    "image_id_of",
+    "item_dataset",
+    "output_complete",
+    "output_path",
+    "process_item",
+    "read_sidecar",
+    "refined_annotations",
+    "scan_inbox",
+]

@@ -87,8 +87,9 @@ def owner_alive(owner: str | None) -> bool | None:
 class Ledger:
     """One SQLite ledger file; one connection per instance (use one instance per thread)."""
 
-    def __init__(self, path: str | Path, owner: str | None = None, lease_s: float = 3600.0,
-                 max_attempts: int = 3) -> None:
+    def __init__(
+        self, path: str | Path, owner: str | None = None, lease_s: float = 3600.0, max_attempts: int = 3
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.owner, self.lease_s, self.max_attempts = owner or new_owner(), lease_s, max_attempts
@@ -100,15 +101,17 @@ class Ledger:
     def close(self) -> None:
         self.db.close()
 
-    def __enter__(self) -> "Ledger":
+    def __enter__(self) -> Ledger:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def _event(self, digest: str, event: str, detail: str | None = None) -> None:
-        self.db.execute("INSERT INTO events (at, digest, event, owner, detail) VALUES (?, ?, ?, ?, ?)",
-                        (time.time(), digest, event, self.owner, detail))
+        self.db.execute(
+            "INSERT INTO events (at, digest, event, owner, detail) VALUES (?, ?, ?, ?, ?)",
+            (time.time(), digest, event, self.owner, detail),
+        )
 
     def _transaction(self, fn):
         self.db.execute("BEGIN IMMEDIATE")
@@ -129,12 +132,17 @@ class Ledger:
 
     def claim(self, digest: str, name: str) -> Claim:
         """Take the item for this owner, or say why not; one transaction."""
+
         def go() -> Claim:
-            row = self.db.execute("SELECT state, owner, claimed_at, attempts FROM items WHERE digest = ?",
-                                  (digest,)).fetchone()
+            row = self.db.execute(
+                "SELECT state, owner, claimed_at, attempts FROM items WHERE digest = ?", (digest,)
+            ).fetchone()
             if row is None:
-                self.db.execute("INSERT INTO items (digest, name, state, owner, claimed_at, attempts) "
-                                "VALUES (?, ?, 'claimed', ?, ?, 1)", (digest, name, self.owner, time.time()))
+                self.db.execute(
+                    "INSERT INTO items (digest, name, state, owner, claimed_at, attempts) "
+                    "VALUES (?, ?, 'claimed', ?, ?, 1)",
+                    (digest, name, self.owner, time.time()),
+                )
                 self._event(digest, "claim", name)
                 return Claim(True, "new", 1)
             state, owner, claimed_at, attempts = row
@@ -145,8 +153,11 @@ class Ledger:
             if state == "claimed" and not self._stale(owner, claimed_at):
                 return Claim(False, "busy", attempts)
             event = "takeover" if state == "claimed" else "claim"
-            self.db.execute("UPDATE items SET state = 'claimed', owner = ?, claimed_at = ?, attempts = attempts + 1, "
-                            "name = ?, error = NULL WHERE digest = ?", (self.owner, time.time(), name, digest))
+            self.db.execute(
+                "UPDATE items SET state = 'claimed', owner = ?, claimed_at = ?, attempts = attempts + 1, "
+                "name = ?, error = NULL WHERE digest = ?",
+                (self.owner, time.time(), name, digest),
+            )
             self._event(digest, event, f"{name} (was {state} by {owner})")
             return Claim(True, event, attempts + 1)
 
@@ -154,9 +165,11 @@ class Ledger:
 
     def _finish(self, digest: str, state: str, event: str, output: str | None, error: str | None) -> None:
         def go() -> None:
-            cur = self.db.execute("UPDATE items SET state = ?, done_at = ?, output = ?, error = ? "
-                                  "WHERE digest = ? AND owner = ? AND state = 'claimed'",
-                                  (state, time.time(), output, error, digest, self.owner))
+            cur = self.db.execute(
+                "UPDATE items SET state = ?, done_at = ?, output = ?, error = ? "
+                "WHERE digest = ? AND owner = ? AND state = 'claimed'",
+                (state, time.time(), output, error, digest, self.owner),
+            )
             if cur.rowcount != 1:
                 raise RuntimeError(f"ledger {self.path}: item {digest[:12]} is not claimed by {self.owner}")
             self._event(digest, event, output or error)

@@ -23,9 +23,9 @@ Inference reads only the detector's boxes, 2D boxes, scores, K and the image siz
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class DatasetFusion:
         if not ops:
             return 0.0
         sd = self.det_sd(score)
-        w = np.array([1.0 / sd ** 2] + [1.0 / s ** 2 for _, s in ops])
+        w = np.array([1.0 / sd**2] + [1.0 / s**2 for _, s in ops])
         x = np.array([np.log(depth)] + [m for m, _ in ops])
         return float(self.shrink * (w @ x / w.sum() - np.log(depth)))
 
@@ -100,7 +100,7 @@ class FusionModel:
         return {"kind": "scene-fusion", "datasets": ds, "default": self.default, "info": self.info}
 
     @classmethod
-    def from_json(cls, raw: dict, path: str | Path = "<fusion>") -> "FusionModel":
+    def from_json(cls, raw: dict, path: str | Path = "<fusion>") -> FusionModel:
         if not isinstance(raw, dict) or raw.get("kind") != "scene-fusion" or not isinstance(raw.get("datasets"), dict):
             raise DataError(path, None, "not a scene-fusion calibration (needs kind: scene-fusion and datasets)")
         out = {}
@@ -115,7 +115,7 @@ class FusionModel:
         return cls(out, raw.get("default"), raw.get("info", {}))
 
     @classmethod
-    def load(cls, path: str | Path) -> "FusionModel":
+    def load(cls, path: str | Path) -> FusionModel:
         path = Path(path)
         if not path.is_file():
             raise DataError(path, None, "no scene-fusion calibration here (run the calibrate_fusion stage)")
@@ -126,16 +126,27 @@ class FusionModel:
         return cls.from_json(raw, path)
 
 
-def image_hints(cal: DatasetFusion, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], K: np.ndarray,
-                image_size: tuple[int, int]) -> list[GroundHint | None]:
+def image_hints(
+    cal: DatasetFusion,
+    boxes: Sequence[Box3D],
+    boxes2d: Sequence[np.ndarray],
+    K: np.ndarray,
+    image_size: tuple[int, int],
+) -> list[GroundHint | None]:
     """The leave-one-out ground hints of one image's boxes under a dataset's calibration."""
     return ground_hints(boxes, boxes2d, K, image_size, cal.prior, cal.rel_sd)
 
 
-def target_depths(cal: DatasetFusion | None, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray],
-                  scores: Sequence[float | None], K: np.ndarray, image_size: tuple[int, int],
-                  hints: list[GroundHint | None] | None = None,
-                  categories: Sequence[str] | None = None) -> list[float | None]:
+def target_depths(
+    cal: DatasetFusion | None,
+    boxes: Sequence[Box3D],
+    boxes2d: Sequence[np.ndarray],
+    scores: Sequence[float | None],
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    hints: list[GroundHint | None] | None = None,
+    categories: Sequence[str] | None = None,
+) -> list[float | None]:
     """The depth each box of ONE image moves to (None = no move: no hint, under the margin, or
     inside the ok band)."""
     if cal is None or cal.margin == NEVER or not boxes:

@@ -22,9 +22,9 @@ size, never a GT field; it changes depth only (the loop's contract).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -86,10 +86,14 @@ class MLP:
         return np.clip(h, -1.0, 1.0)  # (N, 6)
 
     def to_json(self) -> dict:
-        return {"mu": self.mu.tolist(), "sd": self.sd.tolist(), "layers": [[W.tolist(), b.tolist()] for W, b in self.layers]}
+        return {
+            "mu": self.mu.tolist(),
+            "sd": self.sd.tolist(),
+            "layers": [[W.tolist(), b.tolist()] for W, b in self.layers],
+        }
 
     @classmethod
-    def from_json(cls, raw: dict) -> "MLP":
+    def from_json(cls, raw: dict) -> MLP:
         layers = [(np.asarray(W, dtype=np.float64), np.asarray(b, dtype=np.float64)) for W, b in raw["layers"]]
         return cls(np.asarray(raw["mu"], dtype=np.float64), np.asarray(raw["sd"], dtype=np.float64), layers)
 
@@ -113,12 +117,20 @@ class GainHeadModel:
     info: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        ds = {k: {**v.mlp.to_json(), "margin": None if v.margin == NEVER else v.margin} for k, v in self.datasets.items()}
-        return {"kind": "gain-head", "features": list(FEATURES), "actions": [a.tokens for a in MOVES],
-                "fusion": self.fusion.to_json(), "datasets": ds, "info": self.info}
+        ds = {
+            k: {**v.mlp.to_json(), "margin": None if v.margin == NEVER else v.margin} for k, v in self.datasets.items()
+        }
+        return {
+            "kind": "gain-head",
+            "features": list(FEATURES),
+            "actions": [a.tokens for a in MOVES],
+            "fusion": self.fusion.to_json(),
+            "datasets": ds,
+            "info": self.info,
+        }
 
     @classmethod
-    def load(cls, path: str | Path) -> "GainHeadModel":
+    def load(cls, path: str | Path) -> GainHeadModel:
         path = Path(path)
         if not path.is_file():
             raise DataError(path, None, "no gain-head model here (run the train_gain_head stage)")
@@ -151,7 +163,7 @@ class GainHeadDecider:
     name = "gain-head"
     needs_image = False  # non-visual: the loop renders nothing for it
 
-    def __init__(self, model: "str | Path | GainHeadModel"):
+    def __init__(self, model: str | Path | GainHeadModel):
         self.model = model if isinstance(model, GainHeadModel) else GainHeadModel.load(model)
 
     def prepare_image(self, objects: Sequence) -> None:
@@ -162,8 +174,13 @@ class GainHeadDecider:
             o.scene = None
         if cal is None or not usable:
             return
-        hints = image_hints(cal, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
-                            np.asarray(objects[0].K), objects[0].image_size)
+        hints = image_hints(
+            cal,
+            [o.box for o in usable],
+            [np.asarray(o.box2d) for o in usable],
+            np.asarray(objects[0].K),
+            objects[0].image_size,
+        )
         for o, h in zip(usable, hints):
             o.scene = SceneContext(h)
 
@@ -194,5 +211,16 @@ def make_gain_head(spec: str, threads: int = 2, **_) -> GainHeadDecider:
     return GainHeadDecider(spec.split(":", 1)[1])
 
 
-__all__ = ["MLP", "MOVES", "DatasetGainHead", "GainHeadDecider", "GainHeadModel", "action_gains", "best_actions",
-           "SceneContext", "make_gain_head", "moved", "query_features"]
+__all__ = [
+    "MLP",
+    "MOVES",
+    "DatasetGainHead",
+    "GainHeadDecider",
+    "GainHeadModel",
+    "action_gains",
+    "best_actions",
+    "SceneContext",
+    "make_gain_head",
+    "moved",
+    "query_features",
+]

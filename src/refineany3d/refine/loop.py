@@ -10,8 +10,8 @@ Returns refined boxes and a per-object trace (action and depth per step).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -55,8 +55,9 @@ class RefineResult:
         return len(self.tokens)
 
 
-def refine_objects(objects: Sequence[RefineObject], decider: Decider, t_max: int = 2,
-                   forced_steps: int | None = None) -> list[RefineResult]:
+def refine_objects(
+    objects: Sequence[RefineObject], decider: Decider, t_max: int = 2, forced_steps: int | None = None
+) -> list[RefineResult]:
     """Refine all objects together, one batched decide() per step."""
     steps = t_max if forced_steps is None else forced_steps
     results = [RefineResult(o.box, depths=[o.box.depth]) for o in objects]
@@ -81,8 +82,20 @@ def make_query(obj: RefineObject, box: Box3D, render: bool = True) -> Query:
     if render and obj.crop is None:
         raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
     image = render_sample(obj.crop, obj.transform, box, obj.K) if render else None
-    return Query(image, box, obj.K, obj.transform, obj.box2d, obj.category, obj.gt_depth, obj.image_size, obj.score,
-                 obj.dataset, obj.plan, obj.scene)
+    return Query(
+        image,
+        box,
+        obj.K,
+        obj.transform,
+        obj.box2d,
+        obj.category,
+        obj.gt_depth,
+        obj.image_size,
+        obj.score,
+        obj.dataset,
+        obj.plan,
+        obj.scene,
+    )
 
 
 def prepare_image(decider: Decider, objects: Sequence[RefineObject]) -> None:
@@ -93,8 +106,15 @@ def prepare_image(decider: Decider, objects: Sequence[RefineObject]) -> None:
         hook(objects)
 
 
-def refine_images(images: Iterable[tuple[np.ndarray, list[tuple[int, RefineObject]]]], decider: Decider, n: int,
-                  t_max: int = 2, forced_steps: int | None = None, chunk: int = 256, bar=None) -> list[RefineResult]:
+def refine_images(
+    images: Iterable[tuple[np.ndarray, list[tuple[int, RefineObject]]]],
+    decider: Decider,
+    n: int,
+    t_max: int = 2,
+    forced_steps: int | None = None,
+    chunk: int = 256,
+    bar=None,
+) -> list[RefineResult]:
     """Refine image by image: `images` yields (rgb, [(index, object), ...]) per image, objects
     without their crops. Each image's objects are prepared together (a scene backend's fit), then
     enter chunks of `chunk` objects; an object's crop is built as it enters a chunk and released
@@ -125,8 +145,13 @@ def refine_images(images: Iterable[tuple[np.ndarray, list[tuple[int, RefineObjec
     return results  # type: ignore[return-value]
 
 
-def apply_decisions(objects: Sequence[RefineObject], results: list[RefineResult], active: list[int],
-                    decisions: list[Decision], self_terminate: bool) -> list[int]:
+def apply_decisions(
+    objects: Sequence[RefineObject],
+    results: list[RefineResult],
+    active: list[int],
+    decisions: list[Decision],
+    self_terminate: bool,
+) -> list[int]:
     """Move each active object by its decision; returns the objects still active."""
     if len(decisions) != len(active):
         raise RuntimeError(f"decider returned {len(decisions)} decisions for {len(active)} queries")

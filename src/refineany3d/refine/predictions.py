@@ -36,15 +36,23 @@ import numpy as np
 
 from ..cliargs import positive_int
 from ..errors import DataError
-from ..imagefile import read_rgb
 from ..geometry.box import Box3D
 from ..geometry.camera import Camera
 from ..geometry.project import truncated_envelope
+from ..imagefile import read_rgb
 from ..io.atomic import atomic_write_bytes, atomic_write_text
 from ..io.convert import image_cam_offset, result_files, result_row_prediction
 from ..io.kitti import box3d_to_kitti_fields, parse_label_line, read_text_lines
-from ..io.omni3d import (Omni3DDataset, as_id, images_by_stem, load_omni3d, load_results, prediction_box, read_json,
-                         save_results)
+from ..io.omni3d import (
+    Omni3DDataset,
+    as_id,
+    images_by_stem,
+    load_omni3d,
+    load_results,
+    prediction_box,
+    read_json,
+    save_results,
+)
 from ..render import CROP_MARGIN, CROP_SIZE, CropTransform
 from .loop import RefineObject, RefineResult, refine_images
 
@@ -86,7 +94,9 @@ def load_dataset(path: str | Path, image_root: str | Path) -> tuple[Omni3DDatase
         except ValueError as e:
             raise DataError(path, f"images[{i}] (id {im['id']!r})", str(e)) from None
         if image_id in source:  # load_omni3d would say so too, after the default K is filled in
-            raise DataError(path, f"images[{i}] (id {image_id})", f"duplicate id {image_id}: each image needs its own id")
+            raise DataError(
+                path, f"images[{i}] (id {image_id})", f"duplicate id {image_id}: each image needs its own id"
+            )
         source[image_id] = "dataset" if im.get("K") is not None else "default"
         if source[image_id] == "default":
             if "width" not in im or "height" not in im:
@@ -191,8 +201,15 @@ def load_rgb(path: Path, image: dict | None = None, dataset: str = "") -> np.nda
     return read_rgb(path, image, dataset or None)
 
 
-def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[tuple[int, dict]],
-                     records: list[str], source: str, dataset: str = "") -> list[RefineObject]:
+def objects_of_image(
+    image: dict,
+    rgb: np.ndarray,
+    camera: Camera,
+    preds: list[tuple[int, dict]],
+    records: list[str],
+    source: str,
+    dataset: str = "",
+) -> list[RefineObject]:
     """A RefineObject per prediction of one image, its crop transform set around its 2D box but the
     crop itself not built yet (`add_crops` builds it when the object enters a chunk, so memory does
     not grow with the boxes of one image); only non-GT fields of the prediction reach it (box,
@@ -206,9 +223,19 @@ def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[t
             raise DataError(source, records[i], str(e)) from None
         t = CropTransform.around_box(box2d, CROP_MARGIN, CROP_SIZE)
         score = p.get("score")
-        objs.append(RefineObject(box, camera.K, None, t, box2d, p.get("category_name", ""),
-                                 image_size=(camera.width, camera.height),
-                                 score=None if score is None else float(score), dataset=dataset))
+        objs.append(
+            RefineObject(
+                box,
+                camera.K,
+                None,
+                t,
+                box2d,
+                p.get("category_name", ""),
+                image_size=(camera.width, camera.height),
+                score=None if score is None else float(score),
+                dataset=dataset,
+            )
+        )
     return objs
 
 
@@ -218,8 +245,12 @@ def objects_of_image(image: dict, rgb: np.ndarray, camera: Camera, preds: list[t
 def refined_record(pred: dict, res: RefineResult, backend: str, k_source: str) -> dict:
     """The prediction with its refined box (center_cam, bbox3D, depth) and a `refine` entry."""
     out = dict(pred)
-    out.update(center_cam=res.box.center.tolist(), bbox3D=res.box.corners().tolist(), depth=res.box.depth,
-               refine={"backend": backend, "depth_in": res.depths[0], "tokens": res.tokens, "K": k_source})
+    out.update(
+        center_cam=res.box.center.tolist(),
+        bbox3D=res.box.corners().tolist(),
+        depth=res.box.depth,
+        refine={"backend": backend, "depth_in": res.depths[0], "tokens": res.tokens, "K": k_source},
+    )
     return out
 
 
@@ -241,20 +272,27 @@ def write_kitti(folder: Path, ps: PredictionSet, results: list[RefineResult], ds
     return n
 
 
-def write_trace(path: Path, ps: PredictionSet, results: list[RefineResult], backend: str,
-                k_sources: list[str]) -> None:
+def write_trace(path: Path, ps: PredictionSet, results: list[RefineResult], backend: str, k_sources: list[str]) -> None:
     import io
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.table({
-        "record": ps.records, "image_id": [int(p["image_id"]) for p in ps.preds],
-        "category_name": [p.get("category_name", "") for p in ps.preds], "backend": [backend] * len(results),
-        "K_source": k_sources, "depth_in": [r.depths[0] for r in results], "depth_out": [r.box.depth for r in results],
-        "tokens": [r.tokens for r in results], "depths": [r.depths for r in results],
-        "n_calls": [r.n_calls for r in results], "exit_step": [r.exit_step for r in results],
-    })
+    table = pa.table(
+        {
+            "record": ps.records,
+            "image_id": [int(p["image_id"]) for p in ps.preds],
+            "category_name": [p.get("category_name", "") for p in ps.preds],
+            "backend": [backend] * len(results),
+            "K_source": k_sources,
+            "depth_in": [r.depths[0] for r in results],
+            "depth_out": [r.box.depth for r in results],
+            "tokens": [r.tokens for r in results],
+            "depths": [r.depths for r in results],
+            "n_calls": [r.n_calls for r in results],
+            "exit_step": [r.exit_step for r in results],
+        }
+    )
     buf = io.BytesIO()
     pq.write_table(table, buf)
     atomic_write_bytes(path, buf.getvalue())
@@ -269,17 +307,35 @@ def before_after(rgb: np.ndarray, camera: Camera, before: list[Box3D], after: li
         draw_box(pic, b, camera, Style(RED, thickness=3))
     for b in after:
         draw_box(pic, b, camera, Style(GREEN, thickness=1))
-    cv2.putText(pic, "red: input   green: refined", (6, pic.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(
+        pic,
+        "red: input   green: refined",
+        (6, pic.shape[0] - 8),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.5,
+        (255, 255, 255),
+        1,
+        cv2.LINE_AA,
+    )
     return pic
 
 
 # ---------------------------------------------------------------- the command
 
 
-def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | Path, spec: str, out: str | Path,
-                       t_max: int = 2, trace: str | Path | None = None, viz: str | Path | None = None,
-                       threads: int = 2, chunk: int = 256, progress: bool = True) -> dict:
+def refine_predictions(
+    pred: str | Path,
+    dataset: str | Path,
+    image_root: str | Path,
+    spec: str,
+    out: str | Path,
+    t_max: int = 2,
+    trace: str | Path | None = None,
+    viz: str | Path | None = None,
+    threads: int = 2,
+    chunk: int = 256,
+    progress: bool = True,
+) -> dict:
     """Read, refine (chunks of objects, one batched decide per step), write the same format. Peak
     memory is bounded by `chunk` crops whatever the boxes per image (benchmarks/memory.py)."""
     from tqdm import tqdm
@@ -302,15 +358,24 @@ def refine_predictions(pred: str | Path, dataset: str | Path, image_root: str | 
             yield rgb, [(i, o) for (i, _), o in zip(preds, objs)]
 
     with tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress) as bar:
-        results = refine_images(images(), decider, len(ps.preds), t_max, chunk=chunk, bar=bar)  # (closes on an error too)
+        results = refine_images(
+            images(), decider, len(ps.preds), t_max, chunk=chunk, bar=bar
+        )  # (closes on an error too)
     summary = write_outputs(ps, results, ds, k_source, decider.name, out, trace)
     if viz:
         summary["pictures"] = write_pictures(Path(viz), ps, results, ds, Path(image_root))
     return summary
 
 
-def write_outputs(ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset, k_source: dict[int, str],
-                  backend: str, out: str | Path, trace: str | Path | None) -> dict:
+def write_outputs(
+    ps: PredictionSet,
+    results: list[RefineResult],
+    ds: Omni3DDataset,
+    k_source: dict[int, str],
+    backend: str,
+    out: str | Path,
+    trace: str | Path | None,
+) -> dict:
     ks = [k_source[int(p["image_id"])] for p in ps.preds]
     if ps.format == "kitti":
         rows = write_kitti(Path(out), ps, results, ds)
@@ -320,22 +385,34 @@ def write_outputs(ps: PredictionSet, results: list[RefineResult], ds: Omni3DData
     if trace:
         write_trace(Path(trace), ps, results, backend, ks)
     moved = sum(1 for r in results if r.box.depth != r.depths[0])
-    return {"format": ps.format, "backend": backend, "objects": len(ps.preds), "moved": moved, "rows_written": rows,
-            "files": len(ps.kitti_files), "other_frames": ps.other_frames, "default_K_images": sum(
-                1 for v in k_source.values() if v == "default"),
-            "mean_calls": float(np.mean([r.n_calls for r in results])) if results else 0.0}
+    return {
+        "format": ps.format,
+        "backend": backend,
+        "objects": len(ps.preds),
+        "moved": moved,
+        "rows_written": rows,
+        "files": len(ps.kitti_files),
+        "other_frames": ps.other_frames,
+        "default_K_images": sum(1 for v in k_source.values() if v == "default"),
+        "mean_calls": float(np.mean([r.n_calls for r in results])) if results else 0.0,
+    }
 
 
-def write_pictures(folder: Path, ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset,
-                   image_root: Path) -> int:
+def write_pictures(
+    folder: Path, ps: PredictionSet, results: list[RefineResult], ds: Omni3DDataset, image_root: Path
+) -> int:
     images_by_id = ds.image_by_id()
     by_image: dict[int, list[int]] = {}
     for i, p in enumerate(ps.preds):
         by_image.setdefault(int(p["image_id"]), []).append(i)
     for image_id, idx in by_image.items():
         image = images_by_id[image_id]
-        pic = before_after(load_rgb(image_root / image["file_path"]), ds.camera(image),
-                           [prediction_box(ps.preds[i]) for i in idx], [results[i].box for i in idx])
+        pic = before_after(
+            load_rgb(image_root / image["file_path"]),
+            ds.camera(image),
+            [prediction_box(ps.preds[i]) for i in idx],
+            [results[i].box for i in idx],
+        )
         ok, buf = cv2.imencode(".png", pic)
         atomic_write_bytes(folder / f"{Path(image['file_path']).stem}_{image_id}.png", buf.tobytes())
     return len(by_image)
@@ -357,10 +434,18 @@ def add_refine(sub) -> None:
 
 def run_refine_cli(args) -> str:
     if args.pred.is_dir() == (args.out.suffix == ".json"):
-        raise DataError(args.out, None, "--out must be a folder for a KITTI --pred folder and a .json file for a results JSON")
-    s = refine_predictions(args.pred, args.dataset, args.image_root, args.model, args.out, args.t_max, args.trace,
-                           args.viz, args.threads)
-    other = f", {len(s['other_frames'])} result files of frames not in the dataset left out ({' '.join(s['other_frames'])})" \
-        if s["other_frames"] else ""
-    return (f"refine [{s['backend']}]: {s['objects']} objects ({s['moved']} moved, {s['mean_calls']:.2f} calls each), "
-            f"{s['rows_written']} rows written{other} -> {args.out}")
+        raise DataError(
+            args.out, None, "--out must be a folder for a KITTI --pred folder and a .json file for a results JSON"
+        )
+    s = refine_predictions(
+        args.pred, args.dataset, args.image_root, args.model, args.out, args.t_max, args.trace, args.viz, args.threads
+    )
+    other = (
+        f", {len(s['other_frames'])} result files of frames not in the dataset left out ({' '.join(s['other_frames'])})"
+        if s["other_frames"]
+        else ""
+    )
+    return (
+        f"refine [{s['backend']}]: {s['objects']} objects ({s['moved']} moved, {s['mean_calls']:.2f} calls each), "
+        f"{s['rows_written']} rows written{other} -> {args.out}"
+    )

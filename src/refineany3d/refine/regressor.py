@@ -17,9 +17,9 @@ and its ridge strength, shrink and margin (per-object abstention: move only when
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -29,13 +29,34 @@ from .backends.geometric import fit_depth
 from .fusion import NEVER, OK_BAND, DatasetFusion, FusionModel, image_hints
 from .scene import GroundHint
 
-FEATURES = ("bias", "fused_move", "row_available", "row_log_diff", "row_sd", "center_available", "center_log_diff",
-            "center_sd", "laplace_b", "log_depth_over_size", "geometric_fit_log_diff", "box2d_at_border",
-            "log1p_chi2", "inv_boxes")
+FEATURES = (
+    "bias",
+    "fused_move",
+    "row_available",
+    "row_log_diff",
+    "row_sd",
+    "center_available",
+    "center_log_diff",
+    "center_sd",
+    "laplace_b",
+    "log_depth_over_size",
+    "geometric_fit_log_diff",
+    "box2d_at_border",
+    "log1p_chi2",
+    "inv_boxes",
+)
 
 
-def features(box: Box3D, box2d: np.ndarray, score: float | None, K: np.ndarray, image_size: tuple[int, int],
-             hint: GroundHint | None, cal: DatasetFusion, category: str = "") -> np.ndarray:
+def features(
+    box: Box3D,
+    box2d: np.ndarray,
+    score: float | None,
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    hint: GroundHint | None,
+    cal: DatasetFusion,
+    category: str = "",
+) -> np.ndarray:
     """(F,) the numeric features of one detector box (order: FEATURES)."""
     d = box.depth
     unit = replace(cal, shrink=1.0)
@@ -47,13 +68,24 @@ def features(box: Box3D, box2d: np.ndarray, score: float | None, K: np.ndarray, 
     fit = fit_depth(box, K, box2d, image_size, steps=96)
     w, h = image_size
     border = float(box2d[0] <= 1.5 or box2d[1] <= 1.5 or box2d[2] >= w - 2.5 or box2d[3] >= h - 2.5)
-    return np.array([
-        1.0, unit.fused_log_move(d, score, hint, category),
-        float(row), np.log(hint.row / d) - rb if row else 0.0, hint.row_sd if row else 0.0,
-        float(ctr), np.log(hint.center / d) - cb if ctr else 0.0, min(hint.center_sd, 1.0) if ctr else 0.0,
-        b, np.log(d / box.s_obj), np.log(fit / d), border,
-        np.log1p(hint.chi2_dof) if hint is not None else 0.0, 1.0 / (1 + (hint.n_boxes if hint is not None else 0)),
-    ])
+    return np.array(
+        [
+            1.0,
+            unit.fused_log_move(d, score, hint, category),
+            float(row),
+            np.log(hint.row / d) - rb if row else 0.0,
+            hint.row_sd if row else 0.0,
+            float(ctr),
+            np.log(hint.center / d) - cb if ctr else 0.0,
+            min(hint.center_sd, 1.0) if ctr else 0.0,
+            b,
+            np.log(d / box.s_obj),
+            np.log(fit / d),
+            border,
+            np.log1p(hint.chi2_dof) if hint is not None else 0.0,
+            1.0 / (1 + (hint.n_boxes if hint is not None else 0)),
+        ]
+    )
 
 
 @dataclass
@@ -75,13 +107,26 @@ class RegressorModel:
     info: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        ds = {k: {"weights": v.weights.tolist(), "shrink": v.shrink, "ridge": v.ridge, "clip": v.clip,
-                  "margin": None if v.margin == NEVER else v.margin} for k, v in self.datasets.items()}
-        return {"kind": "scene-regressor", "features": list(FEATURES), "fusion": self.fusion.to_json(), "datasets": ds,
-                "info": self.info}
+        ds = {
+            k: {
+                "weights": v.weights.tolist(),
+                "shrink": v.shrink,
+                "ridge": v.ridge,
+                "clip": v.clip,
+                "margin": None if v.margin == NEVER else v.margin,
+            }
+            for k, v in self.datasets.items()
+        }
+        return {
+            "kind": "scene-regressor",
+            "features": list(FEATURES),
+            "fusion": self.fusion.to_json(),
+            "datasets": ds,
+            "info": self.info,
+        }
 
     @classmethod
-    def load(cls, path: str | Path) -> "RegressorModel":
+    def load(cls, path: str | Path) -> RegressorModel:
         path = Path(path)
         if not path.is_file():
             raise DataError(path, None, "no scene-regressor model here (run the train_regressor stage)")
@@ -94,22 +139,46 @@ class RegressorModel:
         out = {}
         for name, d in raw["datasets"].items():
             m = d.get("margin")
-            out[name] = DatasetRegressor(np.asarray(d["weights"], dtype=np.float64), float(d["shrink"]),
-                                         NEVER if m is None else float(m), float(d.get("ridge", 1.0)), float(d.get("clip", 0.3)))
+            out[name] = DatasetRegressor(
+                np.asarray(d["weights"], dtype=np.float64),
+                float(d["shrink"]),
+                NEVER if m is None else float(m),
+                float(d.get("ridge", 1.0)),
+                float(d.get("clip", 0.3)),
+            )
         return cls(FusionModel.from_json(raw["fusion"], path), out, raw.get("info", {}))
 
 
-def image_features(cal: DatasetFusion, boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], scores, K, image_size,
-                   categories: Sequence[str] | None = None):
+def image_features(
+    cal: DatasetFusion,
+    boxes: Sequence[Box3D],
+    boxes2d: Sequence[np.ndarray],
+    scores,
+    K,
+    image_size,
+    categories: Sequence[str] | None = None,
+):
     """(N, F) features of one image's boxes (the leave-one-out ground hints computed here)."""
     hints = image_hints(cal, boxes, boxes2d, K, image_size)
     categories = [""] * len(boxes) if categories is None else categories
-    return np.array([features(b, b2, s, K, image_size, h, cal, c)
-                     for b, b2, s, h, c in zip(boxes, boxes2d, scores, hints, categories)])
+    return np.array(
+        [
+            features(b, b2, s, K, image_size, h, cal, c)
+            for b, b2, s, h, c in zip(boxes, boxes2d, scores, hints, categories)
+        ]
+    )
 
 
-def regressor_targets(model: RegressorModel, dataset: str, boxes: Sequence[Box3D], boxes2d, scores, K,
-                      image_size, categories: Sequence[str] | None = None) -> list[float | None]:
+def regressor_targets(
+    model: RegressorModel,
+    dataset: str,
+    boxes: Sequence[Box3D],
+    boxes2d,
+    scores,
+    K,
+    image_size,
+    categories: Sequence[str] | None = None,
+) -> list[float | None]:
     """The depth each box of ONE image moves to (None = no move)."""
     cal, reg = model.fusion.for_dataset(dataset), model.datasets.get(dataset)
     if cal is None or reg is None or reg.margin == NEVER or not boxes:

@@ -18,7 +18,8 @@ docs/refinement.md). Per image, from the DETECTOR's boxes only (never GT):
    or above the horizon, gives none). `center`: the box moves along its own ray until its bottom
    face lies on the plane (uses the detector's height, not the 2D box);
 4. their log-depth sds (`center` also carries the box's own size error, which explodes for an
-   object about as tall as the camera height): the fit's covariance (inflated by chi2 / dof when the boxes disagree, so an
+   object about as tall as the camera height): the fit's covariance (inflated by chi2 / dof when the boxes
+   disagree, so an
    inconsistent frame gets no weight) propagated through a numerical Jacobian, plus 1 px of
    bottom-row noise.
 
@@ -31,8 +32,8 @@ cos roll sin pitch).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -120,7 +121,7 @@ class BoxArrays:
     ang: np.ndarray  # (N, 2) (pitch, roll) each up axis votes for
 
     @classmethod
-    def of(cls, boxes: Sequence[Box3D]) -> "BoxArrays":
+    def of(cls, boxes: Sequence[Box3D]) -> BoxArrays:
         centers = np.array([b.center for b in boxes], dtype=np.float64).reshape(-1, 3)
         offs = np.array([b.corners() for b in boxes], dtype=np.float64).reshape(-1, 8, 3) - centers[:, None]
         ups = np.array([down_axis(b) for b in boxes], dtype=np.float64).reshape(-1, 3)
@@ -188,8 +189,7 @@ def bottom_terms(a: BoxArrays, x: np.ndarray, rel: np.ndarray):
     dn_dr = np.stack([-np.cos(r), -np.sin(r) * np.cos(p), -np.sin(r) * np.sin(p)], axis=1)
     B = a.centers[None] + bottom_offsets(a.offs, n).mean(axis=2)  # (F, N, 3)
     res = np.einsum("fnc,fc->fn", B, n) - x[:, 2:3]
-    J = np.stack([np.einsum("fnc,fc->fn", B, dn_dp), np.einsum("fnc,fc->fn", B, dn_dr),
-                  -np.ones_like(res)], axis=2)
+    J = np.stack([np.einsum("fnc,fc->fn", B, dn_dp), np.einsum("fnc,fc->fn", B, dn_dr), -np.ones_like(res)], axis=2)
     sd = np.maximum(np.abs(x[:, 2:3]) * rel[None], 1e-3)
     return res, J, sd
 
@@ -198,19 +198,19 @@ def normal_equations(a: BoxArrays, x: np.ndarray, prior: GroundPrior, terms, wb:
     """H (F, 3, 3) and gradient g (F, 3) of the weighted least squares: the bottom `terms` with
     weights wb / sd^2 (wb: 0 for a box left out, the IRLS weight otherwise), tilt votes, priors."""
     res, J, sd = terms
-    w = wb / sd ** 2  # (F, N)
+    w = wb / sd**2  # (F, N)
     Jt = J.transpose(0, 2, 1) * w[:, None, :]  # (F, 3, N)
     H = Jt @ J  # (F, 3, 3)
     g = (Jt @ res[:, :, None])[:, :, 0]  # (F, 3)
     inc = (wb > 0).astype(np.float64)  # tilt votes of the boxes in the fit
-    t2 = prior.tilt_sd ** 2
+    t2 = prior.tilt_sd**2
     cnt = inc.sum(1)
     H[:, 0, 0] += cnt / t2
     H[:, 1, 1] += cnt / t2
     g[:, :2] += (cnt[:, None] * x[:, :2] - inc @ a.ang) / t2
     psd = np.array([prior.pitch_sd, prior.roll_sd, prior.height_sd])
-    H += np.diag(1.0 / psd ** 2)[None]
-    g += (x - np.array([prior.pitch, 0.0, prior.height])[None]) / psd ** 2
+    H += np.diag(1.0 / psd**2)[None]
+    g += (x - np.array([prior.pitch, 0.0, prior.height])[None]) / psd**2
     return H, g
 
 
@@ -238,8 +238,9 @@ def fit_ground_many(a: BoxArrays, prior: GroundPrior, rel: np.ndarray, use: np.n
     nb = use.sum(axis=1)
     chi2 = np.where(nb > 0, np.sum(w_rob * (res / sd) ** 2, axis=1) / np.maximum(nb, 1), 1.0)
     cov = np.linalg.inv(H) * np.maximum(chi2, 1.0)[:, None, None]
-    return [GroundFit(float(x[f, 0]), float(x[f, 1]), float(x[f, 2]), cov[f], int(nb[f]), float(chi2[f]))
-            for f in range(F)]
+    return [
+        GroundFit(float(x[f, 0]), float(x[f, 1]), float(x[f, 2]), cov[f], int(nb[f]), float(chi2[f])) for f in range(F)
+    ]
 
 
 def own_bottom_offsets(offs: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -282,8 +283,9 @@ def center_ground_depths(centers: np.ndarray, offs: np.ndarray, X: np.ndarray) -
     return np.where(ok, s * centers[:, 2:3], np.nan)
 
 
-def ground_depth(box: Box3D, box2d: np.ndarray, K: np.ndarray, pitch: float, roll: float, h: float,
-                 row: float | None = None) -> float | None:
+def ground_depth(
+    box: Box3D, box2d: np.ndarray, K: np.ndarray, pitch: float, roll: float, h: float, row: float | None = None
+) -> float | None:
     """Depth at which the box's lowest projected corner sits where the 2D box's bottom row meets the
     plane (None: at / above the horizon, or behind the camera)."""
     a = BoxArrays.of([box])
@@ -310,8 +312,9 @@ def hints_of(a: BoxArrays, rows: np.ndarray, K: np.ndarray, fits: Sequence[Groun
     x = np.array([[f.pitch, f.roll, f.height] for f in fits])  # (N, 3)
     eps = JAC_EPS[None] * np.stack([np.ones(len(x)), np.ones(len(x)), np.maximum(np.abs(x[:, 2]), 1e-3)], 1)
     X = np.concatenate([x[:, None], x[:, None] + eps[:, :, None] * np.eye(3)[None], x[:, None]], axis=1)  # (N, 5, 3)
-    d_row = ground_depths(a.centers, a.offs, K, X, np.concatenate([np.repeat(rows[:, None], 4, 1),
-                                                                    rows[:, None] + ROW_NOISE_PX], 1))  # (N, 5)
+    d_row = ground_depths(
+        a.centers, a.offs, K, X, np.concatenate([np.repeat(rows[:, None], 4, 1), rows[:, None] + ROW_NOISE_PX], 1)
+    )  # (N, 5)
     d_ctr = center_ground_depths(a.centers, a.offs, X[:, :4])  # (N, 4)
     n = normals_of(x)  # (N, 3)
     below = np.sum(own_bottom_offsets(a.offs, n[:, None])[:, 0].mean(axis=1) * n, axis=1)  # (N,)
@@ -325,7 +328,9 @@ def hints_of(a: BoxArrays, rows: np.ndarray, K: np.ndarray, fits: Sequence[Groun
         if sd is not None:  # the box's own size error: z ~ (h - n.o) / n.c, o the bottom face's offset
             ctr = float(d_ctr[i, 0])
             ctr_sd = float(np.hypot(sd, DIMS_SD * abs(below[i]) / max(fit.height - below[i], 1e-6)))
-        out.append(None if row is None and ctr is None else GroundHint(row, row_sd, ctr, ctr_sd, fit.n_boxes, fit.chi2_dof))
+        out.append(
+            None if row is None and ctr is None else GroundHint(row, row_sd, ctr, ctr_sd, fit.n_boxes, fit.chi2_dof)
+        )
     return out
 
 
@@ -343,9 +348,14 @@ def hint_from_fit(box: Box3D, box2d: np.ndarray | None, K: np.ndarray, fit: Grou
     return hints_of(BoxArrays.of([box]), np.array([row]), K, [fit])[0]
 
 
-def ground_hints(boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], K: np.ndarray,
-                 image_size: tuple[int, int], prior: GroundPrior,
-                 rel_sd: float | Sequence[float] = 0.07) -> list[GroundHint | None]:
+def ground_hints(
+    boxes: Sequence[Box3D],
+    boxes2d: Sequence[np.ndarray],
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    prior: GroundPrior,
+    rel_sd: float | Sequence[float] = 0.07,
+) -> list[GroundHint | None]:
     """One leave-one-out ground hint per box of ONE image (None where the plane gives none); the
     N leave-one-out fits run as one vectorised fit."""
     if not len(boxes):
@@ -359,10 +369,27 @@ def ground_hints(boxes: Sequence[Box3D], boxes2d: Sequence[np.ndarray], K: np.nd
         use = np.ones((min(block, n - f0), n), dtype=bool)
         use[np.arange(len(use)), f0 + np.arange(len(use))] = False
         fits += fit_ground_many(a, prior, rel, use)
-    rows = np.array([np.nan if b2 is None or float(b2[3]) >= image_size[1] - 1.5 else float(b2[3])  # cut: no contact row
-                     for b2 in boxes2d])
+    rows = np.array(
+        [
+            np.nan if b2 is None or float(b2[3]) >= image_size[1] - 1.5 else float(b2[3])  # cut: no contact row
+            for b2 in boxes2d
+        ]
+    )
     return hints_of(a, rows, K, fits)
 
 
-__all__ = ["BoxArrays", "GroundFit", "GroundHint", "GroundPrior", "angles_of", "bottom_points", "center_ground_depth",
-           "fit_ground", "fit_ground_many", "ground_depth", "ground_hints", "hint_from_fit", "normal_of"]
+__all__ = [
+    "BoxArrays",
+    "GroundFit",
+    "GroundHint",
+    "GroundPrior",
+    "angles_of",
+    "bottom_points",
+    "center_ground_depth",
+    "fit_ground",
+    "fit_ground_many",
+    "ground_depth",
+    "ground_hints",
+    "hint_from_fit",
+    "normal_of",
+]

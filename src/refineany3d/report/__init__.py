@@ -27,7 +27,12 @@ def run_report_cli(args) -> str:
         from ..config import Params
 
         cfg = Params.from_yaml(args.params).report if args.params.is_file() else None
-        build_report(args.metrics, args.plots, args.out, cfg.title if cfg else "RefineAny3D report",
-                     cfg.max_categories if cfg else 30)
+        build_report(
+            args.metrics,
+            args.plots,
+            args.out,
+            cfg.title if cfg else "RefineAny3D report",
+            cfg.max_categories if cfg else 30,
+        )
     where = f"report: {args.out.resolve()}" + ("" if args.out.is_file() else " (not built yet: run `dvc repro report`)")
     return "\n".join(summary_lines(args.metrics) + [where])

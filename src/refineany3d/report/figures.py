@@ -55,8 +55,15 @@ def confusion_figure(panels: dict[str, list[list[int]]]) -> bytes:
         ax.imshow(rows, cmap="Blues", vmin=0, vmax=1)
         for i in range(3):
             for j in range(3):
-                ax.text(j, i, f"{int(m[i, j])}\n{100 * rows[i, j]:.0f}%", ha="center", va="center", fontsize=7,
-                        color="white" if rows[i, j] > 0.6 else "black")
+                ax.text(
+                    j,
+                    i,
+                    f"{int(m[i, j])}\n{100 * rows[i, j]:.0f}%",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if rows[i, j] > 0.6 else "black",
+                )
         ax.set_xticks(range(3), DIRECTIONS, fontsize=7)
         ax.set_yticks(range(3), DIRECTIONS, fontsize=7)
         ax.set_xlabel("predicted", fontsize=8)
@@ -76,8 +83,10 @@ def depth_error_figure(variants: dict[str, dict[str, list[dict]]]) -> bytes:
             bins = per_ds.get(ds, [])
             x = np.arange(len(bins)) + k * width
             ax.bar(x, [np.nan if b["err"] is None else b["err"] for b in bins], width, label=name)
-        labels = [f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f">{b['lo']:g}"
-                  for b in next(iter(variants.values())).get(ds, [])]
+        labels = [
+            f"{b['lo']:g}-{b['hi']:g}" if b["hi"] is not None else f">{b['lo']:g}"
+            for b in next(iter(variants.values())).get(ds, [])
+        ]
         ax.set_xticks(np.arange(len(labels)) + 0.4 - width / 2, labels, fontsize=7)
         ax.set_xlabel("GT depth (m)", fontsize=8)
         ax.set_ylabel("median |d - d*| / d*", fontsize=8)
@@ -88,13 +97,20 @@ def depth_error_figure(variants: dict[str, dict[str, list[dict]]]) -> bytes:
     return png(fig)
 
 
-def per_category_figure(before: dict[str, float | None], after: dict[str, dict[str, float | None]], order: list[str]) -> bytes:
+def per_category_figure(
+    before: dict[str, float | None], after: dict[str, dict[str, float | None]], order: list[str]
+) -> bytes:
     """AP3D per category (order), the detector and each refined variant."""
     fig, ax = plt.subplots(figsize=(max(6.0, 0.32 * len(order) + 2), 3.4))
     series = {"detector": before, **after}
     width = 0.8 / len(series)
     for k, (name, ap) in enumerate(series.items()):
-        ax.bar(np.arange(len(order)) + k * width, [np.nan if ap.get(c) is None else ap[c] for c in order], width, label=name)
+        ax.bar(
+            np.arange(len(order)) + k * width,
+            [np.nan if ap.get(c) is None else ap[c] for c in order],
+            width,
+            label=name,
+        )
     ax.set_xticks(np.arange(len(order)) + 0.4 - width / 2, order, rotation=70, ha="right", fontsize=7)
     ax.set_ylabel("AP3D", fontsize=8)
     ax.legend(fontsize=7)
@@ -115,8 +131,9 @@ def ceilings_figure(rows: dict[str, dict], labels: dict[str, str]) -> bytes:
     x = np.arange(len(datasets))
     for j, k in enumerate(names):
         vals = [rows[k]["per_dataset"].get(d) for d in datasets[:-1]] + [rows[k]["AP3D"]]
-        ax.bar(x + (j - (len(names) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width,
-               label=labels[k])
+        ax.bar(
+            x + (j - (len(names) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=labels[k]
+        )
     ax.set_xticks(x, datasets)
     ax.set_ylabel("test AP3D")
     ax.grid(axis="y", alpha=0.3)

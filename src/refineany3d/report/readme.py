@@ -37,31 +37,50 @@ def closed_set_lines(cs: dict | None) -> list[str]:
     if cs is None:
         return ["* Closed set: metrics/closed_set.json is missing (run `make repro`)."]
     before = cs["before"]["overall"]["AP3D"]
-    rows = ["| backend | test AP3D | ΔAP3D [95 % CI] | " + " | ".join(f"Δ {d}" for d in cs["before"]["per_dataset"])
-            + " | median rel. depth err | IoU up / down % |",
-            "|---|---|---|" + "---|" * len(cs["before"]["per_dataset"]) + "---|---|",
-            f"| the detector | {before} | | " + " | ".join("" for _ in cs["before"]["per_dataset"])
-            + f" | {cs['depth_before']['rel_err_median']} | |"]
+    rows = [
+        "| backend | test AP3D | ΔAP3D [95 % CI] | "
+        + " | ".join(f"Δ {d}" for d in cs["before"]["per_dataset"])
+        + " | median rel. depth err | IoU up / down % |",
+        "|---|---|---|" + "---|" * len(cs["before"]["per_dataset"]) + "---|---|",
+        f"| the detector | {before} | | "
+        + " | ".join("" for _ in cs["before"]["per_dataset"])
+        + f" | {cs['depth_before']['rel_err_median']} | |",
+    ]
     for b in cs["backends"].values():
         ci = b.get("delta_ci", {})
         per = [f"{signed(v)}{ci_text(ci.get(d))}" for d, v in b["delta"]["per_dataset"].items()]
         iou = b.get("iou_change", {})
-        rows.append(f"| {b['backend']} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
-                    f"{ci_text(ci.get('overall'))} | " + " | ".join(per)
-                    + f" | {b['depth_after']['rel_err_median']} | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |")
-    return [f"Refining the project's detector (closed set, `metrics/closed_set.json`; paired image-bootstrap "
-            f"95 % CIs, {next(iter(cs['backends'].values()))['delta_ci'].get('n_boot', '?')} resamples):", ""] + rows
+        rows.append(
+            f"| {b['backend']} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
+            f"{ci_text(ci.get('overall'))} | "
+            + " | ".join(per)
+            + f" | {b['depth_after']['rel_err_median']}"
+            + f" | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |"
+        )
+    return [
+        f"Refining the project's detector (closed set, `metrics/closed_set.json`; paired image-bootstrap "
+        f"95 % CIs, {next(iter(cs['backends'].values()))['delta_ci'].get('n_boot', '?')} resamples):",
+        "",
+    ] + rows
 
 
 def ceilings_lines(c: dict | None) -> list[str]:
     if c is None:
         return ["* Ceilings: metrics/ceilings.json is missing."]
-    names = {"a_gt_depth_on_ray": "GT depth on each box's own ray", "b_perfect_visual_judge": "a perfect visual judge",
-             "c_shrunk_visual_judge": f"its move shrunk by w = {c['test'].get('w', 'n/a')}",
-             "d_scene_fusion": "scene fusion", "d_scene_fusion_oracle_plane": "scene fusion with an oracle plane"}
+    names = {
+        "a_gt_depth_on_ray": "GT depth on each box's own ray",
+        "b_perfect_visual_judge": "a perfect visual judge",
+        "c_shrunk_visual_judge": f"its move shrunk by w = {c['test'].get('w', 'n/a')}",
+        "d_scene_fusion": "scene fusion",
+        "d_scene_fusion_oracle_plane": "scene fusion with an oracle plane",
+    }
     r = c["test"]["rows"]
     parts = [f"{names[k]} {r[k]['AP3D']}" for k in names if k in r]
-    return [f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): " + "; ".join(parts) + "."]
+    return [
+        f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): "
+        + "; ".join(parts)
+        + "."
+    ]
 
 
 def refine3d_lines(r: dict | None) -> list[str]:
@@ -71,8 +90,11 @@ def refine3d_lines(r: dict | None) -> list[str]:
     for backend, splits in r.items():
         if not isinstance(splits, dict) or "standard" not in splits:
             continue
-        cells = [f"{s} {v['DirAcc']} / {v['FullAcc']} / {v['DepthErr']}" for s, v in splits.items()
-                 if isinstance(v, dict) and "DirAcc" in v]
+        cells = [
+            f"{s} {v['DirAcc']} / {v['FullAcc']} / {v['DepthErr']}"
+            for s, v in splits.items()
+            if isinstance(v, dict) and "DirAcc" in v
+        ]
         out.append(f"  {backend}: " + "; ".join(cells) + ".")
     return out
 
@@ -81,16 +103,22 @@ def autolabel_lines(al: dict | None) -> list[str]:
     if al is None:
         return ["* Auto-labels: metrics/autolabel.json is missing."]
     q, e = al["label_quality_test"], al.get("label_depth_error_test") or {}
-    line = (f"* Auto-labels refined by {al['refine_backend']['backend']}: test labels' AP3D "
-            f"{q['autolabel']['overall']['AP3D']} -> {q['refined_autolabel']['overall']['AP3D']}")
+    line = (
+        f"* Auto-labels refined by {al['refine_backend']['backend']}: test labels' AP3D "
+        f"{q['autolabel']['overall']['AP3D']} -> {q['refined_autolabel']['overall']['AP3D']}"
+    )
     if e:
-        line += f", median rel. depth error {e['autolabel']['rel_err_median']} -> {e['refined_autolabel']['rel_err_median']}"
+        before, after = e["autolabel"]["rel_err_median"], e["refined_autolabel"]["rel_err_median"]
+        line += f", median rel. depth error {before} -> {after}"
     g = al.get("retrain_gain")
     if g:
         sd = "" if g["sd"] is None else f" ± {g['sd']:.2f}"
-        line += (f"; the detector retrained on them gains {g['mean']:+.2f}{sd} AP3D over the raw auto-labels "
-                 f"(seeds: " + ", ".join(f"{k} {v:+.2f}" for k, v in g["per_seed"].items())
-                 + f"; every seed positive: {'yes' if g['every_seed_positive'] else 'no'})")
+        line += (
+            f"; the detector retrained on them gains {g['mean']:+.2f}{sd} AP3D over the raw auto-labels "
+            f"(seeds: "
+            + ", ".join(f"{k} {v:+.2f}" for k, v in g["per_seed"].items())
+            + f"; every seed positive: {'yes' if g['every_seed_positive'] else 'no'})"
+        )
     return [line + "."]
 
 
@@ -98,19 +126,29 @@ def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     out = []
     if br:
         cells = [f"{k} {v['loop_ms']} ms ({v.get('loop_cpu_ms', 'n/a')} ms CPU)" for k, v in br["backends"].items()]
-        out.append(f"* Whole refinement loop per object, wall (CPU time of all threads) (`benchmarks/refine.py`, "
-                   f"{br['threads']} threads, load {br.get('load_avg_1m')} on {br.get('cpu_count')} cores): "
-                   + "; ".join(cells) + ".")
+        out.append(
+            f"* Whole refinement loop per object, wall (CPU time of all threads) (`benchmarks/refine.py`, "
+            f"{br['threads']} threads, load {br.get('load_avg_1m')} on {br.get('cpu_count')} cores): "
+            + "; ".join(cells)
+            + "."
+        )
     if bm:
-        out.append(f"* Peak memory, {bm['boxes_in_one_image']} boxes in one image (`benchmarks/memory.py`): "
-                   f"worst {bm['worst_peak_rss_mb']} MB (target {bm['target_mb']} MB).")
+        out.append(
+            f"* Peak memory, {bm['boxes_in_one_image']} boxes in one image (`benchmarks/memory.py`): "
+            f"worst {bm['worst_peak_rss_mb']} MB (target {bm['target_mb']} MB)."
+        )
     return out
 
 
 def results_block(metrics: Path) -> str:
-    lines = (closed_set_lines(load(metrics, "closed_set.json")) + [""] + ceilings_lines(load(metrics, "ceilings.json"))
-             + autolabel_lines(load(metrics, "autolabel.json")) + refine3d_lines(load(metrics, "refine3d.json"))
-             + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json")))
+    lines = (
+        closed_set_lines(load(metrics, "closed_set.json"))
+        + [""]
+        + ceilings_lines(load(metrics, "ceilings.json"))
+        + autolabel_lines(load(metrics, "autolabel.json"))
+        + refine3d_lines(load(metrics, "refine3d.json"))
+        + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
+    )
     return "\n".join(lines)
 
 
@@ -132,8 +170,10 @@ def main() -> None:
     new = splice(text, results_block(args.metrics))
     if args.check:
         if new != text:
-            sys.exit(f"{args.readme}: the results block is not what {args.metrics}/ gives; run "
-                     "python -m refineany3d.report.readme")
+            sys.exit(
+                f"{args.readme}: the results block is not what {args.metrics}/ gives; run "
+                "python -m refineany3d.report.readme"
+            )
         return
     from ..io.atomic import atomic_write_text
 

@@ -15,5 +15,18 @@ from .layout import sample_scene
 from .presets import PRESETS, Preset, SynthError, resolve_preset
 from .writer import DEPTH_SCALE, NAMES, decode_depth, generate
 
-__all__ = ["CATALOG", "DEPTH_SCALE", "NAMES", "PRESETS", "REGIMES", "Preset", "SynthError", "base_names",
-           "decode_depth", "generate", "novel_names", "resolve_preset", "sample_scene"]
+__all__ = [
+    "CATALOG",
+    "DEPTH_SCALE",
+    "NAMES",
+    "PRESETS",
+    "REGIMES",
+    "Preset",
+    "SynthError",
+    "base_names",
+    "decode_depth",
+    "generate",
+    "novel_names",
+    "resolve_preset",
+    "sample_scene",
+]

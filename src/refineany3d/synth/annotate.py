@@ -100,5 +100,9 @@ def annotate(scene: Scene, cam: Camera, frame: Frame) -> list[dict]:
 
 def box_fields(box: Box3D) -> dict:
     """center_cam, dimensions, R_cam and bbox3D_cam (corners from exactly those values)."""
-    return {"bbox3D_cam": np.round(box.corners(), 6).tolist(), "center_cam": box.center.tolist(),
-            "dimensions": box.dims.tolist(), "R_cam": box.R.tolist()}
+    return {
+        "bbox3D_cam": np.round(box.corners(), 6).tolist(),
+        "center_cam": box.center.tolist(),
+        "dimensions": box.dims.tolist(),
+        "R_cam": box.R.tolist(),
+    }

@@ -38,6 +38,5 @@ def run_synth(args) -> str:
         raise SynthError(f"--seed must be >= 0, got {args.seed}")
     preset = resolve_preset(args.preset, args.images)
     regimes = tuple(r.strip() for r in args.regimes.split(",") if r.strip())
-    summary = generate(args.out, preset, seed=args.seed, workers=args.workers, regimes=regimes,
-                       progress=not args.quiet)
+    summary = generate(args.out, preset, seed=args.seed, workers=args.workers, regimes=regimes, progress=not args.quiet)
     return summary.line()

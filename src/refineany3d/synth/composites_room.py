@@ -79,8 +79,13 @@ def build_sofa(b: MeshBuilder, size, rng, m: Materials) -> None:
     for i in range(n):
         z0 = -w / 2 + arm + i * span
         b.box((-l / 2 + 0.22 * l, 0.42 * h, z0 + 0.005), (l / 2, 0.53 * h, z0 + span - 0.005), cloth)
-    b.tapered_box((-l / 2, base_y, -w / 2 + arm), (-l / 2 + 0.25 * l, h, w / 2 - arm), (-l / 2, -w / 2 + arm),
-                  (-l / 2 + 0.18 * l, w / 2 - arm), cloth)
+    b.tapered_box(
+        (-l / 2, base_y, -w / 2 + arm),
+        (-l / 2 + 0.25 * l, h, w / 2 - arm),
+        (-l / 2, -w / 2 + arm),
+        (-l / 2 + 0.18 * l, w / 2 - arm),
+        cloth,
+    )
     for s in (-1.0, 1.0):
         z0, z1 = sorted((s * w / 2, s * (w / 2 - arm)))
         b.box((-l / 2, base_y, z0), (l / 2, 0.68 * h, z1), cloth)
@@ -193,8 +198,9 @@ def build_bin(b: MeshBuilder, size, rng, m: Materials) -> None:
 def screen(b: MeshBuilder, l: float, h: float, w: float, rng, m: Materials, bezel_d: float, stand_h: float) -> None:
     """A flat screen facing +x on a stand: base plate, neck, panel with an emissive picture."""
     case = m.add(mt.pick(rng, [(0.03, 0.03, 0.03), (0.1, 0.1, 0.11), (0.6, 0.6, 0.62)]))
-    picture = m.add(mt.jitter(rng, (0.12, 0.16, 0.22), 0.4), tx.BLOTCH, 0.6, float(rng.uniform(0.5, 2.0)),
-                    flags=mt.EMISSIVE)
+    picture = m.add(
+        mt.jitter(rng, (0.12, 0.16, 0.22), 0.4), tx.BLOTCH, 0.6, float(rng.uniform(0.5, 2.0)), flags=mt.EMISSIVE
+    )
     b.box((-l / 2, 0.0, -0.3 * w), (l / 2, 0.02, 0.3 * w), case)
     b.box((-0.04, 0.02, -0.04), (0.0, stand_h + 0.05, 0.04), case)
     b.box((0.0, stand_h, -w / 2), (bezel_d, h, w / 2), case)

@@ -31,8 +31,9 @@ def vehicle_lights(b: MeshBuilder, m: Materials, l: float, y0: float, y1: float,
         b.box((-l / 2 - 0.006, y0, z0), (-l / 2 + 0.03, y1, z1), tail)
 
 
-def windshield(b: MeshBuilder, x_lo: float, y_lo: float, x_hi: float, y_hi: float, half: float, glass: int,
-               front: bool = True) -> None:
+def windshield(
+    b: MeshBuilder, x_lo: float, y_lo: float, x_hi: float, y_hi: float, half: float, glass: int, front: bool = True
+) -> None:
     """A pane on the slanted plane through (x_lo, y_lo) and (x_hi, y_hi), spanning z = +-half."""
     d = np.array([x_hi - x_lo, y_hi - y_lo, 0.0])
     n = np.array([d[1], -d[0], 0.0]) * (1 if front else -1)
@@ -164,8 +165,9 @@ def build_pedestrian(b: MeshBuilder, size, rng, m: Materials) -> None:
     person(b, h, w, max(l - 0.2, 0.05), m, rng)
 
 
-def bicycle(b: MeshBuilder, l: float, w: float, m: Materials, rng, r: float | None = None,
-            bar_y: float | None = None) -> tuple[float, float]:
+def bicycle(
+    b: MeshBuilder, l: float, w: float, m: Materials, rng, r: float | None = None, bar_y: float | None = None
+) -> tuple[float, float]:
     """Two wheels, diamond frame, handlebar (spanning z = +-w/2, at bar_y, default 2.35 r) and
     saddle; returns (saddle, bar) heights."""
     frame = m.add(mt.pick(rng, mt.BRIGHT))
@@ -178,8 +180,14 @@ def bicycle(b: MeshBuilder, l: float, w: float, m: Materials, rng, r: float | No
     bb = (xr + 0.42 * (xf - xr), 0.95 * r, 0.0)  # bottom bracket
     seat_tube_top = (xr + 0.3 * (xf - xr), 1.95 * r, 0.0)
     head = (xf - 0.12 * r, 1.95 * r, 0.0)
-    for p, q in (((xr, r, 0.0), bb), ((xr, r, 0.0), seat_tube_top), (bb, seat_tube_top), (bb, head),
-                 (seat_tube_top, head), ((xf, r, 0.0), (head[0] - 0.05, bar_y, 0.0))):
+    for p, q in (
+        ((xr, r, 0.0), bb),
+        ((xr, r, 0.0), seat_tube_top),
+        (bb, seat_tube_top),
+        (bb, head),
+        (seat_tube_top, head),
+        ((xf, r, 0.0), (head[0] - 0.05, bar_y, 0.0)),
+    ):
         bar(b, p, q, 0.035, frame)
     bar(b, (head[0] - 0.08, bar_y, -w / 2), (head[0] - 0.08, bar_y, w / 2), 0.03, dark)
     b.box((seat_tube_top[0] - 0.12, seat_y - 0.04, -0.07), (seat_tube_top[0] + 0.1, seat_y, 0.07), dark)
@@ -225,17 +233,27 @@ def build_motorcycle(b: MeshBuilder, size, rng, m: Materials) -> None:
     for x in (xr, xf):
         b.cylinder((x, r, 0.0), "z", 0.13, r, r, tyre, cap_mat=hub, seg=14)
     b.box((xr + 0.35 * r, 0.6 * r, -0.17), (xf - 0.6 * r, 1.6 * r, 0.17), dark)
-    b.tapered_box((xr + 0.9 * r, 1.6 * r, -0.16), (xf - 0.5 * r, 2.3 * r, 0.16), (xr + 1.1 * r, -0.12),
-                  (xf - 0.8 * r, 0.12), body)
+    b.tapered_box(
+        (xr + 0.9 * r, 1.6 * r, -0.16), (xf - 0.5 * r, 2.3 * r, 0.16), (xr + 1.1 * r, -0.12), (xf - 0.8 * r, 0.12), body
+    )
     b.box((xr - 0.1 * r, 1.7 * r, -0.14), (xr + 1.2 * r, 2.1 * r, 0.14), dark)
     bar_y = max(0.75 * h, 2.4 * r)
     bar(b, (xf, r, 0.0), (xf - 0.35 * r, bar_y, 0.0), 0.06, chrome, 0.16)
     bar(b, (xf - 0.4 * r, bar_y, -w / 2), (xf - 0.4 * r, bar_y, w / 2), 0.035, dark)
-    b.cylinder((xf - 0.2 * r, 0.9 * bar_y, 0.0), "x", 0.08, 0.09, 0.09, chrome,
-               cap_mat=m.add((0.9, 0.9, 0.8), flags=mt.EMISSIVE))
+    b.cylinder(
+        (xf - 0.2 * r, 0.9 * bar_y, 0.0),
+        "x",
+        0.08,
+        0.09,
+        0.09,
+        chrome,
+        cap_mat=m.add((0.9, 0.9, 0.8), flags=mt.EMISSIVE),
+    )
     screen = m.add((0.05, 0.06, 0.07))
-    b.quad([(xf - 0.2 * r, bar_y, -0.2), (xf - 0.2 * r, bar_y, 0.2), (xf - 0.45 * r, h, 0.2), (xf - 0.45 * r, h, -0.2)],
-           screen)
+    b.quad(
+        [(xf - 0.2 * r, bar_y, -0.2), (xf - 0.2 * r, bar_y, 0.2), (xf - 0.45 * r, h, 0.2), (xf - 0.45 * r, h, -0.2)],
+        screen,
+    )
 
 
 def build_traffic_cone(b: MeshBuilder, size, rng, m: Materials) -> None:
@@ -268,8 +286,13 @@ def build_cart(b: MeshBuilder, size, rng, m: Materials) -> None:
     l, h, w = size
     wire, dark = m.add((0.6, 0.6, 0.62), tx.TILES, 0.7, 12.0), m.add((0.08, 0.08, 0.08))
     handle = m.add(mt.pick(rng, mt.BRIGHT))
-    b.tapered_box((-0.36 * l, 0.45 * h, -0.4 * w), (0.5 * l, 0.93 * h, 0.4 * w), (-0.48 * l, -w / 2 + 0.02),
-                  (0.5 * l, w / 2 - 0.02), wire)
+    b.tapered_box(
+        (-0.36 * l, 0.45 * h, -0.4 * w),
+        (0.5 * l, 0.93 * h, 0.4 * w),
+        (-0.48 * l, -w / 2 + 0.02),
+        (0.5 * l, w / 2 - 0.02),
+        wire,
+    )
     bar(b, (-l / 2, h - 0.02, -w / 2), (-l / 2, h - 0.02, w / 2), 0.035, handle)
     for side in (-1.0, 1.0):
         z_side = side * (w / 2 - 0.03)
@@ -278,4 +301,3 @@ def build_cart(b: MeshBuilder, size, rng, m: Materials) -> None:
             z = side * 0.36 * w
             bar(b, (x, 0.09, z), (x, 0.45 * h, z), 0.025, wire)
             b.cylinder((x, 0.045, z), "z", 0.03, 0.045, 0.045, dark, seg=8)
-

@@ -86,10 +86,20 @@ def build_shoes(b: MeshBuilder, size, rng, m: Materials) -> None:
     st = 0.022
     b.tapered_box((-l / 2, 0.0, -0.45 * w), (l / 2, st, 0.45 * w), (-l / 2, -w / 2), (l / 2, w / 2), sole)
     ankle_x = -l / 2 + 0.3 * l
-    b.tapered_box((-l / 2 + 0.006, st, -0.44 * w), (ankle_x, h, 0.44 * w), (-l / 2 + 0.012, -0.36 * w),
-                  (ankle_x - 0.01, 0.36 * w), upper)
-    b.tapered_box((ankle_x - 0.005, st, -0.46 * w), (0.25 * l, 0.62 * h, 0.46 * w), (ankle_x - 0.005, -0.38 * w),
-                  (0.2 * l, 0.38 * w), upper)
+    b.tapered_box(
+        (-l / 2 + 0.006, st, -0.44 * w),
+        (ankle_x, h, 0.44 * w),
+        (-l / 2 + 0.012, -0.36 * w),
+        (ankle_x - 0.01, 0.36 * w),
+        upper,
+    )
+    b.tapered_box(
+        (ankle_x - 0.005, st, -0.46 * w),
+        (0.25 * l, 0.62 * h, 0.46 * w),
+        (ankle_x - 0.005, -0.38 * w),
+        (0.2 * l, 0.38 * w),
+        upper,
+    )
     b.ellipsoid((0.25 * l, st, 0.0), (0.25 * l - 0.004, 0.42 * h, 0.46 * w), upper, seg=12, rings=6)
     b.ellipsoid((-l / 2 + 0.16 * l, h, 0.0), (0.12 * l, 0.002, 0.28 * w), dark, seg=10, rings=3)
     with b.frame(rot_z(-0.35), (ankle_x, 0.62 * h, 0.0)):
@@ -105,11 +115,24 @@ def build_camera(b: MeshBuilder, size, rng, m: Materials) -> None:
     bx1 = -l / 2 + 0.5 * l
     b.box((-l / 2, 0.0, -w / 2 + 0.02), (bx1, 0.78 * h, w / 2), body)
     b.box((-l / 2, 0.0, -w / 2), (bx1 + 0.02, 0.72 * h, -w / 2 + 0.03), body)
-    b.tapered_box((-l / 2 + 0.005, 0.78 * h, -0.18 * w), (bx1 - 0.015, h, 0.18 * w), (-l / 2 + 0.01, -0.12 * w),
-                  (bx1 - 0.04, 0.12 * w), body)
+    b.tapered_box(
+        (-l / 2 + 0.005, 0.78 * h, -0.18 * w),
+        (bx1 - 0.015, h, 0.18 * w),
+        (-l / 2 + 0.01, -0.12 * w),
+        (bx1 - 0.04, 0.12 * w),
+        body,
+    )
     lr = min(0.33 * h, 0.25 * w)
-    b.cylinder(((bx1 + l / 2) / 2 - 0.002, 0.42 * h, 0.05 * w), "x", l / 2 - bx1 - 0.004, lr, lr * 0.95, lens,
-               cap_mat=glass, seg=18)
+    b.cylinder(
+        ((bx1 + l / 2) / 2 - 0.002, 0.42 * h, 0.05 * w),
+        "x",
+        l / 2 - bx1 - 0.004,
+        lr,
+        lr * 0.95,
+        lens,
+        cap_mat=glass,
+        seg=18,
+    )
     b.box((bx1 - 0.01, 0.0, 0.05 * w - 0.6 * lr), (bx1 + 0.004, 0.42 * h + lr, 0.05 * w + 0.6 * lr), body)
     b.cylinder((-l / 2 + 0.25 * l, 0.8 * h, -w / 2 + 0.02), "y", 0.01, 0.006, 0.006, button, seg=8)
 
@@ -138,8 +161,13 @@ def build_keyboard(b: MeshBuilder, size, rng, m: Materials) -> None:
     case = m.add(mt.pick(rng, [(0.03, 0.03, 0.03), (0.8, 0.8, 0.8), (0.3, 0.3, 0.32)]))
     keys = m.add((0.12, 0.12, 0.12) if rng.random() < 0.6 else (0.85, 0.85, 0.85), tx.TILES, 0.5, 50.0)
     b.tapered_box((-l / 2, 0.0, -w / 2), (l / 2, 0.6 * h, w / 2), (-l / 2, -w / 2), (l / 2, w / 2), case)
-    b.tapered_box((-l / 2 + 0.01, 0.6 * h, -w / 2 + 0.01), (l / 2 - 0.01, h, w / 2 - 0.01),
-                  (-l / 2 + 0.01, -w / 2 + 0.01), (l / 2 - 0.03, w / 2 - 0.01), keys)
+    b.tapered_box(
+        (-l / 2 + 0.01, 0.6 * h, -w / 2 + 0.01),
+        (l / 2 - 0.01, h, w / 2 - 0.01),
+        (-l / 2 + 0.01, -w / 2 + 0.01),
+        (l / 2 - 0.03, w / 2 - 0.01),
+        keys,
+    )
 
 
 def build_phone(b: MeshBuilder, size, rng, m: Materials) -> None:
@@ -147,7 +175,12 @@ def build_phone(b: MeshBuilder, size, rng, m: Materials) -> None:
     l, h, w = size
     case = m.add(mt.pick(rng, [(0.03, 0.03, 0.03), (0.7, 0.7, 0.72), (0.5, 0.1, 0.1), (0.1, 0.2, 0.4)]))
     lit = rng.random() < 0.4
-    scr = m.add((0.15, 0.2, 0.3) if lit else (0.01, 0.01, 0.015), tx.BLOTCH if lit else tx.FLAT, 0.5, 20.0,
-                flags=mt.EMISSIVE if lit else 0)
+    scr = m.add(
+        (0.15, 0.2, 0.3) if lit else (0.01, 0.01, 0.015),
+        tx.BLOTCH if lit else tx.FLAT,
+        0.5,
+        20.0,
+        flags=mt.EMISSIVE if lit else 0,
+    )
     b.box((-l / 2, 0.0, -w / 2), (l / 2, h - 0.0008, w / 2), case)
     b.box((-l / 2 + 0.004, h - 0.0008, -w / 2 + 0.003), (l / 2 - 0.004, h, w / 2 - 0.003), scr)

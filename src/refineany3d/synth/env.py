@@ -54,8 +54,9 @@ def sample_street_layout(rng: np.random.Generator) -> StreetLayout:
         park.append(left - 1.1)
         left -= 2.2
     sw = rng.uniform(2.0, 4.5)
-    return StreetLayout(lane_w, lanes, (left, right), park, [(left - sw, left), (right, right + sw)],
-                        urban=bool(rng.random() < 0.65))
+    return StreetLayout(
+        lane_w, lanes, (left, right), park, [(left - sw, left), (right, right + sw)], urban=bool(rng.random() < 0.65)
+    )
 
 
 def build_street(rng: np.random.Generator, lay: StreetLayout, m: Materials) -> MeshBuilder:
@@ -164,8 +165,9 @@ class RoomLayout:
 
     def floor(self) -> Footprint:
         cx, cz = (self.right - self.left) / 2, (self.depth + self.z_back) / 2
-        return Footprint(np.array([cx, cz]), np.eye(2),
-                         np.array([(self.right + self.left) / 2, (self.depth - self.z_back) / 2]))
+        return Footprint(
+            np.array([cx, cz]), np.eye(2), np.array([(self.right + self.left) / 2, (self.depth - self.z_back) / 2])
+        )
 
 
 def sample_room_layout(rng: np.random.Generator) -> RoomLayout:
@@ -179,9 +181,11 @@ def build_room(rng: np.random.Generator, lay: RoomLayout, m: Materials) -> MeshB
     """Floor (planks / tiles / carpet), three walls, ceiling, skirting, a window, a door, pictures."""
     b = MeshBuilder()
     kind = int(rng.integers(3))
-    floor_tex, floor_col, scale = ((tx.PLANKS, mt.pick(rng, mt.WOOD), 1.0 / rng.uniform(0.7, 1.0)),
-                                   (tx.TILES, mt.pick(rng, mt.PAINTED), 1.0 / rng.uniform(1.2, 2.4)),
-                                   (tx.FABRIC, mt.pick(rng, mt.FABRIC), 3.0))[kind]
+    floor_tex, floor_col, scale = (
+        (tx.PLANKS, mt.pick(rng, mt.WOOD), 1.0 / rng.uniform(0.7, 1.0)),
+        (tx.TILES, mt.pick(rng, mt.PAINTED), 1.0 / rng.uniform(1.2, 2.4)),
+        (tx.FABRIC, mt.pick(rng, mt.FABRIC), 3.0),
+    )[kind]
     floor = m.add(floor_col, floor_tex, 0.45, scale, flags=RECEIVES_SHADOW)
     wall = m.add(mt.pick(rng, mt.WALL), tx.BLOTCH, 0.06, 0.3)
     ceiling = m.add(mt.jitter(rng, (0.85, 0.85, 0.83)), tx.BLOTCH, 0.03, 0.3)
@@ -241,8 +245,11 @@ class TableLayout:
     wall_x: float
 
     def top(self) -> Footprint:
-        return Footprint(np.array([(self.x0 + self.x1) / 2, (self.z0 + self.z1) / 2]), np.eye(2),
-                         np.array([(self.x1 - self.x0) / 2, (self.z1 - self.z0) / 2]))
+        return Footprint(
+            np.array([(self.x0 + self.x1) / 2, (self.z0 + self.z1) / 2]),
+            np.eye(2),
+            np.array([(self.x1 - self.x0) / 2, (self.z1 - self.z0) / 2]),
+        )
 
 
 def sample_table_layout(rng: np.random.Generator) -> TableLayout:
@@ -250,17 +257,20 @@ def sample_table_layout(rng: np.random.Generator) -> TableLayout:
     half = rng.uniform(0.5, 1.0)
     off = rng.uniform(-0.3, 0.3)
     z1 = rng.uniform(0.9, 1.6)
-    return TableLayout(-half + off, half + off, -0.35, z1, rng.uniform(0.7, 0.78), z1 + rng.uniform(0.4, 2.5),
-                       rng.uniform(1.8, 3.0))
+    return TableLayout(
+        -half + off, half + off, -0.35, z1, rng.uniform(0.7, 0.78), z1 + rng.uniform(0.4, 2.5), rng.uniform(1.8, 3.0)
+    )
 
 
 def build_tabletop(rng: np.random.Generator, lay: TableLayout, m: Materials) -> MeshBuilder:
     """Table top (wood, paint or cloth) with legs, the floor below, back and side walls."""
     b = MeshBuilder()
     kind = int(rng.integers(3))
-    top_mat = (m.add(mt.pick(rng, mt.WOOD), tx.WOOD, 0.35, rng.uniform(1.0, 2.0), flags=RECEIVES_SHADOW),
-               m.add(mt.pick(rng, mt.PAINTED), tx.BLOTCH, 0.08, 2.0, flags=RECEIVES_SHADOW),
-               m.add(mt.pick(rng, mt.FABRIC), tx.FABRIC, 0.3, 12.0, flags=RECEIVES_SHADOW))[kind]
+    top_mat = (
+        m.add(mt.pick(rng, mt.WOOD), tx.WOOD, 0.35, rng.uniform(1.0, 2.0), flags=RECEIVES_SHADOW),
+        m.add(mt.pick(rng, mt.PAINTED), tx.BLOTCH, 0.08, 2.0, flags=RECEIVES_SHADOW),
+        m.add(mt.pick(rng, mt.FABRIC), tx.FABRIC, 0.3, 12.0, flags=RECEIVES_SHADOW),
+    )[kind]
     b.box((lay.x0, 0.0, lay.z0), (lay.x1, 0.035, lay.z1), top_mat)
     leg = m.add(mt.pick(rng, mt.WOOD + mt.METAL))
     for x in (lay.x0 + 0.05, lay.x1 - 0.1):

@@ -26,8 +26,11 @@ from .layout import sample_scene
 from .render import render
 
 STEP = {"street": 1.10, "room": 1.10, "tabletop": 0.55}  # x s_obj: <step_large> / <step_medium>
-PREFERRED = {"street": ("car", "van"), "room": ("chair", "cabinet", "night stand", "sofa", "desk", "table"),
-             "tabletop": ("laptop", "cereal box", "keyboard")}
+PREFERRED = {
+    "street": ("car", "van"),
+    "room": ("chair", "cabinet", "night stand", "sofa", "desk", "table"),
+    "tabletop": ("laptop", "cereal box", "keyboard"),
+}
 GT, FAR, NEAR = (60, 220, 60), (40, 40, 235), (235, 150, 30)  # BGR
 
 
@@ -61,8 +64,9 @@ def depth_error_picture(scene, frame, k: int, step: float) -> np.ndarray:
     box = scene.objects[k].box
     dz = step * box.s_obj
     draw_box(img, box.with_depth(box.depth + dz), scene.camera, Style(FAR, dashed=True), "too far")
-    draw_box(img, box.with_depth(max(box.depth - dz, 0.5 * box.depth)), scene.camera, Style(NEAR, dashed=True),
-             "too close")
+    draw_box(
+        img, box.with_depth(max(box.depth - dz, 0.5 * box.depth)), scene.camera, Style(NEAR, dashed=True), "too close"
+    )
     draw_box(img, box, scene.camera, Style(GT), f"GT {scene.objects[k].name}")
     text = f"solid: GT   dashed: moved along its ray by {step:.2f} s_obj = {dz:.2f} m (GT depth {box.depth:.2f} m)"
     draw_label(img, np.array([[4.0, 18.0]]), text, (255, 255, 255))

@@ -21,8 +21,17 @@ from ..geometry.camera import Camera
 from ..geometry.project import projected_envelope
 from . import raster
 from .catalog import CategorySpec, Composite, build_composite, regime_specs
-from .env import (RoomLayout, StreetLayout, TableLayout, build_room, build_street, build_tabletop,
-                  sample_room_layout, sample_street_layout, sample_table_layout)
+from .env import (
+    RoomLayout,
+    StreetLayout,
+    TableLayout,
+    build_room,
+    build_street,
+    build_tabletop,
+    sample_room_layout,
+    sample_street_layout,
+    sample_table_layout,
+)
 from .materials import Materials
 from .mesh import Mesh
 from .scene import Light, Look, PlacedObject, Scene, camera_rotation, footprint_of, pose_on_plane
@@ -61,13 +70,21 @@ def sample_light(regime: str, rng: np.random.Generator, cam_w: np.ndarray, exten
         overcast = rng.random() < 0.3
         sun = rng.uniform(0.3, 0.6) if overcast else rng.uniform(1.0, 1.6)
         amb = rng.uniform(0.5, 0.7) if overcast else rng.uniform(0.3, 0.45)
-        return Light(np.array([0.9, 0.95, 1.05]) * amb, sun_dir, np.array([1.05, 1.0, 0.9]) * sun,
-                     np.zeros(3), np.zeros(3), 1.0)
+        return Light(
+            np.array([0.9, 0.95, 1.05]) * amb, sun_dir, np.array([1.05, 1.0, 0.9]) * sun, np.zeros(3), np.zeros(3), 1.0
+        )
     warm = np.array([1.05, 1.0, 0.88]) * rng.uniform(0.9, 1.1)
-    point = np.array([rng.uniform(-0.5, 0.5) * extent, cam_w[1] - rng.uniform(0.3, 1.2),
-                      rng.uniform(0.3, 0.8) * extent])
-    return Light(warm * rng.uniform(0.3, 0.45), sun_dir, np.ones(3) * rng.uniform(0.1, 0.35), point,
-                 warm * rng.uniform(0.9, 1.5), extent)
+    point = np.array(
+        [rng.uniform(-0.5, 0.5) * extent, cam_w[1] - rng.uniform(0.3, 1.2), rng.uniform(0.3, 0.8) * extent]
+    )
+    return Light(
+        warm * rng.uniform(0.3, 0.45),
+        sun_dir,
+        np.ones(3) * rng.uniform(0.1, 0.35),
+        point,
+        warm * rng.uniform(0.9, 1.5),
+        extent,
+    )
 
 
 def sample_look(regime: str, rng: np.random.Generator, light: Light) -> Look:
@@ -77,13 +94,24 @@ def sample_look(regime: str, rng: np.random.Generator, light: Light) -> Look:
         bright = float(light.sun_rgb.mean()) > 0.7
         horizon = np.array([0.75, 0.8, 0.85]) if bright else np.array([0.6, 0.62, 0.65])
         zenith = np.array([0.25, 0.42, 0.8]) if bright else np.array([0.45, 0.47, 0.5])
-        sky = np.concatenate([horizon * rng.uniform(0.85, 1.1), zenith * rng.uniform(0.8, 1.1),
-                              [rng.uniform(150, 500), rng.uniform(0.0, 0.9)]])
+        sky = np.concatenate(
+            [
+                horizon * rng.uniform(0.85, 1.1),
+                zenith * rng.uniform(0.8, 1.1),
+                [rng.uniform(150, 500), rng.uniform(0.0, 0.9)],
+            ]
+        )
     else:
         sky = np.concatenate([np.full(3, 0.3), np.full(3, 0.3), [0.0, 0.0]])
     noise_offset = (int(rng.integers(512)), int(rng.integers(512)))
-    return Look(gain, float(rng.uniform(0.45, 0.8)), float(rng.uniform(0.05, 0.3)), float(rng.uniform(1.0, 3.5)),
-                noise_offset, sky)
+    return Look(
+        gain,
+        float(rng.uniform(0.45, 0.8)),
+        float(rng.uniform(0.05, 0.3)),
+        float(rng.uniform(1.0, 3.5)),
+        noise_offset,
+        sky,
+    )
 
 
 def sample_scene(regime: str, rng: np.random.Generator, width: int, height: int, allow_novel: bool) -> Scene:
@@ -93,8 +121,16 @@ def sample_scene(regime: str, rng: np.random.Generator, width: int, height: int,
     cam_w = np.array([0.0, -cam_h, 0.0])
     region, builder, extent = sample_environment(regime, rng, mats)
     light = sample_light(regime, rng, cam_w, extent)
-    scene = Scene(regime, cam, camera_rotation(pitch, roll), cam_w, builder.build(to_local=False), mats, light,
-                  sample_look(regime, rng, light))
+    scene = Scene(
+        regime,
+        cam,
+        camera_rotation(pitch, roll),
+        cam_w,
+        builder.build(to_local=False),
+        mats,
+        light,
+        sample_look(regime, rng, light),
+    )
     if isinstance(region, StreetLayout):
         scene.obstacles = list(region.obstacles)
     place_objects(scene, rng, region, regime_specs(regime, allow_novel))
@@ -315,4 +351,3 @@ def silhouette_pixels(obj: PlacedObject, box: Box3D, env: np.ndarray, cam: Camer
     j1, i1 = min(int(np.ceil(env[2])), cam.width - 1), min(int(np.ceil(env[3])), cam.height - 1)
     mask = raster.coverage(sx, sy, 0, len(sx), float(j0), float(i0), 1.0, i1 - i0 + 1, j1 - j0 + 1)
     return int(mask.sum())
-

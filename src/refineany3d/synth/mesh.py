@@ -15,15 +15,17 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
 VERT_DIM = 8  # x, y, z, nx, ny, nz, u, v
 
 # Omni3D corner order (see geometry.box.LOCAL_SIGNS); the 6 faces as corner quads.
-HEXA_SIGNS = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
-                       [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=np.float64)  # (8, 3)
+HEXA_SIGNS = np.array(
+    [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]],
+    dtype=np.float64,
+)  # (8, 3)
 HEXA_FACES = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [3, 2, 6, 7], [0, 3, 7, 4], [1, 2, 6, 5]])
 DESIGN_TO_LOCAL = np.diag([1.0, -1.0, -1.0])  # design (y up) -> Omni3D local (y down)
 
@@ -57,7 +59,7 @@ class Mesh:
     def positions(self) -> np.ndarray:
         return self.verts[:, :, :3]  # (T, 3, 3)
 
-    def transformed(self, R: np.ndarray, t: np.ndarray) -> "Mesh":
+    def transformed(self, R: np.ndarray, t: np.ndarray) -> Mesh:
         """Positions R p + t and normals R n; texture coordinates are kept."""
         v = self.verts.copy()
         v[:, :, :3] = self.verts[:, :, :3] @ R.T + t
@@ -65,7 +67,7 @@ class Mesh:
         return Mesh(v, self.mats)
 
     @staticmethod
-    def concat(meshes: list["Mesh"]) -> "Mesh":
+    def concat(meshes: list[Mesh]) -> Mesh:
         meshes = [m for m in meshes if m.n_tris]
         if not meshes:
             return Mesh(np.zeros((0, 3, VERT_DIM)), np.zeros(0, np.int32))
@@ -84,8 +86,14 @@ def face_normals(pos: np.ndarray) -> np.ndarray:
     np.cross is slow for many small calls)."""
     a = pos[:, 1] - pos[:, 0]
     c = pos[:, 2] - pos[:, 0]
-    n = np.stack([a[:, 1] * c[:, 2] - a[:, 2] * c[:, 1], a[:, 2] * c[:, 0] - a[:, 0] * c[:, 2],
-                  a[:, 0] * c[:, 1] - a[:, 1] * c[:, 0]], axis=1)
+    n = np.stack(
+        [
+            a[:, 1] * c[:, 2] - a[:, 2] * c[:, 1],
+            a[:, 2] * c[:, 0] - a[:, 0] * c[:, 2],
+            a[:, 0] * c[:, 1] - a[:, 1] * c[:, 0],
+        ],
+        axis=1,
+    )
     return n / np.maximum(np.sqrt((n * n).sum(axis=1, keepdims=True)), 1e-12)
 
 
@@ -120,7 +128,7 @@ def rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0], [0, 0, 1]])
 
 
-@lru_cache(maxsize=None)
+@cache
 def cylinder_template(seg: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Unit ring (seg, 3) in the xz plane, side triangle indices (2 seg, 3) into [lo ring, hi ring],
     and cap fan indices (seg, 3) for the lo and hi caps into [lo, hi, lo centre, hi centre]."""
@@ -133,7 +141,7 @@ def cylinder_template(seg: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarra
     return ring, side, caps
 
 
-@lru_cache(maxsize=None)
+@cache
 def sphere_template(seg: int, rings: int) -> tuple[np.ndarray, np.ndarray]:
     """Unit-sphere vertices (V, 3) on a (rings+1) x (seg+1) latitude/longitude grid and the
     triangle indices (T, 3) of its quads, without the degenerate slivers at the poles."""
@@ -192,12 +200,32 @@ class MeshBuilder:
         x0, y0, z0 = lo
         x1, y1, z1 = hi
         (tx0, tz0), (tx1, tz1) = top_lo_xz, top_hi_xz
-        corners = np.array([[x0, y0, z0], [x1, y0, z0], [tx1, y1, tz0], [tx0, y1, tz0],
-                            [x0, y0, z1], [x1, y0, z1], [tx1, y1, tz1], [tx0, y1, tz1]])
+        corners = np.array(
+            [
+                [x0, y0, z0],
+                [x1, y0, z0],
+                [tx1, y1, tz0],
+                [tx0, y1, tz0],
+                [x0, y0, z1],
+                [x1, y0, z1],
+                [tx1, y1, tz1],
+                [tx0, y1, tz1],
+            ]
+        )
         self.hexa(corners, mat)
 
-    def cylinder(self, centre, axis: str, length: float, r0: float, r1: float | None, mat: int,
-                 cap_mat: int | None = None, seg: int = 12, caps: bool = True) -> None:
+    def cylinder(
+        self,
+        centre,
+        axis: str,
+        length: float,
+        r0: float,
+        r1: float | None,
+        mat: int,
+        cap_mat: int | None = None,
+        seg: int = 12,
+        caps: bool = True,
+    ) -> None:
         """Cylinder or frustum centred at `centre` along `axis`, radius r0 at the -axis end and r1
         at the +axis end; smooth side normals, flat caps (cap_mat defaults to mat)."""
         r1 = r0 if r1 is None else r1

@@ -27,8 +27,9 @@ def bar(b: MeshBuilder, p, q, thick: float, mat: int, thick_z: float | None = No
         b.box((0.0, -thick / 2, -tz / 2), (length, thick / 2, tz / 2), mat)
 
 
-def wheels(b: MeshBuilder, xs, radius: float, tyre_w: float, half_track: float, tyre: int, hub: int,
-           seg: int = 12) -> None:
+def wheels(
+    b: MeshBuilder, xs, radius: float, tyre_w: float, half_track: float, tyre: int, hub: int, seg: int = 12
+) -> None:
     """Pairs of wheels (axis along z) touching y = 0, at the given x positions."""
     for x in xs:
         for side in (-1.0, 1.0):
@@ -43,16 +44,28 @@ def glass_quad(b: MeshBuilder, corners, normal, mat: int, offset: float = 0.004)
     b.quad(np.asarray(corners, dtype=np.float64) + offset * n, mat)
 
 
-def side_windows(b: MeshBuilder, x0: float, x1: float, y0: float, y1: float, half_w: float, mat: int,
-                 depth: float = 0.004) -> None:
+def side_windows(
+    b: MeshBuilder, x0: float, x1: float, y0: float, y1: float, half_w: float, mat: int, depth: float = 0.004
+) -> None:
     """Window bands on both sides (z = +-half_w), protruding `depth`."""
     for side in (-1.0, 1.0):
         z_in, z_out = side * (half_w - 0.002), side * (half_w + depth)
         b.box((x0, y0, min(z_in, z_out)), (x1, y1, max(z_in, z_out)), mat)
 
 
-def drawer_fronts(b: MeshBuilder, x_face: float, rows: int, cols: int, y0: float, y1: float, z0: float,
-                  z1: float, front: int, handle: int, gap: float = 0.008) -> None:
+def drawer_fronts(
+    b: MeshBuilder,
+    x_face: float,
+    rows: int,
+    cols: int,
+    y0: float,
+    y1: float,
+    z0: float,
+    z1: float,
+    front: int,
+    handle: int,
+    gap: float = 0.008,
+) -> None:
     """A grid of drawer/door fronts on the face x = x_face (protruding 8 mm) with small handles."""
     hy, hz = (y1 - y0) / rows, (z1 - z0) / cols
     for r in range(rows):
@@ -73,8 +86,19 @@ def legs(b: MeshBuilder, x: float, z: float, y_top: float, thick: float, mat: in
             b.box((cx - thick / 2, 0.0, cz - thick / 2), (cx + thick / 2, y_top, cz + thick / 2), mat)
 
 
-def open_vessel(b: MeshBuilder, x: float, h: float, r_bottom: float, r_top: float, outer: int, inner: int,
-                floor_mat: int | None = None, wall: float = 0.08, floor_y: float = 0.15, seg: int = 16) -> None:
+def open_vessel(
+    b: MeshBuilder,
+    x: float,
+    h: float,
+    r_bottom: float,
+    r_top: float,
+    outer: int,
+    inner: int,
+    floor_mat: int | None = None,
+    wall: float = 0.08,
+    floor_y: float = 0.15,
+    seg: int = 16,
+) -> None:
     """An open container standing on y = 0 at (x, 0): outer wall with a bottom, a rim, an inner
     wall down to an inner floor at floor_y * h (floor_mat: e.g. a drink), so it looks hollow."""
     ri_top, ri_bot = r_top * (1 - wall), r_bottom * (1 - wall) + (r_top - r_bottom) * floor_y * (1 - wall)

@@ -35,8 +35,10 @@ class Preset:
 
     def __post_init__(self) -> None:
         if self.images < 0 or self.novel_camera_images < 0:
-            raise SynthError(f"image counts must be >= 0, got images={self.images}, "
-                             f"novel_camera_images={self.novel_camera_images}")
+            raise SynthError(
+                f"image counts must be >= 0, got images={self.images}, "
+                f"novel_camera_images={self.novel_camera_images}"
+            )
         if self.images > MAX_IMAGES:
             raise SynthError(f"at most {MAX_IMAGES} images per sub-dataset, got {self.images}")
         if self.width < 16 or self.height < 16:

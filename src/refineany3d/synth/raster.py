@@ -168,8 +168,11 @@ def coverage(sx, sy, t0, t1, x_lo, y_lo, stride, Hc, Wc):
             ja, jb = span_indices(lo, hi, x_lo, stride, j0, j1)
             for j in range(ja, jb + 1):
                 px = x_lo + j * stride
-                if (edge(x1, y1, x2, y2, px, py) * sgn >= 0.0 and edge(x2, y2, x0, y0, px, py) * sgn >= 0.0
-                        and edge(x0, y0, x1, y1, px, py) * sgn >= 0.0):
+                if (
+                    edge(x1, y1, x2, y2, px, py) * sgn >= 0.0
+                    and edge(x2, y2, x0, y0, px, py) * sgn >= 0.0
+                    and edge(x0, y0, x1, y1, px, py) * sgn >= 0.0
+                ):
                     mask[i, j] = 1
     return mask
 
@@ -208,7 +211,7 @@ def sample_texture(tex, level, u, v):
     i0, j0 = int(iv) & mask, int(iu) & mask
     i1, j1 = (i0 + 1) & mask, (j0 + 1) & mask
     t = tex[level]
-    return ((1 - av) * ((1 - au) * t[i0, j0] + au * t[i0, j1]) + av * ((1 - au) * t[i1, j0] + au * t[i1, j1]))
+    return (1 - av) * ((1 - au) * t[i0, j0] + au * t[i0, j1]) + av * ((1 - au) * t[i1, j0] + au * t[i1, j1])
 
 
 @njit(cache=True, fastmath=True)
@@ -307,7 +310,7 @@ def contact_shadows(invz, tid, tri_mat, materials, Kinv, R_wc, cam_w, blobs, rec
                 across = s * dx + c * dz
                 ex, ez = max(abs(along) - hl, 0.0), max(abs(across) - hw, 0.0)
                 d = math.sqrt(ex * ex + ez * ez)
-                shadow[i, j] *= 1.0 - strength * math.exp(-(d / soft) ** 2)
+                shadow[i, j] *= 1.0 - strength * math.exp(-((d / soft) ** 2))
 
 
 @njit(cache=True, fastmath=True)

@@ -109,8 +109,22 @@ def render(scene: Scene, camera: Camera | None = None) -> Frame:
     blobs, rects = shadow_blobs(scene, cam)
     raster.contact_shadows(invz, tid, mats, materials, Kinv, scene.R_wc, scene.cam_w, blobs, rects, shadow)
     rgb = np.zeros((H, W, 3), np.float32)
-    raster.shade(invz, tid, bary, verts, mats, materials, texture_bank(), shadow, light_vector(scene),
-                 scene.look.sky, Kinv, scene.R_wc, cam.fx, rgb)
+    raster.shade(
+        invz,
+        tid,
+        bary,
+        verts,
+        mats,
+        materials,
+        texture_bank(),
+        shadow,
+        light_vector(scene),
+        scene.look.sky,
+        Kinv,
+        scene.R_wc,
+        cam.fx,
+        rgb,
+    )
     image = expose(rgb, scene, cam)
     depth = np.where(tid >= 0, 1.0 / np.maximum(invz, 1e-12), 0.0).astype(np.float32)
     counts = np.bincount(objs[objs >= 0], minlength=len(scene.objects))  # objects come first, in order
@@ -124,7 +138,15 @@ def expose(rgb: np.ndarray, scene: Scene, cam: Camera) -> np.ndarray:
     sigma = look.blur_sigma * max(cam.width / 640.0, 0.5)
     rgb = cv2.GaussianBlur(rgb, (0, 0), sigma)
     out = np.empty(rgb.shape, np.uint8)
-    raster.finish(rgb, look.gain.astype(np.float32), GAMMA_LUT, sensor_noise_tile(), look.noise_offset[0],
-                  look.noise_offset[1], look.noise_sigma, look.vignette, out)
+    raster.finish(
+        rgb,
+        look.gain.astype(np.float32),
+        GAMMA_LUT,
+        sensor_noise_tile(),
+        look.noise_offset[0],
+        look.noise_offset[1],
+        look.noise_sigma,
+        look.vignette,
+        out,
+    )
     return out
-

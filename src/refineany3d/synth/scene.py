@@ -61,7 +61,7 @@ class Footprint:
         s = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], dtype=np.float64)
         return self.centre + (s * self.half) @ self.axes  # (4, 2)
 
-    def overlaps(self, other: "Footprint", margin: float = 0.0) -> bool:
+    def overlaps(self, other: Footprint, margin: float = 0.0) -> bool:
         """Separating-axis test of two oriented rectangles grown by margin."""
         d = other.centre - self.centre
         reach = float(np.sqrt(self.half @ self.half) + np.sqrt(other.half @ other.half)) + margin
@@ -74,7 +74,7 @@ class Footprint:
                 return False
         return True
 
-    def contains(self, other: "Footprint", inset: float = 0.0) -> bool:
+    def contains(self, other: Footprint, inset: float = 0.0) -> bool:
         """All corners of other inside self shrunk by inset."""
         local = (other.corners() - self.centre) @ self.axes.T  # (4, 2) in self's axes
         return bool(np.all(np.abs(local) <= self.half - inset))

@@ -53,9 +53,16 @@ def quantiles(x: list[float]) -> dict:
         return {"n": 0}
     a = np.asarray(x, dtype=np.float64)
     q = np.quantile(a, [0.0, 0.05, 0.25, 0.5, 0.75, 1.0])
-    return {"n": int(a.size), "mean": round(float(a.mean()), 4), "min": round(float(q[0]), 4),
-            "p05": round(float(q[1]), 4), "p25": round(float(q[2]), 4), "median": round(float(q[3]), 4),
-            "p75": round(float(q[4]), 4), "max": round(float(q[5]), 4)}
+    return {
+        "n": int(a.size),
+        "mean": round(float(a.mean()), 4),
+        "min": round(float(q[0]), 4),
+        "p05": round(float(q[1]), 4),
+        "p25": round(float(q[2]), 4),
+        "median": round(float(q[3]), 4),
+        "p75": round(float(q[4]), 4),
+        "max": round(float(q[5]), 4),
+    }
 
 
 def clean_objects(ds: Omni3DDataset):
@@ -74,8 +81,12 @@ def iou_tight_proj(objs) -> dict:
     def pool(keep) -> list[float]:
         return [v for name, vals in ious.items() if keep(BY_NAME[name]) for v in vals]
 
-    return {"boxy": quantiles(pool(lambda c: c.boxy)), "rigid": quantiles(pool(lambda c: c.rigid)),
-            "all": quantiles(pool(lambda c: True)), "per_category": {k: quantiles(v) for k, v in sorted(ious.items())}}
+    return {
+        "boxy": quantiles(pool(lambda c: c.boxy)),
+        "rigid": quantiles(pool(lambda c: c.rigid)),
+        "all": quantiles(pool(lambda c: True)),
+        "per_category": {k: quantiles(v) for k, v in sorted(ious.items())},
+    }
 
 
 def fitting_bias(objs, max_objects: int = 400) -> dict:

@@ -26,14 +26,14 @@ def periodic_noise(rng: np.random.Generator, cells: int, size: int = SIZE) -> np
     with wrap-around (tile 3x3, cubic resize, keep the middle)."""
     grid = rng.uniform(-1.0, 1.0, (cells, cells)).astype(np.float32)  # (c, c)
     big = cv2.resize(np.tile(grid, (3, 3)), (3 * size, 3 * size), interpolation=cv2.INTER_CUBIC)
-    return big[size:2 * size, size:2 * size]  # (S, S)
+    return big[size : 2 * size, size : 2 * size]  # (S, S)
 
 
 def fractal(rng: np.random.Generator, base_cells: int, octaves: int, gain: float = 0.5) -> np.ndarray:
     """Sum of `octaves` periodic noises, each twice as fine and `gain` times as strong."""
     out, amp, total = np.zeros((SIZE, SIZE), np.float32), 1.0, 0.0
     for o in range(octaves):
-        out += amp * periodic_noise(rng, min(base_cells * 2 ** o, SIZE))
+        out += amp * periodic_noise(rng, min(base_cells * 2**o, SIZE))
         total, amp = total + amp, amp * gain
     return out / total  # (S, S)
 
@@ -133,8 +133,8 @@ def texture_bank() -> np.ndarray:
     for i, tex in enumerate(base):
         for lvl in range(LEVELS):
             tiled = np.tile(tex, (3, 3))  # blur with wrap-around, so tiles stay seamless
-            blurred = tiled if lvl == 0 else cv2.GaussianBlur(tiled, (0, 0), 2.0 ** lvl)
-            bank[i, lvl] = blurred[SIZE:2 * SIZE, SIZE:2 * SIZE]
+            blurred = tiled if lvl == 0 else cv2.GaussianBlur(tiled, (0, 0), 2.0**lvl)
+            bank[i, lvl] = blurred[SIZE : 2 * SIZE, SIZE : 2 * SIZE]
     return bank
 
 

@@ -42,8 +42,11 @@ from .render import render
 from .stats import dataset_stats
 
 NAMES = {"street": "SynthStreet", "room": "SynthRoom", "tabletop": "SynthTabletop"}
-SOURCES = {"street": "KITTI/nuScenes-like street", "room": "SUN RGB-D/ARKitScenes-like room",
-           "tabletop": "Objectron-like tabletop"}
+SOURCES = {
+    "street": "KITTI/nuScenes-like street",
+    "room": "SUN RGB-D/ARKitScenes-like room",
+    "tabletop": "Objectron-like tabletop",
+}
 VERSION = "1.0"
 DEPTH_SCALE = 256.0  # depth PNG value = round(metres * 256); 0 = no surface or >= 256 m
 URL = "docs/synthetic.md (refineany3d synth)"
@@ -100,8 +103,9 @@ def encode_depth(depth: np.ndarray) -> bytes:
     """uint16 PNG, value = round(z * 256) (z = camera-frame depth in metres), 0 = none / >= 256 m."""
     q = np.round(depth.astype(np.float64) * DEPTH_SCALE)
     q = np.where((q > 0) & (q < 65536), q, 0).astype(np.uint16)
-    ok, buf = cv2.imencode(".png", q, [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY,
-                                       cv2.IMWRITE_PNG_STRATEGY_RLE])
+    ok, buf = cv2.imencode(
+        ".png", q, [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    )
     if not ok:
         raise SynthError("cannot encode a depth map")
     return buf.tobytes()
@@ -118,17 +122,32 @@ def decode_depth(path: str | Path) -> np.ndarray:
 def render_task(task: Task) -> tuple[dict, list[dict]]:
     """Sample the scene, render it (rescaled camera for novel-camera files), write image + depth,
     and return the image record and its annotations (ids filled in)."""
-    scene = sample_scene(task.regime, scene_seed(task.seed, task.regime, task.scene_split, task.index),
-                         task.width, task.height, allow_novel=task.scene_split != "train")
+    scene = sample_scene(
+        task.regime,
+        scene_seed(task.seed, task.regime, task.scene_split, task.index),
+        task.width,
+        task.height,
+        allow_novel=task.scene_split != "train",
+    )
     cam = scene.camera if task.scale == 1.0 else scene.camera.scaled(task.scale)
     frame = render(scene, cam)
     root = Path(task.root)
     atomic_write_bytes(root / task.rel_path("image"), encode_image(frame.image, task.image_format, task.jpeg_quality))
     atomic_write_bytes(root / task.rel_path("depth"), encode_depth(frame.depth))
-    image = {"id": task.image_id, "dataset_id": task.dataset_id, "width": cam.width, "height": cam.height,
-             "file_path": task.rel_path("image"), "K": cam.K.tolist(), "src_90_rotate": 0, "src_flagged": False,
-             "depth_path": task.rel_path("depth"), "scene_index": task.index, "camera_scale": task.scale,
-             "hidden_objects_dropped": scene.hidden_dropped}
+    image = {
+        "id": task.image_id,
+        "dataset_id": task.dataset_id,
+        "width": cam.width,
+        "height": cam.height,
+        "file_path": task.rel_path("image"),
+        "K": cam.K.tolist(),
+        "src_90_rotate": 0,
+        "src_flagged": False,
+        "depth_path": task.rel_path("depth"),
+        "scene_index": task.index,
+        "camera_scale": task.scale,
+        "hidden_objects_dropped": scene.hidden_dropped,
+    }
     anns = annotate(scene, cam, frame)
     for k, ann in enumerate(anns):
         ann.update(id=task.image_id * 100 + k, image_id=task.image_id, dataset_id=task.dataset_id)
@@ -139,16 +158,24 @@ def plan(preset: Preset, seed: int, root: Path, regimes: tuple[str, ...]) -> lis
     """Every image of every file, in file order (regime, split, index)."""
     tasks = []
     sizes = preset.split_sizes()
-    common = dict(width=preset.width, height=preset.height, seed=seed, root=str(root),
-                  image_format=preset.image_format, jpeg_quality=preset.jpeg_quality)
+    common = dict(
+        width=preset.width,
+        height=preset.height,
+        seed=seed,
+        root=str(root),
+        image_format=preset.image_format,
+        jpeg_quality=preset.jpeg_quality,
+    )
     for regime in regimes:
         for split in SPLITS:
             did = dataset_id(regime, SPLIT_CODE[split])
             tasks += [Task(regime, split, split, i, did, 1.0, **common) for i in range(sizes[split])]
         for k, s in enumerate(preset.novel_camera_scales):
             did = dataset_id(regime, 3 + k)
-            tasks += [Task(regime, f"test_{scale_tag(s)}", "test", i, did, float(s), **common)
-                      for i in range(preset.novel_camera_count())]
+            tasks += [
+                Task(regime, f"test_{scale_tag(s)}", "test", i, did, float(s), **common)
+                for i in range(preset.novel_camera_count())
+            ]
     return tasks
 
 
@@ -195,8 +222,10 @@ class SynthSummary:
         n_ann = sum(f["annotations"] for p, f in self.files.items() if not p.endswith("_test_novel.json"))
         rate = self.n_rendered / self.seconds if self.seconds > 0 else 0.0
         stale = f", {self.removed_stale} stale files of an earlier run removed" if self.removed_stale else ""
-        return (f"synth: {self.n_rendered} images rendered ({rate:.1f} img/s), {len(self.files)} JSON files, "
-                f"{n_ann} annotations (test_novel files not counted again){stale} -> {self.root}")
+        return (
+            f"synth: {self.n_rendered} images rendered ({rate:.1f} img/s), {len(self.files)} JSON files, "
+            f"{n_ann} annotations (test_novel files not counted again){stale} -> {self.root}"
+        )
 
 
 def check_output(root: Path) -> None:
@@ -210,8 +239,14 @@ def check_output(root: Path) -> None:
         raise SynthError(f"output folder {root} is not writable: {e.strerror or e}") from None
 
 
-def generate(root: str | Path, preset: Preset, seed: int = 0, workers: int = 2,
-             regimes: tuple[str, ...] = REGIMES, progress: bool = True) -> SynthSummary:
+def generate(
+    root: str | Path,
+    preset: Preset,
+    seed: int = 0,
+    workers: int = 2,
+    regimes: tuple[str, ...] = REGIMES,
+    progress: bool = True,
+) -> SynthSummary:
     """Render every split of every regime under root and write the Omni3D JSONs (see module doc)."""
     root = Path(root)
     unknown = [r for r in regimes if r not in REGIMES]
@@ -245,15 +280,19 @@ def file_plan(preset: Preset, regimes) -> list[tuple[str, str, int]]:
     out = []
     for regime in regimes:
         out += [(regime, split, dataset_id(regime, SPLIT_CODE[split])) for split in SPLITS]
-        out += [(regime, f"test_{scale_tag(s)}", dataset_id(regime, 3 + k))
-                for k, s in enumerate(preset.novel_camera_scales)]
+        out += [
+            (regime, f"test_{scale_tag(s)}", dataset_id(regime, 3 + k))
+            for k, s in enumerate(preset.novel_camera_scales)
+        ]
     return out
 
 
 def assemble(tasks: list[Task], results, preset: Preset, seed: int, regimes) -> dict[str, Omni3DDataset]:
     """One dataset per planned file (images in task order), plus the derived test_novel files."""
-    out = {f"{NAMES[r]}_{split}": empty_dataset(r, split, did, preset, seed)
-           for r, split, did in file_plan(preset, regimes)}
+    out = {
+        f"{NAMES[r]}_{split}": empty_dataset(r, split, did, preset, seed)
+        for r, split, did in file_plan(preset, regimes)
+    }
     for task, (image, anns) in zip(tasks, results):
         ds = out[f"{NAMES[task.regime]}_{task.split}"]
         ds.images.append(image)
@@ -266,12 +305,23 @@ def assemble(tasks: list[Task], results, preset: Preset, seed: int, regimes) -> 
 def empty_dataset(regime: str, split: str, did: int, preset: Preset, seed: int) -> Omni3DDataset:
     """A file with its info, categories (no novel ones in train) and the `synth` provenance key."""
     names = base_names(regime) + ([] if split == "train" else novel_names(regime))
-    info = {"id": did, "source": NAMES[regime], "name": NAMES[regime], "split": split, "version": VERSION,
-            "url": URL}
-    extra = {"synth": {"regime": regime, "description": SOURCES[regime], "preset": preset.name, "seed": seed,
-                       "novel_categories": novel_names(regime),
-                       "depth": {"path_key": "depth_path", "format": "png uint16", "scale": DEPTH_SCALE,
-                                 "unit": "metres = value / scale, camera-frame z", "zero": "no surface"}}}
+    info = {"id": did, "source": NAMES[regime], "name": NAMES[regime], "split": split, "version": VERSION, "url": URL}
+    extra = {
+        "synth": {
+            "regime": regime,
+            "description": SOURCES[regime],
+            "preset": preset.name,
+            "seed": seed,
+            "novel_categories": novel_names(regime),
+            "depth": {
+                "path_key": "depth_path",
+                "format": "png uint16",
+                "scale": DEPTH_SCALE,
+                "unit": "metres = value / scale, camera-frame z",
+                "zero": "no surface",
+            },
+        }
+    }
     return Omni3DDataset(info, [], categories_json(names), [], extra=extra)
 
 

@@ -31,13 +31,12 @@ Specs (`make_vlm_decider`, also accepted by refineany3d.refine.backends.make_dec
 from __future__ import annotations
 
 import base64
-import json
 import logging
 import random
 import time
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import httpx
@@ -66,8 +65,16 @@ class ServerConfigError(RefineAny3DError, RuntimeError):
 class VLMDecider:
     """The trained VLM, in process."""
 
-    def __init__(self, model_dir: str | Path, use_cot: bool | None = None, max_cot_tokens: int | None = None,
-                 batch_size: int = 16, device: str = "auto", dtype: str = "auto", attn: str = "auto") -> None:
+    def __init__(
+        self,
+        model_dir: str | Path,
+        use_cot: bool | None = None,
+        max_cot_tokens: int | None = None,
+        batch_size: int = 16,
+        device: str = "auto",
+        dtype: str = "auto",
+        attn: str = "auto",
+    ) -> None:
         """use_cot None = the folder's default (the contract's infer_use_cot)."""
         if not Path(model_dir).is_dir():
             raise DataError(model_dir, None, "VLM folder not found (vlm:DIR names an exported refiner or a run folder)")
@@ -94,8 +101,16 @@ class VLMDecider:
         return [Decision(r.action) for r in res]
 
     def describe(self) -> dict:
-        return {"backend": "vlm", "name": self.name, "model": str(self.rt.folder), "scheme": self.rt.scheme.name,
-                "use_cot": self.use_cot, "label": self.rt.label, "stand_in": False, **self.stats}
+        return {
+            "backend": "vlm",
+            "name": self.name,
+            "model": str(self.rt.folder),
+            "scheme": self.rt.scheme.name,
+            "use_cot": self.use_cot,
+            "label": self.rt.label,
+            "stand_in": False,
+            **self.stats,
+        }
 
 
 def image_data_url(image_rgb: np.ndarray) -> str:
@@ -110,8 +125,13 @@ def read_contract(contract: str | Path | None) -> dict:
     """The exported folder's action_tokens.json (a folder or the file), else the factored defaults."""
     if contract is None:
         scheme = get_scheme("factored")
-        return {"scheme": scheme.name, "instruction": scheme.instruction, "image_side": 320, "max_cot_tokens": 160,
-                "label": ""}
+        return {
+            "scheme": scheme.name,
+            "instruction": scheme.instruction,
+            "image_side": 320,
+            "max_cot_tokens": 160,
+            "label": "",
+        }
     from ..io.omni3d import read_json
 
     path = Path(contract)
@@ -126,10 +146,22 @@ def read_contract(contract: str | Path | None) -> dict:
 class VLLMDecider:
     """Client of an OpenAI-compatible server that serves the exported refiner."""
 
-    def __init__(self, base_url: str, model: str = "refiner", contract: str | Path | None = None,
-                 api_key: str | None = None, *, use_cot: bool = True, max_cot_tokens: int | None = None,
-                 timeout_s: float = 60.0, max_retries: int = 3, backoff_s: float = 0.5, malformed_retries: int = 1,
-                 concurrency: int = 8, seed: int = 0) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        model: str = "refiner",
+        contract: str | Path | None = None,
+        api_key: str | None = None,
+        *,
+        use_cot: bool = True,
+        max_cot_tokens: int | None = None,
+        timeout_s: float = 60.0,
+        max_retries: int = 3,
+        backoff_s: float = 0.5,
+        malformed_retries: int = 1,
+        concurrency: int = 8,
+        seed: int = 0,
+    ) -> None:
         self.contract = read_contract(contract)
         self.scheme = get_scheme(self.contract["scheme"])
         self.base_url, self.model, self.use_cot = base_url.rstrip("/"), model, use_cot
@@ -139,8 +171,12 @@ class VLLMDecider:
         self.timeout_s, self.max_retries, self.backoff_s = float(timeout_s), int(max_retries), float(backoff_s)
         self.malformed_retries, self.concurrency, self.seed = int(malformed_retries), max(1, int(concurrency)), seed
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
-        self._client = httpx.Client(base_url=self.base_url, headers=headers, timeout=httpx.Timeout(self.timeout_s),
-                                    limits=httpx.Limits(max_connections=self.concurrency))
+        self._client = httpx.Client(
+            base_url=self.base_url,
+            headers=headers,
+            timeout=httpx.Timeout(self.timeout_s),
+            limits=httpx.Limits(max_connections=self.concurrency),
+        )
         kind = "vllm-tiny" if self.contract.get("label") else "vllm"
         self.name = f"{kind}:{model}" + ("" if use_cot else ":no-cot")
         self.stats = {"requests": 0, "retries": 0, "malformed": 0, "fallback_ok": 0}
@@ -152,10 +188,19 @@ class VLLMDecider:
         self._client.close()
 
     def describe(self) -> dict:
-        return {"backend": "vllm", "name": self.name, "base_url": self.shown_url, "model": self.model,
-                "scheme": self.scheme.name, "use_cot": self.use_cot, "timeout_s": self.timeout_s,
-                "max_retries": self.max_retries, "label": self.contract.get("label", ""), "stand_in": False,
-                **self.stats}
+        return {
+            "backend": "vllm",
+            "name": self.name,
+            "base_url": self.shown_url,
+            "model": self.model,
+            "scheme": self.scheme.name,
+            "use_cot": self.use_cot,
+            "timeout_s": self.timeout_s,
+            "max_retries": self.max_retries,
+            "label": self.contract.get("label", ""),
+            "stand_in": False,
+            **self.stats,
+        }
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
         images = [q.image for q in queries]
@@ -179,12 +224,20 @@ class VLLMDecider:
 
     def request_body(self, image: np.ndarray) -> dict:
         side = int(self.contract.get("image_side", 320))
-        content = [{"type": "image_url", "image_url": {"url": image_data_url(prepare_image(image, side))}},
-                   {"type": "text", "text": self.contract["instruction"]}]
+        content = [
+            {"type": "image_url", "image_url": {"url": image_data_url(prepare_image(image, side))}},
+            {"type": "text", "text": self.contract["instruction"]},
+        ]
         messages = [{"role": "user", "content": content}]
-        body = {"model": self.model, "messages": messages, "temperature": 0.0, "seed": self.seed,
-                "max_tokens": self.max_cot_tokens + 3 if self.use_cot else 3,
-                "skip_special_tokens": False, "spaces_between_special_tokens": False}
+        body = {
+            "model": self.model,
+            "messages": messages,
+            "temperature": 0.0,
+            "seed": self.seed,
+            "max_tokens": self.max_cot_tokens + 3 if self.use_cot else 3,
+            "skip_special_tokens": False,
+            "spaces_between_special_tokens": False,
+        }
         if not self.use_cot:
             messages.append({"role": "assistant", "content": NO_COT_PREFILL})
             body.update({"continue_final_message": True, "add_generation_prompt": False})
@@ -200,7 +253,7 @@ class VLLMDecider:
                 if attempt == self.max_retries:
                     break
                 self.stats["retries"] += 1
-                delay = min(self.backoff_s * 2 ** attempt, 30.0) * (0.75 + 0.5 * random.random())
+                delay = min(self.backoff_s * 2**attempt, 30.0) * (0.75 + 0.5 * random.random())
                 log.info("vllm: try %d failed (%s); retrying in %.2f s", attempt + 1, last, delay)
                 time.sleep(delay)
         raise VLLMUnavailable(f"{self.shown_url}: no answer after {self.max_retries + 1} tries: {last}")
@@ -250,5 +303,3 @@ def make_vlm_decider(spec: str, threads: int | None = None, **options):
 def vlm_factory(spec: str, threads: int = 2, seed: int = 0, **_):
     """The registry's factory for the four VLM prefixes (refine.backends registers it by name)."""
     return make_vlm_decider(spec, threads=threads)
-
-

@@ -19,13 +19,20 @@ Nothing here touches the hub: every from_pretrained call is local_files_only.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import torch
 
-SPECIAL_TOKENS = ("<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>",
-                  "<|image_pad|>", "<|video_pad|>")
+SPECIAL_TOKENS = (
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+)
 CHAT_TEMPLATE = (
     "{%- for message in messages -%}"
     "<|im_start|>{{ message['role'] }}\n"
@@ -39,8 +46,13 @@ CHAT_TEMPLATE = (
     "{%- endfor -%}"
     "{%- if add_generation_prompt -%}<|im_start|>assistant\n{%- endif -%}"
 )
-QWEN3VL_IMAGE = {"patch_size": 16, "temporal_patch_size": 2, "merge_size": 2,
-                 "image_mean": [0.5, 0.5, 0.5], "image_std": [0.5, 0.5, 0.5]}
+QWEN3VL_IMAGE = {
+    "patch_size": 16,
+    "temporal_patch_size": 2,
+    "merge_size": 2,
+    "image_mean": [0.5, 0.5, 0.5],
+    "image_std": [0.5, 0.5, 0.5],
+}
 TINY_MARKER = "refineany3d_tiny.json"
 
 
@@ -52,16 +64,28 @@ def train_tokenizer(corpus: Iterable[str], vocab_size: int = 2000):
 
     tok = Tokenizer(models.BPE(unk_token=None, byte_fallback=False, fuse_unk=False))
     tok.normalizer = normalizers.NFC()
-    tok.pre_tokenizer = pre_tokenizers.Sequence([
-        pre_tokenizers.Split(Regex(PRETOKENIZE_REGEX), behavior="isolated", invert=False),
-        pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False)])
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [
+            pre_tokenizers.Split(Regex(PRETOKENIZE_REGEX), behavior="isolated", invert=False),
+            pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
+        ]
+    )
     tok.decoder = decoders.ByteLevel()
-    trainer = trainers.BpeTrainer(vocab_size=vocab_size, special_tokens=list(SPECIAL_TOKENS), show_progress=False,
-                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet())
+    trainer = trainers.BpeTrainer(
+        vocab_size=vocab_size,
+        special_tokens=list(SPECIAL_TOKENS),
+        show_progress=False,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+    )
     tok.train_from_iterator(list(corpus), trainer=trainer)
-    return PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>",
-                                   extra_special_tokens=list(SPECIAL_TOKENS[1:]), chat_template=CHAT_TEMPLATE,
-                                   model_max_length=32768)
+    return PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        eos_token="<|im_end|>",
+        pad_token="<|endoftext|>",
+        extra_special_tokens=list(SPECIAL_TOKENS[1:]),
+        chat_template=CHAT_TEMPLATE,
+        model_max_length=32768,
+    )
 
 
 def build_processor(tokenizer):
@@ -72,8 +96,9 @@ def build_processor(tokenizer):
     size = {"shortest_edge": 64 * 32 * 32, "longest_edge": 16384 * 32 * 32}
     ip = Qwen2VLImageProcessor(size=size, **QWEN3VL_IMAGE)
     vp = Qwen3VLVideoProcessor(size=size, **QWEN3VL_IMAGE)
-    return Qwen3VLProcessor(image_processor=ip, tokenizer=tokenizer, video_processor=vp,
-                            chat_template=tokenizer.chat_template)
+    return Qwen3VLProcessor(
+        image_processor=ip, tokenizer=tokenizer, video_processor=vp, chat_template=tokenizer.chat_template
+    )
 
 
 def round_up(n: int, multiple: int) -> int:
@@ -88,21 +113,44 @@ def tiny_config(tokenizer, sizes):
     half = head_dim // 2  # mrope_section must sum to head_dim / 2 (the default assumes head_dim 128)
     t = half - 2 * (half * 5 // 16)
     section = [t, half * 5 // 16, half * 5 // 16]
-    text = {"vocab_size": round_up(len(tokenizer) + sizes.reserved_rows, sizes.pad_vocab_to),
-            "hidden_size": sizes.hidden_size, "intermediate_size": sizes.intermediate_size,
-            "num_hidden_layers": sizes.num_layers,
-            "num_attention_heads": sizes.num_heads, "num_key_value_heads": sizes.num_kv_heads, "head_dim": head_dim,
-            "max_position_embeddings": 4096, "rope_parameters": {"rope_type": "default", "rope_theta": 5e6,
-                                                                 "mrope_section": section, "mrope_interleaved": True},
-            "pad_token_id": tokenizer.pad_token_id}
-    vision = {"depth": sizes.vision_depth, "hidden_size": sizes.vision_hidden_size,
-              "intermediate_size": sizes.vision_intermediate_size, "num_heads": sizes.vision_num_heads,
-              "patch_size": 16, "spatial_merge_size": 2, "temporal_patch_size": 2,
-              "out_hidden_size": sizes.hidden_size, "num_position_embeddings": 576,
-              "deepstack_visual_indexes": list(range(min(sizes.vision_depth, sizes.num_layers, 2)))}
-    ids = {name: tokenizer.convert_tokens_to_ids(tok) for name, tok in (
-        ("image_token_id", "<|image_pad|>"), ("video_token_id", "<|video_pad|>"),
-        ("vision_start_token_id", "<|vision_start|>"), ("vision_end_token_id", "<|vision_end|>"))}
+    text = {
+        "vocab_size": round_up(len(tokenizer) + sizes.reserved_rows, sizes.pad_vocab_to),
+        "hidden_size": sizes.hidden_size,
+        "intermediate_size": sizes.intermediate_size,
+        "num_hidden_layers": sizes.num_layers,
+        "num_attention_heads": sizes.num_heads,
+        "num_key_value_heads": sizes.num_kv_heads,
+        "head_dim": head_dim,
+        "max_position_embeddings": 4096,
+        "rope_parameters": {
+            "rope_type": "default",
+            "rope_theta": 5e6,
+            "mrope_section": section,
+            "mrope_interleaved": True,
+        },
+        "pad_token_id": tokenizer.pad_token_id,
+    }
+    vision = {
+        "depth": sizes.vision_depth,
+        "hidden_size": sizes.vision_hidden_size,
+        "intermediate_size": sizes.vision_intermediate_size,
+        "num_heads": sizes.vision_num_heads,
+        "patch_size": 16,
+        "spatial_merge_size": 2,
+        "temporal_patch_size": 2,
+        "out_hidden_size": sizes.hidden_size,
+        "num_position_embeddings": 576,
+        "deepstack_visual_indexes": list(range(min(sizes.vision_depth, sizes.num_layers, 2))),
+    }
+    ids = {
+        name: tokenizer.convert_tokens_to_ids(tok)
+        for name, tok in (
+            ("image_token_id", "<|image_pad|>"),
+            ("video_token_id", "<|video_pad|>"),
+            ("vision_start_token_id", "<|vision_start|>"),
+            ("vision_end_token_id", "<|vision_end|>"),
+        )
+    }
     return Qwen3VLConfig(text_config=text, vision_config=vision, tie_word_embeddings=bool(sizes.tie_embeddings), **ids)
 
 
@@ -120,8 +168,17 @@ def build_tiny(out_dir: str | Path, sizes, extra_corpus: Iterable[str] = (), see
     set_generation_ids(model, tok)
     save_vlm(model, processor, out)
     n = sum(p.numel() for p in model.parameters())
-    (out / TINY_MARKER).write_text(json.dumps({"tiny": True, "params": n, "seed": seed, "sizes": vars(sizes)
-                                               if hasattr(sizes, "__dict__") else dict(sizes)}, indent=1))
+    (out / TINY_MARKER).write_text(
+        json.dumps(
+            {
+                "tiny": True,
+                "params": n,
+                "seed": seed,
+                "sizes": vars(sizes) if hasattr(sizes, "__dict__") else dict(sizes),
+            },
+            indent=1,
+        )
+    )
     return out
 
 
@@ -146,8 +203,14 @@ def resolve_dtype(dtype: str, device: str) -> torch.dtype:
     """'auto' = bf16 on CUDA, fp32 on CPU."""
     if dtype == "auto":
         return torch.bfloat16 if str(device).startswith("cuda") else torch.float32
-    return {"float32": torch.float32, "fp32": torch.float32, "bfloat16": torch.bfloat16, "bf16": torch.bfloat16,
-            "float16": torch.float16, "fp16": torch.float16}[dtype]
+    return {
+        "float32": torch.float32,
+        "fp32": torch.float32,
+        "bfloat16": torch.bfloat16,
+        "bf16": torch.bfloat16,
+        "float16": torch.float16,
+        "fp16": torch.float16,
+    }[dtype]
 
 
 def resolve_attention(attn: str, device: str) -> str:
@@ -157,6 +220,7 @@ def resolve_attention(attn: str, device: str) -> str:
     if str(device).startswith("cuda"):
         try:
             import flash_attn  # noqa: F401
+
             return "flash_attention_2"
         except ImportError:
             return "sdpa"
@@ -172,8 +236,11 @@ def load_vlm(path: str | Path, dtype: str = "auto", device: str = "cpu", attn: s
         raise FileNotFoundError(f"{path}: not a model folder (no config.json)")
     processor = AutoProcessor.from_pretrained(path, local_files_only=True)
     model = AutoModelForImageTextToText.from_pretrained(
-        path, local_files_only=True, dtype=resolve_dtype(dtype, device),
-        attn_implementation=resolve_attention(attn, device))
+        path,
+        local_files_only=True,
+        dtype=resolve_dtype(dtype, device),
+        attn_implementation=resolve_attention(attn, device),
+    )
     return model.to(device), processor
 
 

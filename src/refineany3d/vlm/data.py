@@ -17,9 +17,9 @@ is a DataError naming the sample.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -30,8 +30,21 @@ from ..errors import DataError
 from .prompt import check_grid, configure_image_processor, image_side, patch_factor, prepare_image, prompt_text
 from .tokens import END_OF_TURN, TokenScheme
 
-SAMPLE_COLUMNS = ("sample_id", "target_direction", "target_magnitude", "crop_path", "crop_x0", "crop_y0",
-                  "crop_scale", "crop_size", "K", "center_cam", "dimensions", "R_cam", "split")
+SAMPLE_COLUMNS = (
+    "sample_id",
+    "target_direction",
+    "target_magnitude",
+    "crop_path",
+    "crop_x0",
+    "crop_y0",
+    "crop_scale",
+    "crop_size",
+    "K",
+    "center_cam",
+    "dimensions",
+    "R_cam",
+    "split",
+)
 
 
 @dataclass(frozen=True)
@@ -62,8 +75,13 @@ def row_action(row: dict, where: str) -> Action:
         raise DataError(where, row.get("sample_id"), f"invalid target: {exc}") from None
 
 
-def load_examples(samples_path: str | Path, cot_path: str | Path | None, scheme: TokenScheme, use_cot: bool,
-                  split: str | None = "train") -> tuple[list[VLMExample], dict]:
+def load_examples(
+    samples_path: str | Path,
+    cot_path: str | Path | None,
+    scheme: TokenScheme,
+    use_cot: bool,
+    split: str | None = "train",
+) -> tuple[list[VLMExample], dict]:
     """The split's examples and the counts {samples, examples, without_cot}; sorted by sample_id."""
     rows = [r for r in read_table(samples_path, SAMPLE_COLUMNS) if split is None or r["split"] == split]
     cots = {}
@@ -82,8 +100,11 @@ def load_examples(samples_path: str | Path, cot_path: str | Path | None, scheme:
             without += 1
             continue
         if cot["action_line"].strip() != action_line(action):
-            raise DataError(cot_path, row["sample_id"], f"CoT action line {cot['action_line']!r} != target "
-                            f"{action_line(action)!r}")
+            raise DataError(
+                cot_path,
+                row["sample_id"],
+                f"CoT action line {cot['action_line']!r} != target " f"{action_line(action)!r}",
+            )
         answer = cot["cot_text"].strip() + "\n" + scheme.action_line(action)
         examples.append(VLMExample(row["sample_id"], row, action, answer))
     counts = {"split": split, "samples": len(rows), "examples": len(examples), "without_cot": without}
@@ -124,8 +145,11 @@ class Encoder:
         enc = self.processor(text=[text], images=[prepare_image(image, self.side)], return_tensors="pt")
         check_grid(enc["image_grid_thw"], self.side, self.patch)
         out = {k: enc[k][0] for k in ("input_ids", "attention_mask")}
-        out["mm_token_type_ids"] = enc["mm_token_type_ids"][0] if "mm_token_type_ids" in enc else \
-            (enc["input_ids"][0] == self.processor.tokenizer.convert_tokens_to_ids("<|image_pad|>")).long()
+        out["mm_token_type_ids"] = (
+            enc["mm_token_type_ids"][0]
+            if "mm_token_type_ids" in enc
+            else (enc["input_ids"][0] == self.processor.tokenizer.convert_tokens_to_ids("<|image_pad|>")).long()
+        )
         out["pixel_values"], out["image_grid_thw"] = enc["pixel_values"], enc["image_grid_thw"]
         return out
 
@@ -144,6 +168,7 @@ class Encoder:
 def render_example(row: dict, crops_dir: str | Path) -> np.ndarray:
     """The sample's picture via the shared render path (curation.perturb.render_row)."""
     from ..curation.perturb import render_row
+
     try:
         return render_row(row, crops_dir)
     except DataError as exc:

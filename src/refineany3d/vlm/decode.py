@@ -20,8 +20,8 @@ padding; batched and single logits agree, probe notes §5). Skipping the CoT pre
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -49,8 +49,9 @@ class Decoded:
 class ActionGrammar(LogitsProcessor):
     """TEXT* DIR MAG? END per row (factored), TEXT* JOINT END (joint); see the module docstring."""
 
-    def __init__(self, vocab: ActionVocab, prompt_len: int, n_rows: int, n_tokens: int, max_free: int,
-                 banned: Sequence[int] = ()) -> None:
+    def __init__(
+        self, vocab: ActionVocab, prompt_len: int, n_rows: int, n_tokens: int, max_free: int, banned: Sequence[int] = ()
+    ) -> None:
         self.vocab, self.prompt_len, self.max_free = vocab, int(prompt_len), int(max_free)
         first = list(vocab.dir_ids if vocab.scheme == "factored" else vocab.joint_ids)
         self.first = torch.tensor(first)
@@ -71,7 +72,7 @@ class ActionGrammar(LogitsProcessor):
 
     def states(self, input_ids: torch.Tensor) -> torch.Tensor:
         """(B,) grammar state of each row from its generated tail."""
-        tail = input_ids[:, self.prompt_len:]  # (B, n)
+        tail = input_ids[:, self.prompt_len :]  # (B, n)
         first = torch.isin(tail, self.first.to(tail.device)).any(1)
         if self.vocab.scheme == "joint":
             second_done = first
@@ -85,7 +86,7 @@ class ActionGrammar(LogitsProcessor):
 
     def __call__(self, input_ids: torch.LongTensor, scores: torch.FloatTensor) -> torch.FloatTensor:
         allowed = self.masks.to(scores.device)[self.states(input_ids)]  # (B, V)
-        return scores.masked_fill(~allowed[:, :scores.shape[1]], float("-inf"))
+        return scores.masked_fill(~allowed[:, : scores.shape[1]], float("-inf"))
 
 
 def banned_ids(tokenizer, vocab: ActionVocab) -> list[int]:
@@ -96,27 +97,44 @@ def banned_ids(tokenizer, vocab: ActionVocab) -> list[int]:
     return sorted(int(i) for i in ids if i not in keep)
 
 
-def decode_images(model, encoder: Encoder, vocab: ActionVocab, images: Sequence[np.ndarray], use_cot: bool = True,
-                  max_cot_tokens: int = 160, batch_size: int = 16) -> list[Decoded]:
+def decode_images(
+    model,
+    encoder: Encoder,
+    vocab: ActionVocab,
+    images: Sequence[np.ndarray],
+    use_cot: bool = True,
+    max_cot_tokens: int = 160,
+    batch_size: int = 16,
+) -> list[Decoded]:
     """Greedy constrained decoding of each rendered picture; same order; batched, left-padded."""
     out: list[Decoded] = []
     for i in range(0, len(images), batch_size):
-        out.extend(decode_batch(model, encoder, vocab, images[i:i + batch_size], use_cot, max_cot_tokens))
+        out.extend(decode_batch(model, encoder, vocab, images[i : i + batch_size], use_cot, max_cot_tokens))
     return out
 
 
 @torch.no_grad()
-def decode_batch(model, encoder: Encoder, vocab: ActionVocab, images: Sequence[np.ndarray], use_cot: bool,
-                 max_cot_tokens: int, prompts: Sequence[str] | None = None,
-                 prefill: str | None = None) -> list[Decoded]:
+def decode_batch(
+    model,
+    encoder: Encoder,
+    vocab: ActionVocab,
+    images: Sequence[np.ndarray],
+    use_cot: bool,
+    max_cot_tokens: int,
+    prompts: Sequence[str] | None = None,
+    prefill: str | None = None,
+) -> list[Decoded]:
     """One generate() call. `prompts` (chat-templated, ending where the answer starts) and their
     common `prefill` override the scheme's prompt (the serving path)."""
     tok = encoder.processor.tokenizer
     if prefill is None:
         prefill = "" if use_cot else NO_COT_PREFILL
     texts = list(prompts) if prompts is not None else [None] * len(images)
-    batch = collate([encoder.encode_prompt(im, prefill, text) for im, text in zip(images, texts)], tok.pad_token_id,
-                    padding_side="left")
+    batch = collate(
+        [encoder.encode_prompt(im, prefill, text) for im, text in zip(images, texts)],
+        tok.pad_token_id,
+        padding_side="left",
+    )
     device = next(model.parameters()).device
     batch = {k: v.to(device) for k, v in batch.items()}
     batch["pixel_values"] = batch["pixel_values"].to(model.dtype)
@@ -125,18 +143,25 @@ def decode_batch(model, encoder: Encoder, vocab: ActionVocab, images: Sequence[n
     if vocab.scheme == "plain":
         procs, budget = LogitsProcessorList(), max_free + PLAIN_EXTRA_TOKENS
     else:
-        grammar = ActionGrammar(vocab, prompt_len, model.get_output_embeddings().weight.shape[0], len(tok), max_free,
-                                banned_ids(tok, vocab))
+        grammar = ActionGrammar(
+            vocab, prompt_len, model.get_output_embeddings().weight.shape[0], len(tok), max_free, banned_ids(tok, vocab)
+        )
         procs, budget = LogitsProcessorList([grammar]), max_free + 3
-    seqs = model.generate(**batch, logits_processor=procs, max_new_tokens=budget, do_sample=False,
-                          eos_token_id=vocab.end_id, pad_token_id=tok.pad_token_id)
+    seqs = model.generate(
+        **batch,
+        logits_processor=procs,
+        max_new_tokens=budget,
+        do_sample=False,
+        eos_token_id=vocab.end_id,
+        pad_token_id=tok.pad_token_id,
+    )
     return [parse_tail(row[prompt_len:].tolist(), tok, vocab, encoder.scheme, prefill) for row in seqs]
 
 
 def parse_tail(tail: list[int], tokenizer, vocab: ActionVocab, scheme, prefill: str) -> Decoded:
     """Decoded answer of one row's generated ids (padding and end-of-turn stripped)."""
     if vocab.end_id in tail:
-        tail = tail[:tail.index(vocab.end_id)]
+        tail = tail[: tail.index(vocab.end_id)]
     text = prefill + tokenizer.decode(tail, skip_special_tokens=False)
     if vocab.scheme == "plain":
         try:
@@ -149,8 +174,9 @@ def parse_tail(tail: list[int], tokenizer, vocab: ActionVocab, scheme, prefill: 
         return Decoded(ALL_ACTIONS[6], text, False, len(tail))
 
 
-def timed_decode(model, encoder: Encoder, vocab: ActionVocab, images: Sequence[np.ndarray],
-                 **kw) -> tuple[list[Decoded], float]:
+def timed_decode(
+    model, encoder: Encoder, vocab: ActionVocab, images: Sequence[np.ndarray], **kw
+) -> tuple[list[Decoded], float]:
     """decode_images and its wall time per object (ms)."""
     t0 = time.perf_counter()
     res = decode_images(model, encoder, vocab, images, **kw)

@@ -10,8 +10,8 @@ the two rows of the result say what the CoT costs in time and buys in accuracy.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..actions import Action, Direction
 from .data import VLMExample, render_example
@@ -32,8 +32,14 @@ def score(preds: Sequence[Action], targets: Sequence[Action]) -> dict:
     return {"n": len(pairs), "dir_acc": sum(d for d, _ in pairs) / n, "full_acc": sum(f for _, f in pairs) / n}
 
 
-def evaluate_runtime(rt: VLMRuntime, examples: Sequence[VLMExample], crops_dir: str | Path, modes=(True, False),
-                     max_cot_tokens: int | None = None, batch_size: int = 16) -> dict:
+def evaluate_runtime(
+    rt: VLMRuntime,
+    examples: Sequence[VLMExample],
+    crops_dir: str | Path,
+    modes=(True, False),
+    max_cot_tokens: int | None = None,
+    batch_size: int = 16,
+) -> dict:
     """{"with_cot": {...}, "without_cot": {...}} with accuracies, valid-answer rate and ms/object."""
     images = [render_example(ex.row, crops_dir) for ex in examples]
     targets = [ex.action for ex in examples]
@@ -43,13 +49,20 @@ def evaluate_runtime(rt: VLMRuntime, examples: Sequence[VLMExample], crops_dir: 
         res = rt.decode(images, use_cot=use_cot, max_cot_tokens=max_cot_tokens, batch_size=batch_size)
         ms = 1000.0 * (time.perf_counter() - t0) / max(1, len(images))
         row = score([r.action for r in res], targets)
-        row.update({"ms_per_object": ms, "valid_rate": sum(r.valid for r in res) / max(1, len(res)),
-                    "mean_generated_tokens": sum(r.n_tokens for r in res) / max(1, len(res)),
-                    "example_answer": res[0].text if res else ""})
+        row.update(
+            {
+                "ms_per_object": ms,
+                "valid_rate": sum(r.valid for r in res) / max(1, len(res)),
+                "mean_generated_tokens": sum(r.n_tokens for r in res) / max(1, len(res)),
+                "example_answer": res[0].text if res else "",
+            }
+        )
         out["with_cot" if use_cot else "without_cot"] = row
     if len(modes) == 2:
         w, wo = out["with_cot"], out["without_cot"]
-        out["cot_effect"] = {"dir_acc_gain": w["dir_acc"] - wo["dir_acc"],
-                             "full_acc_gain": w["full_acc"] - wo["full_acc"],
-                             "ms_per_object_cost": w["ms_per_object"] - wo["ms_per_object"]}
+        out["cot_effect"] = {
+            "dir_acc_gain": w["dir_acc"] - wo["dir_acc"],
+            "full_acc_gain": w["full_acc"] - wo["full_acc"],
+            "ms_per_object_cost": w["ms_per_object"] - wo["ms_per_object"],
+        }
     return out

@@ -33,13 +33,17 @@ from .runtime import CONTRACT_FILE, VLMRuntime
 from .tokens import END_OF_TURN, MEANINGS, TokenScheme, get_scheme, joint_token, resolve_vocab
 from .train import swap_into
 
-GRAMMARS = {"factored": "TEXT* DIR (MAG)? END  (MAG only after <depth_closer>/<depth_farther>)",
-            "joint": "TEXT* JOINT END", "plain": "TEXT* 'Action: ' <plain words> END (parsed, not constrained)"}
+GRAMMARS = {
+    "factored": "TEXT* DIR (MAG)? END  (MAG only after <depth_closer>/<depth_farther>)",
+    "joint": "TEXT* JOINT END",
+    "plain": "TEXT* 'Action: ' <plain words> END (parsed, not constrained)",
+}
 
 
 def token_entries(scheme: TokenScheme, tokenizer) -> list[dict]:
     """One contract row per new token: id, group, meaning, direction sign, alpha."""
     from ..actions import ALL_ACTIONS
+
     rows = []
     if scheme.name == "factored":
         for d in (Direction.CLOSER, Direction.OK, Direction.FARTHER):
@@ -48,30 +52,52 @@ def token_entries(scheme: TokenScheme, tokenizer) -> list[dict]:
             rows.append({"token": tok, "group": "magnitude", "alpha": STEP_ALPHA[k], "meaning": MEANINGS[tok]})
     elif scheme.name == "joint":
         for a in ALL_ACTIONS:
-            rows.append({"token": joint_token(a), "group": "joint", "direction": int(a.direction),
-                         "alpha": a.magnitude.alpha, "meaning": f"{a.tokens} as one token"})
+            rows.append(
+                {
+                    "token": joint_token(a),
+                    "group": "joint",
+                    "direction": int(a.direction),
+                    "alpha": a.magnitude.alpha,
+                    "meaning": f"{a.tokens} as one token",
+                }
+            )
     for r in rows:
         r["id"] = int(tokenizer.convert_tokens_to_ids(r["token"]))
     return rows
 
 
-def action_contract(scheme: TokenScheme, tokenizer, t_max: int, side: int, max_pixels: int, run: dict,
-                    max_cot_tokens: int) -> dict:
+def action_contract(
+    scheme: TokenScheme, tokenizer, t_max: int, side: int, max_pixels: int, run: dict, max_cot_tokens: int
+) -> dict:
     params = run.get("params", {})
     label = run.get("label", "")
-    return {"scheme": scheme.name, "tokens": token_entries(scheme, tokenizer),
-            "end_of_turn": {"token": END_OF_TURN, "id": int(tokenizer.convert_tokens_to_ids(END_OF_TURN))},
-            "step_alpha": {"small": STEP_ALPHA[0], "medium": STEP_ALPHA[1], "large": STEP_ALPHA[2]},
-            "depth_update": "d' = d + dir * alpha * s_obj, s_obj = (w + h + l) / 3, along the camera ray",
-            "t_max": int(t_max), "grammar": GRAMMARS[scheme.name], "instruction": scheme.instruction,
-            "no_cot_prefill": NO_COT_PREFILL, "image_side": side, "max_pixels": max_pixels,
-            "trained_with_cot": bool(params.get("use_cot", True)),
-            "max_cot_tokens": int(max_cot_tokens), "label": label,
-            "tiny_model": bool(label)}
+    return {
+        "scheme": scheme.name,
+        "tokens": token_entries(scheme, tokenizer),
+        "end_of_turn": {"token": END_OF_TURN, "id": int(tokenizer.convert_tokens_to_ids(END_OF_TURN))},
+        "step_alpha": {"small": STEP_ALPHA[0], "medium": STEP_ALPHA[1], "large": STEP_ALPHA[2]},
+        "depth_update": "d' = d + dir * alpha * s_obj, s_obj = (w + h + l) / 3, along the camera ray",
+        "t_max": int(t_max),
+        "grammar": GRAMMARS[scheme.name],
+        "instruction": scheme.instruction,
+        "no_cot_prefill": NO_COT_PREFILL,
+        "image_side": side,
+        "max_pixels": max_pixels,
+        "trained_with_cot": bool(params.get("use_cot", True)),
+        "max_cot_tokens": int(max_cot_tokens),
+        "label": label,
+        "tiny_model": bool(label),
+    }
 
 
-def export_refiner(model_dir: str | Path, out_dir: str | Path, t_max: int, dtype: str = "auto",
-                   max_cot_tokens: int = 160, infer_use_cot: bool = True) -> dict:
+def export_refiner(
+    model_dir: str | Path,
+    out_dir: str | Path,
+    t_max: int,
+    dtype: str = "auto",
+    max_cot_tokens: int = 160,
+    infer_use_cot: bool = True,
+) -> dict:
     """Write the servable folder from a stage-2 folder; returns the contract + self-check.
 
     `max_cot_tokens` is the free-text budget written into the contract and generation config."""
@@ -96,12 +122,21 @@ def export_refiner(model_dir: str | Path, out_dir: str | Path, t_max: int, dtype
     model.to(save_dtype).save_pretrained(work, safe_serialization=True)
     processor.save_pretrained(work)
     atomic_write_json(work / CONTRACT_FILE, contract, indent=1)
-    write_run_info(work, {**run, "exported_from": str(src), "export_dtype": str(save_dtype).replace("torch.", ""),
-                          "prompt_template": prompt_text(processor, scheme.instruction)})
+    write_run_info(
+        work,
+        {
+            **run,
+            "exported_from": str(src),
+            "export_dtype": str(save_dtype).replace("torch.", ""),
+            "prompt_template": prompt_text(processor, scheme.instruction),
+        },
+    )
     check = self_check(work, contract)
     swap_into(work, out)
-    print(f"export_vlm: {src} -> {out} ({scheme.name}, {len(contract['tokens'])} action tokens, "
-          f"{check['weights_mb']:.1f} MB, self-check {check['answer']!r})" + (f"  [{run['label']}]" if tiny else ""))
+    print(
+        f"export_vlm: {src} -> {out} ({scheme.name}, {len(contract['tokens'])} action tokens, "
+        f"{check['weights_mb']:.1f} MB, self-check {check['answer']!r})" + (f"  [{run['label']}]" if tiny else "")
+    )
     return {"contract": contract, "self_check": check}
 
 

@@ -33,8 +33,11 @@ def fixture_object(rng: np.random.Generator, category: str) -> Box3D:
     w, h, l = CATEGORIES[category]
     s = (w + h + l) / 3.0
     depth = float(rng.uniform(4.0, 7.0)) * s
-    return Box3D([float(rng.uniform(-0.1, 0.1)) * depth, float(rng.uniform(-0.05, 0.05)) * depth, depth],
-                 [w, h, l], rotation_y(float(rng.uniform(-np.pi, np.pi))))
+    return Box3D(
+        [float(rng.uniform(-0.1, 0.1)) * depth, float(rng.uniform(-0.05, 0.05)) * depth, depth],
+        [w, h, l],
+        rotation_y(float(rng.uniform(-np.pi, np.pi))),
+    )
 
 
 def silhouette_crop(box: Box3D, colour: tuple[int, int, int], rng: np.random.Generator) -> np.ndarray:
@@ -81,9 +84,15 @@ def write_fixture(root: str | Path, n_objects: int = 4, seed: int = 0, val_objec
             row = sample_row(ann, slot, r, gt, crop_rel, category, split)
             samples.append(row)
             text = fixture_cot(category, colour, slot.action)
-            cots.append({"sample_id": row["sample_id"], "framing": "size", "cot_text": text,
-                         "action_line": action_line(slot.action),
-                         "target_text": text + "\n" + action_line(slot.action)})
+            cots.append(
+                {
+                    "sample_id": row["sample_id"],
+                    "framing": "size",
+                    "cot_text": text,
+                    "action_line": action_line(slot.action),
+                    "target_text": text + "\n" + action_line(slot.action),
+                }
+            )
     paths = {"samples": root / "samples.parquet", "cot": root / "cot.parquet", "crops": crops}
     pq.write_table(pa.Table.from_pylist(samples), paths["samples"])
     pq.write_table(pa.Table.from_pylist(cots), paths["cot"])
@@ -94,10 +103,26 @@ def sample_row(ann: int, slot, r: float, gt: Box3D, crop_rel: str, category: str
     """One samples.parquet row (the contract's columns that the VLM reads, plus a few more)."""
     moved = gt.shifted_depth(r * gt.s_obj)
     a = slot.action
-    return {"sample_id": f"{ann}_{slot.index}", "ann_id": ann, "slot": slot.index, "r": r, "delta_z": r * gt.s_obj,
-            "target_direction": int(a.direction), "target_magnitude": int(a.magnitude), "target_tokens": a.tokens,
-            "depth": moved.depth, "gt_depth": gt.depth, "s_obj": gt.s_obj, "center_cam": moved.center.tolist(),
-            "gt_center_cam": gt.center.tolist(), "dimensions": gt.dims.tolist(), "R_cam": gt.R.reshape(9).tolist(),
-            "K": FIXTURE_K.reshape(9).tolist(), "crop_path": crop_rel,
-            **CropTransform(0.0, 0.0, 1.0, 336).to_dict(), "category_name": category, "dataset": "vlm-fixture",
-            "split": split}
+    return {
+        "sample_id": f"{ann}_{slot.index}",
+        "ann_id": ann,
+        "slot": slot.index,
+        "r": r,
+        "delta_z": r * gt.s_obj,
+        "target_direction": int(a.direction),
+        "target_magnitude": int(a.magnitude),
+        "target_tokens": a.tokens,
+        "depth": moved.depth,
+        "gt_depth": gt.depth,
+        "s_obj": gt.s_obj,
+        "center_cam": moved.center.tolist(),
+        "gt_center_cam": gt.center.tolist(),
+        "dimensions": gt.dims.tolist(),
+        "R_cam": gt.R.reshape(9).tolist(),
+        "K": FIXTURE_K.reshape(9).tolist(),
+        "crop_path": crop_rel,
+        **CropTransform(0.0, 0.0, 1.0, 336).to_dict(),
+        "category_name": category,
+        "dataset": "vlm-fixture",
+        "split": split,
+    }

@@ -22,20 +22,31 @@ from .tokens import get_scheme
 
 def is_main_process() -> bool:
     import os
+
     return int(os.environ.get("RANK", "0")) == 0
 
 
-def run_train_stage(stage: int, cfg: VLMConfig, samples: str | Path, cot: str | Path | None, crops: str | Path,
-                    out: str | Path, init: str | Path | None = None, metrics: str | Path | None = None,
-                    keep_state: bool = False) -> dict:
+def run_train_stage(
+    stage: int,
+    cfg: VLMConfig,
+    samples: str | Path,
+    cot: str | Path | None,
+    crops: str | Path,
+    out: str | Path,
+    init: str | Path | None = None,
+    metrics: str | Path | None = None,
+    keep_state: bool = False,
+) -> dict:
     """Train one stage on the train split; stage 2 also evaluates on the val split."""
     from .train import train_vlm_stage
+
     set_threads(cfg)
     scheme = get_scheme(cfg.token_scheme)
     examples, counts = load_examples(samples, cot if cfg.use_cot else None, scheme, cfg.use_cot, split="train")
     corpus = [e.answer for e in examples] if stage == 1 else ()
-    info = train_vlm_stage(stage, cfg, examples, counts, crops, out, init_dir=init, corpus=corpus,
-                           keep_state=keep_state)
+    info = train_vlm_stage(
+        stage, cfg, examples, counts, crops, out, init_dir=init, corpus=corpus, keep_state=keep_state
+    )
     summary = stage_metrics(info)
     if stage == 2 and is_main_process():
         summary["eval"] = evaluate_split(cfg, samples, cot, crops, out, "val")
@@ -46,17 +57,25 @@ def run_train_stage(stage: int, cfg: VLMConfig, samples: str | Path, cot: str | 
 
 def set_threads(cfg: VLMConfig) -> None:
     import torch
+
     if cfg.cpu_threads and not torch.cuda.is_available():
         torch.set_num_threads(cfg.cpu_threads)
 
 
 def stage_metrics(info: dict) -> dict:
     losses = info.get("losses") or []
-    return {"label": info.get("label", ""), "stage": info["stage"], "steps": info.get("steps", 0),
-            "samples_used": info.get("data", {}).get("used", 0), "data": info.get("data", {}),
-            "loss_first": losses[0] if losses else None, "loss_last": losses[-1] if losses else None,
-            "samples_per_s": info.get("samples_per_s", 0.0), "world_size": info.get("world_size", 1),
-            "skipped": info.get("skipped", "")}
+    return {
+        "label": info.get("label", ""),
+        "stage": info["stage"],
+        "steps": info.get("steps", 0),
+        "samples_used": info.get("data", {}).get("used", 0),
+        "data": info.get("data", {}),
+        "loss_first": losses[0] if losses else None,
+        "loss_last": losses[-1] if losses else None,
+        "samples_per_s": info.get("samples_per_s", 0.0),
+        "world_size": info.get("world_size", 1),
+        "skipped": info.get("skipped", ""),
+    }
 
 
 def evaluate_split(cfg: VLMConfig, samples, cot, crops, model_dir, split: str) -> dict:
@@ -64,6 +83,7 @@ def evaluate_split(cfg: VLMConfig, samples, cot, crops, model_dir, split: str) -
     from .data import stratified_subsample
     from .evaluate import evaluate_runtime
     from .runtime import VLMRuntime
+
     scheme = get_scheme(cfg.token_scheme)
     examples, counts = load_examples(samples, None, scheme, False, split=split)
     if not examples:
@@ -75,9 +95,11 @@ def evaluate_split(cfg: VLMConfig, samples, cot, crops, model_dir, split: str) -
     return {"split": split, **res}
 
 
-def run_export(cfg: VLMConfig, model_dir: str | Path, out: str | Path, t_max: int,
-               metrics: str | Path | None = None) -> dict:
+def run_export(
+    cfg: VLMConfig, model_dir: str | Path, out: str | Path, t_max: int, metrics: str | Path | None = None
+) -> dict:
     from .export import export_refiner
+
     set_threads(cfg)
     res = export_refiner(model_dir, out, t_max, cfg.export_dtype, cfg.max_cot_tokens, cfg.infer_use_cot)
     if metrics:

@@ -79,5 +79,7 @@ def check_grid(image_grid_thw, side: int, patch: int) -> None:
     want = side // patch
     bad = grid[(grid[:, 1] != want) | (grid[:, 2] != want)]
     if len(bad):
-        raise RuntimeError(f"the image processor resized a {side}x{side} image to grid {bad[0].tolist()} "
-                           f"(expected {want}x{want} patches): pixel bounds not configured")
+        raise RuntimeError(
+            f"the image processor resized a {side}x{side} image to grid {bad[0].tolist()} "
+            f"(expected {want}x{want} patches): pixel bounds not configured"
+        )

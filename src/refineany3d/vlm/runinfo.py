@@ -19,10 +19,16 @@ RUN_FILE = "run.json"
 def git_sha(cwd: str | Path = ".") -> str:
     """HEAD's SHA (+ '-dirty' when the work tree has changes); 'unknown' outside a git checkout."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd, capture_output=True,
-                               text=True, timeout=10).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -46,8 +52,14 @@ def write_run_info(folder: str | Path, info: dict) -> Path:
     """Write folder/run.json (atomic), adding the environment."""
     import torch
     import transformers
-    env = {"python": platform.python_version(), "torch": torch.__version__, "transformers": transformers.__version__,
-           "cuda": torch.cuda.is_available(), "git_sha": git_sha()}
+
+    env = {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "transformers": transformers.__version__,
+        "cuda": torch.cuda.is_available(),
+        "git_sha": git_sha(),
+    }
     path = Path(folder) / RUN_FILE
     atomic_write_json(path, {**{k: to_jsonable(v) for k, v in info.items()}, "environment": env}, indent=1)
     return path

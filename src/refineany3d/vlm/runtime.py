@@ -9,9 +9,9 @@ small OpenAI-compatible server.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -33,16 +33,24 @@ def folder_description(folder: str | Path) -> dict:
     contract = folder / CONTRACT_FILE
     if contract.is_file():
         c = json.loads(contract.read_text())
-        return {"scheme": c["scheme"], "max_pixels": c["max_pixels"], "label": c.get("label", ""),
-                "use_cot": c.get("infer_use_cot", c.get("trained_with_cot", True)),
-                "max_cot_tokens": c.get("max_cot_tokens", 160)}
+        return {
+            "scheme": c["scheme"],
+            "max_pixels": c["max_pixels"],
+            "label": c.get("label", ""),
+            "use_cot": c.get("infer_use_cot", c.get("trained_with_cot", True)),
+            "max_cot_tokens": c.get("max_cot_tokens", 160),
+        }
     run = read_run_info(folder)
     params = run.get("params", {})
     if not run:
         raise FileNotFoundError(f"{folder}: neither {CONTRACT_FILE} nor run.json: not a RefineAny3D VLM folder")
-    return {"scheme": run.get("scheme", params.get("token_scheme", "factored")),
-            "max_pixels": params.get("max_pixels", DEFAULT_MAX_PIXELS), "label": run.get("label", ""),
-            "use_cot": params.get("use_cot", True), "max_cot_tokens": params.get("max_cot_tokens", 160)}
+    return {
+        "scheme": run.get("scheme", params.get("token_scheme", "factored")),
+        "max_pixels": params.get("max_pixels", DEFAULT_MAX_PIXELS),
+        "label": run.get("label", ""),
+        "use_cot": params.get("use_cot", True),
+        "max_cot_tokens": params.get("max_cot_tokens", 160),
+    }
 
 
 def pick_device(device: str = "auto") -> str:
@@ -62,7 +70,7 @@ class VLMRuntime:
     description: dict
 
     @classmethod
-    def load(cls, folder: str | Path, device: str = "auto", dtype: str = "auto", attn: str = "auto") -> "VLMRuntime":
+    def load(cls, folder: str | Path, device: str = "auto", dtype: str = "auto", attn: str = "auto") -> VLMRuntime:
         folder = Path(folder)
         desc = folder_description(folder)
         if is_tiny(folder) or (folder / "base_tiny").is_dir():
@@ -77,7 +85,12 @@ class VLMRuntime:
     def label(self) -> str:
         return self.description.get("label", "")
 
-    def decode(self, images: Sequence[np.ndarray], use_cot: bool = True, max_cot_tokens: int | None = None,
-               batch_size: int = 16) -> list[Decoded]:
+    def decode(
+        self,
+        images: Sequence[np.ndarray],
+        use_cot: bool = True,
+        max_cot_tokens: int | None = None,
+        batch_size: int = 16,
+    ) -> list[Decoded]:
         budget = self.description["max_cot_tokens"] if max_cot_tokens is None else max_cot_tokens
         return decode_images(self.model, self.encoder, self.vocab, images, use_cot, budget, batch_size)

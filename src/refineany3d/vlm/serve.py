@@ -66,8 +66,16 @@ def hf_messages(messages: list[dict]) -> tuple[list[dict], list[np.ndarray]]:
 class VLMServer:
     """One model, one lock (generate calls are serialised), a ThreadingHTTPServer on host:port."""
 
-    def __init__(self, folder, host: str = "127.0.0.1", port: int = 0, model_name: str = "refiner",
-                 fail_first: int = 0, delay_s: float = 0.0, device: str = "cpu") -> None:
+    def __init__(
+        self,
+        folder,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        model_name: str = "refiner",
+        fail_first: int = 0,
+        delay_s: float = 0.0,
+        device: str = "cpu",
+    ) -> None:
         self.rt = VLMRuntime.load(folder, device=device)
         self.model_name, self.fail_first, self.delay_s = model_name, int(fail_first), float(delay_s)
         self.requests, self.lock = 0, threading.Lock()
@@ -80,7 +88,7 @@ class VLMServer:
         host, port = self.httpd.server_address[:2]
         return f"http://{host}:{port}/v1"
 
-    def start(self) -> "VLMServer":
+    def start(self) -> VLMServer:
         self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True, name="vlm-serve")
         self.thread.start()
         return self
@@ -96,21 +104,27 @@ class VLMServer:
             raise ValueError(f"expected exactly one image, got {len(images)}")
         cont = bool(body.get("continue_final_message", False))
         proc = self.rt.processor
-        prompt = proc.apply_chat_template(msgs, tokenize=False, add_generation_prompt=not cont,
-                                          continue_final_message=cont)
+        prompt = proc.apply_chat_template(
+            msgs, tokenize=False, add_generation_prompt=not cont, continue_final_message=cont
+        )
         prefill = msgs[-1]["content"][0]["text"] if cont and msgs[-1]["role"] == "assistant" else ""
         budget = max(0, int(body.get("max_tokens", 163)) - 3)
         with self.lock:
-            res = decode_batch(self.rt.model, self.rt.encoder, self.rt.vocab, images, True, budget, [prompt],
-                               prefill)[0]
-        text = res.text[len(prefill):]
+            res = decode_batch(self.rt.model, self.rt.encoder, self.rt.vocab, images, True, budget, [prompt], prefill)[
+                0
+            ]
+        text = res.text[len(prefill) :]
         if body.get("skip_special_tokens", True):
             for tok in self.rt.processor.tokenizer.all_special_tokens:
                 text = text.replace(tok, "")
-        return {"id": f"chatcmpl-{uuid.uuid4().hex[:12]}", "object": "chat.completion", "created": int(time.time()),
-                "model": self.model_name, "choices": [{"index": 0, "finish_reason": "stop",
-                                                       "message": {"role": "assistant", "content": text}}],
-                "usage": {"completion_tokens": res.n_tokens}}
+        return {
+            "id": f"chatcmpl-{uuid.uuid4().hex[:12]}",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": self.model_name,
+            "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": text}}],
+            "usage": {"completion_tokens": res.n_tokens},
+        }
 
     def handler_class(self):
         server = self

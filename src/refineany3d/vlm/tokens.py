@@ -19,8 +19,8 @@ for every token, `random` = N(0, std of the existing rows), seeded.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import torch
 
@@ -89,7 +89,7 @@ class TokenScheme:
         lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip().startswith("Action:")]
         if not lines:
             raise ValueError("no 'Action:' line in the answer")
-        body = re.sub(r"\s+", " ", lines[-1][len("Action:"):]).strip().lower()
+        body = re.sub(r"\s+", " ", lines[-1][len("Action:") :]).strip().lower()
         for a in self.actions:
             want = self.action_text(a).lower()
             if body == want or body.replace(" ", "") == want.replace(" ", ""):
@@ -114,31 +114,46 @@ def find_action(scheme: TokenScheme, text: str) -> Action:
     direction = {"closer": Direction.CLOSER, "ok": Direction.OK, "farther": Direction.FARTHER}[m.group(1)]
     if direction is Direction.OK:
         return Action(Direction.OK)
-    mag = re.match(r"\s*<step_(small|medium|large)>", text[m.end():])
+    mag = re.match(r"\s*<step_(small|medium|large)>", text[m.end() :])
     if mag is None:
         raise ValueError(f"{m.group(0)} is not followed by a step token")
     sizes = {"small": Magnitude.SMALL, "medium": Magnitude.MEDIUM, "large": Magnitude.LARGE}
     return Action(direction, sizes[mag.group(1)])
 
 
-_BASE_INSTRUCTION = ("The green wireframe is a 3D bounding box projected onto the image for the object in the "
-                     "centre. Judge whether the box's depth is right by comparing the wireframe with the object: "
-                     "reason step by step, then end with one line 'Action: ' followed by ")
+_BASE_INSTRUCTION = (
+    "The green wireframe is a 3D bounding box projected onto the image for the object in the "
+    "centre. Judge whether the box's depth is right by comparing the wireframe with the object: "
+    "reason step by step, then end with one line 'Action: ' followed by "
+)
 SCHEMES = {
     "factored": TokenScheme(
-        "factored", ACTION_TOKENS, FACTORED_PHRASES,
+        "factored",
+        ACTION_TOKENS,
+        FACTORED_PHRASES,
         _BASE_INSTRUCTION + "a direction token (<depth_closer>, <depth_ok> or <depth_farther>) and, unless the depth "
-        "is ok, a step token (<step_small>, <step_medium> or <step_large>)."),
+        "is ok, a step token (<step_small>, <step_medium> or <step_large>).",
+    ),
     "joint": TokenScheme(
-        "joint", tuple(joint_token(a) for a in ALL_ACTIONS),
-        {joint_token(a): (FACTORED_PHRASES[a.direction.token] if a.direction is Direction.OK else
-                          f"{FACTORED_PHRASES[a.direction.token]} {FACTORED_PHRASES[a.magnitude.token]}")
-         for a in ALL_ACTIONS},
-        _BASE_INSTRUCTION + "one action token: " + ", ".join(joint_token(a) for a in ALL_ACTIONS) + "."),
+        "joint",
+        tuple(joint_token(a) for a in ALL_ACTIONS),
+        {
+            joint_token(a): (
+                FACTORED_PHRASES[a.direction.token]
+                if a.direction is Direction.OK
+                else f"{FACTORED_PHRASES[a.direction.token]} {FACTORED_PHRASES[a.magnitude.token]}"
+            )
+            for a in ALL_ACTIONS
+        },
+        _BASE_INSTRUCTION + "one action token: " + ", ".join(joint_token(a) for a in ALL_ACTIONS) + ".",
+    ),
     "plain": TokenScheme(
-        "plain", (), {},
+        "plain",
+        (),
+        {},
         _BASE_INSTRUCTION + "the action in words: 'closer' or 'farther' with 'small step', 'medium step' or "
-        "'large step', or 'depth ok'."),
+        "'large step', or 'depth ok'.",
+    ),
 }
 
 
@@ -180,7 +195,7 @@ class ActionVocab:
         direction = (Direction.CLOSER, Direction.OK, Direction.FARTHER)[self.dir_ids.index(ids[dirs[0]])]
         if direction is Direction.OK:
             return Action(Direction.OK)
-        mags = [t for t in ids[dirs[0] + 1:] if t in self.mag_ids]
+        mags = [t for t in ids[dirs[0] + 1 :] if t in self.mag_ids]
         if not mags:
             raise ValueError("direction token without a magnitude token")
         return Action(direction, Magnitude(self.mag_ids.index(mags[0])))
@@ -206,8 +221,9 @@ def resolve_vocab(tokenizer, scheme: TokenScheme) -> ActionVocab:
     return ActionVocab("plain", end_id)
 
 
-def add_action_tokens(model, tokenizer, scheme: TokenScheme, init: str = "semantic", seed: int = 0,
-                      anchor_word: str = "depth") -> dict:
+def add_action_tokens(
+    model, tokenizer, scheme: TokenScheme, init: str = "semantic", seed: int = 0, anchor_word: str = "depth"
+) -> dict:
     """Add the scheme's tokens (single special ids), grow the matrices if needed, initialise the rows.
 
     Returns a description: ids, rows before/after, whether the matrices were resized, the
@@ -219,18 +235,26 @@ def add_action_tokens(model, tokenizer, scheme: TokenScheme, init: str = "semant
         return {"scheme": scheme.name, "tokens": [], "ids": [], "resized": False, "init": "none"}
     present = [t for t in scheme.tokens if t in tokenizer.get_vocab()]
     if present:
-        raise ValueError(f"tokens {present} are already in the tokenizer: add_action_tokens runs once, "
-                         "on the base model")
+        raise ValueError(
+            f"tokens {present} are already in the tokenizer: add_action_tokens runs once, " "on the base model"
+        )
     sources = init_sources(tokenizer, scheme, init, anchor_word)  # token -> sub-token ids (before adding)
     tokenizer.add_special_tokens({"extra_special_tokens": list(scheme.tokens)}, replace_extra_special_tokens=False)
     ids = [single_id(tokenizer, t) for t in scheme.tokens]
     rows_before = model.get_input_embeddings().weight.shape[0]
     resized = grow_embeddings(model, max(ids) + 1)
     init_rows(model, ids, [sources.get(t) for t in scheme.tokens], seed)
-    return {"scheme": scheme.name, "tokens": list(scheme.tokens), "ids": ids, "init": init,
-            "init_sources": {t: sources.get(t) for t in scheme.tokens}, "rows_before": rows_before,
-            "rows_after": model.get_input_embeddings().weight.shape[0], "resized": resized,
-            "tied": embeddings_tied(model)}
+    return {
+        "scheme": scheme.name,
+        "tokens": list(scheme.tokens),
+        "ids": ids,
+        "init": init,
+        "init_sources": {t: sources.get(t) for t in scheme.tokens},
+        "rows_before": rows_before,
+        "rows_after": model.get_input_embeddings().weight.shape[0],
+        "resized": resized,
+        "tied": embeddings_tied(model),
+    }
 
 
 def init_sources(tokenizer, scheme: TokenScheme, init: str, anchor_word: str) -> dict[str, list[int]]:

@@ -34,10 +34,10 @@ import math
 import shutil
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
-from typing import Sequence
 
 import torch
 from torch import nn
@@ -52,11 +52,25 @@ from .runinfo import fingerprint, read_run_info, write_run_info
 from .tokens import ActionVocab, add_action_tokens, embeddings_tied, get_scheme, resolve_vocab
 
 DELTA_MODULE = "refineany3d_row_delta"
-COMMON_KEYS = ("model", "token_scheme", "use_cot", "max_pixels", "batch_size", "grad_accum", "seed",
-               "gradient_checkpointing", "dtype", "attn_implementation", "checkpoint_every", "cpu_threads",
-               "data_workers")
-STAGE_KEYS = {1: COMMON_KEYS + ("tiny", "token_init", "anchor_word", "stage1"),
-              2: COMMON_KEYS + ("stage2", "max_cot_tokens", "decode_batch_size", "eval_max_samples")}
+COMMON_KEYS = (
+    "model",
+    "token_scheme",
+    "use_cot",
+    "max_pixels",
+    "batch_size",
+    "grad_accum",
+    "seed",
+    "gradient_checkpointing",
+    "dtype",
+    "attn_implementation",
+    "checkpoint_every",
+    "cpu_threads",
+    "data_workers",
+)
+STAGE_KEYS = {
+    1: COMMON_KEYS + ("tiny", "token_init", "anchor_word", "stage1"),
+    2: COMMON_KEYS + ("stage2", "max_cot_tokens", "decode_batch_size", "eval_max_samples"),
+}
 """The vlm params each stage reads (= its dvc.yaml params list): run.json and the fingerprint hold only these."""
 STATE_FILE = "state.json"
 
@@ -76,10 +90,19 @@ class StageSpec:
     unfreeze_vision: bool = False
 
     @classmethod
-    def from_config(cls, cfg: VLMConfig, stage: int) -> "StageSpec":
+    def from_config(cls, cfg: VLMConfig, stage: int) -> StageSpec:
         s = cfg.stage1 if stage == 1 else cfg.stage2
-        return cls(stage, s.lr, s.warmup, s.epochs, s.subsample, s.weight_decay, s.grad_clip, s.max_steps,
-                   bool(getattr(s, "unfreeze_vision", False)))
+        return cls(
+            stage,
+            s.lr,
+            s.warmup,
+            s.epochs,
+            s.subsample,
+            s.weight_decay,
+            s.grad_clip,
+            s.max_steps,
+            bool(getattr(s, "unfreeze_vision", False)),
+        )
 
 
 class RowDelta(nn.Module):
@@ -99,8 +122,10 @@ class RowDelta(nn.Module):
         return self.delta_in if self.delta_out is None else self.delta_out
 
     def attach(self, model) -> None:
-        self.handles = [model.get_input_embeddings().register_forward_hook(self.embed_hook),
-                        model.get_output_embeddings().register_forward_hook(self.head_hook)]
+        self.handles = [
+            model.get_input_embeddings().register_forward_hook(self.embed_hook),
+            model.get_output_embeddings().register_forward_hook(self.head_hook),
+        ]
 
     def detach(self) -> None:
         for h in self.handles:
@@ -171,11 +196,13 @@ def count_parameters(model) -> dict:
 
 def cosine_lambda(warmup_steps: int, total_steps: int):
     """Linear warm-up to the peak, then cosine decay to 0 (transformers' cosine schedule)."""
+
     def f(step: int) -> float:
         if step < warmup_steps:
             return (step + 1) / max(1, warmup_steps)
         progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
         return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
+
     return f
 
 
@@ -197,12 +224,17 @@ def make_accelerator(cfg: VLMConfig, spec: StageSpec):
 
     from accelerate import Accelerator
     from accelerate.utils import DataLoaderConfiguration
+
     # DeepSpeed clips inside its engine: its "auto" gradient_clipping must be this stage's value
     os.environ["ACCELERATE_GRADIENT_CLIPPING"] = str(float(spec.grad_clip))
     cuda = torch.cuda.is_available()
     mixed = "bf16" if cuda and cfg.dtype in ("auto", "bfloat16") else "no"
-    return Accelerator(cpu=not cuda, mixed_precision=mixed, gradient_accumulation_steps=cfg.grad_accum,
-                       dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True))
+    return Accelerator(
+        cpu=not cuda,
+        mixed_precision=mixed,
+        gradient_accumulation_steps=cfg.grad_accum,
+        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True),
+    )
 
 
 def prepare_base(cfg: VLMConfig, work: Path, corpus: Sequence[str], acc) -> Path:
@@ -229,9 +261,17 @@ def load_for_stage(stage: int, cfg: VLMConfig, init: Path, device: str) -> tuple
     return model, processor, resolve_vocab(processor.tokenizer, scheme), info
 
 
-def train_vlm_stage(stage: int, cfg: VLMConfig, examples: Sequence[VLMExample], counts: dict, crops_dir: str | Path,
-                    out_dir: str | Path, init_dir: str | Path | None = None, corpus: Sequence[str] = (),
-                    keep_state: bool = False) -> dict:
+def train_vlm_stage(
+    stage: int,
+    cfg: VLMConfig,
+    examples: Sequence[VLMExample],
+    counts: dict,
+    crops_dir: str | Path,
+    out_dir: str | Path,
+    init_dir: str | Path | None = None,
+    corpus: Sequence[str] = (),
+    keep_state: bool = False,
+) -> dict:
     """Run one stage and write `out_dir` (HF folder + run.json). Returns the run summary."""
     spec, out = StageSpec.from_config(cfg, stage), Path(out_dir)
     work = out.with_name(out.name + ".work")
@@ -259,13 +299,24 @@ def train_vlm_stage(stage: int, cfg: VLMConfig, examples: Sequence[VLMExample], 
     fp = fingerprint(asdict(spec), params, [e.sample_id for e in chosen], str(init), acc.num_processes)
     result = run_loop(acc, model, spec, cfg, VLMDataset(chosen, crops_dir, encoder), processor, work, fp)
     tiny = cfg.model == "tiny" or is_tiny(init) or bool(read_run_info(init).get("label"))
-    info = {"label": TINY_MODEL_LABEL if tiny else "",
-            "stage": stage, "spec": asdict(spec), "params": params, "init": str(init), "fingerprint": fp,
-            "tokens": token_info or {}, "vocab": asdict(vocab), "scheme": scheme.name,
-            "instruction": scheme.instruction, "prompt_template": prompt_text(processor, scheme.instruction),
-            "image_side": encoder.side, "data": {**counts, "used": len(chosen)},
-            "parameters": count_parameters(model),
-            "gradient_checkpointing_active": bool(getattr(model, "is_activation_checkpointing", False)), **result}
+    info = {
+        "label": TINY_MODEL_LABEL if tiny else "",
+        "stage": stage,
+        "spec": asdict(spec),
+        "params": params,
+        "init": str(init),
+        "fingerprint": fp,
+        "tokens": token_info or {},
+        "vocab": asdict(vocab),
+        "scheme": scheme.name,
+        "instruction": scheme.instruction,
+        "prompt_template": prompt_text(processor, scheme.instruction),
+        "image_side": encoder.side,
+        "data": {**counts, "used": len(chosen)},
+        "parameters": count_parameters(model),
+        "gradient_checkpointing_active": bool(getattr(model, "is_activation_checkpointing", False)),
+        **result,
+    }
     save_final(acc, model, processor, delta, out, work, info, cfg, keep_state)
     return info
 
@@ -273,9 +324,14 @@ def train_vlm_stage(stage: int, cfg: VLMConfig, examples: Sequence[VLMExample], 
 def run_loop(acc, model, spec: StageSpec, cfg: VLMConfig, dataset: VLMDataset, processor, work: Path, fp: str) -> dict:
     """The optimisation loop with accumulation, clipping, cosine schedule, checkpoints and resume."""
     pad_id = processor.tokenizer.pad_token_id
-    loader = torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, shuffle=True,
-                                         collate_fn=partial(collate, pad_id=pad_id), num_workers=cfg.data_workers,
-                                         generator=torch.Generator().manual_seed(cfg.seed))
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=cfg.batch_size,
+        shuffle=True,
+        collate_fn=partial(collate, pad_id=pad_id),
+        num_workers=cfg.data_workers,
+        generator=torch.Generator().manual_seed(cfg.seed),
+    )
     params = trainable_parameters(model)
     opt = torch.optim.AdamW(params, lr=spec.lr, weight_decay=spec.weight_decay)
     model, opt, loader = acc.prepare(model, opt, loader)
@@ -308,11 +364,19 @@ def run_loop(acc, model, spec: StageSpec, cfg: VLMConfig, dataset: VLMDataset, p
                 break
     bar.close()
     wall = time.perf_counter() - t0
-    return {"steps": step, "total_steps": total, "losses": losses, "resumed_from_step": state["step"],
-            "world_size": acc.num_processes, "replica_max_abs_diff": replica_diff(acc, params),
-            "device": str(acc.device), "mixed_precision": acc.mixed_precision,
-            "wall_s": wall, "samples_per_s": samples / wall if wall > 0 else 0.0,
-            "effective_batch": cfg.batch_size * cfg.grad_accum * acc.num_processes}
+    return {
+        "steps": step,
+        "total_steps": total,
+        "losses": losses,
+        "resumed_from_step": state["step"],
+        "world_size": acc.num_processes,
+        "replica_max_abs_diff": replica_diff(acc, params),
+        "device": str(acc.device),
+        "mixed_precision": acc.mixed_precision,
+        "wall_s": wall,
+        "samples_per_s": samples / wall if wall > 0 else 0.0,
+        "effective_batch": cfg.batch_size * cfg.grad_accum * acc.num_processes,
+    }
 
 
 def replica_diff(acc, params) -> float | None:
@@ -342,6 +406,7 @@ def save_state(acc, work: Path, fp: str, step: int, losses: list[float]) -> None
     acc.save_state(str(work / "state"))
     if acc.is_main_process:
         from ..io.atomic import atomic_write_json
+
         atomic_write_json(work / STATE_FILE, {"fingerprint": fp, "step": step, "losses": losses})
     acc.wait_for_everyone()
 
@@ -363,8 +428,9 @@ def resume_state(acc, work: Path, fp: str, sched) -> dict:
     return {"step": 0, "losses": []}
 
 
-def save_final(acc, model, processor, delta: RowDelta | None, out: Path, work: Path, info: dict, cfg: VLMConfig,
-               keep_state: bool) -> None:
+def save_final(
+    acc, model, processor, delta: RowDelta | None, out: Path, work: Path, info: dict, cfg: VLMConfig, keep_state: bool
+) -> None:
     """Gather the weights, merge the row deltas, write the HF folder + run.json, swap it into `out`."""
     acc.wait_for_everyone()
     state_dict = acc.get_state_dict(model)
@@ -389,9 +455,11 @@ def save_final(acc, model, processor, delta: RowDelta | None, out: Path, work: P
         if not keep_state:
             shutil.rmtree(work, ignore_errors=True)
         losses = info.get("losses") or [float("nan")]
-        print(f"vlm stage {info['stage']}: {info['steps']} steps on {info['data']['used']} samples, loss "
-              f"{losses[0]:.3f} -> {losses[-1]:.3f}, {info['samples_per_s']:.1f} samples/s -> {out}"
-              + (f"  [{info['label']}]" if info["label"] else ""))
+        print(
+            f"vlm stage {info['stage']}: {info['steps']} steps on {info['data']['used']} samples, loss "
+            f"{losses[0]:.3f} -> {losses[-1]:.3f}, {info['samples_per_s']:.1f} samples/s -> {out}"
+            + (f"  [{info['label']}]" if info["label"] else "")
+        )
     acc.wait_for_everyone()
 
 
@@ -407,11 +475,20 @@ def swap_into(src: Path, dst: Path) -> None:
 
 def finish_without_training(cfg, spec, model, processor, init, out, work, counts, acc) -> dict:
     """Stage 1 of the plain-text scheme: no new tokens, nothing to warm up; the folder is the base."""
-    info = {"label": TINY_MODEL_LABEL if cfg.model == "tiny" else "", "stage": 1, "spec": asdict(spec),
-            "params": stage_params(cfg, 1), "scheme": cfg.token_scheme, "init": str(init), "tokens": {}, "steps": 0,
-            "data": {**counts, "used": 0},
-            "skipped": "the plain-text scheme adds no tokens: stage 1 has nothing to train", "losses": [],
-            "samples_per_s": 0.0}
+    info = {
+        "label": TINY_MODEL_LABEL if cfg.model == "tiny" else "",
+        "stage": 1,
+        "spec": asdict(spec),
+        "params": stage_params(cfg, 1),
+        "scheme": cfg.token_scheme,
+        "init": str(init),
+        "tokens": {},
+        "steps": 0,
+        "data": {**counts, "used": 0},
+        "skipped": "the plain-text scheme adds no tokens: stage 1 has nothing to train",
+        "losses": [],
+        "samples_per_s": 0.0,
+    }
     if acc.is_main_process:
         final = work / "final"
         shutil.rmtree(final, ignore_errors=True)

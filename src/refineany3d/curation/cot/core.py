@@ -10,9 +10,10 @@ import hashlib
 import math
 import random
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -21,12 +22,28 @@ from ...categories import supercategory
 
 STAGE = "cot"
 FRAMINGS = ("size", "enclosure", "mixed")
-REQUIRED_COLUMNS = ("sample_id", "ann_id", "target_direction", "target_magnitude", "target_tokens", "crop_path",
-                    "crop_x0", "crop_y0", "crop_scale", "crop_size", "K", "center_cam", "dimensions", "R_cam",
-                    "category_name", "dataset")
+REQUIRED_COLUMNS = (
+    "sample_id",
+    "ann_id",
+    "target_direction",
+    "target_magnitude",
+    "target_tokens",
+    "crop_path",
+    "crop_x0",
+    "crop_y0",
+    "crop_scale",
+    "crop_size",
+    "K",
+    "center_cam",
+    "dimensions",
+    "R_cam",
+    "category_name",
+    "dataset",
+)
 OPTIONAL_COLUMNS = ("r", "split", "slot", "gt_center_cam")
 MAX_WORDS = {"identify": 40, "recall": 45, "evidence": 75, "decision": 40}
 MAX_CAPTION_WORDS = 25
+
 
 # ---------------------------------------------------------------------------------------------
 # Vocabularies. The size cue talks about apparent size; the enclosure cue about containment.
@@ -64,63 +81,109 @@ def _phrases(heads: Sequence[str], tails: Sequence[str]) -> tuple[str, ...]:
 
 
 SIZE_VOCAB = Vocabulary(
-    words=frozenset("smaller larger bigger tinier undersized oversized size sizes sized sizing scale scales scaled "
-                    "shrunk shrunken shrink shrinks inflated dwarf dwarfs dwarfed proportion proportions".split()),
+    words=frozenset(
+        "smaller larger bigger tinier undersized oversized size sizes sized sizing scale scales scaled "
+        "shrunk shrunken shrink shrinks inflated dwarf dwarfs dwarfed proportion proportions".split()
+    ),
     stems=(),
-    phrases=_phrases(["too"], ["small", "large", "big", "tiny"]))
+    phrases=_phrases(["too"], ["small", "large", "big", "tiny"]),
+)
 ENCLOSURE_VOCAB = Vocabulary(
-    words=frozenset("protrusion protrusions jut juts jutted jutting loose loosely looser slack gap gaps snug snugly hug "
-                    "hugs hugged hugging inside within flush".split()),
+    words=frozenset(
+        "protrusion protrusions jut juts jutted jutting loose loosely looser slack gap gaps snug snugly hug "
+        "hugs hugged hugging inside within flush".split()
+    ),
     stems=("enclos", "protrud", "spill", "contain", "wrap", "envelop", "encompass"),
     phrases=_phrases(["stick", "sticks", "sticking", "stuck", "poke", "pokes", "poked", "poking"], ["out"])
     + _phrases(["extend", "extends", "extended", "extending"], ["past", "beyond", "out"])
     + _phrases(["empty", "unused", "spare", "extra", "free", "leftover"], ["space", "volume", "room"])
     + _phrases(["tight", "tightly"], ["fit", "fits", "fitting"])
-    + _phrases(["fit", "fits"], ["tightly", "closely"]))
+    + _phrases(["fit", "fits"], ["tightly", "closely"]),
+)
 # The regex-free term lists, as recorded in the run description and quoted in the composer prompt.
 SIZE_TERMS = tuple(SIZE_VOCAB.terms())
 ENCLOSURE_TERMS = tuple(ENCLOSURE_VOCAB.terms())
 WORD_RE = re.compile(r"[a-z]+(?:'[a-z]+)?")
 
 # Quantities with units. Digits + unit anywhere; spelled-out numbers + a spelled unit word.
-UNIT = (r"(?:millimet(?:er|re)s?|centimet(?:er|re)s?|kilomet(?:er|re)s?|decimet(?:er|re)s?|met(?:er|re)s?|"
-        r"mm|cm|dm|km|m|inch(?:es)?|in|foot|feet|ft|yards?|yd|miles?|mi)")
-UNIT_WORD = (r"(?:millimet(?:er|re)s?|centimet(?:er|re)s?|kilomet(?:er|re)s?|decimet(?:er|re)s?|met(?:er|re)s?|"
-             r"inch(?:es)?|feet|foot|yards?|miles?)")
+UNIT = (
+    r"(?:millimet(?:er|re)s?|centimet(?:er|re)s?|kilomet(?:er|re)s?|decimet(?:er|re)s?|met(?:er|re)s?|"
+    r"mm|cm|dm|km|m|inch(?:es)?|in|foot|feet|ft|yards?|yd|miles?|mi)"
+)
+UNIT_WORD = (
+    r"(?:millimet(?:er|re)s?|centimet(?:er|re)s?|kilomet(?:er|re)s?|decimet(?:er|re)s?|met(?:er|re)s?|"
+    r"inch(?:es)?|feet|foot|yards?|miles?)"
+)
 UNIT_HINTS = ("met", "inch", "feet", "foot", "yard", "mile")  # cheap pre-check before WORD_QUANTITY_RE
 NUMBER = r"\d+(?:[.,]\d+)*"
-NUMBER_WORDS = (r"(?:zero|one|two|three|four|five|six|seven|eight|nine|ten|eleven|twelve|thirteen|fourteen|fifteen|"
-                r"sixteen|seventeen|eighteen|nineteen|twenty|thirty|forty|fifty|sixty|seventy|eighty|ninety|hundred|"
-                r"thousand|half|few|several|couple|dozen|quarter)")
+NUMBER_WORDS = (
+    r"(?:zero|one|two|three|four|five|six|seven|eight|nine|ten|eleven|twelve|thirteen|fourteen|fifteen|"
+    r"sixteen|seventeen|eighteen|nineteen|twenty|thirty|forty|fifty|sixty|seventy|eighty|ninety|hundred|"
+    r"thousand|half|few|several|couple|dozen|quarter)"
+)
 DIGIT_QUANTITY_RE = re.compile(rf"{NUMBER}\s*(?:(?:-|–|—|to|and|or)\s*{NUMBER}\s*)?{UNIT}\b", re.IGNORECASE)
-WORD_QUANTITY_RE = re.compile(rf"\b{NUMBER_WORDS}(?:[\s-]+(?:{NUMBER_WORDS}|and|or|a|an|of))*\s+{UNIT_WORD}\b"
-                              rf"|\b(?:a|an)\s+(?:millimet|centimet|met|kilomet)(?:er|re)\b|\ban inch\b", re.IGNORECASE)
+WORD_QUANTITY_RE = re.compile(
+    rf"\b{NUMBER_WORDS}(?:[\s-]+(?:{NUMBER_WORDS}|and|or|a|an|of))*\s+{UNIT_WORD}\b"
+    rf"|\b(?:a|an)\s+(?:millimet|centimet|met|kilomet)(?:er|re)\b|\ban inch\b",
+    re.IGNORECASE,
+)
 DIGIT_RE = re.compile(r"\d")
-HEDGE_RE = re.compile(r"\b(?:around|about|roughly|approximately|typically|usually|generally|some|commonly|often|"
-                      r"tend to|rule of thumb|on the order of)\b|~")
+HEDGE_RE = re.compile(
+    r"\b(?:around|about|roughly|approximately|typically|usually|generally|some|commonly|often|"
+    r"tend to|rule of thumb|on the order of)\b|~"
+)
 TOKEN_RE = re.compile(r"<[a-z_]+>|\baction\s*:", re.IGNORECASE)
 
 # Decision wording: which direction / magnitude a decision sentence states (lower-cased phrases).
 NEGATION_WORDS = ("not ", "neither ", "nor ", "never ", "no longer ", "isn't ")
-NEGATED_RE = re.compile(r"\b(?:not|neither|nor|never|no longer|isn't)\s+(?:at\s+)?(?:the\s+)?(?:too\s+)?"
-                        r"(?:close|near|far|distant|closer|farther|nearer|further|deep|shallow|right depth|"
-                        r"correct depth|right|correct|accurate)\b")
+NEGATED_RE = re.compile(
+    r"\b(?:not|neither|nor|never|no longer|isn't)\s+(?:at\s+)?(?:the\s+)?(?:too\s+)?"
+    r"(?:close|near|far|distant|closer|farther|nearer|further|deep|shallow|right depth|"
+    r"correct depth|right|correct|accurate)\b"
+)
 DIRECTION_PHRASES = {
-    Direction.CLOSER: ("closer", "nearer", "toward the camera", "towards the camera", "too far", "too distant",
-                       "too deep", "overestimated"),
-    Direction.FARTHER: ("farther", "further", "away from the camera", "too close", "too near", "too shallow",
-                        "underestimated"),
-    Direction.OK: ("right depth", "correct depth", "needs no", "requires no", "well placed", "correctly placed",
-                   "stay where it is", "stays where it is", "keep its current depth", "keeps its current depth",
-                   "already aligned", "accurate")
+    Direction.CLOSER: (
+        "closer",
+        "nearer",
+        "toward the camera",
+        "towards the camera",
+        "too far",
+        "too distant",
+        "too deep",
+        "overestimated",
+    ),
+    Direction.FARTHER: (
+        "farther",
+        "further",
+        "away from the camera",
+        "too close",
+        "too near",
+        "too shallow",
+        "underestimated",
+    ),
+    Direction.OK: (
+        "right depth",
+        "correct depth",
+        "needs no",
+        "requires no",
+        "well placed",
+        "correctly placed",
+        "stay where it is",
+        "stays where it is",
+        "keep its current depth",
+        "keeps its current depth",
+        "already aligned",
+        "accurate",
+    )
     + _phrases(["no", "no depth"], ["correction", "adjustment", "change", "move", "shift"]),
 }
 _DIRECTION_PADDED = {d: tuple(f" {p} " for p in phrases) for d, phrases in DIRECTION_PHRASES.items()}
 STEP_NOUNS = ("step", "move", "shift", "correction", "adjustment", "push", "nudge", "amount")
-MAGNITUDE_ADJECTIVES = {Magnitude.SMALL: ("small", "slight", "minor", "modest", "little", "tiny"),
-                        Magnitude.MEDIUM: ("medium", "moderate", "intermediate", "midsize"),
-                        Magnitude.LARGE: ("large", "big", "major", "substantial", "considerable", "huge",
-                                          "significant")}
+MAGNITUDE_ADJECTIVES = {
+    Magnitude.SMALL: ("small", "slight", "minor", "modest", "little", "tiny"),
+    Magnitude.MEDIUM: ("medium", "moderate", "intermediate", "midsize"),
+    Magnitude.LARGE: ("large", "big", "major", "substantial", "considerable", "huge", "significant"),
+}
 MAGNITUDE_BIGRAMS = {m: frozenset((a, n) for a in adjs for n in STEP_NOUNS) for m, adjs in MAGNITUDE_ADJECTIVES.items()}
 
 
@@ -152,8 +215,12 @@ class CotSteps:
         return " ".join(s.strip() for s in (self.identify, self.recall, self.evidence, self.decision) if s.strip())
 
     def items(self) -> list[tuple[str, str]]:
-        return [("identify", self.identify), ("recall", self.recall), ("evidence", self.evidence),
-                ("decision", self.decision)]
+        return [
+            ("identify", self.identify),
+            ("recall", self.recall),
+            ("evidence", self.evidence),
+            ("decision", self.decision),
+        ]
 
 
 @dataclass(frozen=True)
@@ -165,10 +232,10 @@ class CaptionRequest:
     category: str
     crop_path: Path
     crop: dict
-    K: np.ndarray        # (3, 3)
+    K: np.ndarray  # (3, 3)
     center_cam: np.ndarray  # (3,)
     dimensions: np.ndarray  # (3,) [w, h, l]
-    R_cam: np.ndarray    # (3, 3)
+    R_cam: np.ndarray  # (3, 3)
     dataset: str
     scene: str
     viewpoint: str
@@ -235,14 +302,42 @@ def stable_int(*parts: object, bits: int = 31) -> int:
 # ---------------------------------------------------------------------------------------------
 # Metadata hints (used by both backends): scene regime and viewpoint
 # ---------------------------------------------------------------------------------------------
-SCENE_BY_DATASET = (("tabletop", ("objectron", "tabletop")),
-                    ("street", ("kitti", "nuscenes", "waymo", "street", "road", "city", "urban", "driving")),
-                    ("indoor", ("sunrgbd", "hypersim", "arkit", "scannet", "indoor", "room", "home")))
-TABLETOP_CATEGORIES = frozenset({"bottle", "camera", "cereal box", "cup", "laptop", "shoes", "bowl", "phone", "mouse",
-                                 "glass", "mug", "book", "books", "remote", "pen", "keyboard", "toaster", "tray",
-                                 "tissues", "plates", "utensils", "kitchen pan", "toilet paper", "stationery"})
-FACING_CATEGORIES = frozenset({"car", "van", "truck", "bus", "tram", "trailer", "motorcycle", "bicycle", "cyclist",
-                               "pedestrian", "person"})
+SCENE_BY_DATASET = (
+    ("tabletop", ("objectron", "tabletop")),
+    ("street", ("kitti", "nuscenes", "waymo", "street", "road", "city", "urban", "driving")),
+    ("indoor", ("sunrgbd", "hypersim", "arkit", "scannet", "indoor", "room", "home")),
+)
+TABLETOP_CATEGORIES = frozenset(
+    {
+        "bottle",
+        "camera",
+        "cereal box",
+        "cup",
+        "laptop",
+        "shoes",
+        "bowl",
+        "phone",
+        "mouse",
+        "glass",
+        "mug",
+        "book",
+        "books",
+        "remote",
+        "pen",
+        "keyboard",
+        "toaster",
+        "tray",
+        "tissues",
+        "plates",
+        "utensils",
+        "kitchen pan",
+        "toilet paper",
+        "stationery",
+    }
+)
+FACING_CATEGORIES = frozenset(
+    {"car", "van", "truck", "bus", "tram", "trailer", "motorcycle", "bicycle", "cyclist", "pedestrian", "person"}
+)
 
 
 def scene_regime(dataset: str, category: str) -> str:
@@ -263,8 +358,15 @@ def viewpoint(center_cam: np.ndarray, R_cam: np.ndarray, category: str) -> str:
     shift along the ray, so perturbed and GT boxes give the same hint."""
     x, y, z = (float(v) for v in center_cam)
     elev = math.degrees(math.atan2(y, math.hypot(x, z)))
-    vertical = ("from above" if elev > 25 else "slightly from above" if elev > 8 else
-                "at eye level" if elev > -8 else "from below")
+    vertical = (
+        "from above"
+        if elev > 25
+        else "slightly from above"
+        if elev > 8
+        else "at eye level"
+        if elev > -8
+        else "from below"
+    )
     if category not in FACING_CATEGORIES:
         return ("seen " if vertical == "at eye level" else "viewed ") + vertical
     head = np.asarray(R_cam, dtype=np.float64).reshape(3, 3)[:, 0]  # local +x (the front) in the camera frame
@@ -361,6 +463,7 @@ def object_names(category: str) -> tuple[str, ...]:
     """Tokenised names that identify the object: the category, its singular phrase and plural."""
     if category not in _NAMES:
         from .nouns import noun_forms
+
         forms = {category, *noun_forms(category)}
         _NAMES[category] = tuple(" " + " ".join(WORD_RE.findall(f.lower())) + " " for f in forms)
     return _NAMES[category]
@@ -476,14 +579,66 @@ def validate_caption(caption: str) -> list[str]:
 
 
 __all__ = [
-    "BadAnswer", "CaptionRequest", "CaptionUnavailable", "Captioner", "Composer", "CotSteps", "CotTarget",
-    "DIGIT_QUANTITY_RE", "DIGIT_RE", "DIRECTION_PHRASES", "ENCLOSURE_TERMS", "ENCLOSURE_VOCAB",
-    "FACING_CATEGORIES", "FRAMINGS", "HEDGE_RE", "MAGNITUDE_ADJECTIVES", "MAGNITUDE_BIGRAMS", "MAX_CAPTION_WORDS",
-    "MAX_WORDS", "NEGATED_RE", "NEGATION_WORDS", "NUMBER", "NUMBER_WORDS", "OPTIONAL_COLUMNS", "REQUIRED_COLUMNS",
-    "SCENE_BY_DATASET", "SIZE_TERMS", "SIZE_VOCAB", "STAGE", "STEP_NOUNS", "StepView", "TABLETOP_CATEGORIES",
-    "TOKEN_RE", "UNIT", "UNIT_HINTS", "UNIT_WORD", "Vocabulary", "WORD_QUANTITY_RE", "WORD_RE",
-    "check_action_line", "check_decision", "check_framing", "check_identify", "check_recall", "check_structure",
-    "check_units", "compose_target_text", "draw_framing", "draw_recall_skipped", "find_quantity",
-    "normalise_caption", "object_names", "sample_rng", "scene_regime", "significant_digits", "stable_int",
-    "stated_directions", "stated_magnitudes", "step_view", "validate_caption", "validate_cot", "viewpoint"
+    "BadAnswer",
+    "CaptionRequest",
+    "CaptionUnavailable",
+    "Captioner",
+    "Composer",
+    "CotSteps",
+    "CotTarget",
+    "DIGIT_QUANTITY_RE",
+    "DIGIT_RE",
+    "DIRECTION_PHRASES",
+    "ENCLOSURE_TERMS",
+    "ENCLOSURE_VOCAB",
+    "FACING_CATEGORIES",
+    "FRAMINGS",
+    "HEDGE_RE",
+    "MAGNITUDE_ADJECTIVES",
+    "MAGNITUDE_BIGRAMS",
+    "MAX_CAPTION_WORDS",
+    "MAX_WORDS",
+    "NEGATED_RE",
+    "NEGATION_WORDS",
+    "NUMBER",
+    "NUMBER_WORDS",
+    "OPTIONAL_COLUMNS",
+    "REQUIRED_COLUMNS",
+    "SCENE_BY_DATASET",
+    "SIZE_TERMS",
+    "SIZE_VOCAB",
+    "STAGE",
+    "STEP_NOUNS",
+    "StepView",
+    "TABLETOP_CATEGORIES",
+    "TOKEN_RE",
+    "UNIT",
+    "UNIT_HINTS",
+    "UNIT_WORD",
+    "Vocabulary",
+    "WORD_QUANTITY_RE",
+    "WORD_RE",
+    "check_action_line",
+    "check_decision",
+    "check_framing",
+    "check_identify",
+    "check_recall",
+    "check_structure",
+    "check_units",
+    "compose_target_text",
+    "draw_framing",
+    "draw_recall_skipped",
+    "find_quantity",
+    "normalise_caption",
+    "object_names",
+    "sample_rng",
+    "scene_regime",
+    "significant_digits",
+    "stable_int",
+    "stated_directions",
+    "stated_magnitudes",
+    "step_view",
+    "validate_caption",
+    "validate_cot",
+    "viewpoint",
 ]

@@ -8,15 +8,26 @@ from __future__ import annotations
 # whose name is not a plain countable singular noun.
 # ---------------------------------------------------------------------------------------------
 NOUNS: dict[str, tuple[str, str]] = {
-    "books": ("stack of books", "stacks of books"), "shelves": ("set of shelves", "shelving units"),
-    "blinds": ("set of blinds", "window blinds"), "shoes": ("pair of shoes", "pairs of shoes"),
-    "clothes": ("pile of clothes", "piles of clothes"), "plates": ("stack of plates", "stacks of plates"),
-    "tissues": ("box of tissues", "tissue boxes"), "drawers": ("chest of drawers", "chests of drawers"),
-    "toys": ("toy", "toys"), "utensils": ("set of utensils", "utensil sets"),
-    "stationery": ("stationery item", "stationery items"), "electronics": ("electronic device", "electronic devices"),
-    "person": ("person", "people"), "mouse": ("mouse", "mice"), "soundsystem": ("sound system", "sound systems"),
-    "toilet paper": ("roll of toilet paper", "toilet paper rolls"), "fire place": ("fireplace", "fireplaces"),
-    "misc": ("object", "objects"), "dontcare": ("object", "objects"), "machine": ("machine", "machines"),
+    "books": ("stack of books", "stacks of books"),
+    "shelves": ("set of shelves", "shelving units"),
+    "blinds": ("set of blinds", "window blinds"),
+    "shoes": ("pair of shoes", "pairs of shoes"),
+    "clothes": ("pile of clothes", "piles of clothes"),
+    "plates": ("stack of plates", "stacks of plates"),
+    "tissues": ("box of tissues", "tissue boxes"),
+    "drawers": ("chest of drawers", "chests of drawers"),
+    "toys": ("toy", "toys"),
+    "utensils": ("set of utensils", "utensil sets"),
+    "stationery": ("stationery item", "stationery items"),
+    "electronics": ("electronic device", "electronic devices"),
+    "person": ("person", "people"),
+    "mouse": ("mouse", "mice"),
+    "soundsystem": ("sound system", "sound systems"),
+    "toilet paper": ("roll of toilet paper", "toilet paper rolls"),
+    "fire place": ("fireplace", "fireplaces"),
+    "misc": ("object", "objects"),
+    "dontcare": ("object", "objects"),
+    "machine": ("machine", "machines"),
 }
 
 

@@ -34,11 +34,12 @@ import re
 import subprocess
 import threading
 from collections import Counter
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -102,8 +103,9 @@ def row_action(row: dict) -> Action:
     try:
         action = Action(Direction(int(row["target_direction"])), Magnitude(int(row["target_magnitude"])))
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"invalid target direction/magnitude ({row['target_direction']}, "
-                         f"{row['target_magnitude']}): {exc}") from None
+        raise ValueError(
+            f"invalid target direction/magnitude ({row['target_direction']}, " f"{row['target_magnitude']}): {exc}"
+        ) from None
     if row["target_tokens"] != action.tokens:
         raise ValueError(f"target_tokens {row['target_tokens']!r} disagree with direction/magnitude ({action.tokens})")
     r = row.get("r")
@@ -126,12 +128,19 @@ def caption_request(row: dict, crop_root: Path | None) -> CaptionRequest:
     R = np.asarray(row["R_cam"], dtype=np.float64).reshape(3, 3)
     category, dataset = str(row["category_name"]), str(row["dataset"] or "")
     return CaptionRequest(
-        key=f"ann{int(row['ann_id'])}", ann_id=int(row["ann_id"]), category=category,
+        key=f"ann{int(row['ann_id'])}",
+        ann_id=int(row["ann_id"]),
+        category=category,
         crop_path=resolve_crop(str(row["crop_path"]), crop_root),
         crop={k: row[k] for k in ("crop_x0", "crop_y0", "crop_scale", "crop_size")},
-        K=np.asarray(row["K"], dtype=np.float64).reshape(3, 3), center_cam=center,
-        dimensions=np.asarray(row["dimensions"], dtype=np.float64), R_cam=R, dataset=dataset,
-        scene=scene_regime(dataset, category), viewpoint=viewpoint(center, R, category))
+        K=np.asarray(row["K"], dtype=np.float64).reshape(3, 3),
+        center_cam=center,
+        dimensions=np.asarray(row["dimensions"], dtype=np.float64),
+        R_cam=R,
+        dataset=dataset,
+        scene=scene_regime(dataset, category),
+        viewpoint=viewpoint(center, R, category),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -147,10 +156,14 @@ class CotContext:
 
 
 def reject_record(row: dict, source: str, reason: str) -> dict:
-    return {"stage": STAGE, "ann_id": int(row["ann_id"]) if row.get("ann_id") is not None else -1,
-            "sample_id": str(row.get("sample_id") or ""),
-            "record": f"{source}: row {row['_row']} (sample {row.get('sample_id')})", "reason": reason,
-            "_row": row["_row"]}
+    return {
+        "stage": STAGE,
+        "ann_id": int(row["ann_id"]) if row.get("ann_id") is not None else -1,
+        "sample_id": str(row.get("sample_id") or ""),
+        "record": f"{source}: row {row['_row']} (sample {row.get('sample_id')})",
+        "reason": reason,
+        "_row": row["_row"],
+    }
 
 
 def caption_with_retries(req: CaptionRequest, ctx: CotContext) -> tuple[str | None, str]:
@@ -182,8 +195,9 @@ def compose_sample(row: dict, caption: str, req: CaptionRequest, ctx: CotContext
     framing = draw_framing(rng, ctx.cfg.framing_weights)
     available = ctx.composer.can_recall(req.category)
     skipped = draw_recall_skipped(rng, ctx.cfg.recall_skip) or not available
-    target = CotTarget(sid, int(row["ann_id"]), req.category, action, framing, skipped, caption, req.scene,
-                       req.viewpoint)
+    target = CotTarget(
+        sid, int(row["ann_id"]), req.category, action, framing, skipped, caption, req.scene, req.viewpoint
+    )
     feedback = ""
     for attempt in range(1, ctx.cfg.max_attempts + 1):
         try:
@@ -199,15 +213,28 @@ def compose_sample(row: dict, caption: str, req: CaptionRequest, ctx: CotContext
     return None, reject_record(row, ctx.source, f"invalid CoT after {ctx.cfg.max_attempts} attempts: {feedback}")
 
 
-def kept_record(row: dict, target: CotTarget, steps: CotSteps, text: str, attempts: int, recall_available: bool,
-                ctx: CotContext) -> dict:
-    return {"sample_id": target.sample_id, "ann_id": target.ann_id, "framing": target.framing,
-            "recall_skipped": target.recall_skipped, "recall_available": recall_available,
-            "caption": target.caption, "identify": steps.identify, "recall": steps.recall,
-            "evidence": steps.evidence, "decision": steps.decision, "cot_text": text.rsplit("\n", 1)[0],
-            "action_line": action_line(target.action), "target_text": text,
-            "captioner_backend": ctx.captioner.backend_id, "composer_backend": ctx.composer.backend_id,
-            "attempts": attempts, "_row": row["_row"]}
+def kept_record(
+    row: dict, target: CotTarget, steps: CotSteps, text: str, attempts: int, recall_available: bool, ctx: CotContext
+) -> dict:
+    return {
+        "sample_id": target.sample_id,
+        "ann_id": target.ann_id,
+        "framing": target.framing,
+        "recall_skipped": target.recall_skipped,
+        "recall_available": recall_available,
+        "caption": target.caption,
+        "identify": steps.identify,
+        "recall": steps.recall,
+        "evidence": steps.evidence,
+        "decision": steps.decision,
+        "cot_text": text.rsplit("\n", 1)[0],
+        "action_line": action_line(target.action),
+        "target_text": text,
+        "captioner_backend": ctx.captioner.backend_id,
+        "composer_backend": ctx.composer.backend_id,
+        "attempts": attempts,
+        "_row": row["_row"],
+    }
 
 
 def process_group(rows: list[dict], ctx: CotContext) -> list[tuple[dict | None, dict | None]]:
@@ -235,12 +262,19 @@ class CotResult:
     kept: pa.Table
     rejects: pa.Table
     stats: dict
-    kept_rows: np.ndarray     # (n_kept,) input row of each kept record
+    kept_rows: np.ndarray  # (n_kept,) input row of each kept record
     rejects_rows: np.ndarray  # (n_rejected,) input row of each reject
 
 
-def generate_cot(samples: pa.Table, cfg: CotConfig, captioner: Captioner, composer: Composer,
-                 crop_root: Path | None = None, source: str = "samples.parquet", progress: bool = True) -> CotResult:
+def generate_cot(
+    samples: pa.Table,
+    cfg: CotConfig,
+    captioner: Captioner,
+    composer: Composer,
+    crop_root: Path | None = None,
+    source: str = "samples.parquet",
+    progress: bool = True,
+) -> CotResult:
     """CoT for every row of `samples`; every row ends kept or rejected (records in = kept + rejected)."""
     ctx = CotContext(cfg, captioner, composer, crop_root, source)
     groups = group_rows(table_rows(samples))
@@ -255,9 +289,13 @@ def generate_cot(samples: pa.Table, cfg: CotConfig, captioner: Captioner, compos
     kept.sort(key=lambda r: r["_row"])
     rejected.sort(key=lambda r: r["_row"])
     kept_t, rej_t = kept_table(kept), rejects_table(rejected)
-    return CotResult(kept_t, rej_t, cot_stats(kept_t, rej_t, samples.num_rows, captioner, composer),
-                     np.array([r["_row"] for r in kept], dtype=np.int64),
-                     np.array([r["_row"] for r in rejected], dtype=np.int64))
+    return CotResult(
+        kept_t,
+        rej_t,
+        cot_stats(kept_t, rej_t, samples.num_rows, captioner, composer),
+        np.array([r["_row"] for r in kept], dtype=np.int64),
+        np.array([r["_row"] for r in rejected], dtype=np.int64),
+    )
 
 
 CHUNK_GROUPS = 64  # annotations per task of the template process pool
@@ -272,13 +310,20 @@ def group_mapper(ctx: CotContext, n_groups: int):
     if remote and ctx.cfg.concurrency > 1:
         with ThreadPoolExecutor(max_workers=ctx.cfg.concurrency, thread_name_prefix="cot") as pool:
             yield lambda groups: pool.map(lambda g: process_group(g, ctx), groups)
-    elif (not remote and ctx.cfg.workers > 1 and n_groups > CHUNK_GROUPS
-          and "fork" in mp.get_all_start_methods() and threading.current_thread() is threading.main_thread()):
+    elif (
+        not remote
+        and ctx.cfg.workers > 1
+        and n_groups > CHUNK_GROUPS
+        and "fork" in mp.get_all_start_methods()
+        and threading.current_thread() is threading.main_thread()
+    ):
         with mp.get_context("fork").Pool(ctx.cfg.workers, initializer=_init_worker, initargs=(ctx,)) as pool:
+
             def run(groups: list[list[dict]]):
-                chunks = [groups[i:i + CHUNK_GROUPS] for i in range(0, len(groups), CHUNK_GROUPS)]
+                chunks = [groups[i : i + CHUNK_GROUPS] for i in range(0, len(groups), CHUNK_GROUPS)]
                 for outs in pool.imap(_process_chunk, chunks):
                     yield from outs
+
             yield run
     else:
         yield lambda groups: (process_group(g, ctx) for g in groups)
@@ -297,15 +342,35 @@ def _process_chunk(groups: list[list[dict]]) -> list[list[tuple[dict | None, dic
 # ---------------------------------------------------------------------------------------------
 # Tables, stats, run description
 # ---------------------------------------------------------------------------------------------
-KEPT_SCHEMA = pa.schema([
-    ("sample_id", pa.string()), ("ann_id", pa.int64()), ("framing", pa.string()), ("recall_skipped", pa.bool_()),
-    ("recall_available", pa.bool_()),
-    ("caption", pa.string()), ("identify", pa.string()), ("recall", pa.string()), ("evidence", pa.string()),
-    ("decision", pa.string()), ("cot_text", pa.string()), ("action_line", pa.string()), ("target_text", pa.string()),
-    ("captioner_backend", pa.string()), ("composer_backend", pa.string()), ("attempts", pa.int32()),
-])
-REJECTS_SCHEMA = pa.schema([("stage", pa.string()), ("ann_id", pa.int64()), ("sample_id", pa.string()),
-                            ("record", pa.string()), ("reason", pa.string())])
+KEPT_SCHEMA = pa.schema(
+    [
+        ("sample_id", pa.string()),
+        ("ann_id", pa.int64()),
+        ("framing", pa.string()),
+        ("recall_skipped", pa.bool_()),
+        ("recall_available", pa.bool_()),
+        ("caption", pa.string()),
+        ("identify", pa.string()),
+        ("recall", pa.string()),
+        ("evidence", pa.string()),
+        ("decision", pa.string()),
+        ("cot_text", pa.string()),
+        ("action_line", pa.string()),
+        ("target_text", pa.string()),
+        ("captioner_backend", pa.string()),
+        ("composer_backend", pa.string()),
+        ("attempts", pa.int32()),
+    ]
+)
+REJECTS_SCHEMA = pa.schema(
+    [
+        ("stage", pa.string()),
+        ("ann_id", pa.int64()),
+        ("sample_id", pa.string()),
+        ("record", pa.string()),
+        ("reason", pa.string()),
+    ]
+)
 
 
 def _table(records: list[dict], schema: pa.Schema) -> pa.Table:
@@ -338,10 +403,15 @@ def cot_stats(kept: pa.Table, rejects: pa.Table, n_in: int, captioner: Any, comp
     attempts = Counter(kept.column("attempts").to_pylist())
     tokens = [a.tokens for a in ALL_ACTIONS]
     return {
-        "stage": STAGE, "records_in": int(n_in), "kept": n, "rejected": rejects.num_rows,
+        "stage": STAGE,
+        "records_in": int(n_in),
+        "kept": n,
+        "rejected": rejects.num_rows,
         "records_balance_ok": n + rejects.num_rows == n_in,
-        "captioner_backend": captioner.backend_id, "captioner_is_standin": bool(captioner.is_standin),
-        "composer_backend": composer.backend_id, "composer_is_standin": bool(composer.is_standin),
+        "captioner_backend": captioner.backend_id,
+        "captioner_is_standin": bool(captioner.is_standin),
+        "composer_backend": composer.backend_id,
+        "composer_is_standin": bool(composer.is_standin),
         "framing_shares": shares(framing, FRAMINGS, n),
         "recall_skip_rate": (sum(kept.column("recall_skipped").to_pylist()) / n) if n else 0.0,
         "recall_unavailable": n - sum(kept.column("recall_available").to_pylist()),
@@ -358,10 +428,16 @@ def git_sha() -> str:
     """HEAD of the repository holding this code (+ '-dirty' with uncommitted changes), or 'unknown'."""
     here = Path(__file__).resolve().parent
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=here).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, timeout=10, cwd=here).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, cwd=here
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=here,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return (sha or "unknown") + ("-dirty" if dirty else "")
@@ -369,9 +445,17 @@ def git_sha() -> str:
 
 def describe_run(cfg: CotConfig, captioner: Captioner, composer: Composer, samples_path: str, n_in: int) -> dict:
     """data/cot_run.json: what produced this cot.parquet (params, backends, models, prompts + hashes, git)."""
-    return {"stage": STAGE, "samples": str(samples_path), "records_in": int(n_in), "params": asdict(cfg),
-            "captioner": captioner.describe(), "composer": composer.describe(), "git_sha": git_sha(),
-            "size_terms": list(SIZE_TERMS), "enclosure_terms": list(ENCLOSURE_TERMS)}
+    return {
+        "stage": STAGE,
+        "samples": str(samples_path),
+        "records_in": int(n_in),
+        "params": asdict(cfg),
+        "captioner": captioner.describe(),
+        "composer": composer.describe(),
+        "git_sha": git_sha(),
+        "size_terms": list(SIZE_TERMS),
+        "enclosure_terms": list(ENCLOSURE_TERMS),
+    }
 
 
 def parquet_bytes(table: pa.Table) -> bytes:
@@ -388,8 +472,10 @@ def make_backends(cfg: CotConfig, cache_dir: str | Path | None) -> tuple[Caption
     """The configured captioner and composer (`template` stand-ins or `openai` chat models)."""
     if cfg.backend == "template":
         from .templates import TemplateCaptioner, TemplateComposer
+
         return TemplateCaptioner(), TemplateComposer()
     from .remote import OpenAICaptioner, OpenAIComposer, ResponseCache
+
     cache = ResponseCache(Path(cache_dir) / "responses.sqlite") if cache_dir else None
     return OpenAICaptioner(cfg.captioner, cache, cfg.seed), OpenAIComposer(cfg.composer, cache, cfg.seed)
 
@@ -401,15 +487,24 @@ def close_backends(*backends: object) -> None:
             close()
 
 
-def run_cot_stage(cfg: CotConfig, samples_path: str | Path, out_path: str | Path, rejects_path: str | Path,
-                  metrics_path: str | Path, run_path: str | Path, cache_dir: str | Path | None = None,
-                  crop_root: str | Path | None = None, progress: bool = True) -> dict:
+def run_cot_stage(
+    cfg: CotConfig,
+    samples_path: str | Path,
+    out_path: str | Path,
+    rejects_path: str | Path,
+    metrics_path: str | Path,
+    run_path: str | Path,
+    cache_dir: str | Path | None = None,
+    crop_root: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
     """The whole stage: read samples, caption + compose + validate, write the four outputs atomically."""
     samples = read_samples(samples_path)
     captioner, composer = make_backends(cfg, cache_dir)
     try:
-        result = generate_cot(samples, cfg, captioner, composer, Path(crop_root) if crop_root else None,
-                              Path(samples_path).name, progress)
+        result = generate_cot(
+            samples, cfg, captioner, composer, Path(crop_root) if crop_root else None, Path(samples_path).name, progress
+        )
         result.stats["requests"] = request_counts(captioner, composer)
         run = describe_run(cfg, captioner, composer, str(samples_path), samples.num_rows)
     finally:
@@ -423,9 +518,14 @@ def run_cot_stage(cfg: CotConfig, samples_path: str | Path, out_path: str | Path
 
 def request_counts(captioner: object, composer: object) -> dict:
     """HTTP requests made (retries included) and cache hits, per role."""
-    return {role: {"backend": getattr(b, "backend_id", "?"), "requests": int(getattr(b, "requests_made", 0)),
-                   "cache_hits": int(getattr(b, "cache_hits", 0))}
-            for role, b in (("captioner", captioner), ("composer", composer))}
+    return {
+        role: {
+            "backend": getattr(b, "backend_id", "?"),
+            "requests": int(getattr(b, "requests_made", 0)),
+            "cache_hits": int(getattr(b, "cache_hits", 0)),
+        }
+        for role, b in (("captioner", captioner), ("composer", composer))
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -440,8 +540,15 @@ def shard_paths(shard_dir: str | Path, shard: int, n_shards: int) -> tuple[Path,
     return stem.with_suffix(".cot.parquet"), stem.with_suffix(".rejects.parquet"), stem.with_suffix(".stats.json")
 
 
-def run_cot_shard(cfg: CotConfig, samples_path: str | Path, shard: int, n_shards: int, shard_dir: str | Path,
-                  cache_dir: str | Path | None = None, crop_root: str | Path | None = None) -> Path:
+def run_cot_shard(
+    cfg: CotConfig,
+    samples_path: str | Path,
+    shard: int,
+    n_shards: int,
+    shard_dir: str | Path,
+    cache_dir: str | Path | None = None,
+    crop_root: str | Path | None = None,
+) -> Path:
     """One shard's kept / rejected tables (with the input row index, for the merge) under shard_dir."""
     samples = read_samples(samples_path)
     rows_idx = np.flatnonzero(shard_of(samples.column("ann_id").to_pylist(), n_shards) == shard)
@@ -449,8 +556,15 @@ def run_cot_shard(cfg: CotConfig, samples_path: str | Path, shard: int, n_shards
     cfg = replace(cfg, workers=1)  # the shard is the unit of parallelism (no fork inside a flow's threads)
     captioner, composer = make_backends(cfg, cache_dir)
     try:
-        res = generate_cot(part, cfg, captioner, composer, Path(crop_root) if crop_root else None,
-                           Path(samples_path).name, progress=False)
+        res = generate_cot(
+            part,
+            cfg,
+            captioner,
+            composer,
+            Path(crop_root) if crop_root else None,
+            Path(samples_path).name,
+            progress=False,
+        )
         requests = request_counts(captioner, composer)
     finally:
         close_backends(captioner, composer)
@@ -461,9 +575,16 @@ def run_cot_shard(cfg: CotConfig, samples_path: str | Path, shard: int, n_shards
     return kept_p
 
 
-def merge_cot_shards(cfg: CotConfig, samples_path: str | Path, shard_dir: str | Path, n_shards: int,
-                     out_path: str | Path, rejects_path: str | Path, metrics_path: str | Path,
-                     run_path: str | Path) -> dict:
+def merge_cot_shards(
+    cfg: CotConfig,
+    samples_path: str | Path,
+    shard_dir: str | Path,
+    n_shards: int,
+    out_path: str | Path,
+    rejects_path: str | Path,
+    metrics_path: str | Path,
+    run_path: str | Path,
+) -> dict:
     """Concatenate the shards in input order and write the stage's outputs (same as run_cot_stage)."""
     n_in = pq.read_metadata(samples_path).num_rows
     kept, rej, requests = [], [], {}
@@ -494,10 +615,39 @@ def _sorted_without_row(table: pa.Table) -> pa.Table:
 
 
 __all__ = [
-    "CHUNK_GROUPS", "CotContext", "CotResult", "KEPT_SCHEMA", "REJECTS_SCHEMA", "caption_request",
-    "caption_with_retries", "close_backends", "compose_sample", "cot_stats", "describe_run", "generate_cot",
-    "git_sha", "group_mapper", "group_rows", "kept_record", "kept_table", "make_backends", "merge_cot_shards",
-    "parquet_bytes", "process_group", "read_samples", "reason_class", "reject_record", "rejects_table",
-    "request_counts", "resolve_crop", "row_action", "run_cot_shard", "run_cot_stage", "shard_of", "shard_paths",
-    "shares", "table_rows", "write_parquet"
+    "CHUNK_GROUPS",
+    "CotContext",
+    "CotResult",
+    "KEPT_SCHEMA",
+    "REJECTS_SCHEMA",
+    "caption_request",
+    "caption_with_retries",
+    "close_backends",
+    "compose_sample",
+    "cot_stats",
+    "describe_run",
+    "generate_cot",
+    "git_sha",
+    "group_mapper",
+    "group_rows",
+    "kept_record",
+    "kept_table",
+    "make_backends",
+    "merge_cot_shards",
+    "parquet_bytes",
+    "process_group",
+    "read_samples",
+    "reason_class",
+    "reject_record",
+    "rejects_table",
+    "request_counts",
+    "resolve_crop",
+    "row_action",
+    "run_cot_shard",
+    "run_cot_stage",
+    "shard_of",
+    "shard_paths",
+    "shares",
+    "table_rows",
+    "write_parquet",
 ]

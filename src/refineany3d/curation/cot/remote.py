@@ -34,13 +34,23 @@ import os
 import sqlite3
 import threading
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import httpx
 
 from ...config import CotEndpointConfig
-from .core import ENCLOSURE_TERMS, MAX_CAPTION_WORDS, SIZE_TERMS, BadAnswer, CaptionRequest, CaptionUnavailable, CotSteps, CotTarget, stable_int
+from .core import (
+    ENCLOSURE_TERMS,
+    MAX_CAPTION_WORDS,
+    SIZE_TERMS,
+    BadAnswer,
+    CaptionRequest,
+    CaptionUnavailable,
+    CotSteps,
+    CotTarget,
+    stable_int,
+)
 
 log = logging.getLogger(__name__)
 RETRY_STATUS = frozenset({408, 409, 425, 429, 500, 502, 503, 504})
@@ -68,20 +78,24 @@ class ResponseCache:
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, timeout=60, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("CREATE TABLE IF NOT EXISTS responses (key TEXT, model TEXT, prompt_hash TEXT, content TEXT, "
-                         "created TEXT, PRIMARY KEY (key, model, prompt_hash))")
+        self._db.execute(
+            "CREATE TABLE IF NOT EXISTS responses (key TEXT, model TEXT, prompt_hash TEXT, content TEXT, "
+            "created TEXT, PRIMARY KEY (key, model, prompt_hash))"
+        )
 
     def get(self, key: str, model: str, prompt_hash: str) -> str | None:
         with self._lock:
-            row = self._db.execute("SELECT content FROM responses WHERE key=? AND model=? AND prompt_hash=?",
-                                   (key, model, prompt_hash)).fetchone()
+            row = self._db.execute(
+                "SELECT content FROM responses WHERE key=? AND model=? AND prompt_hash=?", (key, model, prompt_hash)
+            ).fetchone()
         return None if row is None else row[0]
 
     def put(self, key: str, model: str, prompt_hash: str, content: str) -> None:
-        stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        stamp = datetime.now(UTC).isoformat(timespec="seconds")
         with self._lock:
-            self._db.execute("INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?)",
-                             (key, model, prompt_hash, content, stamp))
+            self._db.execute(
+                "INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?)", (key, model, prompt_hash, content, stamp)
+            )
 
     def __len__(self) -> int:
         with self._lock:
@@ -107,7 +121,9 @@ class ChatClient:
         self.cache_hits = 0
 
     def __repr__(self) -> str:
-        return f"ChatClient({self.base_url!r}, model={self.endpoint.model!r}, api_key={'***' if self._has_key else None})"
+        return (
+            f"ChatClient({self.base_url!r}, model={self.endpoint.model!r}, api_key={'***' if self._has_key else None})"
+        )
 
     def close(self) -> None:
         self._http.close()
@@ -137,8 +153,9 @@ class ChatClient:
                 return self.post_once(body)
             except _Transient as exc:
                 last = str(exc)
-        raise BackendUnavailable(f"{self.base_url}/chat/completions: no answer after "
-                                 f"{self.endpoint.max_retries + 1} tries, last: {last}")
+        raise BackendUnavailable(
+            f"{self.base_url}/chat/completions: no answer after " f"{self.endpoint.max_retries + 1} tries, last: {last}"
+        )
 
     def post_once(self, body: dict) -> str:
         with self._count_lock:
@@ -152,8 +169,9 @@ class ChatClient:
         if resp.status_code in RETRY_STATUS:
             raise _Transient(f"HTTP {resp.status_code}")
         if resp.status_code >= 400:
-            raise BackendConfigError(f"{self.base_url}/chat/completions answered HTTP {resp.status_code}: "
-                                     f"{resp.text[:300]!r}")
+            raise BackendConfigError(
+                f"{self.base_url}/chat/completions answered HTTP {resp.status_code}: " f"{resp.text[:300]!r}"
+            )
         try:
             content = resp.json()["choices"][0]["message"]["content"]
         except (ValueError, KeyError, IndexError, TypeError):
@@ -169,10 +187,12 @@ class _Transient(Exception):
 # Captioner
 # ---------------------------------------------------------------------------------------------
 CAPTION_SYSTEM = "You write short, factual captions of objects in image crops. Answer with one noun phrase only."
-CAPTION_PROMPT = ("The crop is centred on a {category}. In one short noun phrase (at most {max_words} words), name the "
-                  "object and its salient appearance: colour, viewpoint and setting, for example 'a black car viewed "
-                  "from behind on a street'. Do not give any measurement, distance or number, and do not mention "
-                  "boxes, outlines or annotations.")
+CAPTION_PROMPT = (
+    "The crop is centred on a {category}. In one short noun phrase (at most {max_words} words), name the "
+    "object and its salient appearance: colour, viewpoint and setting, for example 'a black car viewed "
+    "from behind on a street'. Do not give any measurement, distance or number, and do not mention "
+    "boxes, outlines or annotations."
+)
 RETRY_NOTE = "\n\nYour previous answer was rejected: {feedback}. Answer again and fix this."
 IMAGE_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp"}
 
@@ -208,19 +228,29 @@ class OpenAICaptioner:
         text = CAPTION_PROMPT.format(category=req.category, max_words=MAX_CAPTION_WORDS - 5)
         if feedback:
             text += RETRY_NOTE.format(feedback=feedback)
-        content = [{"type": "image_url", "image_url": {"url": image_data_url(req.crop_path)}},
-                   {"type": "text", "text": text}]
-        return {"model": self.endpoint.model, "temperature": self.endpoint.temperature,
-                "max_tokens": self.endpoint.max_tokens, "seed": stable_int(self.seed, req.key, attempt),
-                "messages": [{"role": "system", "content": CAPTION_SYSTEM}, {"role": "user", "content": content}]}
+        content = [
+            {"type": "image_url", "image_url": {"url": image_data_url(req.crop_path)}},
+            {"type": "text", "text": text},
+        ]
+        return {
+            "model": self.endpoint.model,
+            "temperature": self.endpoint.temperature,
+            "max_tokens": self.endpoint.max_tokens,
+            "seed": stable_int(self.seed, req.key, attempt),
+            "messages": [{"role": "system", "content": CAPTION_SYSTEM}, {"role": "user", "content": content}],
+        }
 
     def caption(self, req: CaptionRequest, attempt: int, feedback: str) -> str:
         return self.client.complete(req.key, self.request_body(req, attempt, feedback))
 
     def describe(self) -> dict:
-        return {"backend": self.backend_id, "is_standin": False, **endpoint_description(self.endpoint, self.client),
-                "prompt_templates": {"system": CAPTION_SYSTEM, "user": CAPTION_PROMPT, "retry": RETRY_NOTE},
-                "prompt_hash": text_hash(CAPTION_SYSTEM, CAPTION_PROMPT, RETRY_NOTE)}
+        return {
+            "backend": self.backend_id,
+            "is_standin": False,
+            **endpoint_description(self.endpoint, self.client),
+            "prompt_templates": {"system": CAPTION_SYSTEM, "user": CAPTION_PROMPT, "retry": RETRY_NOTE},
+            "prompt_hash": text_hash(CAPTION_SYSTEM, CAPTION_PROMPT, RETRY_NOTE),
+        }
 
     def close(self) -> None:
         self.client.close()
@@ -228,9 +258,17 @@ class OpenAICaptioner:
 
 def endpoint_description(ep: CotEndpointConfig, client: ChatClient) -> dict:
     """Everything about an endpoint except the key itself."""
-    return {"model": ep.model, "base_url": ep.base_url, "timeout_s": ep.timeout_s, "max_retries": ep.max_retries,
-            "backoff_s": ep.backoff_s, "temperature": ep.temperature, "max_tokens": ep.max_tokens,
-            "api_key_env": ep.api_key_env, "api_key_set": client._has_key}
+    return {
+        "model": ep.model,
+        "base_url": ep.base_url,
+        "timeout_s": ep.timeout_s,
+        "max_retries": ep.max_retries,
+        "backoff_s": ep.backoff_s,
+        "temperature": ep.temperature,
+        "max_tokens": ep.max_tokens,
+        "api_key_env": ep.api_key_env,
+        "api_key_set": client._has_key,
+    }
 
 
 def text_hash(*parts: str) -> str:
@@ -272,7 +310,7 @@ Answer with one JSON object {{"identify": "...", "recall": "...", "evidence": ".
 FRAMING_RULE = {
     "size": "Framing: SIZE ONLY. Use the size cue; do not use any enclosure word in any part.",
     "enclosure": "Framing: ENCLOSURE ONLY. Use the enclosure cue; do not use any size word in any part (in the "
-                 "recall write 'measure' or 'span', never 'size').",
+    "recall write 'measure' or 'span', never 'size').",
     "mixed": "Framing: MIXED. Use both the size cue and the enclosure cue.",
 }
 CUE_HINT = {
@@ -280,21 +318,23 @@ CUE_HINT = {
     ("size", "FARTHER"): "the wireframe looks larger than the object",
     ("size", "OK"): "the wireframe matches the object's apparent size",
     ("enclosure", "CLOSER"): "the wireframe fails to enclose the object: its near surface protrudes in front of the "
-                             "wireframe's near face",
+    "wireframe's near face",
     ("enclosure", "FARTHER"): "the wireframe encloses the object loosely, leaving empty volume",
     ("enclosure", "OK"): "the wireframe encloses the object snugly: nothing protrudes, no empty volume is left",
 }
 STRENGTH = {"SMALL": "slight", "MEDIUM": "clear", "LARGE": "strong"}
 DECISION_RULE = {
     "CLOSER": "Correct answer: the box is TOO FAR from the camera and must move CLOSER by a {mag} step (write the "
-              "words '{mag} step'). Evidence to describe ({strength}): {hint}.",
+    "words '{mag} step'). Evidence to describe ({strength}): {hint}.",
     "FARTHER": "Correct answer: the box is TOO CLOSE to the camera and must move FARTHER by a {mag} step (write the "
-               "words '{mag} step'). Evidence to describe ({strength}): {hint}.",
+    "words '{mag} step'). Evidence to describe ({strength}): {hint}.",
     "OK": "Correct answer: the box is at the RIGHT DEPTH and needs no correction (name no step). Evidence to "
-          "describe: {hint}.",
+    "describe: {hint}.",
 }
-COMPOSER_USER = ("Object category: {category}\nCaption: {caption}\nScene: {scene}; viewpoint: {viewpoint}\n{framing}\n"
-                 "{recall}\n{decision}\nSample: {sample_json}")
+COMPOSER_USER = (
+    "Object category: {category}\nCaption: {caption}\nScene: {scene}; viewpoint: {viewpoint}\n{framing}\n"
+    "{recall}\n{decision}\nSample: {sample_json}"
+)
 
 
 def size_words() -> str:
@@ -316,22 +356,40 @@ def evidence_hint(framing: str, direction: str) -> str:
 
 def sample_metadata(target: CotTarget) -> dict:
     """The machine-readable line of the prompt: no GT dimensions, depth or box."""
-    return {"sample_id": target.sample_id, "category": target.category, "caption": target.caption,
-            "scene": target.scene, "viewpoint": target.viewpoint, "framing": target.framing,
-            "recall": "skip" if target.recall_skipped else "write",
-            "direction": target.action.direction.name.lower(), "magnitude": target.action.magnitude.name.lower()}
+    return {
+        "sample_id": target.sample_id,
+        "category": target.category,
+        "caption": target.caption,
+        "scene": target.scene,
+        "viewpoint": target.viewpoint,
+        "framing": target.framing,
+        "recall": "skip" if target.recall_skipped else "write",
+        "direction": target.action.direction.name.lower(),
+        "magnitude": target.action.magnitude.name.lower(),
+    }
 
 
 def composer_user(target: CotTarget, feedback: str) -> str:
     d = target.action.direction.name
-    recall = ("Recall: skip it (use \"\")." if target.recall_skipped else
-              "Recall: write it (a generic range for this kind of object, not this particular one).")
+    recall = (
+        'Recall: skip it (use "").'
+        if target.recall_skipped
+        else "Recall: write it (a generic range for this kind of object, not this particular one)."
+    )
     m = target.action.magnitude.name
-    decision = DECISION_RULE[d].format(mag=m.lower(), strength=STRENGTH.get(m, ""),
-                                       hint=evidence_hint(target.framing, d))
-    text = COMPOSER_USER.format(category=target.category, caption=target.caption, scene=target.scene,
-                                viewpoint=target.viewpoint, framing=FRAMING_RULE[target.framing], recall=recall,
-                                decision=decision, sample_json=json.dumps(sample_metadata(target), sort_keys=True))
+    decision = DECISION_RULE[d].format(
+        mag=m.lower(), strength=STRENGTH.get(m, ""), hint=evidence_hint(target.framing, d)
+    )
+    text = COMPOSER_USER.format(
+        category=target.category,
+        caption=target.caption,
+        scene=target.scene,
+        viewpoint=target.viewpoint,
+        framing=FRAMING_RULE[target.framing],
+        recall=recall,
+        decision=decision,
+        sample_json=json.dumps(sample_metadata(target), sort_keys=True),
+    )
     return text + (RETRY_NOTE.format(feedback=feedback) if feedback else "")
 
 
@@ -341,7 +399,7 @@ def parse_steps(content: str) -> CotSteps:
     if start < 0 or end <= start:
         raise BadAnswer(f"no JSON object in the answer {content[:80]!r}")
     try:
-        obj = json.loads(content[start:end + 1])
+        obj = json.loads(content[start : end + 1])
     except json.JSONDecodeError as exc:
         raise BadAnswer(f"answer is not valid JSON ({exc.msg})") from None
     keys = ("identify", "recall", "evidence", "decision")
@@ -372,11 +430,17 @@ class OpenAIComposer:
         return self.client.cache_hits
 
     def request_body(self, target: CotTarget, attempt: int, feedback: str) -> dict:
-        return {"model": self.endpoint.model, "temperature": self.endpoint.temperature,
-                "max_tokens": self.endpoint.max_tokens, "seed": stable_int(self.seed, target.sample_id, attempt),
-                "response_format": {"type": "json_object"},
-                "messages": [{"role": "system", "content": composer_system()},
-                             {"role": "user", "content": composer_user(target, feedback)}]}
+        return {
+            "model": self.endpoint.model,
+            "temperature": self.endpoint.temperature,
+            "max_tokens": self.endpoint.max_tokens,
+            "seed": stable_int(self.seed, target.sample_id, attempt),
+            "response_format": {"type": "json_object"},
+            "messages": [
+                {"role": "system", "content": composer_system()},
+                {"role": "user", "content": composer_user(target, feedback)},
+            ],
+        }
 
     def can_recall(self, category: str) -> bool:
         return category not in ("misc", "dontcare", "other")
@@ -385,14 +449,25 @@ class OpenAIComposer:
         return parse_steps(self.client.complete(target.sample_id, self.request_body(target, attempt, feedback)))
 
     def describe(self) -> dict:
-        return {"backend": self.backend_id, "is_standin": False, **endpoint_description(self.endpoint, self.client),
-                "prompt_templates": self.prompt_templates(), "prompt_hash": self.prompt_hash()}
+        return {
+            "backend": self.backend_id,
+            "is_standin": False,
+            **endpoint_description(self.endpoint, self.client),
+            "prompt_templates": self.prompt_templates(),
+            "prompt_hash": self.prompt_hash(),
+        }
 
     @staticmethod
     def prompt_templates() -> dict:
-        return {"system": composer_system(), "user": COMPOSER_USER, "framing": FRAMING_RULE, "decision": DECISION_RULE,
-                "cue_hint": {f"{k[0]}:{k[1]}": v for k, v in CUE_HINT.items()}, "strength": STRENGTH,
-                "retry": RETRY_NOTE}
+        return {
+            "system": composer_system(),
+            "user": COMPOSER_USER,
+            "framing": FRAMING_RULE,
+            "decision": DECISION_RULE,
+            "cue_hint": {f"{k[0]}:{k[1]}": v for k, v in CUE_HINT.items()},
+            "strength": STRENGTH,
+            "retry": RETRY_NOTE,
+        }
 
     def prompt_hash(self) -> str:
         return text_hash(json.dumps(self.prompt_templates(), sort_keys=True))

@@ -33,6 +33,7 @@ from ...render import CROP_MARGIN, CropTransform
 from .core import CaptionRequest, CaptionUnavailable, CotSteps, CotTarget, stable_int
 from .nouns import NOUNS, noun_forms, plural_of  # noqa: F401 - re-exported
 
+
 def article(word: str) -> str:
     return "an" if word[:1].lower() in "aeiou" else "a"
 
@@ -161,19 +162,34 @@ def parse_size_spec(spec: str) -> dict[str, tuple[tuple[str, str, str, str], ...
 
 SIZE_RANGES = parse_size_spec(SIZE_SPEC)
 UNIT_NAMES = {"m": ("metres", "meters", "m"), "cm": ("centimetres", "centimeters", "cm")}
-RANGE_FORMATS = ("{lo} to {hi} {unit} {adj}", "{lo}–{hi} {unit} {adj}", "{lo}-{hi} {unit} {adj}",
-                 "{lo} to {hi} {unit} {adj}")
+RANGE_FORMATS = (
+    "{lo} to {hi} {unit} {adj}",
+    "{lo}–{hi} {unit} {adj}",
+    "{lo}-{hi} {unit} {adj}",
+    "{lo} to {hi} {unit} {adj}",
+)
 
 # ---------------------------------------------------------------------------------------------
 # Phrase banks. {cap}: the caption; {noun}: singular phrase; {a_noun}: with article;
 # {plural}; {ranges}; {adv}: intensity adverb; {a_mag}: 'a small' / 'an intermediate' ...
 # ---------------------------------------------------------------------------------------------
-IDENTIFY = ("The object in this crop is {cap}.", "This crop shows {cap}.", "I can see {cap}.",
-            "The target object is {cap}.", "Here the object of interest is {cap}.", "The crop is centred on {cap}.",
-            "{Cap}.")
-RECALL = ("{Plural} typically measure around {ranges}.", "From general knowledge, {a_noun} is usually about {ranges}.",
-          "A typical {noun} is roughly {ranges}.", "{Plural} tend to be approximately {ranges}.",
-          "As a rule of thumb, {plural} are some {ranges}.", "World knowledge puts {a_noun} at around {ranges}.")
+IDENTIFY = (
+    "The object in this crop is {cap}.",
+    "This crop shows {cap}.",
+    "I can see {cap}.",
+    "The target object is {cap}.",
+    "Here the object of interest is {cap}.",
+    "The crop is centred on {cap}.",
+    "{Cap}.",
+)
+RECALL = (
+    "{Plural} typically measure around {ranges}.",
+    "From general knowledge, {a_noun} is usually about {ranges}.",
+    "A typical {noun} is roughly {ranges}.",
+    "{Plural} tend to be approximately {ranges}.",
+    "As a rule of thumb, {plural} are some {ranges}.",
+    "World knowledge puts {a_noun} at around {ranges}.",
+)
 
 # Evidence by (cue, direction). CLOSER = the box is too far: the wireframe looks too small / the
 # object protrudes in front of it. FARTHER = too close: too large / encloses loosely.
@@ -183,37 +199,43 @@ EVIDENCE = {
         "Compared with the {noun}, the projected box looks {adv} smaller.",
         "The {noun} appears {adv} larger than the green wireframe drawn over it.",
         "The projection of the box is {adv} undersized relative to the {noun} in the image.",
-        "Next to the visible extent of the {noun}, the wireframe comes out {adv} too small."),
+        "Next to the visible extent of the {noun}, the wireframe comes out {adv} too small.",
+    ),
     ("size", Direction.FARTHER): (
         "The wireframe is {adv} larger than the outline of the {noun}.",
         "Compared with the {noun}, the projected box looks {adv} bigger.",
         "The {noun} appears {adv} smaller than the green wireframe drawn over it.",
         "The projection of the box is {adv} oversized relative to the {noun} in the image.",
-        "Next to the visible extent of the {noun}, the wireframe comes out {adv} too large."),
+        "Next to the visible extent of the {noun}, the wireframe comes out {adv} too large.",
+    ),
     ("size", Direction.OK): (
         "The wireframe matches the outline of the {noun} in scale, neither smaller nor larger.",
         "The projected box and the {noun} have the same apparent size.",
         "The scale of the wireframe agrees with the {noun}: it looks neither too big nor too small.",
         "Relative to the {noun}, the projection of the box is sized just right.",
-        "The wireframe is neither larger nor smaller than the silhouette of the {noun}."),
+        "The wireframe is neither larger nor smaller than the silhouette of the {noun}.",
+    ),
     ("enclosure", Direction.CLOSER): (
         "The near surface of the {noun} protrudes {adv} in front of the near face of the wireframe.",
         "The wireframe fails to enclose the {noun}: its front sticks out {adv} past the near face of the box.",
         "Part of the {noun} pokes out {adv} beyond the wireframe on the camera side.",
         "The box does not contain the whole {noun}; its nearest side juts {adv} out of the wireframe.",
-        "The {noun} extends {adv} past the front face of the wireframe instead of sitting within it."),
+        "The {noun} extends {adv} past the front face of the wireframe instead of sitting within it.",
+    ),
     ("enclosure", Direction.FARTHER): (
         "The wireframe encloses the {noun} {adv} loosely, leaving empty volume between them.",
         "The box wraps the {noun} {adv} loosely, with unused space around the object.",
         "The {noun} sits inside the wireframe with a {adv} loose fit and a gap to the near face.",
         "The faces of the wireframe hang {adv} loosely around the {noun}, enclosing extra empty volume.",
-        "The {noun} does not fill the box; the wireframe contains it {adv} loosely, with empty room left over."),
+        "The {noun} does not fill the box; the wireframe contains it {adv} loosely, with empty room left over.",
+    ),
     ("enclosure", Direction.OK): (
         "The wireframe encloses the {noun} snugly: nothing protrudes and no empty volume is left.",
         "The {noun} fits tightly inside the box, touching its faces without sticking out.",
         "The box contains the whole {noun} with no gap and no part poking out.",
         "Every surface of the {noun} sits flush within the wireframe, neither protruding nor leaving slack.",
-        "The wireframe hugs the {noun} closely on all sides."),
+        "The wireframe hugs the {noun} closely on all sides.",
+    ),
 }
 # Intensity adverbs by (cue, direction) and magnitude, >= 4 each.
 INTENSITY = {
@@ -227,42 +249,67 @@ INTENSITY = {
     ("enclosure-loose", Magnitude.MEDIUM): ("noticeably", "clearly", "visibly", "distinctly"),
     ("enclosure-loose", Magnitude.LARGE): ("very", "extremely", "conspicuously", "excessively"),
 }
-MIXED = ("{a} {b}", "{a} At the same time, {b_l}", "{a} In addition, {b_l}", "{a} Consistently, {b_l}",
-         "{b} {a}", "{b} Likewise, {a_l}")
+MIXED = (
+    "{a} {b}",
+    "{a} At the same time, {b_l}",
+    "{a} In addition, {b_l}",
+    "{a} Consistently, {b_l}",
+    "{b} {a}",
+    "{b} Likewise, {a_l}",
+)
 DECISION = {
     Direction.CLOSER: (
         "This indicates the box is too far from the camera, requiring a closer correction by {a_mag} step.",
         "So the box sits too far away and should move closer to the camera by {a_mag} step.",
         "The box is therefore placed too deep, and {a_mag} step closer fixes it.",
         "Hence the box lies too far from the camera and needs {a_mag} move toward the camera.",
-        "The depth is overestimated, so the box should come closer by {a_mag} step."),
+        "The depth is overestimated, so the box should come closer by {a_mag} step.",
+    ),
     Direction.FARTHER: (
         "This indicates the box is too close to the camera, requiring a farther correction by {a_mag} step.",
         "So the box sits too near the camera and should move farther away by {a_mag} step.",
         "The box is therefore placed too shallow, and {a_mag} step farther back fixes it.",
         "Hence the box lies too close to the camera and needs {a_mag} push away from the camera.",
-        "The depth is underestimated, so the box should go farther by {a_mag} step."),
+        "The depth is underestimated, so the box should go farther by {a_mag} step.",
+    ),
     Direction.OK: (
         "This indicates the box is already at the right depth, so no correction is needed.",
         "The box sits at the correct depth and should stay where it is.",
         "Therefore the depth is right and the box needs no adjustment.",
         "The placement is accurate, so the box keeps its current depth.",
-        "No depth change is required: the box is well placed."),
+        "No depth change is required: the box is well placed.",
+    ),
 }
-MAGNITUDE_WORDS = {Magnitude.SMALL: ("small", "slight", "minor", "modest"),
-                   Magnitude.MEDIUM: ("medium", "moderate", "intermediate"),
-                   Magnitude.LARGE: ("large", "big", "major", "substantial")}
-SCENE_PHRASES = {"street": ("on a street", "in street traffic", "on the road", "by the roadside"),
-                 "indoor": ("in a room", "in an indoor scene", "in a home interior", "in an indoor space"),
-                 "tabletop": ("on a tabletop", "on a table", "on a desk surface", "on a countertop")}
+MAGNITUDE_WORDS = {
+    Magnitude.SMALL: ("small", "slight", "minor", "modest"),
+    Magnitude.MEDIUM: ("medium", "moderate", "intermediate"),
+    Magnitude.LARGE: ("large", "big", "major", "substantial"),
+}
+SCENE_PHRASES = {
+    "street": ("on a street", "in street traffic", "on the road", "by the roadside"),
+    "indoor": ("in a room", "in an indoor scene", "in a home interior", "in an indoor space"),
+    "tabletop": ("on a tabletop", "on a table", "on a desk surface", "on a countertop"),
+}
 
 
 def banks_hash() -> str:
     """sha256 of every phrase bank and table: recorded in the run description."""
-    blob = json.dumps([IDENTIFY, RECALL, {f"{k[0]}:{k[1].name}": v for k, v in EVIDENCE.items()},
-                       {f"{k[0]}:{k[1].name}": v for k, v in INTENSITY.items()}, MIXED,
-                       {k.name: v for k, v in DECISION.items()}, {k.name: v for k, v in MAGNITUDE_WORDS.items()},
-                       SCENE_PHRASES, SIZE_SPEC, NOUNS, RANGE_FORMATS], sort_keys=True)
+    blob = json.dumps(
+        [
+            IDENTIFY,
+            RECALL,
+            {f"{k[0]}:{k[1].name}": v for k, v in EVIDENCE.items()},
+            {f"{k[0]}:{k[1].name}": v for k, v in INTENSITY.items()},
+            MIXED,
+            {k.name: v for k, v in DECISION.items()},
+            {k.name: v for k, v in MAGNITUDE_WORDS.items()},
+            SCENE_PHRASES,
+            SIZE_SPEC,
+            NOUNS,
+            RANGE_FORMATS,
+        ],
+        sort_keys=True,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -277,8 +324,11 @@ def names_object(caption: str, category: str) -> bool:
 
 def identify_step(target: CotTarget, rng: random.Random) -> str:
     singular, _ = noun_forms(target.category)
-    cap = target.caption if names_object(target.caption, target.category) else \
-        f"{article(singular)} {singular}, {target.caption}"
+    cap = (
+        target.caption
+        if names_object(target.caption, target.category)
+        else f"{article(singular)} {singular}, {target.caption}"
+    )
     return rng.choice(IDENTIFY).format(cap=cap, Cap=capitalise(cap))
 
 
@@ -295,8 +345,9 @@ def recall_step(category: str, rng: random.Random) -> str:
     singular, plural = noun_forms(category)
     picked = entries if rng.random() < 0.6 else (rng.choice(entries),)
     ranges = " and ".join(format_range(e, rng) for e in picked)
-    return rng.choice(RECALL).format(Plural=capitalise(plural), plural=plural, noun=singular,
-                                     a_noun=f"{article(singular)} {singular}", ranges=ranges)
+    return rng.choice(RECALL).format(
+        Plural=capitalise(plural), plural=plural, noun=singular, a_noun=f"{article(singular)} {singular}", ranges=ranges
+    )
 
 
 def cue_sentence(cue: str, action_dir: Direction, magnitude: Magnitude, noun: str, rng: random.Random) -> str:
@@ -341,11 +392,15 @@ class TemplateComposer:
         return CotSteps(identify_step(target, rng), recall, evidence_step(target, rng), decision_step(target, rng))
 
     def describe(self) -> dict:
-        return {"backend": self.backend_id, "is_standin": True, "model": None,
-                "stands_in_for": "text LLM composer (paper: Qwen3-235B-A22B-Instruct-2507)",
-                "how": "phrase banks per step x framing x direction x magnitude, picked by the per-sample RNG; "
-                       "recall ranges from a per-category world-knowledge table (never the GT)",
-                "templates_hash": banks_hash()}
+        return {
+            "backend": self.backend_id,
+            "is_standin": True,
+            "model": None,
+            "stands_in_for": "text LLM composer (paper: Qwen3-235B-A22B-Instruct-2507)",
+            "how": "phrase banks per step x framing x direction x magnitude, picked by the per-sample RNG; "
+            "recall ranges from a per-category world-knowledge table (never the GT)",
+            "templates_hash": banks_hash(),
+        }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -398,15 +453,19 @@ def object_region(req: CaptionRequest, size_px: int) -> tuple[int, int, int, int
 def mean_colour(crop_rgb: np.ndarray, region: tuple[int, int, int, int]) -> np.ndarray:
     """Mean RGB (3,) of the crop inside region (x1, y1, x2, y2)."""
     x1, y1, x2, y2 = region
-    patch = crop_rgb[y1:max(y2, y1 + 1), x1:max(x2, x1 + 1)]  # (h, w, 3)
+    patch = crop_rgb[y1 : max(y2, y1 + 1), x1 : max(x2, x1 + 1)]  # (h, w, 3)
     return np.asarray(cv2.mean(patch)[:3])  # (3,)
 
 
 def read_crop_rgb(path, reduce: int = 8) -> np.ndarray:
     """The crop as RGB, decoded at 1/reduce scale (JPEG DCT scaling: a mean colour needs no more,
     and it is several times faster than a full decode)."""
-    flag = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-            8: cv2.IMREAD_REDUCED_COLOR_8}[reduce]
+    flag = {
+        1: cv2.IMREAD_COLOR,
+        2: cv2.IMREAD_REDUCED_COLOR_2,
+        4: cv2.IMREAD_REDUCED_COLOR_4,
+        8: cv2.IMREAD_REDUCED_COLOR_8,
+    }[reduce]
     img = cv2.imread(str(path), flag)
     if img is None:
         raise CaptionUnavailable(f"crop {path} is missing or not a readable image")
@@ -430,8 +489,12 @@ class TemplateCaptioner:
         return f"{article(colour)} {colour} {noun} {req.viewpoint} {scene}"
 
     def describe(self) -> dict:
-        return {"backend": self.backend_id, "is_standin": True, "model": None,
-                "stands_in_for": "VLM captioner (paper: Qwen3-VL-235B-A22B-Instruct)",
-                "how": "category noun + colour name of the crop's mean colour inside the object's 2D box + "
-                       "viewpoint from the box's elevation/heading + scene regime from the dataset name",
-                "templates_hash": banks_hash()}
+        return {
+            "backend": self.backend_id,
+            "is_standin": True,
+            "model": None,
+            "stands_in_for": "VLM captioner (paper: Qwen3-VL-235B-A22B-Instruct)",
+            "how": "category noun + colour name of the crop's mean colour inside the object's 2D box + "
+            "viewpoint from the box's elevation/heading + scene regime from the dataset name",
+            "templates_hash": banks_hash(),
+        }

@@ -23,8 +23,9 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, Sequence, get_args
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -91,8 +92,10 @@ def judgment_schema() -> dict:
     return json.loads(_schema_json())
 
 
-SYSTEM_PROMPT = ("You audit annotations of a 3D object detection dataset. You look at one image crop "
-                 "and answer with a single JSON object, nothing else.")
+SYSTEM_PROMPT = (
+    "You audit annotations of a 3D object detection dataset. You look at one image crop "
+    "and answer with a single JSON object, nothing else."
+)
 
 USER_PROMPT_TEMPLATE = """\
 The image is a {size}x{size} crop centred on one annotated object. The red rectangle is the \
@@ -119,8 +122,12 @@ def render_prompt(claimed: str, size: int = 336) -> str:
 
 def prompt_spec() -> dict:
     """Everything that defines the question, as recorded in the run description."""
-    return {"system": SYSTEM_PROMPT, "user_template": USER_PROMPT_TEMPLATE, "closed_set": list(CLOSED_SET),
-            "schema": judgment_schema()}
+    return {
+        "system": SYSTEM_PROMPT,
+        "user_template": USER_PROMPT_TEMPLATE,
+        "closed_set": list(CLOSED_SET),
+        "schema": judgment_schema(),
+    }
 
 
 def prompt_hash() -> str:
@@ -130,8 +137,12 @@ def prompt_hash() -> str:
 
 @functools.lru_cache(maxsize=8)
 def _hash_of(system: str, template: str, closed_set: tuple[str, ...]) -> str:
-    spec = {"system": system, "user_template": template, "closed_set": list(closed_set),
-            "schema": json.loads(_schema_json())}
+    spec = {
+        "system": system,
+        "user_template": template,
+        "closed_set": list(closed_set),
+        "schema": json.loads(_schema_json()),
+    }
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -228,8 +239,7 @@ class Judge(Protocol):
         """Settings for the run description (never a secret)."""
         ...
 
-    def close(self) -> None:
-        ...
+    def close(self) -> None: ...
 
 
 class JudgeUnavailable(RuntimeError):

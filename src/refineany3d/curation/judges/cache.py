@@ -17,9 +17,9 @@ import json
 import logging
 import os
 import threading
-from datetime import datetime, timezone
+from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Sequence
 
 from .base import Judge, JudgeOutcome, JudgeRequest, Judgment, prompt_hash
 
@@ -80,17 +80,33 @@ class ResponseCache:
 
 
 def outcome_record(req: JudgeRequest, out: JudgeOutcome, backend: str, model: str, p_hash: str) -> dict:
-    return {"v": 1, "ann_id": int(req.ann_id), "backend": backend, "model": model, "prompt_hash": p_hash,
-            "image_sha256": req.image_sha256, "status": out.status,
-            "judgment": out.judgment.model_dump() if out.judgment else None, "error": out.error,
-            "raw": out.raw[:RAW_KEEP], "attempts": out.attempts,
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    return {
+        "v": 1,
+        "ann_id": int(req.ann_id),
+        "backend": backend,
+        "model": model,
+        "prompt_hash": p_hash,
+        "image_sha256": req.image_sha256,
+        "status": out.status,
+        "judgment": out.judgment.model_dump() if out.judgment else None,
+        "error": out.error,
+        "raw": out.raw[:RAW_KEEP],
+        "attempts": out.attempts,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
 
 
 def outcome_from_record(ann_id: int, rec: dict) -> JudgeOutcome:
     judgment = Judgment.model_validate(rec["judgment"]) if rec.get("judgment") else None
-    return JudgeOutcome(ann_id, rec["status"], judgment, rec.get("error", ""), rec.get("raw", ""),
-                        int(rec.get("attempts", 1)), cached=True)
+    return JudgeOutcome(
+        ann_id,
+        rec["status"],
+        judgment,
+        rec.get("error", ""),
+        rec.get("raw", ""),
+        int(rec.get("attempts", 1)),
+        cached=True,
+    )
 
 
 class CachedJudge:

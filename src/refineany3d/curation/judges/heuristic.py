@@ -26,8 +26,8 @@ All thresholds are in `HeuristicThresholds` and written to the run description.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -107,9 +107,14 @@ class HeuristicJudge:
         self.t = thresholds or HeuristicThresholds()
 
     def describe(self) -> dict:
-        return {"backend": self.backend, "model": self.model, "stand_in": True,
-                "note": "deterministic image/metadata cues; cannot recognise categories (agreement is "
-                        "'agree' by construction when cues are fine)", "thresholds": asdict(self.t)}
+        return {
+            "backend": self.backend,
+            "model": self.model,
+            "stand_in": True,
+            "note": "deterministic image/metadata cues; cannot recognise categories (agreement is "
+            "'agree' by construction when cues are fine)",
+            "thresholds": asdict(self.t),
+        }
 
     def close(self) -> None:
         pass
@@ -125,15 +130,25 @@ class HeuristicJudge:
         quality = self.image_quality(c)
         recognizable = self.recognizable(c)
         fine = recognizable and quality != "poor" and claimed in CLOSED_SET
-        return Judgment(recognizable=recognizable, predicted_category=claimed if fine else "other",
-                        category_agreement="agree" if fine else "uncertain", occlusion=self.occlusion(c),
-                        edge_truncation=self.edge_truncation(c), box_tightness=self.box_tightness(c),
-                        image_quality=quality, rationale=f"heuristic stand-in cues: {c.summary()}")
+        return Judgment(
+            recognizable=recognizable,
+            predicted_category=claimed if fine else "other",
+            category_agreement="agree" if fine else "uncertain",
+            occlusion=self.occlusion(c),
+            edge_truncation=self.edge_truncation(c),
+            box_tightness=self.box_tightness(c),
+            image_quality=quality,
+            rationale=f"heuristic stand-in cues: {c.summary()}",
+        )
 
     def image_quality(self, c: Cues) -> str:
         t = self.t
-        if (c.lap_var < t.blur_poor or c.contrast < t.contrast_poor or c.clipped > t.clipped_poor
-                or not t.dark_poor <= c.mean_lum <= t.bright_poor):
+        if (
+            c.lap_var < t.blur_poor
+            or c.contrast < t.contrast_poor
+            or c.clipped > t.clipped_poor
+            or not t.dark_poor <= c.mean_lum <= t.bright_poor
+        ):
             return "poor"
         if c.lap_var < t.blur_fair or c.contrast < t.contrast_fair or c.clipped > t.clipped_fair:
             return "fair"
@@ -147,11 +162,17 @@ class HeuristicJudge:
     def occlusion(self, c: Cues) -> str:
         t = self.t
         if c.visibility >= 0:
-            return "none" if c.visibility >= t.visibility_partial else (
-                "partial" if c.visibility >= t.visibility_heavy else "heavy")
+            return (
+                "none"
+                if c.visibility >= t.visibility_partial
+                else ("partial" if c.visibility >= t.visibility_heavy else "heavy")
+            )
         if math.isfinite(c.iou_tight_proj):
-            return "none" if c.iou_tight_proj >= t.iou_loose else (
-                "partial" if c.iou_tight_proj >= t.iou_wrong else "heavy")
+            return (
+                "none"
+                if c.iou_tight_proj >= t.iou_loose
+                else ("partial" if c.iou_tight_proj >= t.iou_wrong else "heavy")
+            )
         return "none"
 
     def edge_truncation(self, c: Cues) -> str:
@@ -166,7 +187,11 @@ class HeuristicJudge:
     def box_tightness(self, c: Cues) -> str:
         t = self.t
         if math.isfinite(c.iou_tight_proj):
-            return "tight" if c.iou_tight_proj >= t.iou_loose else ("loose" if c.iou_tight_proj >= t.iou_wrong else "wrong")
+            return (
+                "tight"
+                if c.iou_tight_proj >= t.iou_loose
+                else ("loose" if c.iou_tight_proj >= t.iou_wrong else "wrong")
+            )
         return "loose" if c.texture_ratio < t.texture_ratio_loose else "tight"
 
 
@@ -181,13 +206,19 @@ def measure_cues(req: JudgeRequest) -> Cues:
     x1, y1, x2, y2 = req.box_xyxy
     proj = meta.get("bbox2D_proj")
     return Cues(
-        lap_var=lap_var, contrast=_stat(np.std, g_in) / 255.0, mean_lum=_stat(np.mean, g_in),
+        lap_var=lap_var,
+        contrast=_stat(np.std, g_in) / 255.0,
+        mean_lum=_stat(np.mean, g_in),
         clipped=float(np.mean((g_in <= 5) | (g_in >= 250))) if g_in.size else 1.0,
         surround_dist=colour_distance(req.clean, inner, ring),
-        texture_ratio=_texture_ratio(grad, inner, ring), min_side_px=float(min(x2 - x1, y2 - y1)),
+        texture_ratio=_texture_ratio(grad, inner, ring),
+        min_side_px=float(min(x2 - x1, y2 - y1)),
         outside=outside_fraction(proj if is_set_box(proj) else req.box_xyxy, req.image_wh),
-        touches_edge=touches_edge(req.box_xyxy, req.image_wh), visibility=_meta(meta, "visibility"),
-        truncation=_meta(meta, "truncation"), iou_tight_proj=_meta(meta, "iou_tight_proj", math.nan))
+        touches_edge=touches_edge(req.box_xyxy, req.image_wh),
+        visibility=_meta(meta, "visibility"),
+        truncation=_meta(meta, "truncation"),
+        iou_tight_proj=_meta(meta, "iou_tight_proj", math.nan),
+    )
 
 
 def patch_stats(patch_rgb: np.ndarray, fallback_grey: np.ndarray) -> tuple[float, np.ndarray]:

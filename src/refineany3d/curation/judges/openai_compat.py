@@ -26,14 +26,22 @@ import base64
 import logging
 import random
 import time
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Sequence
 
 import cv2
 import httpx
 
-from .base import (SYSTEM_PROMPT, JudgeOutcome, JudgeRequest, MalformedAnswer, judgment_schema, parse_judgment,
-                   prompt_hash, render_prompt)
+from .base import (
+    SYSTEM_PROMPT,
+    JudgeOutcome,
+    JudgeRequest,
+    MalformedAnswer,
+    judgment_schema,
+    parse_judgment,
+    prompt_hash,
+    render_prompt,
+)
 
 log = logging.getLogger(__name__)
 STRUCTURED_OUTPUT_MODES = ("json_schema", "vllm_structured_outputs", "guided_json", "none")
@@ -62,10 +70,22 @@ class OpenAICompatJudge:
 
     backend = "openai-compat"
 
-    def __init__(self, base_url: str, model: str, api_key: str | None = None, *, concurrency: int = 8,
-                 timeout_s: float = 60.0, max_retries: int = 3, malformed_retries: int = 2, backoff_s: float = 1.0,
-                 structured_output: str = "json_schema", max_tokens: int = 300, temperature: float = 0.0,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        model: str,
+        api_key: str | None = None,
+        *,
+        concurrency: int = 8,
+        timeout_s: float = 60.0,
+        max_retries: int = 3,
+        malformed_retries: int = 2,
+        backoff_s: float = 1.0,
+        structured_output: str = "json_schema",
+        max_tokens: int = 300,
+        temperature: float = 0.0,
+        seed: int = 0,
+    ) -> None:
         if structured_output not in STRUCTURED_OUTPUT_MODES:
             raise ValueError(f"structured_output must be one of {STRUCTURED_OUTPUT_MODES}, got {structured_output!r}")
         self.model, self.base_url = model, base_url.rstrip("/")
@@ -74,19 +94,34 @@ class OpenAICompatJudge:
         self.backoff_s, self.structured_output = float(backoff_s), structured_output
         self.max_tokens, self.temperature, self.seed = int(max_tokens), float(temperature), int(seed)
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
-        self._client = httpx.Client(base_url=self.base_url, headers=headers, timeout=httpx.Timeout(self.timeout_s),
-                                    limits=httpx.Limits(max_connections=self.concurrency))
+        self._client = httpx.Client(
+            base_url=self.base_url,
+            headers=headers,
+            timeout=httpx.Timeout(self.timeout_s),
+            limits=httpx.Limits(max_connections=self.concurrency),
+        )
         self._has_key = bool(api_key)
 
     def __repr__(self) -> str:
-        return f"OpenAICompatJudge(base_url={self.base_url!r}, model={self.model!r}, api_key={'***' if self._has_key else None})"
+        key = "***" if self._has_key else None
+        return f"OpenAICompatJudge(base_url={self.base_url!r}, model={self.model!r}, api_key={key})"
 
     def describe(self) -> dict:
-        return {"backend": self.backend, "model": self.model, "base_url": self.base_url, "stand_in": False,
-                "structured_output": self.structured_output, "concurrency": self.concurrency,
-                "timeout_s": self.timeout_s, "max_retries": self.max_retries,
-                "malformed_retries": self.malformed_retries, "temperature": self.temperature,
-                "max_tokens": self.max_tokens, "api_key_set": self._has_key, "prompt_hash": prompt_hash()}
+        return {
+            "backend": self.backend,
+            "model": self.model,
+            "base_url": self.base_url,
+            "stand_in": False,
+            "structured_output": self.structured_output,
+            "concurrency": self.concurrency,
+            "timeout_s": self.timeout_s,
+            "max_retries": self.max_retries,
+            "malformed_retries": self.malformed_retries,
+            "temperature": self.temperature,
+            "max_tokens": self.max_tokens,
+            "api_key_set": self._has_key,
+            "prompt_hash": prompt_hash(),
+        }
 
     def close(self) -> None:
         self._client.close()
@@ -112,19 +147,32 @@ class OpenAICompatJudge:
             except MalformedAnswer as exc:
                 last_error = str(exc)
                 log.info("ann %d: malformed answer (%s), asking again", req.ann_id, last_error)
-        return JudgeOutcome(req.ann_id, "malformed", error=f"judge answer malformed after {1 + self.malformed_retries} "
-                            f"answer(s): {last_error}", raw=raw, attempts=attempts)
+        return JudgeOutcome(
+            req.ann_id,
+            "malformed",
+            error=f"judge answer malformed after {1 + self.malformed_retries} " f"answer(s): {last_error}",
+            raw=raw,
+            attempts=attempts,
+        )
 
     def request_body(self, req: JudgeRequest) -> dict:
-        content = [{"type": "image_url", "image_url": {"url": image_data_url(req.image)}},
-                   {"type": "text", "text": render_prompt(req.claimed_category, req.image.shape[0])}]
-        body = {"model": self.model, "temperature": self.temperature, "max_tokens": self.max_tokens,
-                "seed": self.seed,
-                "messages": [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": content}]}
+        content = [
+            {"type": "image_url", "image_url": {"url": image_data_url(req.image)}},
+            {"type": "text", "text": render_prompt(req.claimed_category, req.image.shape[0])},
+        ]
+        body = {
+            "model": self.model,
+            "temperature": self.temperature,
+            "max_tokens": self.max_tokens,
+            "seed": self.seed,
+            "messages": [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": content}],
+        }
         schema = judgment_schema()
         if self.structured_output == "json_schema":
-            body["response_format"] = {"type": "json_schema",
-                                       "json_schema": {"name": "judgment", "schema": schema, "strict": True}}
+            body["response_format"] = {
+                "type": "json_schema",
+                "json_schema": {"name": "judgment", "schema": schema, "strict": True},
+            }
         elif self.structured_output == "vllm_structured_outputs":
             body["structured_outputs"] = {"json": schema}
         elif self.structured_output == "guided_json":
@@ -145,7 +193,7 @@ class OpenAICompatJudge:
         raise AssertionError("unreachable")
 
     def backoff_delay(self, attempt: int, retry_after: float | None) -> float:
-        base = min(self.backoff_s * 2 ** attempt, MAX_BACKOFF_S)
+        base = min(self.backoff_s * 2**attempt, MAX_BACKOFF_S)
         jittered = base * (0.75 + 0.5 * random.random())  # de-synchronise the threads
         return max(jittered, retry_after or 0.0)
 
@@ -161,8 +209,9 @@ class OpenAICompatJudge:
             err.retry_after = _retry_after(resp)  # type: ignore[attr-defined]
             raise err
         if resp.status_code >= 400:
-            raise ServerConfigError(f"{self.base_url}/chat/completions answered HTTP {resp.status_code}: "
-                                    f"{resp.text[:500]!r}")
+            raise ServerConfigError(
+                f"{self.base_url}/chat/completions answered HTTP {resp.status_code}: " f"{resp.text[:500]!r}"
+            )
         return message_content(resp)
 
 

@@ -15,8 +15,8 @@ Unlike the server backend there is no constrained decoding here: the JSON is onl
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from .base import SYSTEM_PROMPT, JudgeOutcome, JudgeRequest, MalformedAnswer, parse_judgment, prompt_hash, render_prompt
 
@@ -36,7 +36,8 @@ def require_transformers():
     except ImportError as exc:
         raise BackendUnavailable(
             f"the transformers judge backend needs transformers, torch and torchvision ({exc}); install the "
-            "project's pinned VLM extras, or use semantic_filter.backend=openai / heuristic") from None
+            "project's pinned VLM extras, or use semantic_filter.backend=openai / heuristic"
+        ) from None
     return transformers
 
 
@@ -45,9 +46,18 @@ class TransformersJudge:
 
     backend = "transformers-local"
 
-    def __init__(self, checkpoint: str | Path, *, device: str = "auto", dtype: str = "auto", batch_size: int = 4,
-                 max_new_tokens: int = 300, malformed_retries: int = 1, temperature: float = 0.7,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        *,
+        device: str = "auto",
+        dtype: str = "auto",
+        batch_size: int = 4,
+        max_new_tokens: int = 300,
+        malformed_retries: int = 1,
+        temperature: float = 0.7,
+        seed: int = 0,
+    ) -> None:
         self.checkpoint = Path(checkpoint)
         if not (self.checkpoint / "config.json").is_file():
             raise FileNotFoundError(f"{self.checkpoint}: not a model checkpoint folder (no config.json)")
@@ -72,10 +82,19 @@ class TransformersJudge:
         return net.to(self.device).eval()
 
     def describe(self) -> dict:
-        return {"backend": self.backend, "model": self.model, "checkpoint": str(self.checkpoint), "stand_in": False,
-                "device": self.device, "batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
-                "malformed_retries": self.malformed_retries, "retry_temperature": self.temperature,
-                "prompt_hash": prompt_hash(), **self.versions}
+        return {
+            "backend": self.backend,
+            "model": self.model,
+            "checkpoint": str(self.checkpoint),
+            "stand_in": False,
+            "device": self.device,
+            "batch_size": self.batch_size,
+            "max_new_tokens": self.max_new_tokens,
+            "malformed_retries": self.malformed_retries,
+            "retry_temperature": self.temperature,
+            "prompt_hash": prompt_hash(),
+            **self.versions,
+        }
 
     def close(self) -> None:
         pass
@@ -83,7 +102,7 @@ class TransformersJudge:
     def judge(self, requests: Sequence[JudgeRequest]) -> list[JudgeOutcome]:
         outcomes: list[JudgeOutcome] = []
         for i in range(0, len(requests), self.batch_size):
-            outcomes.extend(self.judge_batch(requests[i:i + self.batch_size]))
+            outcomes.extend(self.judge_batch(requests[i : i + self.batch_size]))
         return outcomes
 
     def judge_batch(self, batch: Sequence[JudgeRequest]) -> list[JudgeOutcome]:
@@ -95,10 +114,17 @@ class TransformersJudge:
             still = []
             for i, text in zip(pending, texts):
                 try:
-                    results[i] = JudgeOutcome(batch[i].ann_id, "ok", parse_judgment(text), raw=text, attempts=attempt + 1)
+                    results[i] = JudgeOutcome(
+                        batch[i].ann_id, "ok", parse_judgment(text), raw=text, attempts=attempt + 1
+                    )
                 except MalformedAnswer as exc:
-                    results[i] = JudgeOutcome(batch[i].ann_id, "malformed", raw=text, attempts=attempt + 1,
-                                              error=f"judge answer malformed after {attempt + 1} answer(s): {exc}")
+                    results[i] = JudgeOutcome(
+                        batch[i].ann_id,
+                        "malformed",
+                        raw=text,
+                        attempts=attempt + 1,
+                        error=f"judge answer malformed after {attempt + 1} answer(s): {exc}",
+                    )
                     still.append(i)
             pending = still
             if not pending:
@@ -110,8 +136,10 @@ class TransformersJudge:
         from PIL import Image
 
         torch = self._torch
-        texts = [self.processor.apply_chat_template(conversation(r), tokenize=False, add_generation_prompt=True)
-                 for r in batch]
+        texts = [
+            self.processor.apply_chat_template(conversation(r), tokenize=False, add_generation_prompt=True)
+            for r in batch
+        ]
         images = [Image.fromarray(r.image) for r in batch]
         enc = self.processor(text=texts, images=images, padding=True, return_tensors="pt").to(self.device)
         tok = self.processor.tokenizer
@@ -120,15 +148,29 @@ class TransformersJudge:
         if sample:
             torch.manual_seed(self.seed + attempt)
         with torch.inference_mode():
-            out = self.net.generate(**enc, max_new_tokens=self.max_new_tokens, do_sample=sample,
-                                    temperature=self.temperature if sample else None, top_p=None, top_k=None,
-                                    eos_token_id=eos, pad_token_id=tok.pad_token_id)
-        tail = out[:, enc["input_ids"].shape[1]:]  # (B, new tokens)
+            out = self.net.generate(
+                **enc,
+                max_new_tokens=self.max_new_tokens,
+                do_sample=sample,
+                temperature=self.temperature if sample else None,
+                top_p=None,
+                top_k=None,
+                eos_token_id=eos,
+                pad_token_id=tok.pad_token_id,
+            )
+        tail = out[:, enc["input_ids"].shape[1] :]  # (B, new tokens)
         return tok.batch_decode(tail, skip_special_tokens=True)
 
 
 def conversation(req: JudgeRequest) -> list[dict]:
     """The chat messages for one crop (the image placeholder comes before the text)."""
-    return [{"role": "system", "content": [{"type": "text", "text": SYSTEM_PROMPT}]},
-            {"role": "user", "content": [{"type": "image"},
-                                         {"type": "text", "text": render_prompt(req.claimed_category, req.image.shape[0])}]}]
+    return [
+        {"role": "system", "content": [{"type": "text", "text": SYSTEM_PROMPT}]},
+        {
+            "role": "user",
+            "content": [
+                {"type": "image"},
+                {"type": "text", "text": render_prompt(req.claimed_category, req.image.shape[0])},
+            ],
+        },
+    ]

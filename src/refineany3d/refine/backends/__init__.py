@@ -38,5 +38,18 @@ register_backend("fusion", "refineany3d.refine.backends.fusion:make_fusion")
 register_backend("regressor", "refineany3d.refine.backends.fusion:make_regressor")
 register_backend("gainhead", "refineany3d.refine.gainhead:make_gain_head")
 
-__all__ = ["AlwaysOkDecider", "BACKENDS", "BackendError", "GeometricFitDecider", "OnnxDecider", "OracleDecider", "RandomDecider",
-           "TorchDecider", "fit_depth", "has_prefix", "make_decider", "register_backend", "spec_model_path"]
+__all__ = [
+    "AlwaysOkDecider",
+    "BACKENDS",
+    "BackendError",
+    "GeometricFitDecider",
+    "OnnxDecider",
+    "OracleDecider",
+    "RandomDecider",
+    "TorchDecider",
+    "fit_depth",
+    "has_prefix",
+    "make_decider",
+    "register_backend",
+    "spec_model_path",
+]

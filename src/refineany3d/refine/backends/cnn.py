@@ -8,8 +8,8 @@ action (argmax direction; argmax magnitude unless ok). `decide` runs the queries
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -31,7 +31,7 @@ class _CNNDecider:
 
         actions = []
         for i in range(0, len(queries), self.batch_size):
-            x = preprocess([q.image for q in queries[i:i + self.batch_size]], self.input_size)  # (B, 3, S, S)
+            x = preprocess([q.image for q in queries[i : i + self.batch_size]], self.input_size)  # (B, 3, S, S)
             actions += decode(*self.logits(x))
         return [Decision(a) for a in actions]
 
@@ -54,7 +54,9 @@ class OnnxDecider(_CNNDecider):
             self.input_size = int(meta.get("input_size", shape[-1]))
         except Exception as e:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / Fail / ... share no base class
             first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-            raise DataError(self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}") from None
+            raise DataError(
+                self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}"
+            ) from None
         self.input_name = self.session.get_inputs()[0].name
         self.batch_size = batch_size
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"

@@ -12,8 +12,8 @@ Objects without a score, a 2D box or a dataset calibration simply get no plan.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -37,9 +37,19 @@ class PlanDecider:
         """Set obj.plan for the objects of ONE image (all of one dataset)."""
         first = objects[0]
         usable = [o for o in objects if o.box2d is not None and o.image_size is not None]
-        plans = self.plan_image(first.dataset, [o.box for o in usable], [np.asarray(o.box2d) for o in usable],
-                                [o.score for o in usable], np.asarray(first.K), first.image_size,
-                                [o.category for o in usable]) if usable else []
+        plans = (
+            self.plan_image(
+                first.dataset,
+                [o.box for o in usable],
+                [np.asarray(o.box2d) for o in usable],
+                [o.score for o in usable],
+                np.asarray(first.K),
+                first.image_size,
+                [o.category for o in usable],
+            )
+            if usable
+            else []
+        )
         for o in objects:
             o.plan = None
         for o, d in zip(usable, plans):
@@ -65,8 +75,9 @@ class FusionDecider(PlanDecider):
         self.model = FusionModel.load(self.path)
 
     def plan_image(self, dataset, boxes, boxes2d, scores, K, image_size, categories):
-        return target_depths(self.model.for_dataset(dataset), boxes, boxes2d, scores, K, image_size,
-                             categories=categories)
+        return target_depths(
+            self.model.for_dataset(dataset), boxes, boxes2d, scores, K, image_size, categories=categories
+        )
 
 
 class RegressorDecider(PlanDecider):

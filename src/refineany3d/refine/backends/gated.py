@@ -11,8 +11,8 @@ model gives that direction probability >= tau (read from `<model>.gate.json`), e
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -35,7 +35,7 @@ class GatedDecider:
 
         out = []
         for i in range(0, len(queries), self.inner.batch_size):
-            x = preprocess([q.image for q in queries[i:i + self.inner.batch_size]], self.inner.input_size)
+            x = preprocess([q.image for q in queries[i : i + self.inner.batch_size]], self.inner.input_size)
             d, m = self.inner.logits(x)
             p = np.exp(d - d.max(axis=1, keepdims=True))
             p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther

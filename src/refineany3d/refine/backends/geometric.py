@@ -17,7 +17,7 @@ biased whenever the projected cuboid's extent differs from it (eq. "fitting bias
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -60,8 +60,15 @@ def iou_at(box: Box3D, K: np.ndarray, box2d: np.ndarray, depths: np.ndarray, ima
     return np.where(np.isnan(env[:, 0]), -1.0, iou)  # same values as geometry.iou_2d, one target box
 
 
-def fit_depth(box: Box3D, K: np.ndarray, box2d: np.ndarray, image_size: tuple[int, int] | None = None,
-              lo: float = DEFAULT_LO, hi: float = DEFAULT_HI, steps: int = DEFAULT_STEPS) -> float:
+def fit_depth(
+    box: Box3D,
+    K: np.ndarray,
+    box2d: np.ndarray,
+    image_size: tuple[int, int] | None = None,
+    lo: float = DEFAULT_LO,
+    hi: float = DEFAULT_HI,
+    steps: int = DEFAULT_STEPS,
+) -> float:
     """The depth on the box's ray maximising IoU(envelope, box2d); the input depth if nothing overlaps."""
     depths = box.depth * np.geomspace(lo, hi, steps)  # (D,)
     iou = iou_at(box, K, box2d, depths, image_size)

@@ -7,7 +7,7 @@ DepthErr = 0: a check of the benchmark's bookkeeping, never a result.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from ...actions import target_action
 from ..base import Decision, Query

@@ -12,8 +12,9 @@ A factory is called as factory(spec, threads=..., seed=...) -> Decider; a name m
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Union
+from typing import Union
 
 from ...errors import RefineAny3DError
 from ..base import Decider
@@ -65,9 +66,19 @@ def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
     if path.suffix == ".pt" or (path / "decision.pt").is_file():
         return factory_of("torch")(f"torch:{path}", threads=threads, seed=seed)
     known = ", ".join(sorted(BACKENDS))
-    raise BackendError(f"unknown decision backend {spec!r}: give a backend name ({known}) or a model path "
-                       "(.onnx, .pt, or a folder with decision.pt)")
+    raise BackendError(
+        f"unknown decision backend {spec!r}: give a backend name ({known}) or a model path "
+        "(.onnx, .pt, or a folder with decision.pt)"
+    )
 
 
-__all__ = ["BACKENDS", "BackendError", "Factory", "factory_of", "has_prefix", "make_decider", "register_backend",
-           "spec_model_path"]
+__all__ = [
+    "BACKENDS",
+    "BackendError",
+    "Factory",
+    "factory_of",
+    "has_prefix",
+    "make_decider",
+    "register_backend",
+    "spec_model_path",
+]

@@ -8,7 +8,7 @@ stratified slots), from its own seeded generator, so a run is reproducible.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
