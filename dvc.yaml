@@ -189,6 +189,8 @@ stages:
       - data/crops
     params:
       - decision
+      - perturb.crop_size
+      - perturb.crop_margin
     outs:
       - models/decision
   export:
@@ -278,6 +280,8 @@ stages:
       - detector.val
       - detector.image_root
       - perturb.min_wireframe_px
+      - perturb.crop_size
+      - perturb.crop_margin
     outs:
       - data/samples_coupled.parquet
       - models/decision_coupled

@@ -355,11 +355,11 @@ experiments:
   test: [data/omni3d/Omni3D/*_test.json]   # GT test files, one per sub-dataset (Omni3D AP3D pooled over them)
   image_root: data/omni3d
   backends:                        # closed-set refiners, in table order
+    - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual; 3 seeds
+    - gainhead:models/gain_head/seed1.json    #   (first: the best val AP3D of all refiners, metrics/gain_head.json)
+    - gainhead:models/gain_head/seed2.json
     - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - regressor:models/scene_regressor.json   # scene regressor on cross-fitted detector boxes (stage train_regressor), non-visual
-    - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual; 3 seeds
-    - gainhead:models/gain_head/seed1.json
-    - gainhead:models/gain_head/seed2.json
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
     - gated:models/decision.onnx   # ... behind the abstention gate calibrated on val (stage calibrate_gate)

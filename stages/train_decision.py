@@ -22,7 +22,8 @@ def main() -> None:
     ap.add_argument("--crops", type=Path, default=Path("data/crops"))
     ap.add_argument("--out", type=Path, default=Path("models/decision"))
     args = ap.parse_args()
-    run = train_decision(Params.from_yaml(args.params).decision, args.samples, args.out, args.crops)
+    p = Params.from_yaml(args.params)
+    run = train_decision(p.decision, args.samples, args.out, args.crops, crop=p.perturb.crop)
     b = run["best"]
     print(
         f"train_decision (CNN stand-in for the VLM): {run['train']['samples']} train / {run['val']['samples']} val "

@@ -168,6 +168,13 @@ class PerturbConfig:
     contact_sheet_objects: int = 4
     """Objects (rows of 9 samples) in plots/perturb_examples.png."""
 
+    @property
+    def crop(self):
+        """The crop spec (refineany3d.render.CropSpec) of these samples: what a model trained on them sees."""
+        from .render import CropSpec
+
+        return CropSpec(self.crop_size, self.crop_margin)
+
     def __post_init__(self) -> None:
         if self.crop_size < 16:
             raise ValueError(f"perturb.crop_size must be >= 16, got {self.crop_size}")
@@ -911,11 +918,11 @@ class ExperimentsConfig:
     image_root: str = "data/omni3d"
     backends: list[str] = field(
         default_factory=lambda: [
-            "fusion:models/fusion.json",
-            "regressor:models/scene_regressor.json",
             "gainhead:models/gain_head/seed0.json",
             "gainhead:models/gain_head/seed1.json",
             "gainhead:models/gain_head/seed2.json",
+            "fusion:models/fusion.json",
+            "regressor:models/scene_regressor.json",
             "models/decision.onnx",
             "models/decision_coupled.onnx",
             "gated:models/decision.onnx",

@@ -31,6 +31,40 @@ PAD_RGB = (0, 0, 0)
 
 
 @dataclass(frozen=True)
+class CropSpec:
+    """How an object's fixed crop is cut: a square of side margin x the 2D box's longer side,
+    resized to size x size (params perturb.crop_size / crop_margin). A visual model records the
+    spec it was trained on and inference cuts the same crops (`crop_of(decider)`)."""
+
+    size: int = CROP_SIZE
+    margin: float = CROP_MARGIN
+
+    def __post_init__(self) -> None:
+        if int(self.size) < 16 or not float(self.margin) >= 1.0:
+            raise GeometryError(f"invalid crop spec size={self.size}, margin={self.margin} (size >= 16, margin >= 1)")
+
+    def around(self, box_xyxy) -> CropTransform:
+        return CropTransform.around_box(box_xyxy, self.margin, self.size)
+
+    def to_dict(self) -> dict:
+        return {"size": int(self.size), "margin": float(self.margin)}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> CropSpec:
+        """A recorded spec; None (a model trained before crops were recorded) = the paper's 336 px, 1.5x."""
+        return cls() if not d else cls(int(d["size"]), float(d["margin"]))
+
+
+PAPER_CROP = CropSpec()
+
+
+def crop_of(model) -> CropSpec:
+    """The crop spec a decision backend was trained on (`.crop`), else the paper's."""
+    spec = getattr(model, "crop", None)
+    return spec if isinstance(spec, CropSpec) else PAPER_CROP
+
+
+@dataclass(frozen=True)
 class CropTransform:
     """Original-image pixels -> crop pixels: u' = scale (u - x0), v' = scale (v - y0)."""
 

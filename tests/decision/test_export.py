@@ -88,3 +88,44 @@ def test_stage_fails_beyond_the_tolerance_and_writes_no_model(exported, monkeypa
         )
     assert not (tmp_path / "m.onnx").exists()
     assert json.loads((tmp_path / "export.json").read_text())["parity"]["passed"] is False
+
+
+def test_the_training_crop_travels_with_the_model_to_inference(exported, tmp_path):
+    """The crop spec of the training samples is recorded in run.json and the checkpoint, carried
+    into the ONNX metadata, and read by both deciders; inference cuts its crops with it."""
+    from refineany3d.decision.model import save_checkpoint
+    from refineany3d.geometry import Camera
+    from refineany3d.refine.predictions import objects_of_image
+    from refineany3d.render import PAPER_CROP, CropSpec, crop_of
+
+    assert exported["run"]["crop"] == PAPER_CROP.to_dict()
+    model, ckpt = load_model(exported["dir"])
+    assert CropSpec.from_dict(ckpt["crop"]) == PAPER_CROP == crop_of(make_decider(str(exported["dir"])))
+    other = CropSpec(224, 2.0)  # as if perturb.crop_size / crop_margin had been changed
+    save_checkpoint(
+        model,
+        tmp_path / "m" / "decision.pt",
+        {k: v for k, v in ckpt.items() if k not in ("format", "arch", "state_dict")} | {"crop": other.to_dict()},
+    )
+    export_decision(
+        ExportConfig(parity_samples=4, eval_samples=0),
+        tmp_path / "m",
+        exported["samples"],
+        tmp_path / "m.onnx",
+        None,
+        tmp_path / "export.json",
+        exported["crops"],
+    )
+    for dec in (make_decider(str(tmp_path / "m")), make_decider(str(tmp_path / "m.onnx"))):
+        assert crop_of(dec) == other
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    pred = {
+        "center_cam": [0.0, 0.0, 10.0],
+        "dimensions": [1.0, 1.0, 1.0],
+        "pose": np.eye(3).tolist(),
+        "score": 0.9,
+        "bbox": [300.0, 220.0, 40.0, 40.0],
+        "category_name": "car",
+    }
+    (obj,) = objects_of_image({"id": 1}, None, Camera(K, 640, 480), [(0, pred)], ["p[0]"], "f.json", "", other)
+    assert obj.transform.size == 224 and obj.transform.scale == pytest.approx(224 / (2.0 * 40))

@@ -15,6 +15,7 @@ DirAcc / FullAcc on `eval_samples` validation samples compared with the float mo
 
 from __future__ import annotations
 
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -143,6 +144,8 @@ def export_decision(
         "git_sha": git_revision()["sha"],
         "inputs": "float32 RGB in [0, 1], (batch, 3, S, S)",
     }
+    if ckpt.get("crop"):  # the crops it was trained on (absent in checkpoints from before they were recorded)
+        meta["crop"] = json.dumps(ckpt["crop"])
     blob = onnx_bytes(model, cfg.opset, meta)
     sess = session(blob, cfg.threads)
     n = max(cfg.parity_samples, cfg.eval_samples) if cfg.eval_samples else 0

@@ -31,6 +31,7 @@ from ..config import DecisionConfig
 from ..errors import DataError
 from ..eval.decisions import first_step_metrics
 from ..io.atomic import atomic_write_json
+from ..render import PAPER_CROP, CropSpec
 from .data import RenderedSamples, SampleTable, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 
@@ -213,8 +214,11 @@ def train_decision(
     out_dir: str | Path,
     crops_root: str | Path | None = None,
     progress: bool = True,
+    crop: CropSpec = PAPER_CROP,
 ) -> dict:
-    """Train, keep the best validation epoch, write out_dir/{decision.pt, run.json}; returns run.json."""
+    """Train, keep the best validation epoch, write out_dir/{decision.pt, run.json}; returns run.json.
+    `crop` is how the samples' crops were cut (params perturb.crop_size / crop_margin): recorded in
+    the checkpoint, so that inference cuts the same crops (refineany3d.render.crop_of)."""
     t_start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -259,6 +263,7 @@ def train_decision(
         cal = calibrate(model, val_ds, val_dl)
         best = {**best, **evaluate(model, val_ds, val_dl), "calibration": cal}
     run = run_record(cfg, samples, table, tr, va, arch, history, best, time.perf_counter() - t_start)
+    run["crop"] = crop.to_dict()
     save_checkpoint(
         model,
         out_dir / "decision.pt",
@@ -268,6 +273,7 @@ def train_decision(
             "epoch": best["epoch"],
             "git": run["git"],
             "split": {"splits": list(cfg.splits), "val_fraction": cfg.val_fraction, "seed": cfg.seed},
+            "crop": crop.to_dict(),
         },
     )
     atomic_write_json(out_dir / "run.json", run, indent=2)

@@ -29,6 +29,7 @@ from ..actions import ALL_ACTIONS, target_action
 from ..eval.decisions import TOKEN_TO_ACTION, first_step_metrics
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..io.omni3d import annotation_box, prediction_box
+from ..render import crop_of
 from .common import TestSet, ap3d, evaluated_only, kitti_ap, matched_gt, refine_all, refined_predictions, with_box
 
 DEPTH_BINS = {
@@ -418,7 +419,7 @@ def run_closed_set(
         row["delta"] = delta(row["after"], record["before"])
         record["backends"][spec] = row
         if spec == cfg.gallery_backend:
-            gallery_results = (display_name(spec, decider), results)
+            gallery_results = (display_name(spec, decider), results, crop_of(decider))
     if gallery_results is not None:
         record["gallery"] = write_gallery(test, preds, gts, *gallery_results, plots_dir / "gallery", cfg.gallery)
     atomic_write_json(metrics_dir / "closed_set.json", record, indent=1)
@@ -445,10 +446,12 @@ def gallery_picks(preds: list[dict], gts, results, n: int) -> list[int]:
     return (good + bad + ok)[:n]
 
 
-def write_gallery(test: TestSet, preds: list[dict], gts, backend: str, results, folder: Path, n: int) -> list[dict]:
+def write_gallery(
+    test: TestSet, preds: list[dict], gts, backend: str, results, crop, folder: Path, n: int
+) -> list[dict]:
     """One PNG per picked object: its crop with the input box (red) and refined box (green)."""
     from ..refine.predictions import load_rgb, prediction_box2d
-    from ..render import CROP_MARGIN, CropTransform, crop_image, render_sample
+    from ..render import crop_image, render_sample
 
     items = []
     for old in folder.glob("*.png") if folder.is_dir() else []:  # a previous run's pictures
@@ -458,7 +461,7 @@ def write_gallery(test: TestSet, preds: list[dict], gts, backend: str, results, 
         image = test.images[int(p["image_id"])]
         cam = test.camera(int(p["image_id"]))
         box = prediction_box(p)
-        t = CropTransform.around_box(prediction_box2d(p, box, cam), CROP_MARGIN, 336)
+        t = crop.around(prediction_box2d(p, box, cam))  # the crop the backend itself saw
         crop = crop_image(load_rgb(test.image_root / image["file_path"]), t)
         pic = render_sample(render_sample(crop, t, box, cam.K, color=(255, 0, 0), thickness=3), t, r.box, cam.K)
         name = f"{k:02d}_{int(p['image_id'])}_{int(p.get('ann_id', -1))}.png"

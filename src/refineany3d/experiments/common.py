@@ -212,6 +212,7 @@ def refine_all(
     from tqdm import tqdm
 
     from ..refine.predictions import load_rgb, objects_of_image
+    from ..render import crop_of
 
     by_image: dict[int, list[tuple[int, dict]]] = {}
     for i, p in enumerate(preds):
@@ -225,7 +226,14 @@ def refine_all(
             image = test.images[image_id]
             rgb = load_rgb(test.image_root / image["file_path"])
             objs = objects_of_image(
-                image, rgb, test.camera(image_id), group, records, "<predictions>", test.name_of(test.owner[image_id])
+                image,
+                rgb,
+                test.camera(image_id),
+                group,
+                records,
+                "<predictions>",
+                test.name_of(test.owner[image_id]),
+                crop_of(decider),
             )
             yield rgb, [(i, o) for (i, _), o in zip(group, objs)]
 

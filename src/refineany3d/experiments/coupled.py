@@ -243,7 +243,7 @@ def train_coupled(
         params.coupled,
         params.perturb.min_wireframe_px,
     )
-    run = train_decision(params.decision, out_samples, model_dir, crops, progress)
+    run = train_decision(params.decision, out_samples, model_dir, crops, progress, crop=params.perturb.crop)
     exp = export_decision(params.export, model_dir, out_samples, onnx_out, None, model_dir / "export.json", crops)
     record = {
         "model": "decision-cnn (coupled perturbations)",

@@ -53,7 +53,7 @@ from ..io.omni3d import (
     read_json,
     save_results,
 )
-from ..render import CROP_MARGIN, CROP_SIZE, CropTransform
+from ..render import PAPER_CROP, CropSpec, crop_of
 from .loop import RefineObject, RefineResult, refine_images
 
 RED, GREEN = (0, 0, 255), (0, 255, 0)  # BGR, for the before/after pictures
@@ -209,6 +209,7 @@ def objects_of_image(
     records: list[str],
     source: str,
     dataset: str = "",
+    crop: CropSpec = PAPER_CROP,
 ) -> list[RefineObject]:
     """A RefineObject per prediction of one image, its crop transform set around its 2D box but the
     crop itself not built yet (`add_crops` builds it when the object enters a chunk, so memory does
@@ -221,7 +222,7 @@ def objects_of_image(
             box2d = prediction_box2d(p, box, camera)
         except ValueError as e:
             raise DataError(source, records[i], str(e)) from None
-        t = CropTransform.around_box(box2d, CROP_MARGIN, CROP_SIZE)
+        t = crop.around(box2d)
         score = p.get("score")
         objs.append(
             RefineObject(
@@ -354,7 +355,9 @@ def refine_predictions(
         for image_id, preds in by_image.items():
             image = images_by_id[image_id]
             rgb = load_rgb(Path(image_root) / image["file_path"], image, str(dataset))
-            objs = objects_of_image(image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds))
+            objs = objects_of_image(
+                image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds), crop_of(decider)
+            )
             yield rgb, [(i, o) for (i, _), o in zip(preds, objs)]
 
     with tqdm(total=len(ps.preds), desc=f"refine [{decider.name}]", unit="obj", disable=not progress) as bar:

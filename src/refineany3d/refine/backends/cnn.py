@@ -8,12 +8,14 @@ action (argmax direction; argmax magnitude unless ok). `decide` runs the queries
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import DataError
+from ...render import CropSpec
 from ..base import Decision, Query
 
 DEFAULT_BATCH = 64
@@ -52,6 +54,7 @@ class OnnxDecider(_CNNDecider):
             meta = self.session.get_modelmeta().custom_metadata_map
             shape = self.session.get_inputs()[0].shape  # ['batch', 3, S, S]
             self.input_size = int(meta.get("input_size", shape[-1]))
+            self.crop = CropSpec.from_dict(json.loads(meta["crop"]) if "crop" in meta else None)
         except Exception as e:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / Fail / ... share no base class
             first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
             raise DataError(
@@ -79,6 +82,7 @@ class TorchDecider(_CNNDecider):
         torch.set_num_threads(threads)
         self.model, self.checkpoint = load_model(path)
         self.input_size = self.model.arch.input_size
+        self.crop = CropSpec.from_dict(self.checkpoint.get("crop"))
         self.batch_size = batch_size
 
     def logits(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

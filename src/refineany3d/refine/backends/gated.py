@@ -18,6 +18,7 @@ import numpy as np
 
 from ...actions import Action, Direction
 from ...errors import DataError
+from ...render import crop_of
 from ..base import Decision, Query
 
 
@@ -28,6 +29,7 @@ class GatedDecider:
         if not hasattr(inner, "logits"):
             raise ValueError(f"the gate needs a decider with logits (the CNN ones), got {inner.name}")
         self.inner, self.tau = inner, float(tau)
+        self.crop = crop_of(inner)  # the inner model's training crops
         self.name = f"{inner.name}+gate{self.tau:.2f}"
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
