@@ -18,20 +18,23 @@ $(VENV)/.installed: pyproject.toml
 
 # The main job on the embedded default: the whole DVC pipeline (synthetic data -> filter ->
 # semantic filter -> perturb -> CoT -> decision model + tiny VLM -> export -> detect / autolabel
-# -> refine -> retrain -> evaluate -> report) at the demo size of params_smoke.yaml, in a scratch
-# copy under $(DEMO)/pipeline (your checkout's data/ and dvc.lock stay untouched), then the
-# headline numbers and the report's path, then wireframes of the real KITTI frames.
+# -> refine -> retrain -> evaluate -> report) at the demo size of params_demo.yaml (the smoke
+# profile with 640 x 480 images and a decision model trained long enough to work; about 10 min on
+# 2 cores), in a scratch copy under $(DEMO)/pipeline (your checkout's data/ and dvc.lock stay
+# untouched); then the real KITTI frames' LiDAR boxes refined by the demo's decision model, with
+# before / after pictures; then a short summary (Refine3D, closed set, the pictures to open).
 # The full-size default is `make repro` in the checkout (params.yaml; 1.5-2 hours on 2 CPU cores).
+DEMO_REPO = $(DEMO)/pipeline/repo
 demo: venv
-	$(PY) -m flows.smoke --dir $(DEMO)/pipeline
-	cd $(DEMO)/pipeline/repo && $(CURDIR)/$(VENV)/bin/refineany3d report --summary
+	$(PY) -m flows.smoke --profile params_demo.yaml --dir $(DEMO)/pipeline
 	@test -d $(REAL) || { echo "demo: real data folder $(REAL) not found (set REAL=...)"; exit 2; }
 	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_openpcdet_pr653/data/kitti --out $(DEMO)/kitti_pr653.json
 	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \
 		--dataset $(DEMO)/kitti_pr653.json --out $(DEMO)/kitti_pr653_pred.json --only-dataset-frames
-	$(VENV)/bin/refineany3d viz --dataset $(DEMO)/kitti_pr653.json --image-root $(REAL)/kitti_openpcdet_pr653/data/kitti \
-		--pred $(DEMO)/kitti_pr653_pred.json --out $(DEMO)/viz
-	@echo "demo: report $(DEMO)/pipeline/repo/reports/index.html; KITTI wireframes in $(DEMO)/viz"
+	$(VENV)/bin/refineany3d refine --pred $(DEMO)/kitti_pr653_pred.json --dataset $(DEMO)/kitti_pr653.json \
+		--image-root $(REAL)/kitti_openpcdet_pr653/data/kitti --model $(DEMO_REPO)/models/decision.onnx \
+		--out $(DEMO)/kitti_refined.json --viz $(DEMO)/kitti_refined
+	cd $(DEMO_REPO) && $(CURDIR)/$(VENV)/bin/refineany3d report --demo --extra $(CURDIR)/$(DEMO)/kitti_refined
 
 test: venv
 	$(PY) -m pytest -q

@@ -87,9 +87,19 @@ def apply_overlay(base: dict, overlay: dict, cls: type = Params, where: str = "p
     return out
 
 
+def profile_overlays(profile: Path) -> list[dict]:
+    """The overlays of a profile in the order they apply: a profile may start from another one
+    (`extends: params_smoke.yaml`, a path relative to it), whose overlays apply first."""
+    overlay = yaml.safe_load(profile.read_text()) or {}
+    parent = overlay.pop("extends", None)
+    return ([] if parent is None else profile_overlays(profile.parent / parent)) + [overlay]
+
+
 def profile_params(base: Path = REPO / "params.yaml", profile: Path = PROFILE) -> dict:
     """params.yaml with the profile applied, validated by the config dataclasses."""
-    merged = apply_overlay(yaml.safe_load(base.read_text()) or {}, yaml.safe_load(profile.read_text()) or {})
+    merged = yaml.safe_load(base.read_text()) or {}
+    for overlay in profile_overlays(profile):
+        merged = apply_overlay(merged, overlay)
     Params.from_dict(merged)
     return merged
 

@@ -163,3 +163,31 @@ def test_summary_lines_give_the_headline_numbers(report):
     assert any(l.startswith("closed-set AP3D: detector 30.0; decision-cnn-onnx 31.5 (+1.50)") for l in lines)
     assert any("exits 1st/2nd/cap 40.0/45.0/15.0 %" in l for l in lines)
     assert summary_lines(m.parent / "nothing") == [f"no experiment metrics found in {m.parent / 'nothing'}"]
+
+
+def test_the_demo_summary_prints_what_the_demo_size_supports(tmp_path):
+    """Refine3D rows with n; a closed-set row only when its CI is narrow enough to tell the sign."""
+    from refineany3d.report.demo import CI_TOO_WIDE, demo_lines
+
+    cell = {"DirAcc": 84.2, "FullAcc": 61.0, "DepthErr": 0.2, "n": 180}
+    (tmp_path / "refine3d.json").write_text(json.dumps({"decision-cnn-onnx": {"standard": cell, "kitti_real": cell}}))
+    row = lambda name, lo, hi: {  # noqa: E731
+        "backend": name,
+        "after": {"overall": {"AP3D": 30.0}},
+        "delta": {"AP3D": 2.0},
+        "delta_ci": {"overall": {"delta": 2.0, "lo": lo, "hi": hi}},
+    }
+    cs = {
+        "detector": {"predictions": 120},
+        "before": {"overall": {"AP3D": 28.0}},
+        "backends": {"a": row("narrow", 0.5, 3.5), "b": row("wide", -15.0, CI_TOO_WIDE)},
+    }
+    (tmp_path / "closed_set.json").write_text(json.dumps(cs))
+    (tmp_path / "gallery").mkdir()
+    text = "\n".join(demo_lines(tmp_path, tmp_path, tmp_path / "index.html"))
+    assert "standard 84.2 / 61.0 (n 180)" in text and "kitti_real" in text
+    assert "narrow: 30.0 (+2.00, 95% CI [+0.50, +3.50])" in text
+    assert "wide: not resolved" in text and "30.0 (+2.00, 95% CI [-15" not in text
+    assert str((tmp_path / "gallery").resolve()) in text
+    missing = "\n".join(demo_lines(tmp_path / "none", tmp_path, tmp_path / "index.html"))
+    assert "refine3d.json missing" in missing and "closed_set.json missing" in missing

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from flows.smoke import apply_overlay, metrics_files, source_files
+from flows.smoke import apply_overlay, metrics_files, profile_params, source_files
 
 from .flowkit import REPO
 
@@ -31,3 +31,13 @@ def test_the_scratch_gets_source_files_but_not_the_lock_or_outputs():
     assert "dvc.lock" not in names and "params.yaml" not in names  # the scratch has its own
     assert not [n for n in names if n.startswith(("data/", "models/", ".venv/", "runs/"))]
     assert metrics_files(REPO)  # the smoke run checks each of these
+
+
+def test_the_demo_profile_extends_the_smoke_profile():
+    """params_demo.yaml applies after params_smoke.yaml: its own keys win, the smoke's others stay."""
+    demo = profile_params(REPO / "params.yaml", REPO / "params_demo.yaml")
+    smoke = profile_params(REPO / "params.yaml", REPO / "params_smoke.yaml")
+    assert demo["data"]["preset"] == "demo" and smoke["data"]["preset"] == "tiny"
+    assert demo["decision"]["epochs"] > smoke["decision"]["epochs"]
+    assert demo["vlm"]["stage1"]["max_steps"] == smoke["vlm"]["stage1"]["max_steps"]  # from the smoke profile
+    assert "extends" not in demo
