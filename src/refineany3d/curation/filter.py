@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import gc
 import glob
-import io
 import itertools
 import re
 from collections.abc import Callable
@@ -37,12 +36,12 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from ..config import FilterConfig
 from ..errors import DataError
-from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from ..io.atomic import atomic_write_json, atomic_write_text
 from ..io.omni3d import Omni3DDataset, load_omni3d
+from ..io.tables import write_parquet
 
 EPS = 1e-9
 UNSET = -1.0
@@ -119,13 +118,6 @@ def rejects_table(rows: list[dict]) -> pa.Table:
     """A rejects table (docs/data_contracts.md) from dicts with stage/ann_id/sample_id/record/reason."""
     cols = {name: [r.get(name, -1 if name == "ann_id" else "") for r in rows] for name in REJECT_SCHEMA.names}
     return pa.table(cols, schema=REJECT_SCHEMA)
-
-
-def write_parquet(table: pa.Table, path: str | Path) -> Path:
-    """Write a table atomically (temp + rename): a killed writer leaves the old file or none."""
-    buf = io.BytesIO()
-    pq.write_table(table, buf)
-    return atomic_write_bytes(path, buf.getvalue())
 
 
 def fixed_list(values: np.ndarray, width: int) -> pa.FixedSizeListArray:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import logging
-import subprocess
 import zlib
 from collections import Counter
 from collections.abc import Iterator, Sequence
@@ -41,6 +40,8 @@ from tqdm import tqdm
 from ..config import SemanticFilterConfig
 from ..errors import DataError
 from ..io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from ..io.tables import write_parquet
+from ..provenance import git_revision
 from ..render import CROP_MARGIN, CROP_SIZE, CropTransform, crop_image, draw_box2d
 from .judges import (
     GRADED_FIELDS,
@@ -439,28 +440,6 @@ def retention_markdown(ret: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def git_state(base: Path) -> dict:
-    """HEAD SHA and whether the tree has uncommitted changes ("unknown" outside a git checkout)."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=base, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = (
-            subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=base,
-                capture_output=True,
-                text=True,
-                timeout=30,
-                check=True,
-            ).stdout.strip()
-            != ""
-        )
-        return {"sha": sha, "dirty": dirty}
-    except (OSError, subprocess.SubprocessError):
-        return {"sha": "unknown", "dirty": None}
-
-
 def run_description(
     cfg: SemanticFilterConfig, judge_desc: dict, annotations: Path, base: Path, counts: dict, cache: dict
 ) -> dict:
@@ -468,7 +447,7 @@ def run_description(
     return {
         "stage": STAGE,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "git": git_state(base),
+        "git": git_revision(base),
         "params": asdict(cfg),
         "judge": judge_desc,
         "prompt": {**prompt_spec(), "hash": prompt_hash()},
@@ -524,14 +503,6 @@ def caption_tile(crop: np.ndarray, lines: list[str], band: int = 44) -> np.ndarr
         cv2.putText(tile, text, (6, crop.shape[0] + 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, 1, cv2.LINE_AA)
     cv2.rectangle(tile, (0, 0), (tile.shape[1] - 1, tile.shape[0] - 1), (255, 255, 255), 2)
     return tile
-
-
-def write_parquet(table: pa.Table, path: str | Path) -> Path:
-    import io
-
-    buf = io.BytesIO()
-    pq.write_table(table, buf)
-    return atomic_write_bytes(path, buf.getvalue())
 
 
 def write_png(rgb: np.ndarray, path: str | Path) -> Path:

@@ -134,7 +134,7 @@ def export_decision(
     crops_root: str | Path | None = None,
 ) -> dict:
     """Export, check parity (raise ParityError beyond cfg.parity_atol), optionally quantise; write metrics."""
-    from .train import git_revision
+    from ..provenance import git_revision
 
     model, ckpt = load_model(model_path)
     meta = {

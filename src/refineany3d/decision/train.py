@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import platform
-import subprocess
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -31,31 +30,12 @@ from ..config import DecisionConfig
 from ..errors import DataError
 from ..eval.decisions import first_step_metrics
 from ..io.atomic import atomic_write_json
+from ..provenance import git_revision
 from ..render import PAPER_CROP, CropSpec
 from .data import RenderedSamples, SampleTable, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 
 WARMUP_FRACTION = 0.05
-
-
-def git_revision(cwd: str | Path = ".") -> dict:
-    """{'sha': HEAD or 'unknown', 'dirty': uncommitted changes?} of the repository at cwd."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = bool(
-            subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=cwd,
-                capture_output=True,
-                text=True,
-                check=True,
-            ).stdout.strip()
-        )
-        return {"sha": sha, "dirty": dirty}
-    except (OSError, subprocess.CalledProcessError):
-        return {"sha": "unknown", "dirty": None}
 
 
 def worker_init(_: int) -> None:

@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import DataError
 from ..geometry.box import Box3D
+from ..imagefile import read_rgb
 from ..io.omni3d import Omni3DDataset, annotation_box, load_omni3d, load_results
 from ..render import CropTransform, crop_image
 
@@ -85,13 +85,6 @@ def annotation_box2d(ann: dict, mode: str) -> np.ndarray | None:
     if b is not None and list(b) != [-1, -1, -1, -1] and np.all(np.isfinite(b)):
         return np.asarray(b, dtype=np.float64)
     return None
-
-
-def load_rgb(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DataError(path, None, "cannot read image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def geometric_features(box2d: np.ndarray, K: np.ndarray, image_size: np.ndarray) -> np.ndarray:
@@ -248,7 +241,7 @@ def add_annotations(
             if why:
                 builder.reject(ds.path, record, why)
                 continue
-            rgb = load_rgb(image_root / image["file_path"]) if rgb is None else rgb
+            rgb = read_rgb(image_root / image["file_path"]) if rgb is None else rgb
             b = clip_to_image(annotation_box2d(ann, mode), image)
             builder.add(
                 rgb, image, b, ann["category_name"], ann["id"], 1.0, ds.path, annotation_box(ann) if labelled else None
@@ -294,7 +287,7 @@ def add_detections(
             if why:
                 builder.reject(det_path, f"prediction[{i}]", why)
                 continue
-            rgb = load_rgb(image_root / image["file_path"]) if rgb is None else rgb
+            rgb = read_rgb(image_root / image["file_path"]) if rgb is None else rgb
             builder.add(
                 rgb,
                 image,

@@ -220,7 +220,7 @@ def train_detector(
 
 
 def run_record(cfg, train: ObjectTable, val, train_files, val_files, arch, history, labels, seconds) -> dict:
-    from ..decision.train import git_revision
+    from ..provenance import git_revision
 
     return {
         "model": "mono3d-detector",

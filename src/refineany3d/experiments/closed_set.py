@@ -450,7 +450,8 @@ def write_gallery(
     test: TestSet, preds: list[dict], gts, backend: str, results, crop, folder: Path, n: int
 ) -> list[dict]:
     """One PNG per picked object: its crop with the input box (red) and refined box (green)."""
-    from ..refine.predictions import load_rgb, prediction_box2d
+    from ..imagefile import read_rgb
+    from ..refine.predictions import prediction_box2d
     from ..render import crop_image, render_sample
 
     items = []
@@ -462,7 +463,7 @@ def write_gallery(
         cam = test.camera(int(p["image_id"]))
         box = prediction_box(p)
         t = crop.around(prediction_box2d(p, box, cam))  # the crop the backend itself saw
-        crop = crop_image(load_rgb(test.image_root / image["file_path"]), t)
+        crop = crop_image(read_rgb(test.image_root / image["file_path"]), t)
         pic = render_sample(render_sample(crop, t, box, cam.K, color=(255, 0, 0), thickness=3), t, r.box, cam.K)
         name = f"{k:02d}_{int(p['image_id'])}_{int(p.get('ann_id', -1))}.png"
         ok, buf = cv2.imencode(".png", cv2.cvtColor(pic, cv2.COLOR_RGB2BGR))

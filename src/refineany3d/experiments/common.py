@@ -211,7 +211,8 @@ def refine_all(
     """Refine every prediction (same order), image by image, `chunk` objects per batched loop."""
     from tqdm import tqdm
 
-    from ..refine.predictions import load_rgb, objects_of_image
+    from ..imagefile import read_rgb
+    from ..refine.predictions import objects_of_image
     from ..render import crop_of
 
     by_image: dict[int, list[tuple[int, dict]]] = {}
@@ -224,7 +225,7 @@ def refine_all(
     def images():
         for image_id, group in by_image.items():
             image = test.images[image_id]
-            rgb = load_rgb(test.image_root / image["file_path"])
+            rgb = read_rgb(test.image_root / image["file_path"])
             objs = objects_of_image(
                 image,
                 rgb,

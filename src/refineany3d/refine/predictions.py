@@ -195,12 +195,6 @@ def dataset_name(ds: Omni3DDataset) -> str:
     return str((ds.info or {}).get("name") or Path(str(ds.path or "")).stem)
 
 
-def load_rgb(path: Path, image: dict | None = None, dataset: str = "") -> np.ndarray:
-    """The image as RGB, checked (refineany3d.imagefile.read_rgb): with its dataset record, the
-    file's size must be the record's width x height."""
-    return read_rgb(path, image, dataset or None)
-
-
 def objects_of_image(
     image: dict,
     rgb: np.ndarray,
@@ -354,7 +348,7 @@ def refine_predictions(
     def images():
         for image_id, preds in by_image.items():
             image = images_by_id[image_id]
-            rgb = load_rgb(Path(image_root) / image["file_path"], image, str(dataset))
+            rgb = read_rgb(Path(image_root) / image["file_path"], image, str(dataset))
             objs = objects_of_image(
                 image, rgb, ds.camera(image), preds, ps.records, str(pred), dataset_name(ds), crop_of(decider)
             )
@@ -411,7 +405,7 @@ def write_pictures(
     for image_id, idx in by_image.items():
         image = images_by_id[image_id]
         pic = before_after(
-            load_rgb(image_root / image["file_path"]),
+            read_rgb(image_root / image["file_path"]),
             ds.camera(image),
             [prediction_box(ps.preds[i]) for i in idx],
             [results[i].box for i in idx],

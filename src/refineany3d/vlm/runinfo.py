@@ -6,32 +6,14 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-import subprocess
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
 
 from ..io.atomic import atomic_write_json
+from ..provenance import git_sha
 
 RUN_FILE = "run.json"
-
-
-def git_sha(cwd: str | Path = ".") -> str:
-    """HEAD's SHA (+ '-dirty' when the work tree has changes); 'unknown' outside a git checkout."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=cwd,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        ).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def to_jsonable(obj: Any) -> Any:

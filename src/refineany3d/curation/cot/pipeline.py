@@ -26,12 +26,10 @@ Run as the DVC stage `python -m stages.cot`, or call `run_cot_stage` (the Prefec
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import multiprocessing as mp
 import re
-import subprocess
 import threading
 from collections import Counter
 from collections.abc import Sequence
@@ -49,7 +47,9 @@ from tqdm import tqdm
 from ...actions import ALL_ACTIONS, Action, Direction, Magnitude, action_line, target_action
 from ...config import CotConfig
 from ...errors import DataError
-from ...io.atomic import atomic_write_bytes, atomic_write_json
+from ...io.atomic import atomic_write_json
+from ...io.tables import parquet_bytes, write_parquet
+from ...provenance import git_sha
 from .core import (
     ENCLOSURE_TERMS,
     FRAMINGS,
@@ -424,25 +424,6 @@ def cot_stats(kept: pa.Table, rejects: pa.Table, n_in: int, captioner: Any, comp
     }
 
 
-def git_sha() -> str:
-    """HEAD of the repository holding this code (+ '-dirty' with uncommitted changes), or 'unknown'."""
-    here = Path(__file__).resolve().parent
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, cwd=here
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=here,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return (sha or "unknown") + ("-dirty" if dirty else "")
-
-
 def describe_run(cfg: CotConfig, captioner: Captioner, composer: Composer, samples_path: str, n_in: int) -> dict:
     """data/cot_run.json: what produced this cot.parquet (params, backends, models, prompts + hashes, git)."""
     return {
@@ -456,16 +437,6 @@ def describe_run(cfg: CotConfig, captioner: Captioner, composer: Composer, sampl
         "size_terms": list(SIZE_TERMS),
         "enclosure_terms": list(ENCLOSURE_TERMS),
     }
-
-
-def parquet_bytes(table: pa.Table) -> bytes:
-    buf = io.BytesIO()
-    pq.write_table(table, buf)
-    return buf.getvalue()
-
-
-def write_parquet(table: pa.Table, path: str | Path) -> None:
-    atomic_write_bytes(path, parquet_bytes(table))
 
 
 def make_backends(cfg: CotConfig, cache_dir: str | Path | None) -> tuple[Captioner, Composer]:
@@ -627,7 +598,6 @@ __all__ = [
     "cot_stats",
     "describe_run",
     "generate_cot",
-    "git_sha",
     "group_mapper",
     "group_rows",
     "kept_record",
