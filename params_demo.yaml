@@ -12,6 +12,6 @@ filter:
   min_footprint_px: 32.0           # the paper's threshold at 640 x 480
 
 decision:
-  epochs: 6
-  max_samples: 2000
+  epochs: 5
+  max_samples: 3000
   input_size: 64

@@ -447,7 +447,7 @@ def gallery_picks(preds: list[dict], gts, results, n: int) -> list[int]:
 
 
 def write_gallery(
-    test: TestSet, preds: list[dict], gts, backend: str, results, crop, folder: Path, n: int
+    test: TestSet, preds: list[dict], gts, backend: str, results, spec, folder: Path, n: int
 ) -> list[dict]:
     """One PNG per picked object: its crop with the input box (red) and refined box (green)."""
     from ..imagefile import read_rgb
@@ -462,7 +462,7 @@ def write_gallery(
         image = test.images[int(p["image_id"])]
         cam = test.camera(int(p["image_id"]))
         box = prediction_box(p)
-        t = crop.around(prediction_box2d(p, box, cam))  # the crop the backend itself saw
+        t = spec.around(prediction_box2d(p, box, cam))  # the crop the backend itself saw (a CropSpec)
         crop = crop_image(read_rgb(test.image_root / image["file_path"]), t)
         pic = render_sample(render_sample(crop, t, box, cam.K, color=(255, 0, 0), thickness=3), t, r.box, cam.K)
         name = f"{k:02d}_{int(p['image_id'])}_{int(p.get('ann_id', -1))}.png"
