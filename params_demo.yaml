@@ -1,7 +1,7 @@
 # The DEMO profile (`make demo`): the smoke profile with enough real-resolution data and training
-# for the method to show, in about 10 min on 2 cores. Same rules as params_smoke.yaml (an overlay of
+# for the method to show (target: about 10 min on 2 cores; measured 22-23 min under a load of 3-4). Same rules as params_smoke.yaml (an overlay of
 # params.yaml; this file's keys apply after the smoke profile's). Its numbers are a demo's, from a
-# few hundred objects: the report says so beside every table.
+# few hundred objects: the summary prints only what that size resolves.
 extends: params_smoke.yaml
 
 data:
@@ -12,6 +12,9 @@ filter:
   min_footprint_px: 32.0           # the paper's threshold at 640 x 480
 
 decision:
-  epochs: 5
-  max_samples: 3000
+  epochs: 6
+  max_samples: 3000                # all the demo has: about 1,850 train samples
   input_size: 64
+
+experiments:
+  gallery: 8                       # before / after pictures of the closed set
