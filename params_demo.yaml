@@ -1,7 +1,8 @@
 # The DEMO profile (`make demo`): the smoke profile with enough real-resolution data and training
-# for the method to show (target: about 10 min on 2 cores; measured 22-23 min under a load of 3-4). Same rules as params_smoke.yaml (an overlay of
-# params.yaml; this file's keys apply after the smoke profile's). Its numbers are a demo's, from a
-# few hundred objects: the summary prints only what that size resolves.
+# for the method to show (target: about 10 min on 2 cores; measured 22-23 min under a load of 3-4).
+# Same rules as params_smoke.yaml (an overlay of params.yaml; this file's keys apply after the smoke
+# profile's). Its numbers are a demo's, from a few hundred objects: the summary prints only what
+# that size resolves.
 extends: params_smoke.yaml
 
 data:
