@@ -244,6 +244,24 @@ def refine_all(
     return results
 
 
+def never_move_unless_val_gain(
+    val: TestSet, preds: list[dict], after: list[dict], chosen: dict, datasets: dict, n_boot: int, seed: int
+) -> None:
+    """The val check of every calibrated refiner: the paired image-bootstrap CI of the val gain of
+    each chosen dataset goes into chosen[name]["val_delta_ci"]; where its lower bound is below 0
+    (or undefined) that dataset's model (datasets[name], anything with a `margin`) never moves."""
+    from ..eval.bootstrap import paired_bootstrap
+    from ..refine.fusion import NEVER
+
+    names = [val.name_of(k) for k in range(len(val.datasets))]
+    ci = paired_bootstrap(val.datasets, preds, after, n_boot, seed, names=names)
+    for name, c in chosen.items():
+        c["val_delta_ci"] = ci.get(name)
+        if (ci.get(name) or {}).get("lo") is None or ci[name]["lo"] < 0:
+            datasets[name].margin = NEVER
+            c["never_move"] = "val bootstrap lower bound of dAP3D < 0"
+
+
 def with_box(pred: dict, box: Box3D, **extra) -> dict:
     """The prediction with its 3D box replaced (center_cam, dimensions, pose, bbox3D, depth)."""
     out = dict(pred)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.omni3d import annotation_box, prediction_box
-from ..refine.fusion import NEVER, FusionModel, image_hints
+from ..refine.fusion import FusionModel, image_hints
 from ..refine.gainhead import (
     MLP,
     MOVES,
@@ -36,7 +36,15 @@ from ..refine.gainhead import (
     moved,
 )
 from ..refine.regressor import FEATURES, features
-from .common import TestSet, ap3d, evaluated_only, matched_gt, refine_all, refined_predictions
+from .common import (
+    TestSet,
+    ap3d,
+    evaluated_only,
+    matched_gt,
+    never_move_unless_val_gain,
+    refine_all,
+    refined_predictions,
+)
 
 
 def image_states(
@@ -167,7 +175,6 @@ def select_margins(
 ) -> dict:
     """Per dataset the val-AP3D-best margin (ties: the larger), then "never" where the bootstrap
     lower bound of the val gain is below 0. Sets the margins on the model; returns the record."""
-    from ..eval.bootstrap import paired_bootstrap
 
     base = ap3d(val, vp, groups)["per_dataset"]
     scores = {}
@@ -181,14 +188,7 @@ def select_margins(
         head.margin = mg
         chosen[name] = {"margin": mg, "val_AP3D": scores[mg][name]["AP3D"], "val_AP3D_detector": base[name]["AP3D"]}
     after = refined_val(val, vp, model, t_max, chunk)
-    ci = paired_bootstrap(
-        val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
-    )
-    for name, c in chosen.items():
-        c["val_delta_ci"] = ci.get(name)
-        if (ci.get(name) or {}).get("lo") is None or ci[name]["lo"] < 0:
-            model.datasets[name].margin = NEVER
-            c["never_move"] = "val bootstrap lower bound of dAP3D < 0"
+    never_move_unless_val_gain(val, vp, after, chosen, model.datasets, n_boot, seed)
     return {
         "chosen": chosen,
         "grid": [{"margin": k, **{n: v["AP3D"] for n, v in r.items()}} for k, r in scores.items()],

@@ -33,7 +33,7 @@ from ..geometry.box import Box3D
 from ..io.omni3d import annotation_box, load_omni3d, prediction_box
 from ..refine.fusion import NEVER, DatasetFusion, FusionModel, image_hints, target_depths
 from ..refine.scene import GroundPrior, angles_of, down_axis, fit_ground
-from .common import TestSet, ap3d, evaluated_only, matched_gt, with_box
+from .common import TestSet, ap3d, evaluated_only, matched_gt, never_move_unless_val_gain, with_box
 
 MAD = 1.4826
 WIDE = GroundPrior(1.0, 10.0, 0.0, 1.0, 0.5, 0.02)  # near-flat prior for fitting planes to GT boxes
@@ -248,7 +248,6 @@ def calibrate_fusion(
     """The calibrate_fusion stage's work; returns the model and a metrics record. The boxes to
     refine are `<val stem><suffix>.json` in det_dir: the detector's (suffix "") or the
     auto-labeler's (data/autolabels, suffix "_results"), each source calibrated on its own."""
-    from ..eval.bootstrap import paired_bootstrap
     from .closed_set import load_predictions
 
     t0 = time.perf_counter()
@@ -272,15 +271,7 @@ def calibrate_fusion(
     for name, choice in grid["chosen"].items():
         model.datasets[name].shrink, model.datasets[name].margin = choice["shrink"], choice["margin"]
     after, _ = fused_predictions(val, preds, model)
-    ci = paired_bootstrap(
-        val.datasets, preds, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
-    )
-    for name in grid["chosen"]:
-        lo = (ci.get(name) or {}).get("lo")
-        grid["chosen"][name]["val_delta_ci"] = ci.get(name)
-        if lo is None or lo < 0:
-            model.datasets[name].margin = NEVER
-            grid["chosen"][name]["never_move"] = "val bootstrap lower bound of dAP3D < 0"
+    never_move_unless_val_gain(val, preds, after, grid["chosen"], model.datasets, n_boot, seed)
     model.info = {
         "priors_from": [str(f) for f in train_files],
         "calibrated_on": [str(f) for f in val_files],

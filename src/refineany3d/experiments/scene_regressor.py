@@ -20,7 +20,7 @@ import numpy as np
 from ..io.omni3d import annotation_box, prediction_box
 from ..refine.fusion import NEVER, OK_BAND, FusionModel
 from ..refine.regressor import FEATURES, DatasetRegressor, RegressorModel, image_features
-from .common import TestSet, ap3d, evaluated_only, matched_gt, with_box
+from .common import TestSet, ap3d, evaluated_only, matched_gt, never_move_unless_val_gain, with_box
 from .scene_fusion import by_image, xyxy
 
 CLIP = 0.3
@@ -99,7 +99,6 @@ def train_regressor(
     n_boot: int,
     seed: int,
 ) -> tuple[RegressorModel, dict]:
-    from ..eval.bootstrap import paired_bootstrap
     from .closed_set import load_predictions
 
     t0 = time.perf_counter()
@@ -154,14 +153,7 @@ def train_regressor(
             "val_AP3D_detector": base["per_dataset"][name]["AP3D"],
         }
     after = moved_predictions(vp, Xv, nv, model)
-    ci = paired_bootstrap(
-        val.datasets, vp, after, n_boot, seed, names=[val.name_of(k) for k in range(len(val.datasets))]
-    )
-    for name, c in chosen.items():
-        c["val_delta_ci"] = ci.get(name)
-        if (ci.get(name) or {}).get("lo") is None or ci[name]["lo"] < 0:
-            model.datasets[name].margin = NEVER
-            c["never_move"] = "val bootstrap lower bound of dAP3D < 0"
+    never_move_unless_val_gain(val, vp, after, chosen, model.datasets, n_boot, seed)
     tried = len(ridges) * len(model.datasets) + len(scores)
     model.info = {
         "trained_on": "cross-fitted detector boxes of the train split",

@@ -117,13 +117,18 @@ class FusionModel:
     @classmethod
     def load(cls, path: str | Path) -> FusionModel:
         path = Path(path)
-        if not path.is_file():
-            raise DataError(path, None, "no scene-fusion calibration here (run the calibrate_fusion stage)")
-        try:
-            raw = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise DataError(path, None, f"not JSON: {e}") from None
-        return cls.from_json(raw, path)
+        return cls.from_json(read_model_json(path, "scene-fusion calibration", "calibrate_fusion"), path)
+
+
+def read_model_json(path: Path, what: str, stage: str):
+    """The parsed JSON of a scene backend's model file, or a DataError naming the file (missing:
+    which stage writes it; unreadable: why)."""
+    if not path.is_file():
+        raise DataError(path, None, f"no {what} here (run the {stage} stage)")
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DataError(path, None, f"not JSON: {e}") from None
 
 
 def image_hints(

@@ -21,7 +21,6 @@ size, never a GT field; it changes depth only (the loop's contract).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ from ..actions import ALL_ACTIONS, Action
 from ..errors import DataError
 from ..geometry.box import Box3D
 from .base import Decision, Query
-from .fusion import NEVER, FusionModel, image_hints
+from .fusion import NEVER, FusionModel, image_hints, read_model_json
 from .loop import MIN_DEPTH
 from .regressor import FEATURES, features
 
@@ -132,12 +131,7 @@ class GainHeadModel:
     @classmethod
     def load(cls, path: str | Path) -> GainHeadModel:
         path = Path(path)
-        if not path.is_file():
-            raise DataError(path, None, "no gain-head model here (run the train_gain_head stage)")
-        try:
-            raw = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise DataError(path, None, f"not JSON: {e}") from None
+        raw = read_model_json(path, "gain-head model", "train_gain_head")
         if not isinstance(raw, dict) or raw.get("kind") != "gain-head" or raw.get("features") != list(FEATURES):
             raise DataError(path, None, f"not a gain-head model with features {list(FEATURES)}")
         out = {}

@@ -16,7 +16,6 @@ and its ridge strength, shrink and margin (per-object abstention: move only when
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 from ..errors import DataError
 from ..geometry.box import Box3D
 from .backends.geometric import fit_depth
-from .fusion import NEVER, OK_BAND, DatasetFusion, FusionModel, image_hints
+from .fusion import NEVER, OK_BAND, DatasetFusion, FusionModel, image_hints, read_model_json
 from .scene import GroundHint
 
 FEATURES = (
@@ -128,12 +127,7 @@ class RegressorModel:
     @classmethod
     def load(cls, path: str | Path) -> RegressorModel:
         path = Path(path)
-        if not path.is_file():
-            raise DataError(path, None, "no scene-regressor model here (run the train_regressor stage)")
-        try:
-            raw = json.loads(path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise DataError(path, None, f"not JSON: {e}") from None
+        raw = read_model_json(path, "scene-regressor model", "train_regressor")
         if not isinstance(raw, dict) or raw.get("kind") != "scene-regressor" or raw.get("features") != list(FEATURES):
             raise DataError(path, None, f"not a scene-regressor model with features {list(FEATURES)}")
         out = {}
