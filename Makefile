@@ -16,17 +16,18 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-# The main job on the embedded default: the whole DVC pipeline (synthetic data -> filter ->
-# semantic filter -> perturb -> CoT -> decision model + tiny VLM -> export -> detect / autolabel
-# -> refine -> retrain -> evaluate -> report) at the demo size of params_demo.yaml (the smoke
-# profile with 640 x 480 images and a decision model trained long enough to work; about 10 min on
-# 2 cores), in a scratch copy under $(DEMO)/pipeline (your checkout's data/ and dvc.lock stay
-# untouched); then the real KITTI frames' LiDAR boxes refined by the demo's decision model, with
+# The main job on the embedded default: the DVC pipeline (synthetic data -> filter ->
+# semantic filter -> perturb -> CoT -> decision model + tiny VLM -> export -> detect -> the scene
+# refiners -> evaluate: the stages that the Refine3D table and the closed set need; auto-labels,
+# retrain and the other experiments are left to `make smoke` / `make repro`) at the demo size of
+# params_demo.yaml (the smoke profile with 640 x 480 images and a decision model trained long
+# enough to work; target about 10 min on 2 cores), in a scratch copy under $(DEMO)/pipeline (your
+# checkout's data/ and dvc.lock stay untouched); then the real KITTI frames' LiDAR boxes refined by the demo's decision model, with
 # before / after pictures; then a short summary (Refine3D, closed set, the pictures to open).
 # The full-size default is `make repro` in the checkout (params.yaml; 1.5-2 hours on 2 CPU cores).
 DEMO_REPO = $(DEMO)/pipeline/repo
 demo: venv
-	$(PY) -m flows.smoke --profile params_demo.yaml --dir $(DEMO)/pipeline
+	$(PY) -m flows.smoke --profile params_demo.yaml --dir $(DEMO)/pipeline --targets evaluate_refine3d evaluate_closed_set
 	@test -d $(REAL) || { echo "demo: real data folder $(REAL) not found (set REAL=...)"; exit 2; }
 	$(VENV)/bin/refineany3d convert kitti $(REAL)/kitti_openpcdet_pr653/data/kitti --out $(DEMO)/kitti_pr653.json
 	$(VENV)/bin/refineany3d convert kitti-results $(REAL)/kitti_pointgnn_results/results/data \

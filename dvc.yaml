@@ -9,6 +9,9 @@ stages:
       - src/refineany3d/geometry
       - src/refineany3d/io
       - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/render.py
     params:
       - data.preset
       - data.images
@@ -22,6 +25,11 @@ stages:
       - stages/convert_kitti.py
       - src/refineany3d/io
       - src/refineany3d/geometry
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
       - ../shared/data/real/kitti_pointgnn_results/results/data
@@ -40,6 +48,17 @@ stages:
       - stages/viz_kitti.py
       - src/refineany3d/viz.py
       - src/refineany3d/geometry
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/__init__.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
       - data/kitti
     params:
       - kitti.roots
@@ -55,6 +74,10 @@ stages:
       - src/refineany3d/curation/filter.py
       - src/refineany3d/io
       - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
       - data/omni3d
     params:
       - filter.inputs
@@ -89,6 +112,13 @@ stages:
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
       - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/synth/presets.py
       - data/judged.parquet
     params:
       - perturb.seed
@@ -118,6 +148,17 @@ stages:
       - src/refineany3d/curation/semantic.py
       - src/refineany3d/curation/judges
       - src/refineany3d/render.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/annotations.parquet
       - data/omni3d
       - metrics/retention_geometric.json
@@ -153,6 +194,13 @@ stages:
       - src/refineany3d/categories.py
       - src/refineany3d/render.py
       - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/samples.parquet
       - data/crops
     params:
@@ -185,6 +233,17 @@ stages:
       - src/refineany3d/decision/train.py
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
+      - src/refineany3d/config.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/samples.parquet
       - data/crops
     params:
@@ -201,6 +260,19 @@ stages:
       - src/refineany3d/decision/model.py
       - src/refineany3d/decision/data.py
       - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/config.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - models/decision
       - data/samples.parquet
       - data/crops
@@ -220,6 +292,12 @@ stages:
       - src/refineany3d/render.py
       - src/refineany3d/geometry
       - src/refineany3d/io
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/omni3d
     params:
       - detector
@@ -238,6 +316,14 @@ stages:
       - src/refineany3d/detector/data.py
       - src/refineany3d/geometry
       - src/refineany3d/io
+      - src/refineany3d/config.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
       - data/omni3d
     params:
       - autolabel.inputs
@@ -269,6 +355,51 @@ stages:
       - src/refineany3d/decision
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/samples.parquet
       - data/crops
       - data/detections
@@ -297,6 +428,42 @@ stages:
       - src/refineany3d/experiments/common.py
       - src/refineany3d/refine
       - src/refineany3d/eval
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/detections
       - data/omni3d
       - models/decision.onnx
@@ -323,6 +490,12 @@ stages:
       - src/refineany3d/render.py
       - src/refineany3d/geometry
       - src/refineany3d/io
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/omni3d
     params:
       - detector
@@ -343,6 +516,47 @@ stages:
       - src/refineany3d/refine/fusion.py
       - src/refineany3d/eval
       - src/refineany3d/config.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/detections
       - data/omni3d
     params:
@@ -371,6 +585,47 @@ stages:
       - src/refineany3d/refine/fusion.py
       - src/refineany3d/eval
       - src/refineany3d/config.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/autolabels
       - data/omni3d
     params:
@@ -401,6 +656,53 @@ stages:
       - src/refineany3d/refine/fusion.py
       - src/refineany3d/refine/backends/geometric.py
       - src/refineany3d/eval
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends/__init__.py
+      - src/refineany3d/refine/backends/cnn.py
+      - src/refineany3d/refine/backends/fusion.py
+      - src/refineany3d/refine/backends/gated.py
+      - src/refineany3d/refine/backends/oracle.py
+      - src/refineany3d/refine/backends/registry.py
+      - src/refineany3d/refine/backends/trivial.py
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -438,6 +740,47 @@ stages:
       - src/refineany3d/geometry
       - src/refineany3d/eval
       - src/refineany3d/config.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends/__init__.py
+      - src/refineany3d/refine/backends/cnn.py
+      - src/refineany3d/refine/backends/fusion.py
+      - src/refineany3d/refine/backends/gated.py
+      - src/refineany3d/refine/backends/oracle.py
+      - src/refineany3d/refine/backends/registry.py
+      - src/refineany3d/refine/backends/trivial.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -467,6 +810,54 @@ stages:
       - src/refineany3d/refine/fusion.py
       - src/refineany3d/refine/backends/geometric.py
       - src/refineany3d/eval
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends/__init__.py
+      - src/refineany3d/refine/backends/cnn.py
+      - src/refineany3d/refine/backends/fusion.py
+      - src/refineany3d/refine/backends/gated.py
+      - src/refineany3d/refine/backends/oracle.py
+      - src/refineany3d/refine/backends/registry.py
+      - src/refineany3d/refine/backends/trivial.py
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/detections
       - data/omni3d
       - models/fusion.json
@@ -478,25 +869,84 @@ stages:
     metrics:
       - metrics/ceilings.json:
           cache: false
+  refine:
+    cmd: python -m stages.refine --params params.yaml --detections data/detections --autolabels data/autolabels --kitti data/kitti --out data/refined --metrics metrics/refine.json
+    deps:
+      - stages/refine.py
+      - src/refineany3d/refine
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/omni3d
+      - data/detections
+      - data/autolabels
+      - data/kitti
+      - models/gain_head
+      - models/fusion_autolabel.json
+      - models/decision.onnx
+      - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
+      - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+    params:
+      - refine
+      - autolabel.refine_backend
+      - experiments.test
+      - detector.train
+      - detector.image_root
+      - kitti.roots
+      - kitti.results
+    outs:
+      - data/refined
+    metrics:
+      - metrics/refine.json:
+          cache: false
   retrain:
-    cmd: python -m stages.retrain --params params.yaml --autolabels data/autolabels --out data/retrain --models models/retrain
+    cmd: python -m stages.retrain --params params.yaml --autolabels data/autolabels --refined data/refined/autolabels --out data/retrain --models models/retrain
     deps:
       - stages/retrain.py
       - src/refineany3d/detector
-      - src/refineany3d/refine
       - src/refineany3d/render.py
       - src/refineany3d/geometry
       - src/refineany3d/io
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/autolabels
+      - data/refined
       - data/omni3d
-      - models/fusion_autolabel.json
-      - models/decision.onnx
     params:
       - detector
-      - autolabel.refine_backend
       - autolabel.retrain_seeds
       - experiments.test
-      - experiments.t_max
     outs:
       - data/retrain
       - models/retrain
@@ -517,6 +967,30 @@ stages:
       - src/refineany3d/refine3d.py
       - src/refineany3d/curation/filter.py
       - src/refineany3d/curation/perturb.py
+      - src/refineany3d/autolabel/depth.py
+      - src/refineany3d/autolabel/lift.py
+      - src/refineany3d/autolabel/run.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - models/decision
       - models/decision.onnx
       - models/decision.int8.onnx
@@ -562,6 +1036,29 @@ stages:
       - src/refineany3d/decision/model.py
       - src/refineany3d/decision/codec.py
       - src/refineany3d/detector
+      - src/refineany3d/autolabel/depth.py
+      - src/refineany3d/autolabel/lift.py
+      - src/refineany3d/autolabel/run.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -608,10 +1105,31 @@ stages:
       - src/refineany3d/decision/codec.py
       - src/refineany3d/detector
       - src/refineany3d/autolabel
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/omni3d
       - data/detections
       - data/autolabels
       - data/retrain
+      - data/refined
       - models/fusion_autolabel.json
       - models/decision.onnx
     params:
@@ -619,9 +1137,7 @@ stages:
       - experiments.image_root
       - experiments.groups
       - experiments.kitti_dataset
-      - experiments.t_max
       - experiments.threads
-      - experiments.chunk
       - autolabel.refine_backend
       - detector.train
     metrics:
@@ -642,6 +1158,29 @@ stages:
       - src/refineany3d/decision/model.py
       - src/refineany3d/decision/codec.py
       - src/refineany3d/detector
+      - src/refineany3d/autolabel/depth.py
+      - src/refineany3d/autolabel/lift.py
+      - src/refineany3d/autolabel/run.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -687,6 +1226,26 @@ stages:
       - src/refineany3d/decision/codec.py
       - src/refineany3d/detector
       - src/refineany3d/autolabel
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine3d.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -712,6 +1271,19 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/samples.parquet
       - data/cot.parquet
       - data/crops
@@ -746,6 +1318,19 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/render.py
       - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
       - data/samples.parquet
       - data/cot.parquet
       - data/crops
@@ -778,6 +1363,22 @@ stages:
     deps:
       - stages/export_vlm.py
       - src/refineany3d/vlm
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
       - models/stage2
     params:
       - vlm.export_dtype
@@ -795,6 +1396,57 @@ stages:
     deps:
       - stages/report.py
       - src/refineany3d/report
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
       - metrics/closed_set.json
       - metrics/autolabel.json
       - metrics/convergence.json
@@ -807,6 +1459,7 @@ stages:
       - metrics/ceilings.json
       - metrics/autolabel_labels.json
       - metrics/refine3d.json
+      - metrics/refine.json
       - plots/gallery
     params:
       - report

@@ -157,7 +157,12 @@ export:
   threads: 2
 
 refine:
-  model: models/decision.onnx      # backend: model path (.onnx / .pt / run folder) or name (geometric, always-ok, random)
+  # Stage refine (refineany3d.refine.files) -> data/refined/{detections,autolabels,kitti}/, metrics/refine.json;
+  # the auto-labels are refined with autolabel.refine_backend.
+  model: gainhead:models/gain_head/seed0.json   # the detector's test predictions: the best-val closed-set refiner
+  kitti_backends:                  # real KITTI LiDAR boxes (already accurate): share of first-call <depth_ok> = do no harm
+    - gainhead:models/gain_head/seed0.json
+    - models/decision.onnx
   t_max: 2                         # decide calls per object at most (the paper's T_max)
   threads: 2
   chunk: 256                       # objects refined together (one batched decide per step)
@@ -420,6 +425,7 @@ coupled:
   lateral: true                    # projected-centre offset at fixed depth
   strength: 1.0                    # residual scale (0 = depth-only samples)
   seed: 0
+  epochs: null                     # null = decision.epochs (the same recipe)
 
 report:
   title: RefineAny3D on the embedded synthetic benchmark

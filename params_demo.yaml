@@ -1,5 +1,7 @@
 # The DEMO profile (`make demo`): the smoke profile with enough real-resolution data and training
-# for the method to show (target: about 10 min on 2 cores; measured 27 min under a load of 3-4).
+# for the method to show (target: about 10 min on 2 cores). `make demo` runs only the stages its
+# summary needs (flows.smoke --targets evaluate_refine3d evaluate_closed_set: the Refine3D table, the
+# closed set and its gallery), then refines the real KITTI frames with the demo's decision model.
 # Same rules as params_smoke.yaml (an overlay of params.yaml; this file's keys apply after the smoke
 # profile's). Its numbers are a demo's, from a few hundred objects: the summary prints only what
 # that size resolves.
@@ -17,5 +19,18 @@ decision:
   max_samples: 3000                # all the demo has: about 2,800 train samples
   input_size: 64
 
+coupled:
+  epochs: 1                        # a comparison row only; the demo's model is the depth-only one
+
+gain_head:
+  seeds: [0]                       # one seed (the full run scores three)
+
 experiments:
   gallery: 8                       # before / after pictures of the closed set
+  backends:                        # the refiners the demo shows (the full run adds seeds, the coupled model, the VLM)
+    - gainhead:models/gain_head/seed0.json
+    - fusion:models/fusion.json
+    - models/decision.onnx
+    - gated:models/decision.onnx
+    - geometric
+  optional: []

@@ -78,6 +78,7 @@ def autolabel_experiment(params: Params, args: argparse.Namespace) -> str:
         args.detections,
         args.retrain,
         args.autolabels,
+        args.refined / "autolabels",
         expand_globs(params.detector.train),
         params.autolabel.refine_backend,
         args.metrics,
@@ -130,6 +131,7 @@ def main() -> None:
     ap.add_argument("--detector-model", type=Path, default=Path("models/detector"), help="the detect stage's model")
     ap.add_argument("--autolabels", type=Path, default=Path("data/autolabels"), help="the autolabel stage's output")
     ap.add_argument("--retrain", type=Path, default=Path("data/retrain"), help="the retrain stage's output")
+    ap.add_argument("--refined", type=Path, default=Path("data/refined"), help="the refine stage's output")
     ap.add_argument("--only", nargs="+", choices=[name for name, _ in EXPERIMENTS], help="run only these experiments")
     args = ap.parse_args()
     params = Params.from_yaml(args.params)

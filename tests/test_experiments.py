@@ -181,8 +181,9 @@ def test_autolabel_experiment_rows(tiny, setup, tmp_path):
         for sub in ("detections_autolabel", "detections_refined"):
             shutil.copytree(setup["det"], retrain / f"seed{seed}" / sub)
     (retrain / "retrain.json").write_text(json.dumps({"seeds": [0, 1]}))
-    shutil.copytree(al, retrain / "autolabels_refined")
-    r = run_autolabel_experiment(setup["cfg"], setup["det"], retrain, al, train_files, "always-ok", tmp_path)
+    refined = tmp_path / "refined"
+    shutil.copytree(al, refined)  # what the refine stage writes for always-ok: the labels unmoved
+    r = run_autolabel_experiment(setup["cfg"], setup["det"], retrain, al, refined, train_files, "always-ok", tmp_path)
     ap = {k: v["ap3d"]["overall"]["AP3D"] for k, v in r["detectors"].items()}
     assert ap["gt"] == ap["autolabel"] == ap["refined_autolabel"]  # the same predictions in all three folders
     assert sorted(r["seeds"]) == ["seed0", "seed1"]

@@ -397,11 +397,19 @@ class ExportConfig:
 
 @dataclass
 class RefineConfig:
-    """The iterative refinement loop as run by `refineany3d refine` and the `refine` stage."""
+    """The `refine` stage (refineany3d.refine.files): the iterative loop over the detector's test
+    predictions, the auto-labels (with autolabel.refine_backend) and the LiDAR boxes on real KITTI
+    frames (a do-no-harm check). `refineany3d refine` takes the same backends by --model."""
 
-    model: str = "models/decision.onnx"
-    """Decision backend: a model path (.onnx, .pt, or a folder with decision.pt) or a backend name
-    (geometric, always-ok, random; see refineany3d.refine.backends.make_decider)."""
+    model: str = "gainhead:models/gain_head/seed0.json"
+    """Backend of the detector's predictions: a model path (.onnx, .pt, a folder with decision.pt), a
+    scene backend (gainhead:, fusion:, regressor:) or a name (geometric, always-ok, random; see
+    refineany3d.refine.backends.make_decider). Default: the closed-set refiner with the best val AP3D."""
+    kitti_backends: list[str] = field(
+        default_factory=lambda: ["gainhead:models/gain_head/seed0.json", "models/decision.onnx"]
+    )
+    """Backends run on the real KITTI LiDAR boxes (kitti.results): the share of first-call <depth_ok>
+    answers is the do-no-harm check (those boxes are already accurate)."""
     t_max: int = 2
     """Safeguard cap on decide calls per object (the paper's T_max)."""
     threads: int = 2
@@ -412,8 +420,8 @@ class RefineConfig:
     def __post_init__(self) -> None:
         if self.t_max < 1 or self.threads < 1 or self.chunk < 1:
             raise ValueError("refine.t_max, refine.threads and refine.chunk must be >= 1")
-        if not self.model:
-            raise ValueError("refine.model must not be empty")
+        if not self.model or not all(self.kitti_backends):
+            raise ValueError("refine.model and every refine.kitti_backends entry must not be empty")
 
 
 ENTRY_KEYS = {"dataset", "image_root", "exclude_categories"}
@@ -986,10 +994,15 @@ class CoupledConfig:
     strength: float = 1.0
     """Residuals are multiplied by this (0 = the depth-only samples)."""
     seed: int = 0
+    epochs: int | None = None
+    """Training epochs of the coupled model; None = decision.epochs (the same recipe). The demo
+    profile trains it briefly: its row is a comparison, not the demo's model."""
 
     def __post_init__(self) -> None:
         if self.strength < 0:
             raise ValueError(f"coupled.strength must be >= 0, got {self.strength}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"coupled.epochs must be >= 1 or null, got {self.epochs}")
 
 
 @dataclass

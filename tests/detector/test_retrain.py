@@ -1,18 +1,19 @@
-"""The retrain stage's library function on a tiny generated set: auto-labels -> refined labels ->
-two detectors -> test predictions, with a real (trivial) backend so the refined labels are known."""
+"""The retrain stage's library function on a tiny generated set: auto-labels and the refine
+stage's refined labels (a real, trivial backend, so they are known) -> two detectors per seed ->
+test predictions."""
 
 from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from refineany3d.autolabel.run import autolabel_files
-from refineany3d.config import AutolabelConfig, DetectorConfig
-from refineany3d.detector.retrain import refined_dataset, retrain
-from refineany3d.io import Omni3DDataset, load_omni3d, load_results, make_prediction
-from refineany3d.io.omni3d import annotation_box
+from refineany3d.config import AutolabelConfig, DetectorConfig, RefineConfig
+from refineany3d.detector.retrain import retrain
+from refineany3d.errors import DataError
+from refineany3d.io import load_omni3d, load_results
+from refineany3d.refine.files import refine_autolabels
 
 TINY = dict(crop_size=16, width=[4, 4, 8, 8], embed_dim=4, hidden=16, epochs=1, batch_size=16, threads=2)
 
@@ -35,10 +36,12 @@ def test_retrain_on_auto_labels_and_refined_auto_labels(labelled, tmp_path):
         train=[str(root / "Omni3D/*_train.json")], val=[str(root / "Omni3D/*_val.json")], image_root=str(root), **TINY
     )
     test = sorted((root / "Omni3D").glob("*_test.json"))
+    refined = tmp_path / "refined"
+    lines = refine_autolabels(labelled["al"], labelled["train"], root, "always-ok", RefineConfig(), refined)
     s = retrain(
         cfg,
-        "always-ok",
         labelled["al"],
+        refined,
         test,
         root,
         tmp_path / "data",
@@ -48,10 +51,10 @@ def test_retrain_on_auto_labels_and_refined_auto_labels(labelled, tmp_path):
     )
     name = labelled["train"][0].stem
     raw = load_omni3d(labelled["al"] / f"{name}.json")
-    refined = load_omni3d(tmp_path / "data" / "autolabels_refined" / f"{name}.json")
-    assert [a["id"] for a in refined.annotations] == [a["id"] for a in raw.annotations]
-    assert all(a["refine"]["tokens"] == ["<depth_ok>"] for a in refined.annotations)  # always-ok: nothing moves
-    assert s["refine_labels"][name]["moved"] == 0
+    refined_ds = load_omni3d(refined / f"{name}.json")
+    assert [a["id"] for a in refined_ds.annotations] == [a["id"] for a in raw.annotations]
+    assert all(a["refine"]["tokens"] == ["<depth_ok>"] for a in refined_ds.annotations)  # always-ok: nothing moves
+    assert lines[name]["moved"] == 0 and lines[name]["first_ok_pct"] == 100.0
     assert s["seeds"] == [0, 3]
     for seed in (0, 3):
         for labels in ("autolabel", "refined"):
@@ -63,29 +66,12 @@ def test_retrain_on_auto_labels_and_refined_auto_labels(labelled, tmp_path):
     w0 = load_results(tmp_path / "data" / "seed0" / "detections_autolabel" / test[0].name)[0]
     w3 = load_results(tmp_path / "data" / "seed3" / "detections_autolabel" / test[0].name)[0]
     assert [p["center_cam"] for p in w0] != [p["center_cam"] for p in w3]  # another seed, another detector
-    assert json.loads((tmp_path / "data" / "retrain.json").read_text())["backend"] == "always-ok"
+    assert json.loads((tmp_path / "data" / "retrain.json").read_text())["refined"] == str(refined)
 
 
-def test_refined_dataset_moves_each_label_to_its_refined_box_and_needs_all_of_them(labelled):
-    labels = load_omni3d(labelled["al"] / f"{labelled['train'][0].stem}.json")
-    preds = []
-    for a in labels.annotations:
-        b = annotation_box(a)
-        preds.append(
-            make_prediction(
-                a["image_id"],
-                a["category_id"],
-                a["category_name"],
-                b.with_depth(b.depth * 1.1),
-                1.0,
-                np.array([0, 0, 10, 10]),
-                ann_id=a["id"],
-                refine={"tokens": ["<depth_farther><step_small>"]},
-            )
-        )
-    out, info = refined_dataset(labels, preds)
-    assert info["moved"] == len(labels.annotations)
-    assert out.annotations[0]["center_cam"][2] == pytest.approx(1.1 * labels.annotations[0]["center_cam"][2])
-    with pytest.raises(Exception, match="no refined prediction"):
-        refined_dataset(labels, preds[1:])
-    assert isinstance(out, Omni3DDataset)
+def test_retrain_names_a_missing_refined_label_file(labelled, tmp_path):
+    root = labelled["root"]
+    cfg = DetectorConfig(train=[str(root / "Omni3D/*_train.json")], image_root=str(root), **TINY)
+    with pytest.raises(DataError, match="no label file for .*_train.json") as e:
+        retrain(cfg, labelled["al"], tmp_path / "empty", [], root, tmp_path / "data", progress=False)
+    assert "empty" in str(e.value)

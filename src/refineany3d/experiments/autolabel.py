@@ -5,9 +5,10 @@ auto-labels as predictions, raw and refined) and their depth error on the traini
 
 Inputs: the GT detector's test predictions (stage `detect`), the retrained detectors' of every
 seed (stage `retrain`: data/retrain/seed<s>/detections_{autolabel,refined}), the auto-labels
-(stage `autolabel`). Output: metrics/autolabel.json, with the retrain gain (refined minus raw
-auto-labels) per seed, overall and per sub-dataset, its mean and spread, and whether every seed
-shows it. `detectors` holds the first seed's full AP3D rows (the report's table).
+(stage `autolabel`) and the refined ones (stage `refine`: data/refined/autolabels). Output:
+metrics/autolabel.json, with the retrain gain (refined minus raw auto-labels) per seed, overall
+and per sub-dataset, its mean and spread, and whether every seed shows it. `detectors` holds the
+first seed's full AP3D rows (the report's table).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from ..io.atomic import atomic_write_json
 from ..io.omni3d import annotation_box, load_omni3d
 from .closed_set import depth_stats, display_name, load_predictions, make_backends, stand_in_note
-from .common import TestSet, ap3d, kitti_ap, refine_all, refined_predictions
+from .common import TestSet, ap3d, kitti_ap
 
 PAPER = {
     "GT": [32.06, 23.98, 20.64],
@@ -127,20 +128,17 @@ def run_autolabel_experiment(
     det_dir: Path,
     retrain_dir: Path,
     autolabel_dir: Path,
+    refined_dir: Path,
     train_files: list[Path],
     backend: str,
     metrics_dir: Path,
-    progress: bool = True,
 ) -> dict:
     from ..detector.train import expand_globs
 
     test = TestSet.load(expand_globs(cfg.test), cfg.image_root)
     rows, per_seed = seed_rows(test, Path(det_dir), Path(retrain_dir), cfg, Path(metrics_dir))
-    labels = test_labels(test, autolabel_dir)
-    ((spec, decider),) = make_backends([backend], [], cfg.threads)[0]
-    refined = refined_predictions(
-        labels, refine_all(test, labels, decider, cfg.t_max, None, cfg.chunk, progress), decider.name
-    )
+    labels, refined = test_labels(test, autolabel_dir), test_labels(test, refined_dir)
+    ((spec, decider),) = make_backends([backend], [], cfg.threads)[0]  # its name and stand-in note
     record = {
         "experiment": "autolabel",
         "refine_backend": {
@@ -161,9 +159,7 @@ def run_autolabel_experiment(
         },
         "label_depth_error_train": {
             "autolabel": label_depth_error([autolabel_dir / f.name for f in train_files], train_files),
-            "refined_autolabel": label_depth_error(
-                [retrain_dir / "autolabels_refined" / f.name for f in train_files], train_files
-            ),
+            "refined_autolabel": label_depth_error([Path(refined_dir) / f.name for f in train_files], train_files),
         },
         "paper": PAPER,
     }

@@ -23,6 +23,7 @@ trainer (refineany3d.decision.train) and exporter train and export it unchanged.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -243,7 +244,8 @@ def train_coupled(
         params.coupled,
         params.perturb.min_wireframe_px,
     )
-    run = train_decision(params.decision, out_samples, model_dir, crops, progress, crop=params.perturb.crop)
+    dcfg = params.decision if params.coupled.epochs is None else replace(params.decision, epochs=params.coupled.epochs)
+    run = train_decision(dcfg, out_samples, model_dir, crops, progress, crop=params.perturb.crop)
     exp = export_decision(params.export, model_dir, out_samples, onnx_out, None, model_dir / "export.json", crops)
     record = {
         "model": "decision-cnn (coupled perturbations)",

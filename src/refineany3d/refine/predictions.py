@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -382,6 +383,7 @@ def write_outputs(
     if trace:
         write_trace(Path(trace), ps, results, backend, ks)
     moved = sum(1 for r in results if r.box.depth != r.depths[0])
+    rel_moves = [abs(r.box.depth - r.depths[0]) / r.depths[0] for r in results if r.depths[0] > 0]
     return {
         "format": ps.format,
         "backend": backend,
@@ -392,6 +394,8 @@ def write_outputs(
         "other_frames": ps.other_frames,
         "default_K_images": sum(1 for v in k_source.values() if v == "default"),
         "mean_calls": float(np.mean([r.n_calls for r in results])) if results else 0.0,
+        "first_tokens": dict(Counter(r.tokens[0] for r in results if r.tokens)),
+        "median_rel_move": round(float(np.median(rel_moves)), 4) if rel_moves else 0.0,
     }
 
 

@@ -36,6 +36,7 @@ SECTIONS = (
     "per-category",
     "convergence",
     "autolabel",
+    "refine",
     "oracle",
     "refine3d",
     "gallery",
@@ -505,6 +506,50 @@ def convergence_section(cv: dict | None) -> str:
     )
 
 
+def refine_stage_section(rf: dict | None) -> str:
+    """The refine stage's outputs (data/refined): per file the backend, objects, moved, first-call
+    <depth_ok> share; and the do-no-harm check on real KITTI LiDAR boxes."""
+    if rf is None:
+        return missing("metrics/refine.json")
+    rows = [
+        [
+            f"{group}: {name}",
+            esc(v["backend"]),
+            str(v["objects"]),
+            str(v["moved"]),
+            num(v["first_ok_pct"]),
+            num(v["median_rel_move"]),
+            num(v["mean_calls"]),
+        ]
+        for group in ("detections", "autolabels")
+        for name, v in rf[group].items()
+    ]
+    target = rf.get("do_no_harm_target_pct", 90.0)
+    krows = [
+        [
+            esc(name),
+            esc(v["backend"]),
+            str(v["objects"]),
+            str(v["moved"]),
+            num(v["first_ok_pct"]) + (" ✓" if v["first_ok_pct"] >= target else " ✗"),
+            num(v["median_rel_move"]),
+        ]
+        for name, row in rf["kitti"].items()
+        for v in row.values()
+    ]
+    head = ["file", "backend", "objects", "moved", "1st call <depth_ok> %", "median |Δz| / z", "calls"]
+    return (
+        "<p>Stage <code>refine</code> writes the refined predictions (Omni3D results JSON + a Parquet trace per "
+        "file) under <code>data/refined/</code>; <code>retrain</code> trains on its refined auto-labels and "
+        "<code>evaluate</code> scores its refined test auto-labels.</p>"
+        + table(head, rows)
+        + f"<h3>Do no harm: LiDAR boxes on real KITTI frames</h3><p>Point-GNN's boxes are already accurate; a "
+        f"refiner should answer <code>&lt;depth_ok&gt;</code> at its first call for at least {num(target)} % of "
+        "them. A scene backend without a model for KITTI never moves (by design, not by judgement).</p>"
+        + table(["frames", "backend", "objects", "moved", "1st call <depth_ok> %", "median |Δz| / z"], krows)
+    )
+
+
 def autolabel_section(al: dict | None, labels: dict | None) -> str:
     if al is None:
         return missing("metrics/autolabel.json")
@@ -767,6 +812,7 @@ def build_report(
             "(b) Auto-labels: retraining the detector",
             autolabel_section(al, load(m, "autolabel_labels.json")),
         ),
+        "refine": ("The refine stage: refined predictions, do no harm", refine_stage_section(load(m, "refine.json"))),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
         "gallery": ("Gallery: before / after", gallery_section(p)),

@@ -5,9 +5,9 @@ README shows are the numbers `dvc repro` wrote (issue 16: results live in the re
 
 It rewrites the text between `<!-- results:start -->` and `<!-- results:end -->` in the README
 (or, with --check, exits 1 when that text is not what the metrics give; tests/test_readme.py
-runs the check). Reads metrics/closed_set.json, ceilings.json, refine3d.json, autolabel.json and
-benchmarks' bench_refine.json / bench_memory.json when present; a missing file is a line that
-says so, never an old number.
+runs the check). Reads metrics/closed_set.json, ceilings.json, refine3d.json, autolabel.json,
+refine.json and benchmarks' bench_refine.json / bench_memory.json when present; a missing file is
+a line that says so, never an old number.
 """
 
 from __future__ import annotations
@@ -122,6 +122,23 @@ def autolabel_lines(al: dict | None) -> list[str]:
     return [line + "."]
 
 
+def do_no_harm_lines(rf: dict | None) -> list[str]:
+    """The refine stage's check on real KITTI LiDAR boxes: first-call <depth_ok> share per backend."""
+    if rf is None:
+        return ["* Do no harm: metrics/refine.json is missing."]
+    cells = [
+        f"{v['backend']} {v['first_ok_pct']} % ({name}, n {v['objects']})"
+        for name, row in rf["kitti"].items()
+        for v in row.values()
+    ]
+    return [
+        f"* Do no harm (stage refine, `metrics/refine.json`): share of Point-GNN LiDAR boxes on real KITTI frames "
+        f"left alone (`<depth_ok>` at the first call; target {rf.get('do_no_harm_target_pct', 90.0)} %): "
+        + "; ".join(cells)
+        + "."
+    ]
+
+
 def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     out = []
     if br:
@@ -146,6 +163,7 @@ def results_block(metrics: Path) -> str:
         + [""]
         + ceilings_lines(load(metrics, "ceilings.json"))
         + autolabel_lines(load(metrics, "autolabel.json"))
+        + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )
