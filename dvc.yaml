@@ -964,7 +964,6 @@ stages:
       - src/refineany3d/imagefile.py
       - src/refineany3d/decision/model.py
       - src/refineany3d/decision/codec.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/curation/filter.py
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/autolabel/depth.py
@@ -1046,7 +1045,6 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/errors.py
       - src/refineany3d/provenance.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/viz.py
       - src/refineany3d/vlm/__init__.py
@@ -1112,7 +1110,6 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/errors.py
       - src/refineany3d/provenance.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/viz.py
       - src/refineany3d/vlm/__init__.py
@@ -1168,7 +1165,6 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/errors.py
       - src/refineany3d/provenance.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/viz.py
       - src/refineany3d/vlm/__init__.py
@@ -1233,7 +1229,6 @@ stages:
       - src/refineany3d/curation/perturb.py
       - src/refineany3d/errors.py
       - src/refineany3d/provenance.py
-      - src/refineany3d/refine3d.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/viz.py
       - src/refineany3d/vlm/__init__.py

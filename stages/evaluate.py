@@ -31,7 +31,7 @@ from refineany3d.config import Params
 
 
 def refine3d_experiment(params: Params, args: argparse.Namespace) -> str:
-    from refineany3d.refine3d import evaluate_refine3d
+    from refineany3d.experiments.refine3d import evaluate_refine3d
 
     table = evaluate_refine3d(params.refine3d, params.filter, params.perturb, args.metrics, args.plots / "refine3d")
     cells = sum(len(v) for v in table.values())

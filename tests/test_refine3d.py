@@ -8,9 +8,15 @@ import pytest
 from refineany3d.actions import ALL_ACTIONS, SLOTS
 from refineany3d.cli import main
 from refineany3d.config import FilterConfig, PerturbConfig, Refine3DConfig
+from refineany3d.experiments.refine3d import (
+    build_test_set,
+    depth_error,
+    evaluate_refine3d,
+    first_step_metrics,
+    score_backend,
+)
 from refineany3d.io import kitti_root_to_omni3d, save_omni3d
 from refineany3d.refine.backends import make_decider
-from refineany3d.refine3d import build_test_set, depth_error, evaluate_refine3d, first_step_metrics, score_backend
 
 CS, CM, CL, FS, FM, FL, OK = ALL_ACTIONS
 

@@ -29,8 +29,8 @@ from pathlib import Path
 from .cliargs import check_paths, positive_int
 from .errors import RefineAny3DError, redact_url
 from .eval.cli import add_eval
+from .experiments.refine3d import add_bench
 from .refine.predictions import add_refine
-from .refine3d import add_bench
 from .report import add_report
 from .synth.cli import add_synth
 

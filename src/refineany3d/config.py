@@ -429,7 +429,7 @@ ENTRY_KEYS = {"dataset", "image_root", "exclude_categories"}
 
 @dataclass
 class Refine3DConfig:
-    """The Refine3D benchmark (paper §5.1, App. "Refine3D Benchmark Details"; refineany3d.refine3d),
+    """The Refine3D benchmark (paper §5.1, App. "Refine3D Benchmark Details"; refineany3d.experiments.refine3d),
     run by the `evaluate` stage for every backend on every split."""
 
     splits: dict[str, list[dict]] = field(default_factory=dict)

@@ -10,9 +10,9 @@ from refineany3d.config import DecisionConfig
 from refineany3d.decision.data import read_samples, render_row, split_by_annotation
 from refineany3d.decision.train import table_actions, train_decision
 from refineany3d.errors import DataError
+from refineany3d.experiments.refine3d import first_step_metrics
 from refineany3d.refine.backends import TorchDecider
 from refineany3d.refine.base import Query
-from refineany3d.refine3d import first_step_metrics
 
 from .conftest import TINY
 

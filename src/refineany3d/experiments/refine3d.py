@@ -31,17 +31,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .actions import SLOTS, Action
-from .cliargs import non_negative_int, positive_int
-from .config import FilterConfig, PerturbConfig
-from .errors import DataError
+from ..actions import SLOTS, Action
+from ..cliargs import non_negative_int, positive_int
+from ..config import FilterConfig, PerturbConfig
+from ..errors import DataError
 
 # The metrics of one decision step live on the package's low floor (refineany3d.eval.decisions),
 # where the decision model's training and export read them too; re-exported here.
-from .eval.decisions import ACTION_LABELS, TOKEN_TO_ACTION, first_step_metrics  # noqa: E402
-from .geometry.box import Box3D
-from .io.atomic import atomic_write_json
-from .render import CropTransform, crop_image
+from ..eval.decisions import ACTION_LABELS, TOKEN_TO_ACTION, first_step_metrics  # noqa: E402
+from ..geometry.box import Box3D
+from ..io.atomic import atomic_write_json
+from ..render import CropTransform, crop_image
 
 
 def depth_error(final_depths: np.ndarray, gt_depths: np.ndarray, s_obj: np.ndarray) -> float:
@@ -87,7 +87,7 @@ class TestSet:
 
 def eligible_annotations(dataset: str | Path, image_root: str | Path, filter_cfg: FilterConfig):
     """The annotations that pass the training filter (a pyarrow table) and the filter's rejects."""
-    from .curation.filter import filter_files
+    from ..curation.filter import filter_files
 
     result = filter_files([Path(dataset)], image_root, filter_cfg)
     return result.kept, result.rejects
@@ -103,7 +103,7 @@ def subset_rows(ann_ids: np.ndarray, max_objects: int, seed: int) -> np.ndarray:
 def load_rgb(path: Path, row: dict | None = None) -> np.ndarray:
     """The image, checked (refineany3d.imagefile); with an annotation row, against its dataset
     record's width x height."""
-    from .imagefile import read_rgb
+    from ..imagefile import read_rgb
 
     if row is None:
         return read_rgb(path)
@@ -114,7 +114,7 @@ def load_rgb(path: Path, row: dict | None = None) -> np.ndarray:
 def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[list[TestObject], list[dict]]:
     """Fixed crops (the perturb stage's: around bbox2D_tight, else bbox2D_proj) of the chosen
     annotations, each image read once; invalid annotations -> rejects."""
-    from .curation.perturb import annotation_geometry, crop_box
+    from ..curation.perturb import annotation_geometry, crop_box
 
     table = kept.take(rows).to_pylist()
     by_image: dict[str, list[dict]] = {}
@@ -147,7 +147,7 @@ def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[l
 def perturb_object(obj: TestObject, seed: int, cfg: PerturbConfig) -> tuple[list[tuple[int, float, Box3D]], list[dict]]:
     """One (slot, r, box) per slot with the perturb stage's own draw (RNG seeded by (seed, ann_id));
     a slot without a valid draw in max_attempts -> a reject with the reason."""
-    from .curation.perturb import annotation_rng, draw_slot
+    from ..curation.perturb import annotation_rng, draw_slot
 
     rng = annotation_rng(seed, obj.ann_id)
     out, rejects = [], []
@@ -165,7 +165,7 @@ def excluded_categories(entry: dict) -> set[str]:
     "novel" stands for the dataset file's own novel categories (`synth.novel_categories`)."""
     names = set(entry.get("exclude_categories", []))
     if "novel" in names:
-        from .io.omni3d import read_json
+        from ..io.omni3d import read_json
 
         names.discard("novel")
         raw = read_json(entry["dataset"])
@@ -242,7 +242,7 @@ class CropCache:
 
 def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCache):
     """RefineObjects of some samples, each object's crop built once and shared by its samples."""
-    from .refine.loop import RefineObject
+    from ..refine.loop import RefineObject
 
     crops: dict[int, np.ndarray] = {}
     out = []
@@ -259,7 +259,7 @@ def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progre
     DepthErr, per-slot accuracy, timing."""
     from tqdm import tqdm
 
-    from .refine.loop import refine_objects
+    from ..refine.loop import refine_objects
 
     results, gt_depths, cache = [], [], CropCache()
     t0 = time.perf_counter()
@@ -339,7 +339,7 @@ def run_refine3d(
     perturb_cfg: PerturbConfig | None = None,
 ) -> dict:
     """`refineany3d bench refine3d`: one backend on one dataset -> a JSON report."""
-    from .refine.backends import make_decider
+    from ..refine.backends import make_decider
 
     decider = make_decider(spec, threads=threads, seed=seed)
     ts = build_test_set(
@@ -390,7 +390,7 @@ def read_params(path: Path) -> tuple[FilterConfig, PerturbConfig]:
     missing, not YAML, or not a valid params file."""
     import yaml
 
-    from .config import Params
+    from ..config import Params
 
     if not path.is_file():
         raise DataError(path, None, "params file not found")
@@ -435,7 +435,7 @@ def cli_refine3d(args) -> str:
 
 def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
     """(spec, decider) of cfg.backends; an optional spec whose model is missing is skipped (returned)."""
-    from .refine.backends import make_decider, spec_model_path
+    from ..refine.backends import make_decider, spec_model_path
 
     deciders, skipped = [], []
     for spec in cfg.backends:
@@ -540,7 +540,7 @@ def plot_confusion(name: str, per_split: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io.atomic import atomic_write_bytes
+    from ..io.atomic import atomic_write_bytes
 
     splits = list(per_split)
     fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 4.8), squeeze=False)
