@@ -159,6 +159,7 @@ stages:
       - src/refineany3d/io/tables.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/io/responses.py
       - data/annotations.parquet
       - data/omni3d
       - metrics/retention_geometric.json
@@ -201,6 +202,7 @@ stages:
       - src/refineany3d/io/tables.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/io/responses.py
       - data/samples.parquet
       - data/crops
     params:
@@ -1021,7 +1023,7 @@ stages:
       - metrics/refine3d_confusion.json:
           cache: false
   evaluate_closed_set:
-    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only closed_set
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only closed_set --detections data/detections --detector-model models/detector
     deps:
       - stages/evaluate.py
       - src/refineany3d/refine
@@ -1088,7 +1090,7 @@ stages:
           x: category
           y: AP3D
   evaluate_autolabel:
-    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only autolabel
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only autolabel --detections data/detections --autolabels data/autolabels --retrain data/retrain --refined data/refined
     deps:
       - stages/evaluate.py
       - src/refineany3d/refine
@@ -1141,7 +1143,7 @@ stages:
       - metrics/autolabel.json:
           cache: false
   evaluate_convergence:
-    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only convergence
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only convergence --detections data/detections
     deps:
       - stages/evaluate.py
       - src/refineany3d/refine
@@ -1207,7 +1209,7 @@ stages:
           x: K
           y: AP3D
   evaluate_oracle:
-    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only oracle
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only oracle --detections data/detections
     deps:
       - stages/evaluate.py
       - src/refineany3d/refine

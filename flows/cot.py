@@ -22,8 +22,8 @@ from typing import Any
 
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
-from prefect.task_runners import ThreadPoolTaskRunner
 
+from flows.runners import make_task_runner
 from refineany3d.config import CotConfig, Params, build_dataclass
 from refineany3d.curation.cot import merge_cot_shards, run_cot_shard
 
@@ -71,7 +71,7 @@ def cot_flow(
 ) -> dict:
     """Stage `cot` as a flow: `shards` shard tasks on a thread pool of `workers`, then the merge."""
     params = dict(params or {})
-    runner = ThreadPoolTaskRunner(max_workers=max(1, workers))
+    runner = make_task_runner("threads", workers)
     return _cot_fan_out.with_options(task_runner=runner)(
         params, samples, crops, out, rejects, metrics, run, shards, shard_dir, cache_dir
     )

@@ -26,11 +26,10 @@ import pyarrow as pa
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 
+from flows.runners import RUNNERS, make_task_runner
 from refineany3d.config import FilterConfig, Params, PerturbConfig, build_dataclass
 from refineany3d.curation.filter import run_filter
 from refineany3d.curation.perturb import finish, perturb_shard, plan_shards, read_input
-
-RUNNERS = ("default", "dask")
 
 
 def _perturb_config(params: dict[str, Any] | None) -> PerturbConfig:
@@ -88,29 +87,6 @@ def merge_task(
     )
 
 
-def make_task_runner(kind: str, dask_address: str | None = None, n_workers: int = 2, processes: bool = True):
-    """Prefect's default thread-pool runner, or a DaskTaskRunner (existing scheduler or a new LocalCluster)."""
-    if kind not in RUNNERS:
-        raise ValueError(f"task_runner must be one of {RUNNERS}, got {kind!r}")
-    if kind == "default":
-        from prefect.task_runners import ThreadPoolTaskRunner
-
-        return ThreadPoolTaskRunner(max_workers=n_workers)
-    from prefect_dask import DaskTaskRunner
-
-    if dask_address:
-        return DaskTaskRunner(address=dask_address)
-    return DaskTaskRunner(
-        cluster_class="distributed.LocalCluster",
-        cluster_kwargs={
-            "n_workers": n_workers,
-            "threads_per_worker": 1,
-            "processes": processes,
-            "dashboard_address": None,
-        },
-    )
-
-
 @flow(name="perturb-shards", validate_parameters=False)
 def perturb_shards_flow(input_path: str, crops_dir: str, params: dict[str, Any]) -> dict:
     """Plan the shards and fan them out on this (sub)flow's task runner; returns their summaries."""
@@ -130,16 +106,16 @@ def perturb_flow(
     metrics_out: str,
     plot_out: str | None = None,
     params: dict[str, Any] | None = None,
-    task_runner: str = "default",
+    task_runner: str = "threads",
     dask_address: str | None = None,
     n_workers: int = 2,
     processes: bool = True,
 ) -> dict:
-    """Stage `perturb` as a flow: shards fan out on `task_runner` ("default" | "dask"), then one merge.
+    """Stage `perturb` as a flow: shards fan out on `task_runner` ("threads" | "dask"), then one merge.
 
     params is the params.yaml `perturb` section (dict); the output equals `python -m stages.perturb`."""
     params = dict(params or {})
-    runner = make_task_runner(task_runner, dask_address, n_workers, processes)
+    runner = make_task_runner(task_runner, n_workers, dask_address, processes)
     fan = perturb_shards_flow.with_options(task_runner=runner)(str(input_path), str(crops_dir), params)
     metrics = merge_task(
         fan["n_annotations"],
@@ -164,7 +140,7 @@ def main() -> None:
     ap.add_argument("--rejects", default="data/rejects_perturb.parquet")
     ap.add_argument("--metrics", default="metrics/perturb_distribution.json")
     ap.add_argument("--plot", default="plots/perturb_examples.png")
-    ap.add_argument("--runner", choices=RUNNERS, default="default")
+    ap.add_argument("--runner", choices=RUNNERS, default="threads")
     ap.add_argument("--dask-address", default=None)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()

@@ -59,6 +59,7 @@ import flows  # noqa: F401  (sets the Prefect environment before prefect is impo
 from prefect import flow, task
 from prefect.cache_policies import INPUTS, RUN_ID, TASK_SOURCE
 
+from flows.runners import make_task_runner
 from refineany3d.config import FlowsConfig, Params
 
 REMOTE_STAGES = (
@@ -390,24 +391,8 @@ def pipeline(
 
 
 def make_runner(cfg: FlowsConfig):
-    """The flow's task runner from params `flows` (threads, or Dask at an address / a LocalCluster)."""
-    if cfg.runner == "threads":
-        from prefect.task_runners import ThreadPoolTaskRunner
-
-        return ThreadPoolTaskRunner(max_workers=cfg.dask_workers)
-    from prefect_dask import DaskTaskRunner
-
-    if cfg.dask_address:
-        return DaskTaskRunner(address=cfg.dask_address)
-    return DaskTaskRunner(
-        cluster_class="distributed.LocalCluster",
-        cluster_kwargs={
-            "n_workers": cfg.dask_workers,
-            "threads_per_worker": 1,
-            "processes": True,
-            "dashboard_address": None,
-        },
-    )
+    """The flow's task runner from params `flows` (flows.runners: threads, or Dask)."""
+    return make_task_runner(cfg.runner, cfg.dask_workers, cfg.dask_address)
 
 
 def run_pipeline(

@@ -26,10 +26,9 @@ from typing import Any
 from prefect import flow, task
 from prefect.cache_policies import NO_CACHE
 
+from flows.runners import RUNNERS, make_task_runner
 from refineany3d.config import SemanticFilterConfig, build_dataclass
 from refineany3d.curation.semantic import Outputs, judge_shard, merge_shards
-
-RUNNERS = ("threads", "dask")
 
 
 def _config(params: dict[str, Any]) -> SemanticFilterConfig:
@@ -57,23 +56,6 @@ def merge_task(
     """Shard files -> the stage outputs (refineany3d.curation.semantic.merge_shards)."""
     out = Outputs(**{k: Path(v) for k, v in outputs.items()})
     return merge_shards(_config(params), annotations, shard_dir, num_shards, out, base, geometric_retention)
-
-
-def make_task_runner(kind: str, workers: int, dask_address: str | None = None):
-    if kind not in RUNNERS:
-        raise ValueError(f"runner must be one of {RUNNERS}, got {kind!r}")
-    if kind == "threads":
-        from prefect.task_runners import ThreadPoolTaskRunner
-
-        return ThreadPoolTaskRunner(max_workers=workers)
-    from prefect_dask import DaskTaskRunner
-
-    if dask_address:
-        return DaskTaskRunner(address=dask_address)
-    return DaskTaskRunner(
-        cluster_class="distributed.LocalCluster",
-        cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "processes": True, "dashboard_address": None},
-    )
 
 
 @flow(name="semantic-filter", validate_parameters=False)

@@ -3,7 +3,7 @@ with a depth map (the synthetic depth degraded like a depth foundation model, or
 outputs from files; docs/custom_data.md) -> data/autolabels/<Name>_<split>.json (dataset JSON,
 training labels), <Name>_<split>_results.json (results JSON), summary.json; metrics/autolabel_labels.json.
 
-    python -m stages.autolabel [--params params.yaml] [--out data/autolabels] [--metrics metrics/autolabel_labels.json]
+    python -m stages.autolabel [--params params.yaml] --out data/autolabels --metrics metrics/autolabel_labels.json
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from refineany3d.detector.train import expand_globs
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--out", type=Path, default=Path("data/autolabels"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/autolabel_labels.json"))
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).autolabel
     s = autolabel_files(

@@ -3,8 +3,8 @@ scene_fusion): ground priors from the TRAIN split's GT, sds / biases / shrink / 
 detector's VAL predictions (never the test split) -> models/fusion.json, metrics/fusion.json.
 The backend "fusion:models/fusion.json" uses it.
 
-    python -m stages.calibrate_fusion [--params params.yaml] [--detections data/detections] \
-        [--out models/fusion.json] [--metrics metrics/fusion.json] [--results-suffix ""]
+    python -m stages.calibrate_fusion [--params params.yaml] --detections data/detections \
+        --out models/fusion.json --metrics metrics/fusion.json [--results-suffix ""]
 
 The stage `calibrate_fusion_autolabel` runs it on the auto-labeler's val labels
 (--detections data/autolabels --results-suffix _results -> models/fusion_autolabel.json): the
@@ -26,9 +26,9 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--out", type=Path, default=Path("models/fusion.json"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/fusion.json"))
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     ap.add_argument(
         "--results-suffix", default="", help="boxes file = <val stem><suffix>.json ('_results': auto-labels)"
     )

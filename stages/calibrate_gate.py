@@ -3,7 +3,7 @@ abstention threshold tau (move only when p(direction) >= tau) with the best AP3D
 split's detector predictions (refineany3d.experiments.gate) -> <model>.gate.json, metrics/gate.json.
 The backend "gated:<model>" uses it.
 
-    python -m stages.calibrate_gate [--params params.yaml] [--detections data/detections] [--metrics metrics/gate.json]
+    python -m stages.calibrate_gate [--params params.yaml] --detections data/detections --metrics metrics/gate.json
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from refineany3d.experiments.gate import calibrate_models
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/gate.json"))
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     e = p.experiments

@@ -3,8 +3,8 @@
 judge's move shrunk by the val-optimal w, the scene fusion with a fitted and an oracle plane,
 and the detector's error structure, on val and test -> metrics/ceilings.json.
 
-    python -m stages.ceilings [--params params.yaml] [--detections data/detections] \
-        [--fusion models/fusion.json] [--metrics metrics/ceilings.json]
+    python -m stages.ceilings [--params params.yaml] --detections data/detections \
+        --fusion models/fusion.json --metrics metrics/ceilings.json
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--fusion", type=Path, default=Path("models/fusion.json"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/ceilings.json"))
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--fusion", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     r = run_ceilings(

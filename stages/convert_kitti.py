@@ -2,7 +2,7 @@
 each fixed part of `kitti.partitions` -> data/kitti/<name>_<part>.json (the frames whose id lies in
 [first, last]), and each KITTI result folder in `kitti.results` -> data/kitti/<name>_pred.json.
 
-    python -m stages.convert_kitti [--params params.yaml] [--out data/kitti]
+    python -m stages.convert_kitti [--params params.yaml] --out data/kitti
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from refineany3d.io.convert import frame_subset
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--out", type=Path, default=Path("data/kitti"))
+    ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).kitti
     n_img = n_ann = n_pred = n_other = 0

@@ -3,9 +3,9 @@ in data/crops) -> data/cot.parquet, the cot rejects (data/rejects_cot.parquet), 
 recall / action statistics (metrics/cot_stats.json) and the run description (data/cot_run.json).
 The backend is params `cot.backend`: `template` (offline stand-ins) or `openai` (two servers).
 
-    python -m stages.cot [--params params.yaml] [--samples data/samples.parquet] [--crops data/crops]
-        [--out data/cot.parquet] [--rejects data/rejects_cot.parquet] [--metrics metrics/cot_stats.json]
-        [--run data/cot_run.json] [--cache data/cache/cot]
+    python -m stages.cot [--params params.yaml] --samples data/samples.parquet --crops data/crops
+        --out data/cot.parquet --rejects data/rejects_cot.parquet --metrics metrics/cot_stats.json
+        --run data/cot_run.json --cache data/cache/cot
 """
 
 from __future__ import annotations
@@ -20,16 +20,16 @@ from refineany3d.curation.cot import run_cot_stage
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--samples", type=Path, default=Path("data/samples.parquet"))
-    ap.add_argument("--crops", type=Path, default=Path("data/crops"), help="folder crop_path is relative to")
-    ap.add_argument("--out", type=Path, default=Path("data/cot.parquet"))
-    ap.add_argument("--rejects", type=Path, default=Path("data/rejects_cot.parquet"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/cot_stats.json"))
-    ap.add_argument("--run", type=Path, default=Path("data/cot_run.json"))
+    ap.add_argument("--samples", type=Path, required=True)
+    ap.add_argument("--crops", type=Path, required=True, help="folder crop_path is relative to")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--rejects", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument("--run", type=Path, required=True)
     ap.add_argument(
         "--cache",
         type=Path,
-        default=Path("data/cache/cot"),
+        required=True,
         help="response cache of the openai backend (not a DVC output: survives reruns)",
     )
     args = ap.parse_args()

@@ -3,7 +3,7 @@
 trained on K - 1 folds of the train images and predicting the fold it never saw, so every train
 object gets a realistic detector box -> data/crossfit/<Name>_train.json, metrics/crossfit.json.
 
-    python -m stages.crossfit [--params params.yaml] [--out data/crossfit] [--metrics metrics/crossfit.json]
+    python -m stages.crossfit [--params params.yaml] --out data/crossfit --metrics metrics/crossfit.json
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--out", type=Path, default=Path("data/crossfit"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/crossfit.json"))
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     r = crossfit_predictions(

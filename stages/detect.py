@@ -3,8 +3,8 @@ its predictions (Omni3D results JSON, one file per dataset file; GT 2D boxes = t
 "w/ GT 2D box" setting, or detector.boxes2d = a 2D detections file) -> models/detector/,
 data/detections/<Name>_<split>.json, metrics/detector.json.
 
-    python -m stages.detect [--params params.yaml] [--model models/detector] [--out data/detections]
-        [--metrics metrics/detector.json]
+    python -m stages.detect [--params params.yaml] --model models/detector --out data/detections
+        --metrics metrics/detector.json
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from refineany3d.detector.predict import train_and_predict
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--model", type=Path, default=Path("models/detector"))
-    ap.add_argument("--out", type=Path, default=Path("data/detections"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/detector.json"))
+    ap.add_argument("--model", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     r = train_and_predict(Params.from_yaml(args.params).detector, args.model, args.out, args.metrics)
     v = r["final_val"] or {}

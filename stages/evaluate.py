@@ -3,7 +3,9 @@ that calls ONE library function and returns its one-line summary. dvc.yaml runs 
 stage (`--only <experiment>`, with its own deps), so that a change reruns only the experiments it
 touches; without --only all run in turn.
 
-    python -m stages.evaluate [--params params.yaml] [--metrics metrics] [--plots plots] [--only refine3d ...]
+    python -m stages.evaluate [--params params.yaml] --metrics metrics --plots plots [--only refine3d ...]
+        [--detections data/detections] [--detector-model models/detector] [--autolabels data/autolabels]
+        [--retrain data/retrain] [--refined data/refined]      (what the chosen experiments read: NEEDS)
 
 Experiments:
 * refine3d - the Refine3D benchmark (paper §5.1) for every backend in refine3d.backends on every
@@ -120,24 +122,36 @@ EXPERIMENTS: list[tuple[str, Callable[[Params, argparse.Namespace], str]]] = [
     ("convergence", convergence_experiment),
     ("oracle", oracle_experiment),
 ]
+# the inputs each experiment reads (dvc.yaml passes exactly these, and lists them as deps)
+NEEDS = {
+    "refine3d": (),
+    "closed_set": ("detections", "detector_model"),
+    "autolabel": ("detections", "autolabels", "retrain", "refined"),
+    "convergence": ("detections",),
+    "oracle": ("detections",),
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics"))
-    ap.add_argument("--plots", type=Path, default=Path("plots"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"), help="the detect stage's predictions")
-    ap.add_argument("--detector-model", type=Path, default=Path("models/detector"), help="the detect stage's model")
-    ap.add_argument("--autolabels", type=Path, default=Path("data/autolabels"), help="the autolabel stage's output")
-    ap.add_argument("--retrain", type=Path, default=Path("data/retrain"), help="the retrain stage's output")
-    ap.add_argument("--refined", type=Path, default=Path("data/refined"), help="the refine stage's output")
+    ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument("--plots", type=Path, required=True)
+    ap.add_argument("--detections", type=Path, help="the detect stage's predictions")
+    ap.add_argument("--detector-model", type=Path, help="the detect stage's model")
+    ap.add_argument("--autolabels", type=Path, help="the autolabel stage's output")
+    ap.add_argument("--retrain", type=Path, help="the retrain stage's output")
+    ap.add_argument("--refined", type=Path, help="the refine stage's output")
     ap.add_argument("--only", nargs="+", choices=[name for name, _ in EXPERIMENTS], help="run only these experiments")
     args = ap.parse_args()
+    chosen = [(name, fn) for name, fn in EXPERIMENTS if args.only is None or name in args.only]
+    for name, _ in chosen:
+        missing = [f"--{k.replace('_', '-')}" for k in NEEDS[name] if getattr(args, k) is None]
+        if missing:
+            ap.error(f"experiment {name} needs {' '.join(missing)}")
     params = Params.from_yaml(args.params)
-    for name, fn in EXPERIMENTS:
-        if args.only is None or name in args.only:
-            print(f"evaluate: {fn(params, args)}")
+    for _, fn in chosen:
+        print(f"evaluate: {fn(params, args)}")
 
 
 if __name__ == "__main__":

@@ -3,9 +3,9 @@ axis, parity-checked against torch on rendered validation samples (the stage FAI
 |logit difference| exceeds export.parity_atol), plus an optional int8 dynamically quantised copy
 with its accuracy change -> models/decision.onnx, models/decision.int8.onnx, metrics/export.json.
 
-    python -m stages.export [--params params.yaml] [--model models/decision] [--samples data/samples.parquet]
-        [--crops data/crops] [--out models/decision.onnx] [--int8-out models/decision.int8.onnx]
-        [--metrics metrics/export.json]
+    python -m stages.export [--params params.yaml] --model models/decision --samples data/samples.parquet
+        --crops data/crops --out models/decision.onnx --int8-out models/decision.int8.onnx
+        --metrics metrics/export.json
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from refineany3d.decision.export import ParityError, export_decision
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--model", type=Path, default=Path("models/decision"))
-    ap.add_argument("--samples", type=Path, default=Path("data/samples.parquet"))
-    ap.add_argument("--crops", type=Path, default=Path("data/crops"))
-    ap.add_argument("--out", type=Path, default=Path("models/decision.onnx"))
-    ap.add_argument("--int8-out", type=Path, default=Path("models/decision.int8.onnx"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/export.json"))
+    ap.add_argument("--model", type=Path, required=True)
+    ap.add_argument("--samples", type=Path, required=True)
+    ap.add_argument("--crops", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--int8-out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     try:
         r = export_decision(

@@ -21,8 +21,8 @@ from refineany3d.vlm.pipeline import run_export
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--model", type=Path, default=Path("models/stage2"))
-    ap.add_argument("--out", type=Path, default=Path("models/refiner"))
+    ap.add_argument("--model", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--metrics", type=Path, default=None)
     args = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")

@@ -3,8 +3,8 @@ annotations (data/annotations.parquet), every other record with its first failin
 (data/rejects.parquet), and the per-dataset retention table (metrics/retention_geometric.json,
 with .md and .csv renderings beside it).
 
-    python -m stages.filter [--params params.yaml] [--out data/annotations.parquet]
-                            [--rejects data/rejects.parquet] [--metrics metrics/retention_geometric.json]
+    python -m stages.filter [--params params.yaml] --out data/annotations.parquet
+                            --rejects data/rejects.parquet --metrics metrics/retention_geometric.json
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from refineany3d.curation.filter import run_filter
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--out", type=Path, default=Path("data/annotations.parquet"))
-    ap.add_argument("--rejects", type=Path, default=Path("data/rejects.parquet"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/retention_geometric.json"))
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--rejects", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).filter
     res = run_filter(cfg, args.out, args.rejects, args.metrics)

@@ -4,9 +4,9 @@ depth-perturbation samples per annotation (data/samples.parquet), the perturb re
 (data/rejects_perturb.parquet), the action-token distribution (metrics/perturb_distribution.json)
 and a contact sheet (plots/perturb_examples.png). Finished shards are skipped on rerun.
 
-    python -m stages.perturb [--params params.yaml] [--input data/judged.parquet] [--crops data/crops]
-        [--out data/samples.parquet] [--rejects data/rejects_perturb.parquet]
-        [--metrics metrics/perturb_distribution.json] [--plot plots/perturb_examples.png]
+    python -m stages.perturb [--params params.yaml] --input data/judged.parquet --crops data/crops
+        --out data/samples.parquet --rejects data/rejects_perturb.parquet
+        --metrics metrics/perturb_distribution.json --plot plots/perturb_examples.png
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from refineany3d.curation.perturb import run_perturb
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--input", type=Path, default=Path("data/judged.parquet"))
-    ap.add_argument("--crops", type=Path, default=Path("data/crops"))
-    ap.add_argument("--out", type=Path, default=Path("data/samples.parquet"))
-    ap.add_argument("--rejects", type=Path, default=Path("data/rejects_perturb.parquet"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/perturb_distribution.json"))
-    ap.add_argument("--plot", type=Path, default=Path("plots/perturb_examples.png"))
+    ap.add_argument("--input", type=Path, required=True)
+    ap.add_argument("--crops", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--rejects", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument("--plot", type=Path, required=True)
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).perturb
     m = run_perturb(args.input, args.crops, args.out, args.rejects, args.metrics, args.plot, cfg)

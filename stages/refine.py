@@ -3,8 +3,8 @@ the detector's test predictions (refine.model), the train and test auto-labels
 (autolabel.refine_backend; `retrain` trains on them, `evaluate` scores them) and the real KITTI
 LiDAR boxes (refine.kitti_backends, the do-no-harm check) -> data/refined/, metrics/refine.json.
 
-    python -m stages.refine [--params params.yaml] [--detections data/detections] [--autolabels data/autolabels]
-        [--kitti data/kitti] [--out data/refined] [--metrics metrics/refine.json]
+    python -m stages.refine [--params params.yaml] --detections data/detections --autolabels data/autolabels
+        --kitti data/kitti --out data/refined --metrics metrics/refine.json
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from refineany3d.refine.files import refine_stage, write_summary
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--autolabels", type=Path, default=Path("data/autolabels"))
-    ap.add_argument("--kitti", type=Path, default=Path("data/kitti"))
-    ap.add_argument("--out", type=Path, default=Path("data/refined"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/refine.json"))
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--autolabels", type=Path, required=True)
+    ap.add_argument("--kitti", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     test, train = expand_globs(p.experiments.test), expand_globs(p.detector.train)

@@ -2,7 +2,7 @@
 the before/after gallery inlined as base64) from the experiments' metrics; prints the headline
 numbers and the report's path.
 
-    python -m stages.report [--params params.yaml] [--metrics metrics] [--plots plots] [--out reports/index.html]
+    python -m stages.report [--params params.yaml] --metrics metrics --plots plots --out reports/index.html
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from refineany3d.report.build import build_report, summary_lines
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics"))
-    ap.add_argument("--plots", type=Path, default=Path("plots"))
-    ap.add_argument("--out", type=Path, default=Path("reports/index.html"))
+    ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument("--plots", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     cfg = Params.from_yaml(args.params).report
     path = build_report(args.metrics, args.plots, args.out, cfg.title, cfg.max_categories)

@@ -3,8 +3,8 @@
 the test files -> data/retrain/seed<s>/detections_{autolabel,refined}/,
 models/retrain/seed<s>/detector_{autolabel,refined}/, data/retrain/retrain.json.
 
-    python -m stages.retrain [--params params.yaml] [--autolabels data/autolabels]
-        [--refined data/refined/autolabels] [--out data/retrain] [--models models/retrain]
+    python -m stages.retrain [--params params.yaml] --autolabels data/autolabels
+        --refined data/refined/autolabels --out data/retrain --models models/retrain
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from refineany3d.detector.train import expand_globs
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--autolabels", type=Path, default=Path("data/autolabels"))
-    ap.add_argument("--refined", type=Path, default=Path("data/refined/autolabels"))
-    ap.add_argument("--out", type=Path, default=Path("data/retrain"))
-    ap.add_argument("--models", type=Path, default=Path("models/retrain"))
+    ap.add_argument("--autolabels", type=Path, required=True)
+    ap.add_argument("--refined", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--models", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     s = retrain(

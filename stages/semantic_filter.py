@@ -2,7 +2,7 @@
 `semantic_filter`: heuristic stand-in by default, or an OpenAI-compatible server / a local
 checkpoint) and keep the rows that pass the paper's rule.
 
-    python -m stages.semantic_filter [--params params.yaml] [--annotations data/annotations.parquet]
+    python -m stages.semantic_filter [--params params.yaml] --annotations data/annotations.parquet
         [--judged data/judged.parquet] [--rejects data/rejects_semantic.parquet]
         [--metrics metrics/retention_semantic.json] [--run data/semantic_run.json]
         [--examples plots/semantic_examples.png] [--geometric-retention metrics/retention.json]
@@ -28,7 +28,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     d = Outputs()
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--annotations", type=Path, default=Path("data/annotations.parquet"))
+    ap.add_argument("--annotations", type=Path, required=True)
     ap.add_argument("--judged", type=Path, default=d.judged)
     ap.add_argument("--rejects", type=Path, default=d.rejects)
     ap.add_argument("--metrics", type=Path, default=d.metrics)

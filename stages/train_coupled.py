@@ -4,9 +4,9 @@ position also jittered by the detector's own errors on the val split, the target
 correction (refineany3d.experiments.coupled; closes the shift of paper App. A.2) ->
 data/samples_coupled.parquet, models/decision_coupled/, models/decision_coupled.onnx, metrics/coupled.json.
 
-    python -m stages.train_coupled [--params params.yaml] [--samples data/samples.parquet] [--crops data/crops]
-        [--detections data/detections] [--out-samples data/samples_coupled.parquet]
-        [--model models/decision_coupled] [--onnx models/decision_coupled.onnx] [--metrics metrics/coupled.json]
+    python -m stages.train_coupled [--params params.yaml] --samples data/samples.parquet --crops data/crops
+        --detections data/detections --out-samples data/samples_coupled.parquet
+        --model models/decision_coupled --onnx models/decision_coupled.onnx --metrics metrics/coupled.json
 """
 
 from __future__ import annotations
@@ -21,13 +21,13 @@ from refineany3d.experiments.coupled import train_coupled
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--samples", type=Path, default=Path("data/samples.parquet"))
-    ap.add_argument("--crops", type=Path, default=Path("data/crops"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--out-samples", type=Path, default=Path("data/samples_coupled.parquet"))
-    ap.add_argument("--model", type=Path, default=Path("models/decision_coupled"))
-    ap.add_argument("--onnx", type=Path, default=Path("models/decision_coupled.onnx"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/coupled.json"))
+    ap.add_argument("--samples", type=Path, required=True)
+    ap.add_argument("--crops", type=Path, required=True)
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--out-samples", type=Path, required=True)
+    ap.add_argument("--model", type=Path, required=True)
+    ap.add_argument("--onnx", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     r = train_coupled(
         Params.from_yaml(args.params),

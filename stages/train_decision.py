@@ -2,8 +2,8 @@
 discriminative action classifier; the CPU stand-in for the VLM) on the perturbation samples,
 rendered on the fly -> models/decision/{decision.pt, run.json}.
 
-    python -m stages.train_decision [--params params.yaml] [--samples data/samples.parquet]
-        [--crops data/crops] [--out models/decision]
+    python -m stages.train_decision [--params params.yaml] --samples data/samples.parquet
+        --crops data/crops --out models/decision
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from refineany3d.decision.train import train_decision
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--samples", type=Path, default=Path("data/samples.parquet"))
-    ap.add_argument("--crops", type=Path, default=Path("data/crops"))
-    ap.add_argument("--out", type=Path, default=Path("models/decision"))
+    ap.add_argument("--samples", type=Path, required=True)
+    ap.add_argument("--crops", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     run = train_decision(p.decision, args.samples, args.out, args.crops, crop=p.perturb.crop)

@@ -4,8 +4,8 @@ action-moved copies, margins chosen on the detector's VAL predictions; one model
 models/gain_head/seed<s>.json, metrics/gain_head.json. The backend
 "gainhead:models/gain_head/seed0.json" uses one.
 
-    python -m stages.train_gain_head [--params params.yaml] [--crossfit data/crossfit] [--detections data/detections] \
-        [--fusion models/fusion.json] [--out models/gain_head] [--metrics metrics/gain_head.json]
+    python -m stages.train_gain_head [--params params.yaml] --crossfit data/crossfit --detections data/detections \
+        --fusion models/fusion.json --out models/gain_head --metrics metrics/gain_head.json
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--crossfit", type=Path, default=Path("data/crossfit"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--fusion", type=Path, default=Path("models/fusion.json"))
-    ap.add_argument("--out", type=Path, default=Path("models/gain_head"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/gain_head.json"))
+    ap.add_argument("--crossfit", type=Path, required=True)
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--fusion", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     models, record = train_gain_heads(

@@ -3,8 +3,8 @@ trained on the cross-fitted detector boxes of the train split (stage crossfit), 
 margin chosen on the detector's VAL predictions -> models/scene_regressor.json,
 metrics/scene_regressor.json. The backend "regressor:models/scene_regressor.json" uses it.
 
-    python -m stages.train_regressor [--params params.yaml] [--crossfit data/crossfit] [--detections data/detections] \
-        [--fusion models/fusion.json] [--out models/scene_regressor.json] [--metrics metrics/scene_regressor.json]
+    python -m stages.train_regressor [--params params.yaml] --crossfit data/crossfit --detections data/detections \
+        --fusion models/fusion.json --out models/scene_regressor.json --metrics metrics/scene_regressor.json
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--crossfit", type=Path, default=Path("data/crossfit"))
-    ap.add_argument("--detections", type=Path, default=Path("data/detections"))
-    ap.add_argument("--fusion", type=Path, default=Path("models/fusion.json"))
-    ap.add_argument("--out", type=Path, default=Path("models/scene_regressor.json"))
-    ap.add_argument("--metrics", type=Path, default=Path("metrics/scene_regressor.json"))
+    ap.add_argument("--crossfit", type=Path, required=True)
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--fusion", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     s = p.scene

@@ -1,6 +1,6 @@
 """DVC stage `viz_kitti`: wireframe PNGs of every converted KITTI root (GT solid, predictions dashed).
 
-python -m stages.viz_kitti [--params params.yaml] [--data data/kitti] [--out plots/kitti]
+python -m stages.viz_kitti [--params params.yaml] --data data/kitti --out plots/kitti
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from refineany3d.viz import visualize_dataset
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--data", type=Path, default=Path("data/kitti"))
-    ap.add_argument("--out", type=Path, default=Path("plots/kitti"))
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     params = Params.from_yaml(args.params)
     n = 0

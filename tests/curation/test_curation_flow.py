@@ -71,10 +71,10 @@ def test_tasks_wrap_the_library_with_docstrings_and_explicit_retries():
 
 
 def test_default_runner_equals_the_stage_and_resumes(kept_parquet, reference, tmp_path):
-    m = perturb_flow(str(kept_parquet), **outputs(tmp_path), params=PARAMS, task_runner="default")
+    m = perturb_flow(str(kept_parquet), **outputs(tmp_path), params=PARAMS, task_runner="threads")
     assert m["n_samples"] == 72 and m["n_shards"] == 3 and m["shards_skipped"] == 0
     assert_same_output(tmp_path, reference)
-    again = perturb_flow(str(kept_parquet), **outputs(tmp_path), params=PARAMS, task_runner="default")
+    again = perturb_flow(str(kept_parquet), **outputs(tmp_path), params=PARAMS, task_runner="threads")
     assert again["shards_skipped"] == 3
     assert_same_output(tmp_path, reference)
 

@@ -362,7 +362,8 @@ def test_prefect_flow_retries_a_shard_and_matches_the_stage(tiny):
     the cache and writes the same tables."""
     from dataclasses import asdict
 
-    from flows.semantic import make_task_runner, semantic_filter_flow
+    from flows.runners import make_task_runner
+    from flows.semantic import semantic_filter_flow
 
     flow_out = outputs(tiny["base"] / "flow")
     paths = {k: str(getattr(flow_out, k)) for k in ("judged", "rejects", "metrics", "run", "examples")}

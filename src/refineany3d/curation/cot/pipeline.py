@@ -445,9 +445,10 @@ def make_backends(cfg: CotConfig, cache_dir: str | Path | None) -> tuple[Caption
         from .templates import TemplateCaptioner, TemplateComposer
 
         return TemplateCaptioner(), TemplateComposer()
-    from .remote import OpenAICaptioner, OpenAIComposer, ResponseCache
+    from ...io.responses import ResponseCache
+    from .remote import OpenAICaptioner, OpenAIComposer
 
-    cache = ResponseCache(Path(cache_dir) / "responses.sqlite") if cache_dir else None
+    cache = ResponseCache(cache_dir) if cache_dir else None
     return OpenAICaptioner(cfg.captioner, cache, cfg.seed), OpenAIComposer(cfg.composer, cache, cfg.seed)
 
 

@@ -18,8 +18,9 @@ What a user runs:
   validator's reason to the prompt.
 * `ChatClient`: httpx with a timeout, retries with exponential backoff on timeouts, connection
   errors and 408/409/425/429/5xx (`BackendUnavailable` after the last; other 4xx raise
-  `BackendConfigError` at once), and a response cache on disk (`ResponseCache`, SQLite) keyed by
-  (key = sample or annotation id, model, sha256 of the request body): a rerun asks nothing
+  `BackendConfigError` at once), and a response cache on disk (refineany3d.io.responses, the
+  judges' store too) keyed by (key = sample or annotation id, model, sha256 of the request
+  body): a rerun asks nothing
   twice, and a regeneration (different prompt) is a new entry. The API key is read from the
   environment variable the config names, sent only as a header, never logged or stored.
 """
@@ -31,7 +32,6 @@ import hashlib
 import json
 import logging
 import os
-import sqlite3
 import threading
 import time
 from datetime import UTC, datetime
@@ -40,6 +40,7 @@ from pathlib import Path
 import httpx
 
 from ...config import CotEndpointConfig
+from ...io.responses import ResponseCache
 from .core import (
     ENCLOSURE_TERMS,
     MAX_CAPTION_WORDS,
@@ -69,43 +70,6 @@ def body_hash(body: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-class ResponseCache:
-    """SQLite table (key, model, prompt_hash) -> answer text; safe for threads and processes."""
-
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()
-        self._db = sqlite3.connect(self.path, timeout=60, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute(
-            "CREATE TABLE IF NOT EXISTS responses (key TEXT, model TEXT, prompt_hash TEXT, content TEXT, "
-            "created TEXT, PRIMARY KEY (key, model, prompt_hash))"
-        )
-
-    def get(self, key: str, model: str, prompt_hash: str) -> str | None:
-        with self._lock:
-            row = self._db.execute(
-                "SELECT content FROM responses WHERE key=? AND model=? AND prompt_hash=?", (key, model, prompt_hash)
-            ).fetchone()
-        return None if row is None else row[0]
-
-    def put(self, key: str, model: str, prompt_hash: str, content: str) -> None:
-        stamp = datetime.now(UTC).isoformat(timespec="seconds")
-        with self._lock:
-            self._db.execute(
-                "INSERT OR REPLACE INTO responses VALUES (?, ?, ?, ?, ?)", (key, model, prompt_hash, content, stamp)
-            )
-
-    def __len__(self) -> int:
-        with self._lock:
-            return int(self._db.execute("SELECT COUNT(*) FROM responses").fetchone()[0])
-
-    def close(self) -> None:
-        with self._lock:
-            self._db.close()
-
-
 class ChatClient:
     """POST /chat/completions with timeout, retries + backoff and the disk cache."""
 
@@ -129,17 +93,20 @@ class ChatClient:
         self._http.close()
 
     def complete(self, key: str, body: dict) -> str:
-        """The answer text for this request body, from the cache when it was asked before."""
+        """The answer text for this request body, from the cache when it was asked before (cache
+        key: sha256 of the caller's key, the model and the request body's hash)."""
         h = body_hash(body)
+        ck = hashlib.sha256(json.dumps([key, self.endpoint.model, h]).encode()).hexdigest()
         if self.cache is not None:
-            hit = self.cache.get(key, self.endpoint.model, h)
+            hit = self.cache.get(ck)
             if hit is not None:
                 with self._count_lock:
                     self.cache_hits += 1
-                return hit
+                return hit["content"]
         content = self.post_with_retries(body)
         if self.cache is not None:
-            self.cache.put(key, self.endpoint.model, h, content)
+            stamp = datetime.now(UTC).isoformat(timespec="seconds")
+            self.cache.put(ck, {"model": self.endpoint.model, "prompt_hash": h, "content": content, "created": stamp})
         return content
 
     def post_with_retries(self, body: dict) -> str:

@@ -1,8 +1,7 @@
 """Disk cache of judge answers, so that a rerun (or a Prefect retry) asks nothing twice.
 
-Format: `<cache_dir>/responses.jsonl`, one JSON object per line, appended under an exclusive
-`flock` (safe for threads and for several shard processes on one machine / a POSIX file
-system); a line torn by a kill is skipped on load (and counted). The key is
+The store is the project's one response cache (refineany3d.io.responses: `<cache_dir>/
+responses.jsonl`, appended under flock; a torn line is skipped and counted). The key is
 sha256(ann_id, backend, model, prompt hash, sha256 of the crop pixels): a changed prompt,
 model or crop asks again. Only final answers are stored: a valid judgment ("ok") or an
 answer that never validated ("malformed"); transport failures are not, so a rerun retries
@@ -11,72 +10,20 @@ them. A record holds no request headers and no API key.
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
-import logging
-import os
-import threading
 from collections.abc import Sequence
 from datetime import UTC, datetime
-from pathlib import Path
 
+from ...io.responses import ResponseCache
 from .base import Judge, JudgeOutcome, JudgeRequest, Judgment, prompt_hash
 
-log = logging.getLogger(__name__)
-CACHE_FILE = "responses.jsonl"
 RAW_KEEP = 2000  # characters of the raw answer kept in a record
 
 
 def cache_key(ann_id: int, backend: str, model: str, p_hash: str, image_sha256: str) -> str:
     blob = json.dumps([int(ann_id), backend, model, p_hash, image_sha256])
     return hashlib.sha256(blob.encode()).hexdigest()
-
-
-class ResponseCache:
-    """Append-only JSONL of final answers, indexed in memory by key."""
-
-    def __init__(self, cache_dir: str | os.PathLike) -> None:
-        self.path = Path(cache_dir) / CACHE_FILE
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()
-        self.torn_lines = 0
-        self._index = self._load()
-
-    def _load(self) -> dict[str, dict]:
-        index: dict[str, dict] = {}
-        if not self.path.exists():
-            return index
-        with open(self.path, encoding="utf-8") as f:
-            for line in f:
-                try:
-                    rec = json.loads(line)
-                    index[rec["key"]] = rec
-                except (json.JSONDecodeError, KeyError, TypeError):
-                    self.torn_lines += 1
-        if self.torn_lines:
-            log.warning("%s: skipped %d unreadable line(s) (torn by a killed run?)", self.path, self.torn_lines)
-        return index
-
-    def __len__(self) -> int:
-        return len(self._index)
-
-    def get(self, key: str) -> dict | None:
-        return self._index.get(key)
-
-    def put(self, key: str, record: dict) -> None:
-        """Append one record: a single write of one line under flock, then fsync."""
-        rec = {"key": key, **record}
-        line = (json.dumps(rec, allow_nan=False, separators=(",", ":")) + "\n").encode("utf-8")
-        with self._lock, open(self.path, "ab") as f:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-            try:
-                f.write(line)
-                f.flush()
-                os.fsync(f.fileno())
-            finally:
-                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-        self._index[key] = rec
 
 
 def outcome_record(req: JudgeRequest, out: JudgeOutcome, backend: str, model: str, p_hash: str) -> dict:
