@@ -872,7 +872,7 @@ stages:
       - metrics/ceilings.json:
           cache: false
   refine:
-    cmd: python -m stages.refine --params params.yaml --detections data/detections --autolabels data/autolabels --kitti data/kitti --out data/refined --metrics metrics/refine.json
+    cmd: python -m stages.refine --params params.yaml --detections data/detections --autolabels data/autolabels --kitti data/kitti --out data/refined --metrics metrics/refine.json --pictures plots/refine_kitti
     deps:
       - stages/refine.py
       - src/refineany3d/refine
@@ -925,6 +925,7 @@ stages:
       - kitti.results
     outs:
       - data/refined
+      - plots/refine_kitti
     metrics:
       - metrics/refine.json:
           cache: false
@@ -1458,6 +1459,7 @@ stages:
       - metrics/refine3d.json
       - metrics/refine.json
       - plots/gallery
+      - plots/refine_kitti
     params:
       - report
     outs:

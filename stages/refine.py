@@ -4,7 +4,7 @@ the detector's test predictions (refine.model), the train and test auto-labels
 LiDAR boxes (refine.kitti_backends, the do-no-harm check) -> data/refined/, metrics/refine.json.
 
     python -m stages.refine [--params params.yaml] --detections data/detections --autolabels data/autolabels
-        --kitti data/kitti --out data/refined --metrics metrics/refine.json
+        --kitti data/kitti --out data/refined --metrics metrics/refine.json --pictures plots/refine_kitti
 """
 
 from __future__ import annotations
@@ -25,10 +25,11 @@ def main() -> None:
     ap.add_argument("--kitti", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument("--pictures", type=Path, required=True, help="before / after pictures of the KITTI frames")
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
     test, train = expand_globs(p.experiments.test), expand_globs(p.detector.train)
-    s = refine_stage(p, test, train, args.detections, args.autolabels, args.kitti, args.out)
+    s = refine_stage(p, test, train, args.detections, args.autolabels, args.kitti, args.out, args.pictures)
     write_summary(s, args.metrics)
     moved = {g: sum(v["moved"] for v in s[g].values()) for g in ("detections", "autolabels")}
     rows = [(name, b) for name, row in s["kitti"].items() for b in row.values()]

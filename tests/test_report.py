@@ -191,3 +191,24 @@ def test_the_demo_summary_prints_what_the_demo_size_supports(tmp_path):
     assert str((tmp_path / "gallery").resolve()) in text
     missing = "\n".join(demo_lines(tmp_path / "none", tmp_path, tmp_path / "index.html"))
     assert "refine3d.json missing" in missing and "closed_set.json missing" in missing
+
+
+def test_the_refine_section_shows_the_do_no_harm_table_and_the_kitti_frames(tmp_path):
+    import cv2
+    import numpy as np
+
+    from refineany3d.report.build import refine_stage_section
+
+    (tmp_path / "pr653__decision").mkdir()
+    cv2.imwrite(str(tmp_path / "pr653__decision" / "000008_8.png"), np.zeros((375, 1242, 3), np.uint8))
+    line = {"backend": "decision-cnn-onnx", "objects": 6, "moved": 5, "first_ok_pct": 16.7, "median_rel_move": 0.02}
+    rf = {
+        "detections": {"SynthRoom_test": {**line, "mean_calls": 1.5}},
+        "autolabels": {},
+        "kitti": {"pr653": {"models/decision.onnx": {**line, "mean_calls": 1.8, "pictures": "pr653__decision"}}},
+        "do_no_harm_target_pct": 90.0,
+    }
+    html = refine_stage_section(rf, tmp_path)
+    assert "16.70 ✗" in html  # below the 90 % target, marked
+    assert html.count("<figure>") == 1 and "000008_8" in html
+    assert "Not run" in refine_stage_section(None)

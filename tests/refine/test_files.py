@@ -52,8 +52,9 @@ def params_for(world, model="geometric", kitti_backends=("always-ok", "geometric
 
 
 def test_refine_stage_writes_every_group_with_a_trace_and_counts_every_object(world, tmp_path):
+    pics = tmp_path / "pictures"
     s = refine_stage(
-        params_for(world), world["test"], world["train"], world["det"], world["al"], world["kitti"], tmp_path
+        params_for(world), world["test"], world["train"], world["det"], world["al"], world["kitti"], tmp_path, pics
     )
     for f in world["test"]:
         n_in = len(load_results(world["det"] / f.name)[0])
@@ -72,6 +73,9 @@ def test_refine_stage_writes_every_group_with_a_trace_and_counts_every_object(wo
     assert rows["always-ok"]["first_ok_pct"] == 100.0 and rows["always-ok"]["median_rel_move"] == 0.0
     assert rows["geometric"]["first_ok_pct"] < 100.0 and rows["geometric"]["median_rel_move"] > 0
     assert (tmp_path / "kitti" / "lidar__geometric.json").is_file()
+    assert rows["geometric"]["pictures"] == "lidar__geometric"
+    n_images = len({p["image_id"] for p in load_results(world["kitti"] / "lidar_pred.json")[0]})
+    assert len(list((pics / "lidar__geometric").glob("*.png"))) == n_images > 0  # one before / after per frame
 
 
 def test_refine_stage_names_the_missing_input(world, tmp_path):

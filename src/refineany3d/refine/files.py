@@ -75,10 +75,13 @@ def file_summary(s: dict) -> dict:
     }
 
 
-def refine_file(pred: Path, gt: Path, image_root: Path, spec: str, out: Path, t_max: int, threads: int, chunk: int):
-    """One prediction file -> out (results JSON) + out's _trace.parquet; returns its summary line."""
+def refine_file(
+    pred: Path, gt: Path, image_root: Path, spec: str, out: Path, t_max: int, threads: int, chunk: int, viz=None
+):
+    """One prediction file -> out (results JSON) + out's _trace.parquet (+ before / after pictures
+    per image in viz); returns its summary line."""
     trace = out.with_name(out.stem + "_trace.parquet")
-    s = refine_predictions(pred, gt, image_root, spec, out, t_max, trace, threads=threads, chunk=chunk)
+    s = refine_predictions(pred, gt, image_root, spec, out, t_max, trace, viz, threads=threads, chunk=chunk)
     return file_summary(s)
 
 
@@ -112,32 +115,31 @@ def refine_autolabels(al_dir: Path, files: list[Path], image_root: Path, backend
     return out
 
 
-def refine_kitti(kitti_dir: Path, roots: dict[str, str], names: list[str], cfg, out_dir: Path) -> dict:
-    """The do-no-harm check: each KITTI root's LiDAR predictions refined with every kitti backend."""
+def refine_kitti(kitti_dir: Path, roots: dict[str, str], names: list[str], cfg, out_dir: Path, pictures=None) -> dict:
+    """The do-no-harm check: each KITTI root's LiDAR predictions refined with every kitti backend;
+    with `pictures`, the before / after frames go to pictures/<root>__<backend>/."""
     out: dict[str, dict] = {}
     for name in names:
         pred, gt = kitti_dir / f"{name}_pred.json", kitti_dir / f"{name}.json"
         if not pred.is_file():
             raise DataError(pred, None, f"no converted predictions for kitti.results[{name!r}] (stage convert_kitti)")
-        out[name] = {
-            spec: refine_file(
-                pred,
-                gt,
-                Path(roots[name]),
-                spec,
-                out_dir / f"{name}__{backend_slug(spec)}.json",
-                cfg.t_max,
-                cfg.threads,
-                cfg.chunk,
+        out[name] = {}
+        for spec in cfg.kitti_backends:
+            tag = f"{name}__{backend_slug(spec)}"
+            viz = Path(pictures) / tag if pictures else None
+            out[name][spec] = refine_file(
+                pred, gt, Path(roots[name]), spec, out_dir / f"{tag}.json", cfg.t_max, cfg.threads, cfg.chunk, viz
             )
-            for spec in cfg.kitti_backends
-        }
+            out[name][spec]["pictures"] = tag if viz else None
     return out
 
 
-def refine_stage(params, test: list[Path], train: list[Path], det_dir, al_dir, kitti_dir, out_dir) -> dict:
+def refine_stage(
+    params, test: list[Path], train: list[Path], det_dir, al_dir, kitti_dir, out_dir, pictures=None
+) -> dict:
     """All three groups (module docstring) -> the summary written as metrics/refine.json by the
-    stage. test / train: the GT files (experiments.test, detector.train, globs expanded)."""
+    stage. test / train: the GT files (experiments.test, detector.train, globs expanded);
+    pictures: a folder for the KITTI frames before / after (the report shows them)."""
     det_dir, al_dir, kitti_dir, out_dir = (Path(p) for p in (det_dir, al_dir, kitti_dir, out_dir))
     cfg, root = params.refine, Path(params.detector.image_root)
     return {
@@ -147,7 +149,9 @@ def refine_stage(params, test: list[Path], train: list[Path], det_dir, al_dir, k
         "autolabels": refine_autolabels(
             al_dir, train + test, root, params.autolabel.refine_backend, cfg, out_dir / "autolabels"
         ),
-        "kitti": refine_kitti(kitti_dir, params.kitti.roots, sorted(params.kitti.results), cfg, out_dir / "kitti"),
+        "kitti": refine_kitti(
+            kitti_dir, params.kitti.roots, sorted(params.kitti.results), cfg, out_dir / "kitti", pictures
+        ),
         "do_no_harm_target_pct": 90.0,
     }
 

@@ -506,9 +506,42 @@ def convergence_section(cv: dict | None) -> str:
     )
 
 
-def refine_stage_section(rf: dict | None) -> str:
+def small_jpeg(path: Path, width: int = 620) -> bytes:
+    """A picture re-encoded as a JPEG of `width` px (KITTI frames are 1242 px wide PNGs)."""
+    import cv2
+
+    im = cv2.imread(str(path))
+    if im is None:
+        return b""
+    h, w = im.shape[:2]
+    if w > width:
+        im = cv2.resize(im, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+    return cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+
+
+def kitti_pictures(rf: dict, pictures: Path, per_backend: int = 2) -> str:
+    """The first frames of each KITTI root x backend, before (red) and after (green)."""
+    figs = []
+    for name, row in rf["kitti"].items():
+        for v in row.values():
+            folder = pictures / (v.get("pictures") or "")
+            if not v.get("pictures") or not folder.is_dir():
+                continue
+            for f in sorted(folder.glob("*.png"))[:per_backend]:
+                caption = f"<b>{esc(name)}</b> [{esc(v['backend'])}] {esc(f.stem)}"
+                figs.append(f"<figure>{img(small_jpeg(f), f.name, '')}<figcaption>{caption}</figcaption></figure>")
+    if not figs:
+        return ""
+    return (
+        "<p>Real KITTI frames: Point-GNN's boxes in <span style='color:#d00'>red</span>, after refinement in "
+        f"<span style='color:#080'>green</span> (all frames: <code>{esc(pictures)}</code>).</p>"
+        f"<div class='gallery'>{''.join(figs)}</div>"
+    )
+
+
+def refine_stage_section(rf: dict | None, pictures: Path | None = None) -> str:
     """The refine stage's outputs (data/refined): per file the backend, objects, moved, first-call
-    <depth_ok> share; and the do-no-harm check on real KITTI LiDAR boxes."""
+    <depth_ok> share; and the do-no-harm check on real KITTI LiDAR boxes, with its pictures."""
     if rf is None:
         return missing("metrics/refine.json")
     rows = [
@@ -547,6 +580,7 @@ def refine_stage_section(rf: dict | None) -> str:
         f"refiner should answer <code>&lt;depth_ok&gt;</code> at its first call for at least {num(target)} % of "
         "them. A scene backend without a model for KITTI never moves (by design, not by judgement).</p>"
         + table(["frames", "backend", "objects", "moved", "1st call <depth_ok> %", "median |Δz| / z"], krows)
+        + (kitti_pictures(rf, pictures) if pictures is not None else "")
     )
 
 
@@ -812,7 +846,10 @@ def build_report(
             "(b) Auto-labels: retraining the detector",
             autolabel_section(al, load(m, "autolabel_labels.json")),
         ),
-        "refine": ("The refine stage: refined predictions, do no harm", refine_stage_section(load(m, "refine.json"))),
+        "refine": (
+            "The refine stage: refined predictions, do no harm",
+            refine_stage_section(load(m, "refine.json"), p / "refine_kitti"),
+        ),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
         "gallery": ("Gallery: before / after", gallery_section(p)),

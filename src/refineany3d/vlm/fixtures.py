@@ -99,6 +99,35 @@ def write_fixture(root: str | Path, n_objects: int = 4, seed: int = 0, val_objec
     return paths
 
 
+def write_sight_fixture(
+    root: str | Path, n_train: int, n_test: int, seed: int = 0, factor: tuple[float, float] = (1.5, 2.0)
+) -> dict[str, Path]:
+    """A purely visual two-class rule for the "can it see" test: each object's wireframe is drawn
+    with its depth x f (too far: the wireframe is smaller than the silhouette -> closer / large) or
+    / f (too close: larger -> farther / large), f ~ U(factor). One sample per object, the classes
+    alternate; splits train / test. Writes root/crops, root/samples.parquet; returns the paths."""
+    root = Path(root)
+    crops = root / "crops"
+    (crops / "00000").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for ann in range(n_train + n_test):
+        category = list(CATEGORIES)[ann % len(CATEGORIES)]
+        gt = fixture_object(rng, category)
+        crop_rel = f"00000/{ann}.jpg"
+        colour = list(COLOURS.values())[int(rng.integers(len(COLOURS)))]
+        cv2.imwrite(str(crops / crop_rel), cv2.cvtColor(silhouette_crop(gt, colour, rng), cv2.COLOR_RGB2BGR))
+        f = float(rng.uniform(*factor))
+        too_far = ann % 2 == 0
+        depth = gt.depth * (f if too_far else 1.0 / f)
+        slot = SLOTS[2] if too_far else SLOTS[5]  # closer / large, farther / large
+        split = "train" if ann < n_train else "test"
+        rows.append(sample_row(ann, slot, (depth - gt.depth) / gt.s_obj, gt, crop_rel, category, split))
+    path = root / "samples.parquet"
+    pq.write_table(pa.Table.from_pylist(rows), path)
+    return {"samples": path, "crops": crops}
+
+
 def sample_row(ann: int, slot, r: float, gt: Box3D, crop_rel: str, category: str, split: str) -> dict:
     """One samples.parquet row (the contract's columns that the VLM reads, plus a few more)."""
     moved = gt.shifted_depth(r * gt.s_obj)
