@@ -402,6 +402,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/samples.parquet
       - data/crops
       - data/detections
@@ -466,6 +467,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/detections
       - data/omni3d
       - models/decision.onnx
@@ -559,6 +561,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/detections
       - data/omni3d
     params:
@@ -628,6 +631,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/autolabels
       - data/omni3d
     params:
@@ -705,6 +709,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -783,6 +788,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -860,6 +866,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/detections
       - data/omni3d
       - models/fusion.json
@@ -906,6 +913,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -993,6 +1001,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - models/decision
       - models/decision.onnx
       - models/decision.int8.onnx
@@ -1060,6 +1069,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -1125,6 +1135,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1180,6 +1191,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -1244,6 +1256,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1445,6 +1458,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
       - metrics/closed_set.json
       - metrics/autolabel.json
       - metrics/convergence.json

@@ -28,23 +28,34 @@ from pathlib import Path
 
 from .cliargs import check_paths, positive_int
 from .errors import RefineAny3DError, redact_url
-from .eval.cli import add_eval
-from .experiments.refine3d import add_bench
-from .refine.predictions import add_refine
-from .report import add_report
-from .synth.cli import add_synth
+from .plugins import COMMAND_GROUP, installed, resolve
+
+# subcommand -> "module:function" that adds its parser to the subparsers (and sets func=): the one
+# way a command is registered; an installed plug-in adds its own through the entry points group
+# refineany3d.commands (refineany3d.plugins), or a caller through register_command.
+COMMANDS: dict[str, str] = {
+    "convert": "refineany3d.cli:add_convert",
+    "viz": "refineany3d.cli:add_viz",
+    "refine": "refineany3d.refine.predictions:add_refine",
+    "bench": "refineany3d.experiments.refine3d:add_bench",
+    "eval": "refineany3d.eval.cli:add_eval",
+    "synth": "refineany3d.synth.cli:add_synth",
+    "report": "refineany3d.report:add_report",
+}
+
+
+def register_command(name: str, target: str) -> None:
+    """Add a subcommand: target = "module:function", function(subparsers) adds the parser."""
+    if name in COMMANDS:
+        raise ValueError(f"command {name!r} is already registered")
+    COMMANDS[name] = target
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="refineany3d", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    add_convert(sub)
-    add_viz(sub)
-    add_refine(sub)
-    add_bench(sub)
-    add_eval(sub)
-    add_synth(sub)
-    add_report(sub)
+    for target in {**installed(COMMAND_GROUP), **COMMANDS}.values():  # built-ins win a name clash
+        resolve(target)(sub)
     return parser
 
 

@@ -2,8 +2,10 @@
 
 It imports no backend: the package (refineany3d.refine.backends) registers the built-in ones,
 the heavy or optional ones (VLM, gate, scene backends) as "module:function" strings imported on
-first use, and a plug-in joins with `register_backend(name, factory)` (detectron2's pattern), so
-a backend module may import `make_decider` from here without an import circle.
+first use, and a plug-in joins with `register_backend(name, factory)` (detectron2's pattern) or,
+installed as a distribution, with an entry point in the group refineany3d.backends
+(refineany3d.plugins), so a backend module may import `make_decider` from here without an
+import circle.
 
 A factory is called as factory(spec, threads=..., seed=...) -> Decider; a name may be followed by
 ':' and an argument that its factory parses (e.g. "vlm:PATH").
@@ -11,12 +13,12 @@ A factory is called as factory(spec, threads=..., seed=...) -> Decider; a name m
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Union
 
 from ...errors import RefineAny3DError
+from ...plugins import BACKEND_GROUP, installed, resolve
 from ..base import Decider
 
 Factory = Callable[..., Decider]
@@ -39,9 +41,15 @@ def factory_of(name: str) -> Factory:
     """The callable behind a registered name (a lazy "module:function" entry is imported now)."""
     f = BACKENDS[name]
     if isinstance(f, str):
-        module, func = f.split(":")
-        f = BACKENDS[name] = getattr(importlib.import_module(module), func)
+        f = BACKENDS[name] = resolve(f)
     return f
+
+
+def join_installed_plugins() -> None:
+    """Register the backends that installed distributions declare (entry points group
+    refineany3d.backends; refineany3d.plugins); a name already taken keeps its backend."""
+    for name, target in installed(BACKEND_GROUP).items():
+        BACKENDS.setdefault(name, target)
 
 
 def has_prefix(spec: str) -> bool:
@@ -58,6 +66,8 @@ def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
     """A backend from a name ('geometric', 'always-ok', 'random', 'oracle', 'name:arg') or a
     model path (*.onnx -> onnxruntime; *.pt or a folder with decision.pt -> torch)."""
     name = spec.split(":", 1)[0] if has_prefix(spec) else spec
+    if name not in BACKENDS:
+        join_installed_plugins()
     if name in BACKENDS:
         return factory_of(name)(spec, threads=threads, seed=seed)
     path = Path(spec)
