@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from refineany3d.errors import DataError
 from refineany3d.geometry import iou_2d
 from refineany3d.io import (
     annotation_box,
@@ -89,7 +90,7 @@ def test_pointgnn_results_become_omni3d_predictions(converted, pointgnn_dir):
     preds, other = kitti_results_dir_to_predictions(pointgnn_dir, converted["mmdet3d"], only_dataset_frames=True)
     assert len(preds) == 9 and other == ["000001", "000002", "000004", "000005"]
     assert all(p["category_name"] == "car" and annotation_box({**p, "R_cam": p["pose"]}) for p in preds)
-    with pytest.raises(Exception, match="no image with stem"):
+    with pytest.raises(DataError, match="no image with stem"):
         kitti_results_dir_to_predictions(pointgnn_dir, converted["mmdet3d"])
 
 
