@@ -1,7 +1,8 @@
 # The DEMO profile (`make demo`): the smoke profile with enough real-resolution data and training
-# for the method to show (measured 563 s and 1003 s on 2 cores, DirAcc 80.0). `make demo` runs only the stages its
-# summary needs (flows.smoke --targets evaluate_refine3d evaluate_closed_set: the Refine3D table, the
-# closed set and its gallery), then refines the real KITTI frames with the demo's decision model.
+# for the method to show (measured 563 s and 1003 s on 2 cores, DirAcc 80.0). `make demo` runs
+# only the stages its summary needs (flows.smoke --targets evaluate_refine3d evaluate_closed_set:
+# the Refine3D table, the closed set and its gallery), then refines the real KITTI frames with the
+# demo's decision model.
 # Same rules as params_smoke.yaml (an overlay of params.yaml; this file's keys apply after the smoke
 # profile's). Its numbers are a demo's, from a few hundred objects: the summary prints only what
 # that size resolves.
