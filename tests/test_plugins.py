@@ -46,6 +46,7 @@ def test_an_installed_backend_is_found_by_name(plugin_dist, monkeypatch):
 
     monkeypatch.syspath_prepend(str(plugin_dist))
     monkeypatch.setattr(registry, "BACKENDS", dict(registry.BACKENDS))  # leave the real table as it was
+    monkeypatch.setattr(registry, "_JOINED", [])  # scan the installed plug-ins again, with this one on the path
     assert installed("refineany3d.backends") == {"plugin-ok": "ra3d_plugin:make"}
     d = registry.make_decider("plugin-ok:anything")
     assert d.name == "plugin-ok(anything)"

@@ -28,12 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..actions import DIRECTION_TOKENS, Direction
 from ..errors import DataError
 from ..io.atomic import atomic_write_json
 from ..io.omni3d import Omni3DDataset, load_omni3d, load_results, prediction_box, save_omni3d
 from .predictions import refine_predictions
 
-OK_TOKEN = "<depth_ok>"
+OK_TOKEN = DIRECTION_TOKENS[Direction.OK]
+DO_NO_HARM_PCT = 90.0  # issue 12: share of already-accurate (LiDAR) boxes a refiner should leave alone
 
 
 def backend_slug(spec: str) -> str:
@@ -152,7 +154,7 @@ def refine_stage(
         "kitti": refine_kitti(
             kitti_dir, params.kitti.roots, sorted(params.kitti.results), cfg, out_dir / "kitti", pictures
         ),
-        "do_no_harm_target_pct": 90.0,
+        "do_no_harm_target_pct": DO_NO_HARM_PCT,
     }
 
 

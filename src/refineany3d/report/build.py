@@ -557,7 +557,7 @@ def refine_stage_section(rf: dict | None, pictures: Path | None = None) -> str:
         for group in ("detections", "autolabels")
         for name, v in rf[group].items()
     ]
-    target = rf.get("do_no_harm_target_pct", 90.0)
+    target = rf["do_no_harm_target_pct"]
     krows = [
         [
             esc(name),

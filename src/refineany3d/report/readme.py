@@ -133,7 +133,7 @@ def do_no_harm_lines(rf: dict | None) -> list[str]:
     ]
     return [
         f"* Do no harm (stage refine, `metrics/refine.json`): share of Point-GNN LiDAR boxes on real KITTI frames "
-        f"left alone (`<depth_ok>` at the first call; target {rf.get('do_no_harm_target_pct', 90.0)} %): "
+        f"left alone (`<depth_ok>` at the first call; target {rf['do_no_harm_target_pct']} %): "
         + "; ".join(cells)
         + "."
     ]

@@ -45,9 +45,15 @@ def factory_of(name: str) -> Factory:
     return f
 
 
+_JOINED: list[bool] = []  # the installed plug-ins are scanned once per process
+
+
 def join_installed_plugins() -> None:
     """Register the backends that installed distributions declare (entry points group
-    refineany3d.backends; refineany3d.plugins); a name already taken keeps its backend."""
+    refineany3d.backends; refineany3d.plugins), once; a name already taken keeps its backend."""
+    if _JOINED:
+        return
+    _JOINED.append(True)
     for name, target in installed(BACKEND_GROUP).items():
         BACKENDS.setdefault(name, target)
 
