@@ -1295,11 +1295,15 @@ stages:
       - src/refineany3d/io/tables.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
       - data/samples.parquet
       - data/cot.parquet
       - data/crops
     params:
       - vlm.model
+      - vlm.recipe
+      - vlm.from_scratch
       - vlm.tiny
       - vlm.token_scheme
       - vlm.token_init
@@ -1342,12 +1346,16 @@ stages:
       - src/refineany3d/io/tables.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
       - data/samples.parquet
       - data/cot.parquet
       - data/crops
       - models/stage1
     params:
       - vlm.model
+      - vlm.recipe
+      - vlm.from_scratch
       - vlm.token_scheme
       - vlm.use_cot
       - vlm.max_pixels
@@ -1390,6 +1398,8 @@ stages:
       - src/refineany3d/provenance.py
       - src/refineany3d/render.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
       - models/stage2
     params:
       - vlm.export_dtype

@@ -201,9 +201,11 @@ refine3d:
     - always-ok
     - random
     - vlm-nocot:models/refiner     # the VLM path (tiny random-init Qwen3-VL on CPU), Action tokens without the CoT
-  optional: [models/decision.int8.onnx, vlm-nocot:models/refiner]   # skipped (and reported) when absent
+    - vlm:models/refiner           # the same model generating its CoT before the Action tokens
+  optional: [models/decision.int8.onnx, vlm-nocot:models/refiner, vlm:models/refiner]   # skipped (and reported) when absent
   backend_max_objects:             # slow backends: at most this many objects per split (seeded; all 9 slots each)
     vlm-nocot:models/refiner: 48
+    vlm:models/refiner: 24
   seed: 0                          # perturbation ratios (per annotation) and the random backend
   t_max: 2
   max_objects: 0                   # annotations per split at most (seeded subset); 0 = all
@@ -245,7 +247,7 @@ vlm:
   decode_batch_size: 16
   eval_max_samples: 64             # val samples for DirAcc / FullAcc with and without CoT (0 = all)
   data_workers: 0                  # DataLoader processes rendering + encoding samples (0 = in process)
-  cpu_threads: 1                   # torch threads on CPU (the shared cores; 0 = torch default)
+  cpu_threads: 2                   # torch threads on CPU: the 2 cores the stages run on one at a time (0 = torch default)
   export_dtype: auto               # auto = bf16 for a real checkpoint, fp32 for the tiny one
   stage1:                          # paper: AdamW 5e-3, cosine, 5% warm-up, 1 epoch, stratified subsample
     lr: 0.005
@@ -264,6 +266,26 @@ vlm:
     grad_clip: 1.0
     unfreeze_vision: false         # the "No freeze vision" ablation
     max_steps: 0
+  recipe: auto                     # auto = from_scratch for the tiny model, paper for a checkpoint | paper | from_scratch
+  from_scratch:                    # a random-init model's recipe (docs/scaling.md "can it see"): replaces stage1 / stage2 / max_pixels
+    max_pixels: 16384              # 128 x 128: 16 merged visual tokens
+    stage1:                        # a short warm-up of the token rows
+      lr: 0.005
+      warmup: 0.05
+      epochs: 1.0
+      subsample: 0.1
+      weight_decay: 0.0
+      grad_clip: 0.0
+      max_steps: 20
+    stage2:                        # lr 3e-4, vision tower trained (1e-3 / 2e-3 stay at chance from scratch)
+      lr: 0.0003
+      warmup: 0.05
+      epochs: 2.0                  # ~22 min on 2 cores at full size (17,304 samples)
+      subsample: 1.0
+      weight_decay: 0.0
+      grad_clip: 1.0
+      unfreeze_vision: true
+      max_steps: 0
 
 flows:
   # Prefect orchestration (flows/pipeline.py, docs/orchestration.md); no DVC stage reads this

@@ -30,6 +30,7 @@ refine3d:
   max_objects: 16
   backend_max_objects:
     vlm-nocot:models/refiner: 3
+    vlm:models/refiner: 2
 
 vlm:
   batch_size: 4
@@ -40,6 +41,11 @@ vlm:
     max_steps: 2
   stage2:
     max_steps: 2
+  from_scratch:                    # the recipe the tiny model trains with (vlm.recipe auto)
+    stage1:
+      max_steps: 2
+    stage2:
+      max_steps: 2
 
 detector:
   epochs: 1

@@ -61,7 +61,8 @@ def smoke_params():
 def test_smoke_profile_overlays_params_yaml_and_loads_into_dataclasses():
     smoke = smoke_params()
     assert smoke.data.preset == "tiny"
-    assert smoke.vlm.model == "tiny" and smoke.vlm.stage1.max_steps > 0 and smoke.vlm.stage2.max_steps > 0
+    vlm = smoke.vlm.resolved()  # the tiny model trains with the from-scratch recipe
+    assert vlm.recipe == "from_scratch" and vlm.stage1.max_steps > 0 and vlm.stage2.max_steps > 0
 
 
 @pytest.mark.parametrize("stage, key", dvc_param_keys())
@@ -70,3 +71,26 @@ def test_every_dvc_params_key_exists_in_the_smoke_profile(stage, key):
     for part in key.split("."):
         assert hasattr(obj, part), f"dvc.yaml stage {stage}: params key {key!r} missing with params_smoke.yaml"
         obj = getattr(obj, part)
+
+
+# ---------------------------------------------------------------- the VLM recipe (issue 14)
+
+
+def test_the_tiny_model_resolves_to_the_from_scratch_recipe_and_a_checkpoint_to_the_papers():
+    from refineany3d.config import VLMConfig
+
+    tiny = VLMConfig().resolved()
+    assert tiny.recipe == "from_scratch"
+    assert (tiny.stage2.lr, tiny.stage2.unfreeze_vision, tiny.max_pixels) == (3e-4, True, 128 * 128)
+    paper = VLMConfig(model="checkpoints/Qwen3-VL-8B-Instruct").resolved()
+    assert paper.recipe == "paper"
+    assert (paper.stage2.lr, paper.stage2.unfreeze_vision, paper.max_pixels) == (1e-5, False, 102400)
+    forced = VLMConfig(recipe="paper").resolved()  # the paper's recipe on the tiny model (the ablation)
+    assert forced.stage2.lr == 1e-5 and forced.resolved() == forced
+
+
+def test_an_unknown_vlm_recipe_is_an_error():
+    from refineany3d.config import VLMConfig
+
+    with pytest.raises(ValueError, match="vlm.recipe"):
+        VLMConfig(recipe="scratch")

@@ -23,7 +23,7 @@ OVERRIDES = {
     "refine3d.optional": "the tiny VLM is optional (skipped when absent)",
     "refine3d.backend_max_objects": "the tiny VLM is slow on CPU: a seeded subset",
     "perturb.workers": "2 processes on the 2-core default machine; the library default is 1",
-    "vlm.cpu_threads": "1 torch thread per process in the pipeline; the library default 0 = torch's choice",
+    "vlm.cpu_threads": "2 torch threads (the machine's 2 cores), explicitly; the library default 0 = torch's choice",
 }
 DEFAULTED = {
     "vlm.crop_root": "not in params.yaml: the stages pass the crops folder explicitly",

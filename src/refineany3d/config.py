@@ -7,7 +7,7 @@ unknown key is an error (a typo must not silently fall back to a default). Load 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -595,6 +595,38 @@ class VLMStage2Config:
         check_stage(self, "vlm.stage2")
 
 
+def scratch_stage1() -> VLMStage1Config:
+    return VLMStage1Config(lr=5e-3, warmup=0.05, epochs=1.0, subsample=0.1, max_steps=20)
+
+
+def scratch_stage2() -> VLMStage2Config:
+    return VLMStage2Config(lr=3e-4, warmup=0.05, epochs=2.0, grad_clip=1.0, unfreeze_vision=True)
+
+
+@dataclass
+class VLMRecipeConfig:
+    """The from-scratch recipe (issue 14; docs/scaling.md, "can it see"): what a randomly initialised
+    few-million-parameter Qwen3-VL needs on 2 CPU cores, where the paper's recipe (lr 1e-5, vision frozen,
+    320 px; made for a pretrained 8B) leaves it at chance. Used in place of `vlm.stage1` / `vlm.stage2` /
+    `vlm.max_pixels` when `vlm.recipe` resolves to from_scratch (auto: whenever `vlm.model` is "tiny")."""
+
+    max_pixels: int = 16384
+    """Pixel budget per image: 128 x 128 (16 merged visual tokens), enough for the wireframe-vs-object size
+    rule the "can it see" test learns, and 6x fewer visual tokens than the paper's 320 px."""
+    stage1: VLMStage1Config = field(default_factory=scratch_stage1)
+    """Stage 1: a short warm-up of the new token rows (a random model has no vocabulary to protect)."""
+    stage2: VLMStage2Config = field(default_factory=scratch_stage2)
+    """Stage 2: lr 3e-4 with the vision tower trained (lr 1e-3 and 2e-3 stay at chance from scratch; the
+    paper's 1e-5 barely moves a random model)."""
+
+    def __post_init__(self) -> None:
+        if self.max_pixels < 32 * 32:
+            raise ValueError(f"vlm.from_scratch.max_pixels must be >= 1024, got {self.max_pixels}")
+
+
+VLM_RECIPES = ("auto", "paper", "from_scratch")
+
+
 def check_stage(cfg: Any, where: str) -> None:
     if not cfg.lr > 0 or not 0 <= cfg.warmup < 1 or not cfg.epochs > 0 or not 0 < cfg.subsample <= 1:
         raise ValueError(f"{where}: need lr > 0, 0 <= warmup < 1, epochs > 0, 0 < subsample <= 1")
@@ -656,6 +688,11 @@ class VLMConfig:
     """Stage 1 hyper-parameters."""
     stage2: VLMStage2Config = field(default_factory=VLMStage2Config)
     """Stage 2 hyper-parameters."""
+    recipe: str = "auto"
+    """auto = from_scratch when model is "tiny", else paper; paper = stage1 / stage2 / max_pixels above (the
+    paper's recipe for a pretrained checkpoint); from_scratch = the `from_scratch` section instead."""
+    from_scratch: VLMRecipeConfig = field(default_factory=VLMRecipeConfig)
+    """The from-scratch recipe of a randomly initialised model (see VLMRecipeConfig)."""
 
     def __post_init__(self) -> None:
         if not self.model:
@@ -672,6 +709,8 @@ class VLMConfig:
                 raise ValueError(f"vlm.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.max_pixels < 32 * 32:
             raise ValueError(f"vlm.max_pixels must be >= 1024 (one 32x32 merged patch), got {self.max_pixels}")
+        if self.recipe not in VLM_RECIPES:
+            raise ValueError(f"vlm.recipe must be one of {VLM_RECIPES}, got {self.recipe!r}")
         for name in ("batch_size", "grad_accum", "decode_batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"vlm.{name} must be >= 1, got {getattr(self, name)}")
@@ -685,6 +724,20 @@ class VLMConfig:
             raise ValueError(
                 "vlm.max_cot_tokens, checkpoint_every, eval_max_samples, cpu_threads and data_workers " "must be >= 0"
             )
+
+    def recipe_name(self) -> str:
+        """The recipe this config trains with: "paper" or "from_scratch" (auto resolved by `model`)."""
+        if self.recipe == "auto":
+            return "from_scratch" if self.model == "tiny" else "paper"
+        return self.recipe
+
+    def resolved(self) -> VLMConfig:
+        """This config with the chosen recipe's stage1 / stage2 / max_pixels in place (recipe fixed)."""
+        name = self.recipe_name()
+        if name == "paper":
+            return replace(self, recipe="paper")
+        r = self.from_scratch
+        return replace(self, recipe=name, stage1=r.stage1, stage2=r.stage2, max_pixels=r.max_pixels)
 
 
 @dataclass

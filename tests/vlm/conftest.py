@@ -23,8 +23,10 @@ from refineany3d.vlm.tokens import get_scheme  # noqa: E402
 
 
 def small_cfg(**kw) -> VLMConfig:
-    """A test config: tiny model, batch 4, short stages (the paper's lrs would need many steps)."""
+    """A test config: tiny model, batch 4, short stages given explicitly (recipe "paper": these stage1 /
+    stage2 values, not the from-scratch defaults)."""
     base = dict(
+        recipe="paper",
         batch_size=4,
         max_cot_tokens=12,
         decode_batch_size=8,

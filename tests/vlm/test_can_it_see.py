@@ -7,16 +7,19 @@ of the action tokens), must get >= 95 % of held-out objects right, and must be a
 the images are blanked. A bug that keeps image tokens from the LM, shifts the label mask or
 decodes with another prompt than it trained on fails here, before anyone spends GPU-days.
 
-The recipe is the from-scratch one a few-million-parameter model needs (measured on 2 CPU cores):
-vision tower trained, AdamW lr 3e-4 (1e-3 and 2e-3 stayed at chance for 800 steps on this rule;
-the paper's 1e-5 is for a pretrained 8B), 400 steps of 8, 128 x 128 input. About 2 minutes."""
+The recipe is the pipeline's own from-scratch one (vlm.recipe auto on the tiny model:
+config.VLMRecipeConfig), only shortened to 400 steps of 8: vision tower trained, AdamW lr 3e-4
+(1e-3 and 2e-3 stayed at chance for 800 steps on this rule; the paper's 1e-5 is for a pretrained
+8B), 128 x 128 input. About 2 minutes."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from refineany3d.config import VLMConfig, VLMStage1Config, VLMStage2Config
+from refineany3d.config import VLMConfig, VLMRecipeConfig
 from refineany3d.vlm.data import load_examples, render_example
 from refineany3d.vlm.fixtures import write_sight_fixture
 from refineany3d.vlm.tokens import get_scheme
@@ -34,15 +37,13 @@ def seeing(tmp_path_factory) -> dict:
     scheme = get_scheme("factored")
     train, counts = load_examples(paths["samples"], None, scheme, False, split="train")
     test, _ = load_examples(paths["samples"], None, scheme, False, split="test")
-    cfg = VLMConfig(
-        use_cot=False,
-        infer_use_cot=False,
-        batch_size=8,
-        max_pixels=128 * 128,
-        decode_batch_size=20,
-        stage1=VLMStage1Config(subsample=1.0, max_steps=1),
-        stage2=VLMStage2Config(lr=3e-4, warmup=0.05, epochs=100.0, max_steps=STEPS, unfreeze_vision=True),
+    recipe = VLMRecipeConfig()  # the default from-scratch recipe, with a step budget for CI
+    recipe = replace(
+        recipe,
+        stage1=replace(recipe.stage1, subsample=1.0, max_steps=1),
+        stage2=replace(recipe.stage2, epochs=100.0, max_steps=STEPS),
     )
+    cfg = VLMConfig(use_cot=False, infer_use_cot=False, batch_size=8, decode_batch_size=20, from_scratch=recipe)
     s1 = train_vlm_stage(1, cfg, train, counts, paths["crops"], root / "s1", corpus=[e.answer for e in train])
     s2 = train_vlm_stage(2, cfg, train, counts, paths["crops"], root / "s2", init_dir=root / "s1")
     rt = VLMRuntime.load(root / "s2")
@@ -61,6 +62,8 @@ def test_the_rule_is_balanced_and_the_model_trained_as_asked(seeing):
     assert len(set(dirs)) == 2 and abs(np.mean([int(d) for d in dirs])) < 0.2  # two classes, half each
     s2 = seeing["s2"]
     assert s2["steps"] == STEPS and s2["image_side"] == 128
+    assert s2["recipe"] == "from_scratch" and s2["spec"]["unfreeze_vision"] and s2["spec"]["lr"] == 3e-4
+    assert set(s2["recipes"]) == {"paper", "from_scratch"}  # both recipes are written into the run folder
     assert s2["losses"][-1] < 0.25 * s2["losses"][0]
 
 

@@ -43,6 +43,8 @@ def test_stage1_changes_only_the_new_rows_bit_exactly(stage1_dir, make_cfg):
             assert torch.equal(w, before[name]), f"{name} changed in stage 1"
     assert run["parameters"]["trainable"] == 2 * 6 * 128  # the two 6 x hidden deltas
     assert run["label"].startswith("tiny random-init")
+    assert run["recipe"] == "paper" and run["params"]["recipe"] == "paper"  # the test config's explicit stages
+    assert run["recipes"]["from_scratch"]["stage2"]["unfreeze_vision"] and "paper" in run["recipes"]
 
 
 def test_stage2_trains_the_llm_and_keeps_the_vision_tower_frozen(stage1_dir, stage2_dir):

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..actions import Action, Direction
+from .cot_quality import cot_quality
 from .data import VLMExample, render_example
 from .runtime import VLMRuntime
 
@@ -57,6 +58,9 @@ def evaluate_runtime(
                 "example_answer": res[0].text if res else "",
             }
         )
+        if use_cot:  # is the generated CoT reasoning or repetition (cot_quality)
+            cats = [str(ex.row.get("category_name", "")) for ex in examples]
+            row["cot_quality"] = cot_quality([r.text for r in res], [r.action for r in res], cats)
         out["with_cot" if use_cot else "without_cot"] = row
     if len(modes) == 2:
         w, wo = out["with_cot"], out["without_cot"]

@@ -54,6 +54,8 @@ from .tokens import ActionVocab, add_action_tokens, embeddings_tied, get_scheme,
 DELTA_MODULE = "refineany3d_row_delta"
 COMMON_KEYS = (
     "model",
+    "recipe",
+    "from_scratch",
     "token_scheme",
     "use_cot",
     "max_pixels",
@@ -206,6 +208,12 @@ def cosine_lambda(warmup_steps: int, total_steps: int):
     return f
 
 
+def recipe_table(cfg: VLMConfig) -> dict:
+    """{"paper": ..., "from_scratch": ...}: each recipe's stage1 / stage2 / max_pixels (for run.json)."""
+    paper = {"max_pixels": cfg.max_pixels, "stage1": asdict(cfg.stage1), "stage2": asdict(cfg.stage2)}
+    return {"paper": paper, "from_scratch": asdict(cfg.from_scratch)}
+
+
 def stage_params(cfg: VLMConfig, stage: int) -> dict:
     full = asdict(cfg)
     return {k: full[k] for k in STAGE_KEYS[stage]}
@@ -272,10 +280,16 @@ def train_vlm_stage(
     corpus: Sequence[str] = (),
     keep_state: bool = False,
 ) -> dict:
-    """Run one stage and write `out_dir` (HF folder + run.json). Returns the run summary."""
+    """Run one stage and write `out_dir` (HF folder + run.json). Returns the run summary.
+
+    The recipe is resolved first (`VLMConfig.resolved`: from_scratch for the tiny model unless
+    vlm.recipe says otherwise); run.json records the chosen one and both recipes' values."""
+    recipes, cfg = recipe_table(cfg), cfg.resolved()
     spec, out = StageSpec.from_config(cfg, stage), Path(out_dir)
     work = out.with_name(out.name + ".work")
     acc = make_accelerator(cfg, spec)
+    vision = "trained" if stage == 2 and spec.unfreeze_vision else "frozen"
+    acc.print(f"vlm stage {stage}: {cfg.recipe} recipe, lr {spec.lr}, max_pixels {cfg.max_pixels}, vision {vision}")
     init = prepare_base(cfg, work, corpus, acc) if stage == 1 else Path(init_dir)
     if stage == 2:
         check_init_scheme(cfg, init)
@@ -304,6 +318,8 @@ def train_vlm_stage(
         "stage": stage,
         "spec": asdict(spec),
         "params": params,
+        "recipe": cfg.recipe,
+        "recipes": recipes,
         "init": str(init),
         "fingerprint": fp,
         "tokens": token_info or {},
