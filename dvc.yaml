@@ -710,6 +710,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/refine/backends/overlay.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -789,6 +790,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/refine/backends/overlay.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -867,6 +869,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/refine/backends/overlay.py
       - data/detections
       - data/omni3d
       - models/fusion.json

@@ -6,7 +6,9 @@ computed once per object and reused for every wireframe drawn on it, so that onl
 wireframe differs between samples of one object. `render_sample(crop, transform, box, K)` draws
 a box's 12 edges (near-plane clipped) in green on a copy of the crop: the exact picture the
 decision models see, whether the box is a perturbed GT box in training or a detector's box
-being refined at inference.
+being refined at inference. With `ground=GroundPlane(...)` (the VLM's optional scene overlay,
+issue 12) it first draws the plane's horizon in cyan and yellow drop lines from the box's four
+bottom corners to the plane: a box floating above or sunk below the ground shows at a glance.
 
 Images here are RGB uint8 arrays (H, W, 3), the convention of PIL and HF processors.
 """
@@ -28,6 +30,18 @@ CROP_MARGIN = 1.5
 WIRE_RGB = (0, 255, 0)
 BOX2D_RGB = (255, 0, 0)
 PAD_RGB = (0, 0, 0)
+HORIZON_RGB = (0, 255, 255)
+DROP_RGB = (255, 255, 0)
+FAR_PX = 1e5  # a line's end points this far out, then clipped to the crop
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    """The ground n . X = height in the camera frame (n the unit DOWN normal, height > 0 metres):
+    what the scene overlay draws (refine.scene fits it from an image's other boxes)."""
+
+    normal: tuple[float, float, float]
+    height: float
 
 
 @dataclass(frozen=True)
@@ -140,13 +154,57 @@ def wireframe_in_crop(transform: CropTransform, box: Box3D, K: np.ndarray) -> np
 
 
 def render_sample(
-    crop_rgb: np.ndarray, transform: CropTransform, box: Box3D, K: np.ndarray, color=WIRE_RGB, thickness: int = 2
+    crop_rgb: np.ndarray,
+    transform: CropTransform,
+    box: Box3D,
+    K: np.ndarray,
+    color=WIRE_RGB,
+    thickness: int = 2,
+    ground: GroundPlane | None = None,
 ) -> np.ndarray:
-    """The decision models' input: the crop with the box's 12 edges drawn in green."""
+    """The decision models' input: the crop with the box's 12 edges drawn in green (over the
+    ground overlay when `ground` is given)."""
     out = crop_rgb.copy()
+    if ground is not None:
+        draw_ground(out, transform, box, K, ground)
     for (u1, v1), (u2, v2) in np.clip(wireframe_in_crop(transform, box, K), -1e5, 1e5):
         cv2.line(out, (int(round(u1)), int(round(v1))), (int(round(u2)), int(round(v2))), color, thickness, cv2.LINE_AA)
     return out
+
+
+def horizon_in_crop(transform: CropTransform, K: np.ndarray, ground: GroundPlane) -> np.ndarray | None:
+    """(2, 2) crop-pixel end points of the plane's vanishing line (l = K_crop^-T n), clipped to the
+    crop; None when it misses the crop."""
+    a, b, c = np.linalg.solve(transform.camera(K).K.T, np.asarray(ground.normal, dtype=np.float64))
+    if abs(b) >= abs(a):  # mostly horizontal: v as a function of u
+        ends = [(u, -(a * u + c) / b) for u in (-FAR_PX, FAR_PX)]
+    else:
+        ends = [(-(b * v + c) / a, v) for v in (-FAR_PX, FAR_PX)]
+    ok, p1, p2 = cv2.clipLine((0, 0, transform.size, transform.size), *[(int(u), int(v)) for u, v in ends])
+    return np.array([p1, p2], dtype=np.float64) if ok else None
+
+
+def drop_lines_in_crop(transform: CropTransform, box: Box3D, K: np.ndarray, ground: GroundPlane) -> np.ndarray:
+    """(L, 2, 2) crop-pixel segments from the box's 4 lowest corners (along n) straight down to the plane;
+    corners or feet behind the near plane are left out."""
+    n = np.asarray(ground.normal, dtype=np.float64)
+    corners = box.corners()  # (8, 3)
+    low = corners[np.argsort(corners @ n)[-4:]]  # (4, 3) the bottom face
+    feet = low + (ground.height - low @ n)[:, None] * n  # (4, 3) on n . X = h
+    seg = np.stack([low, feet], axis=1)  # (4, 2, 3)
+    seg = seg[(seg[..., 2] > NEAR_PLANE).all(axis=1)]
+    uvw = seg @ (transform.matrix @ np.asarray(K, dtype=np.float64)).T  # (L, 2, 3)
+    return uvw[..., :2] / uvw[..., 2:3]
+
+
+def draw_ground(out: np.ndarray, transform: CropTransform, box: Box3D, K: np.ndarray, ground: GroundPlane) -> None:
+    """Draw the horizon (cyan) and the drop lines (yellow) on `out` in place."""
+    horizon = horizon_in_crop(transform, K, ground)
+    if horizon is not None:
+        (u1, v1), (u2, v2) = horizon
+        cv2.line(out, (int(u1), int(v1)), (int(u2), int(v2)), HORIZON_RGB, 1, cv2.LINE_AA)
+    for (u1, v1), (u2, v2) in np.clip(drop_lines_in_crop(transform, box, K, ground), -FAR_PX, FAR_PX):
+        cv2.line(out, (int(round(u1)), int(round(v1))), (int(round(u2)), int(round(v2))), DROP_RGB, 1, cv2.LINE_AA)
 
 
 def wireframe_extent(transform: CropTransform, box: Box3D, K: np.ndarray) -> tuple[float, float]:

@@ -81,7 +81,8 @@ def make_query(obj: RefineObject, box: Box3D, render: bool = True) -> Query:
     """Render the current box on the object's fixed crop (render=False: no image)."""
     if render and obj.crop is None:
         raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
-    image = render_sample(obj.crop, obj.transform, box, obj.K) if render else None
+    ground = getattr(obj.scene, "ground", None)  # the ground-overlay backend's plane (backends.overlay)
+    image = render_sample(obj.crop, obj.transform, box, obj.K, ground=ground) if render else None
     return Query(
         image,
         box,

@@ -348,6 +348,27 @@ def hint_from_fit(box: Box3D, box2d: np.ndarray | None, K: np.ndarray, fit: Grou
     return hints_of(BoxArrays.of([box]), np.array([row]), K, [fit])[0]
 
 
+def loo_fits(a: BoxArrays, prior: GroundPrior, rel_sd: float | Sequence[float] = 0.07) -> list[GroundFit]:
+    """One plane per box of ONE image, fitted on the image's OTHER boxes (the prior alone for a lone
+    box); the N leave-one-out fits run vectorised, in blocks that bound the memory."""
+    n = len(a)
+    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (n,))
+    block = max(1, LOO_CELLS // n)  # leave-one-out fits per call: memory ~ block x n, whatever n
+    fits = []
+    for f0 in range(0, n, block):
+        use = np.ones((min(block, n - f0), n), dtype=bool)
+        use[np.arange(len(use)), f0 + np.arange(len(use))] = False
+        fits += fit_ground_many(a, prior, rel, use)
+    return fits
+
+
+def ground_planes(
+    boxes: Sequence[Box3D], prior: GroundPrior, rel_sd: float | Sequence[float] = 0.07
+) -> list[GroundFit]:
+    """The leave-one-out plane of each box of ONE image (for the VLM's ground overlay)."""
+    return loo_fits(BoxArrays.of(boxes), prior, rel_sd) if len(boxes) else []
+
+
 def ground_hints(
     boxes: Sequence[Box3D],
     boxes2d: Sequence[np.ndarray],
@@ -361,14 +382,7 @@ def ground_hints(
     if not len(boxes):
         return []
     a = BoxArrays.of(boxes)
-    rel = np.broadcast_to(np.asarray(rel_sd, dtype=np.float64), (len(a),))
-    n = len(a)
-    block = max(1, LOO_CELLS // n)  # leave-one-out fits per call: memory ~ block x n, whatever n
-    fits = []
-    for f0 in range(0, n, block):
-        use = np.ones((min(block, n - f0), n), dtype=bool)
-        use[np.arange(len(use)), f0 + np.arange(len(use))] = False
-        fits += fit_ground_many(a, prior, rel, use)
+    fits = loo_fits(a, prior, rel_sd)
     rows = np.array(
         [
             np.nan if b2 is None or float(b2[3]) >= image_size[1] - 1.5 else float(b2[3])  # cut: no contact row
@@ -390,6 +404,7 @@ __all__ = [
     "fit_ground_many",
     "ground_depth",
     "ground_hints",
+    "ground_planes",
     "hint_from_fit",
     "normal_of",
 ]

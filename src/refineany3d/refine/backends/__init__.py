@@ -9,6 +9,7 @@
     make_decider("fusion:models/fusion.json")   scene fusion: detector depth x ground plane (non-visual)
     make_decider("regressor:MODEL.json")        the scene regressor on cross-fitted detector boxes (non-visual)
     make_decider("gainhead:MODEL.json")         the per-action IoU-gain head (non-visual)
+    make_decider("ground:FUSION.json,SPEC")     an image backend SPEC shown the ground plane (horizon + drop lines)
     make_decider("vlm:PATH") / ("vlm-nocot:PATH") / ("vllm:URL[,FOLDER[,MODEL]]") / ("vllm-nocot:...")
 
 A spec is a backend name or a model path. Other backends join with
@@ -37,6 +38,7 @@ register_backend("gated", "refineany3d.refine.backends.gated:make_gated")
 register_backend("fusion", "refineany3d.refine.backends.fusion:make_fusion")
 register_backend("regressor", "refineany3d.refine.backends.fusion:make_regressor")
 register_backend("gainhead", "refineany3d.refine.gainhead:make_gain_head")
+register_backend("ground", "refineany3d.refine.backends.overlay:make_ground_overlay")
 
 __all__ = [
     "AlwaysOkDecider",

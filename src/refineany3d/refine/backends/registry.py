@@ -64,8 +64,12 @@ def has_prefix(spec: str) -> bool:
 
 
 def spec_model_path(spec: str) -> Path:
-    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner."""
-    return Path(spec.split(":", 1)[1]) if has_prefix(spec) else Path(spec)
+    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner; a
+    wrapper's inner model for 'ground:FUSION,SPEC' (the overlay, backends.overlay)."""
+    if not has_prefix(spec):
+        return Path(spec)
+    name, target = spec.split(":", 1)
+    return spec_model_path(target.partition(",")[2]) if name == "ground" else Path(target)
 
 
 def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
