@@ -1415,6 +1415,39 @@ stages:
     metrics:
       - metrics/vlm_export.json:
           cache: false
+  evaluate_vlm_ablation:
+    cmd: python -m stages.evaluate_vlm_ablation --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --metrics metrics/vlm_ablation.json
+    deps:
+      - stages/evaluate_vlm_ablation.py
+      - src/refineany3d/experiments/vlm_ablation.py
+      - src/refineany3d/vlm
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+    params:
+      - vlm
+      - vlm_ablation
+    metrics:
+      - metrics/vlm_ablation.json:
+          cache: false
   report:
     cmd: python -m stages.report --params params.yaml --metrics metrics --plots plots --out reports/index.html
     deps:
@@ -1485,6 +1518,8 @@ stages:
       - metrics/autolabel_labels.json
       - metrics/refine3d.json
       - metrics/refine.json
+      - metrics/vlm_stage2.json
+      - metrics/vlm_ablation.json
       - plots/gallery
       - plots/refine_kitti
     params:

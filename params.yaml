@@ -257,6 +257,7 @@ vlm:
     weight_decay: 0.0
     grad_clip: 0.0
     max_steps: 0
+    skip: false                    # the "No Stage 1" ablation
   stage2:                          # paper: AdamW 1e-5, cosine, 3% warm-up, clip 1.0, 1 epoch, vision frozen
     lr: 1.0e-05
     warmup: 0.03
@@ -277,6 +278,7 @@ vlm:
       weight_decay: 0.0
       grad_clip: 0.0
       max_steps: 20
+      skip: false
     stage2:                        # lr 3e-4, vision tower trained (1e-3 / 2e-3 stay at chance from scratch)
       lr: 0.0003
       warmup: 0.05
@@ -286,6 +288,15 @@ vlm:
       grad_clip: 1.0
       unfreeze_vision: true
       max_steps: 0
+
+vlm_ablation:
+  # The paper's ablation table at tiny scale (stage evaluate_vlm_ablation; refineany3d.experiments.vlm_ablation):
+  # each row changes one choice of the vlm recipe above and trains on this fixed budget, once per seed.
+  rows: [default, plain_text, joint_tokens, init_random, init_anchor, no_stage1, no_cot, vision_frozen]
+  seeds: [0, 1]
+  stage1_steps: 20
+  stage2_steps: 250                # x batch 8 = 2,000 samples per row (the full model trains on 2 x 17,304)
+  eval_samples: 96                 # the same stratified val samples for every row
 
 flows:
   # Prefect orchestration (flows/pipeline.py, docs/orchestration.md); no DVC stage reads this

@@ -66,3 +66,9 @@ autolabel:
 gain_head:
   epochs: 3
   margins: [0.0, 0.01]
+
+vlm_ablation:
+  seeds: [0]
+  stage1_steps: 1
+  stage2_steps: 2
+  eval_samples: 4

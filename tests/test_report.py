@@ -212,3 +212,30 @@ def test_the_refine_section_shows_the_do_no_harm_table_and_the_kitti_frames(tmp_
     assert "16.70 ✗" in html  # below the 90 % target, marked
     assert html.count("<figure>") == 1 and "000008_8" in html
     assert "Not run" in refine_stage_section(None)
+
+
+def test_the_vlm_section_shows_the_recipe_the_cot_quality_and_the_ablation_beside_the_paper(tmp_path):
+    from refineany3d.experiments.vlm_ablation import check_orderings, summarise
+
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    q = {"n": 8, "distinct_sentence_share": 0.4, "repetitive_share": 0.125, "validator_pass_rate": 0.75}
+    ev = {
+        "with_cot": {"dir_acc": 0.6, "full_acc": 0.4, "ms_per_object": 120.0, "n": 8, "cot_quality": q},
+        "without_cot": {"dir_acc": 0.5, "full_acc": 0.3, "ms_per_object": 12.0, "n": 8},
+    }
+    s2 = {"label": "tiny random-init", "recipe": "from_scratch", "steps": 10, "samples_per_s": 20.0, "eval": ev}
+    runs = {
+        "default": {0: {"DirAcc": 60.0, "FullAcc": 40.0}, 1: {"DirAcc": 58.0, "FullAcc": 38.0}},
+        "no_cot": {0: {"DirAcc": 55.0, "FullAcc": 35.0}, 1: {"DirAcc": 59.0, "FullAcc": 36.0}},
+    }
+    budget = {"stage1_steps": 1, "stage2_steps": 2, "batch_size": 8, "seeds": [0, 1], "val_samples": 8}
+    ab = {"recipe": "from_scratch", "budget": budget, "rows": summarise(runs), "orderings": check_orderings(runs)}
+    (m / "vlm_stage2.json").write_text(json.dumps(s2))
+    (m / "vlm_ablation.json").write_text(json.dumps(ab))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    vlm = html[html.index('<section id="vlm">') :]
+    assert "<b>from_scratch</b>" in vlm and "<td class=\"\">60.0</td>" in vlm  # recipe, DirAcc with CoT
+    assert "75.0" in vlm and "12.5" in vlm  # validator pass, looping share; agreement missing -> "–"
+    assert "84.5 / 70.2" in vlm and "89.2 / 76.7" in vlm  # the paper's no-CoT and default rows
+    assert "+5.0, -1.0" in vlm and "on the mean only" in vlm  # an ordering one seed contradicts

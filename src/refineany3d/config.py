@@ -565,6 +565,8 @@ class VLMStage1Config:
     """Max gradient norm (0 = no clipping)."""
     max_steps: int = 0
     """Stop after this many optimiser steps (0 = the epochs decide)."""
+    skip: bool = False
+    """The "No Stage 1" ablation: stage 1 only adds the token rows (initialised as token_init says)."""
 
     def __post_init__(self) -> None:
         check_stage(self, "vlm.stage1")
@@ -738,6 +740,44 @@ class VLMConfig:
             return replace(self, recipe="paper")
         r = self.from_scratch
         return replace(self, recipe=name, stage1=r.stage1, stage2=r.stage2, max_pixels=r.max_pixels)
+
+
+ABLATION_ROWS = (
+    "default",
+    "plain_text",
+    "joint_tokens",
+    "init_random",
+    "init_anchor",
+    "no_stage1",
+    "no_cot",
+    "vision_frozen",
+)
+
+
+@dataclass
+class VLMAblationConfig:
+    """The paper's ablation table at tiny scale (stage `evaluate_vlm_ablation`;
+    refineany3d.experiments.vlm_ablation): each row changes one choice of the `vlm` recipe and trains
+    on this fixed budget, once per seed."""
+
+    rows: list[str] = field(default_factory=lambda: list(ABLATION_ROWS))
+    """Rows to train, of ABLATION_ROWS (default, plain_text, joint_tokens, init_random, init_anchor,
+    no_stage1, no_cot, vision_frozen)."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    """One training per seed and row (model init, token init, data order)."""
+    stage1_steps: int = 20
+    """Stage 1 optimiser steps of every row (0 = the recipe's epochs)."""
+    stage2_steps: int = 250
+    """Stage 2 optimiser steps of every row: the fixed budget (batch vlm.batch_size)."""
+    eval_samples: int = 96
+    """Stratified val samples every row is scored on (the same ones; 0 = all)."""
+
+    def __post_init__(self) -> None:
+        bad = [r for r in self.rows if r not in ABLATION_ROWS]
+        if bad or not self.rows:
+            raise ValueError(f"vlm_ablation.rows: {bad or 'empty'} (known: {list(ABLATION_ROWS)})")
+        if not self.seeds or self.stage1_steps < 0 or self.stage2_steps < 1 or self.eval_samples < 0:
+            raise ValueError("vlm_ablation: need seeds, stage1_steps >= 0, stage2_steps >= 1, eval_samples >= 0")
 
 
 @dataclass
@@ -1254,6 +1294,7 @@ class Params:
     refine3d: Refine3DConfig = field(default_factory=Refine3DConfig)
     cot: CotConfig = field(default_factory=CotConfig)
     vlm: VLMConfig = field(default_factory=VLMConfig)
+    vlm_ablation: VLMAblationConfig = field(default_factory=VLMAblationConfig)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     autolabel: AutolabelConfig = field(default_factory=AutolabelConfig)
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)

@@ -16,14 +16,14 @@ per-category, convergence, autolabel, oracle, refine3d, gallery.
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import html
 import json
 from pathlib import Path
 
 from ..io.atomic import atomic_write_text
 from . import figures
+from .html import esc, img, load, missing, num, section, table
+from .vlm import vlm_section
 
 SECTIONS = (
     "summary",
@@ -39,6 +39,7 @@ SECTIONS = (
     "refine",
     "oracle",
     "refine3d",
+    "vlm",
     "gallery",
 )
 CSS = """body{font-family:system-ui,sans-serif;max-width:1150px;margin:24px auto;padding:0 16px;color:#222}
@@ -48,46 +49,6 @@ th{background:#f2f2f2}td.l,th.l{text-align:left}.pos{color:#0a7d00}.neg{color:#b
 .gallery{display:flex;flex-wrap:wrap;gap:10px}.gallery figure{margin:0;width:260px;font-size:12px}
 .gallery img{width:260px;border:1px solid #aaa}img.fig{max-width:100%}code{background:#f5f5f5;padding:0 3px}
 .missing{color:#b00000}"""
-
-
-def load(metrics_dir: Path, name: str) -> dict | None:
-    p = metrics_dir / name
-    return json.loads(p.read_text()) if p.is_file() else None
-
-
-def esc(x) -> str:
-    return html.escape(str(x))
-
-
-def num(x, signed: bool = False) -> str:
-    if x is None:
-        return "–"
-    if signed:
-        cls = "pos" if x > 0 else "neg" if x < 0 else ""
-        return f'<span class="{cls}">{x:+.2f}</span>'
-    return f"{x:.2f}" if isinstance(x, float) else esc(x)
-
-
-def table(header: list[str], rows: list[list[str]], left: int = 1) -> str:
-    """An HTML table; the first `left` columns are left-aligned; cells are already HTML."""
-    th = "".join(f'<th class="{"l" if i < left else ""}">{esc(h)}</th>' for i, h in enumerate(header))
-    body = "".join(
-        "<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{c}</td>' for i, c in enumerate(r)) + "</tr>"
-        for r in rows
-    )
-    return f"<table><tr>{th}</tr>{body}</table>"
-
-
-def img(data: bytes, alt: str, cls: str = "fig") -> str:
-    return f'<img class="{cls}" alt="{esc(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
-
-
-def section(sid: str, title: str, body: str) -> str:
-    return f'<section id="{sid}"><h2>{esc(title)}</h2>{body}</section>'
-
-
-def missing(name: str) -> str:
-    return f'<p class="missing">Not run: <code>{esc(name)}</code> is missing (run <code>dvc repro</code>).</p>'
 
 
 def backend_label(b: dict) -> str:
@@ -852,6 +813,10 @@ def build_report(
         ),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
+        "vlm": (
+            "The tiny VLM: recipe, CoT, ablations",
+            vlm_section(load(m, "vlm_stage2.json"), load(m, "vlm_ablation.json")),
+        ),
         "gallery": ("Gallery: before / after", gallery_section(p)),
     }
     nav = " · ".join(f'<a href="#{sid}">{esc(parts[sid][0])}</a>' for sid in SECTIONS)

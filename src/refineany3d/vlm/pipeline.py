@@ -67,6 +67,7 @@ def stage_metrics(info: dict) -> dict:
     return {
         "label": info.get("label", ""),
         "stage": info["stage"],
+        "recipe": info.get("recipe", ""),
         "steps": info.get("steps", 0),
         "samples_used": info.get("data", {}).get("used", 0),
         "data": info.get("data", {}),

@@ -90,6 +90,7 @@ class StageSpec:
     grad_clip: float
     max_steps: int
     unfreeze_vision: bool = False
+    skip: bool = False
 
     @classmethod
     def from_config(cls, cfg: VLMConfig, stage: int) -> StageSpec:
@@ -104,6 +105,7 @@ class StageSpec:
             s.grad_clip,
             s.max_steps,
             bool(getattr(s, "unfreeze_vision", False)),
+            bool(getattr(s, "skip", False)),
         )
 
 
@@ -297,8 +299,9 @@ def train_vlm_stage(
     device = "cpu" if acc.distributed_type.name == "DEEPSPEED" else str(acc.device)
     model, processor, vocab, token_info = load_for_stage(stage, cfg, init, device)
     scheme = get_scheme(cfg.token_scheme)
-    if stage == 1 and not vocab.new_ids:
-        return finish_without_training(cfg, spec, model, processor, init, out, work, counts, acc)
+    if stage == 1 and (spec.skip or not vocab.new_ids):
+        why = SKIP_REASONS["ablation" if vocab.new_ids else "plain"]
+        return finish_without_training(cfg, spec, model, processor, init, out, work, counts, acc, why, token_info)
     chosen = stratified_subsample(examples, spec.subsample, cfg.seed)
     if not chosen:
         raise ValueError(f"stage {stage}: no training examples ({counts})")
@@ -489,8 +492,15 @@ def swap_into(src: Path, dst: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def finish_without_training(cfg, spec, model, processor, init, out, work, counts, acc) -> dict:
-    """Stage 1 of the plain-text scheme: no new tokens, nothing to warm up; the folder is the base."""
+SKIP_REASONS = {
+    "plain": "the plain-text scheme adds no tokens: stage 1 has nothing to train",
+    "ablation": "vlm.stage1.skip (the 'No Stage 1' ablation): the new rows keep their initialisation",
+}
+
+
+def finish_without_training(cfg, spec, model, processor, init, out, work, counts, acc, why, tokens) -> dict:
+    """Stage 1 without training (the plain-text scheme, or skipped): the folder is the base with the
+    new token rows as initialised."""
     info = {
         "label": TINY_MODEL_LABEL if cfg.model == "tiny" else "",
         "stage": 1,
@@ -498,10 +508,10 @@ def finish_without_training(cfg, spec, model, processor, init, out, work, counts
         "params": stage_params(cfg, 1),
         "scheme": cfg.token_scheme,
         "init": str(init),
-        "tokens": {},
+        "tokens": tokens or {},
         "steps": 0,
         "data": {**counts, "used": 0},
-        "skipped": "the plain-text scheme adds no tokens: stage 1 has nothing to train",
+        "skipped": why,
         "losses": [],
         "samples_per_s": 0.0,
     }

@@ -1,0 +1,68 @@
+"""The tiny-scale ablation (refineany3d.experiments.vlm_ablation): each row changes one choice, the
+budget is the same for every row, and the orderings are judged per seed."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import pytest
+
+from refineany3d.config import ABLATION_ROWS, VLMAblationConfig, VLMConfig
+from refineany3d.experiments.vlm_ablation import check_orderings, row_config, run_ablation
+
+BUDGET = VLMAblationConfig(seeds=[0], stage1_steps=1, stage2_steps=2, eval_samples=4)
+
+
+def flat(cfg: VLMConfig) -> dict:
+    out = {}
+
+    def walk(node, prefix=""):
+        for k, v in node.items():
+            walk(v, f"{prefix}{k}.") if isinstance(v, dict) else out.__setitem__(prefix + k, v)
+
+    walk(asdict(cfg))
+    return out
+
+
+@pytest.mark.parametrize("row", [r for r in ABLATION_ROWS if r != "default"])
+def test_each_row_changes_one_choice_of_the_resolved_recipe_on_the_same_budget(row):
+    base = flat(row_config(VLMConfig(), "default", 0, BUDGET))
+    changed = flat(row_config(VLMConfig(), row, 0, BUDGET))
+    diff = {k for k in base if base[k] != changed[k]}
+    expected = {
+        "plain_text": {"token_scheme"},
+        "joint_tokens": {"token_scheme"},
+        "init_random": {"token_init"},
+        "init_anchor": {"token_init"},
+        "no_stage1": {"stage1.skip"},
+        "no_cot": {"use_cot", "infer_use_cot"},
+        "vision_frozen": {"stage2.unfreeze_vision"},
+    }[row]
+    assert diff == expected
+    assert changed["stage2.max_steps"] == 2 and changed["recipe"] == "from_scratch"
+
+
+def test_an_ordering_holds_only_when_every_seed_shows_it():
+    runs = {
+        "default": {0: {"DirAcc": 60.0, "FullAcc": 40.0}, 1: {"DirAcc": 50.0, "FullAcc": 30.0}},
+        "no_cot": {0: {"DirAcc": 55.0, "FullAcc": 35.0}, 1: {"DirAcc": 52.0, "FullAcc": 31.0}},
+    }
+    (o,) = check_orderings(runs)
+    assert o["worse"] == "no_cot" and o["diff_per_seed"] == [5.0, -2.0]
+    assert o["holds_on_mean"] and not o["holds_every_seed"]
+
+
+def test_unknown_rows_are_an_error():
+    with pytest.raises(ValueError, match="vlm_ablation.rows"):
+        VLMAblationConfig(rows=["default", "no_vision"])
+
+
+def test_two_rows_train_and_score_on_the_same_val_samples(vlm_data, tmp_path):
+    budget = VLMAblationConfig(rows=["default", "no_stage1"], seeds=[0], stage1_steps=1, stage2_steps=1)
+    cfg = VLMConfig(batch_size=4, max_cot_tokens=8, decode_batch_size=8)
+    rec = run_ablation(cfg, budget, vlm_data["samples"], vlm_data["cot"], vlm_data["crops"], tmp_path)
+    rows = rec["rows"]
+    assert set(rows) == {"default", "no_stage1"} and rec["recipe"] == "from_scratch"
+    assert {r["seeds"]["0"]["n"] for r in rows.values()} == {rec["budget"]["val_samples"]} != {0}
+    assert all(0 <= r["DirAcc"] <= 100 and r["seeds"]["0"]["cot"] for r in rows.values())
+    assert rec["orderings"][0]["claim"].startswith("stage 1") and list(tmp_path.iterdir()) == []
