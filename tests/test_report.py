@@ -235,7 +235,7 @@ def test_the_vlm_section_shows_the_recipe_the_cot_quality_and_the_ablation_besid
     (m / "vlm_ablation.json").write_text(json.dumps(ab))
     html = build_report(m, p, tmp_path / "index.html", "t").read_text()
     vlm = html[html.index('<section id="vlm">') :]
-    assert "<b>from_scratch</b>" in vlm and "<td class=\"\">60.0</td>" in vlm  # recipe, DirAcc with CoT
+    assert "<b>from_scratch</b>" in vlm and '<td class="">60.0</td>' in vlm  # recipe, DirAcc with CoT
     assert "75.0" in vlm and "12.5" in vlm  # validator pass, looping share; agreement missing -> "–"
     assert "84.5 / 70.2" in vlm and "89.2 / 76.7" in vlm  # the paper's no-CoT and default rows
     assert "+5.0, -1.0" in vlm and "on the mean only" in vlm  # an ordering one seed contradicts
