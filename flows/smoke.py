@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -34,6 +35,7 @@ from pathlib import Path
 import yaml
 
 from refineany3d.config import Params
+from refineany3d.io.atomic import atomic_write_json
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "params_smoke.yaml"
@@ -187,11 +189,52 @@ def scratch_env(dest: Path) -> dict[str, str]:
     return env
 
 
+def dvc_command(*args: str) -> list[str]:
+    exe = Path(sys.executable).parent / "dvc"
+    return [str(exe) if exe.exists() else "dvc", *args]
+
+
 def dvc(dest: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     """`dvc ARGS` in the scratch (the venv's dvc)."""
-    exe = Path(sys.executable).parent / "dvc"
-    cmd = [str(exe) if exe.exists() else "dvc", *args]
-    return subprocess.run(cmd, cwd=dest, env=scratch_env(dest), check=check)
+    return subprocess.run(dvc_command(*args), cwd=dest, env=scratch_env(dest), check=check)
+
+
+STAGE_START = re.compile(rb"Running stage '([A-Za-z0-9_@.-]+)'")
+
+
+def timed_repro(dest: Path, targets: list[str]) -> tuple[int, dict[str, float]]:
+    """`dvc repro TARGETS` in the scratch, timed per stage (timed_run)."""
+    return timed_run(dvc_command("repro", *targets), dest, scratch_env(dest))
+
+
+def timed_run(cmd: list[str], cwd: Path, env: dict | None = None) -> tuple[int, dict[str, float]]:
+    """Run `cmd` with its output passed through as it comes (progress bars included); returns (exit
+    code, seconds per stage that ran), timed from one "Running stage 'X'" line to the next."""
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    times: dict[str, float] = {}
+    current, since, tail = None, time.perf_counter(), b""
+    while chunk := os.read(proc.stdout.fileno(), 65536):
+        sys.stdout.buffer.write(chunk)
+        sys.stdout.buffer.flush()
+        tail, last = tail + chunk, 0
+        for m in STAGE_START.finditer(tail):
+            now = time.perf_counter()
+            if current is not None:
+                times[current] = round(now - since, 1)
+            current, since, last = m.group(1).decode(), now, m.end()
+        tail = tail[last:]
+        tail = tail[tail.rfind(b"\n") + 1 :][-4096:]  # a partial line waits for its end
+    rc = proc.wait()
+    if current is not None:
+        times[current] = round(time.perf_counter() - since, 1)
+    return rc, times
+
+
+def times_line(times: dict[str, float], top: int = 8) -> str:
+    """The slowest stages, e.g. 'train_decision 131 s, evaluate_closed_set 96 s, ...'."""
+    slow = sorted(times.items(), key=lambda kv: -kv[1])[:top]
+    rest = sum(times.values()) - sum(t for _, t in slow)
+    return ", ".join(f"{k} {t:.0f} s" for k, t in slow) + (f", {len(times) - top} more {rest:.0f} s" if rest else "")
 
 
 # ---------------------------------------------------------------- checks
@@ -232,8 +275,9 @@ def run_smoke(
     t0 = time.perf_counter()
     dest = prepare(scratch, profile, fresh)
     t1 = time.perf_counter()
-    rc = dvc(dest, "repro", *(targets or []), check=False).returncode
+    rc, times = timed_repro(dest, targets or [])
     t2 = time.perf_counter()
+    atomic_write_json(dest / "stage_times.json", times, indent=1)
     if rc != 0:
         raise SystemExit(f"smoke: `dvc repro` failed in {dest} (exit {rc}); rerun `make smoke` to resume")
     problems = [] if targets else check_metrics(dest)
@@ -244,6 +288,7 @@ def run_smoke(
         "prepare_s": round(t1 - t0, 2),
         "repro_s": round(t2 - t1, 2),
         "metrics_files": 0 if targets else len(metrics_files(dest)),
+        "stage_times": times,
     }
 
 
@@ -263,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         f"smoke: dvc repro in {s['repro_s']:.1f} s (+{s['prepare_s']:.1f} s sync), "
         f"{s['metrics_files']} metrics files present and parsed -> {s['scratch']}"
     )
+    if s["stage_times"]:
+        print(f"smoke: slowest stages: {times_line(s['stage_times'])} ({s['scratch']}/stage_times.json)")
     return 0
 
 

@@ -41,3 +41,23 @@ def test_the_demo_profile_extends_the_smoke_profile():
     assert demo["decision"]["epochs"] > smoke["decision"]["epochs"]
     assert demo["vlm"]["stage1"]["max_steps"] == smoke["vlm"]["stage1"]["max_steps"]  # from the smoke profile
     assert "extends" not in demo
+
+
+def test_a_run_is_timed_per_stage_and_its_output_passes_through(tmp_path, capfd):
+    import sys
+
+    from flows.smoke import times_line, timed_run
+
+    script = (
+        "import sys, time\n"
+        "for name, t in (('data', 0.3), ('train_decision', 0.6)):\n"
+        "    print(f\"Running stage '{name}':\", flush=True)\n"
+        "    sys.stdout.write('bar 50%\\r'); sys.stdout.flush(); time.sleep(t)\n"
+        "print('Stage \\'export\\' didn\\'t change, skipping')\n"
+        "sys.exit(3)\n"
+    )
+    rc, times = timed_run([sys.executable, "-c", script], tmp_path)
+    assert rc == 3 and list(times) == ["data", "train_decision"]  # only stages that ran
+    assert 0.25 <= times["data"] < times["train_decision"] and times["train_decision"] >= 0.55
+    assert "bar 50%\r" in capfd.readouterr().out  # progress bars pass through unbuffered
+    assert times_line(times, top=1).startswith("train_decision 1 s, 1 more")
