@@ -46,7 +46,7 @@ def test_the_demo_profile_extends_the_smoke_profile():
 def test_a_run_is_timed_per_stage_and_its_output_passes_through(tmp_path, capfd):
     import sys
 
-    from flows.smoke import times_line, timed_run
+    from flows.smoke import timed_run, times_line
 
     script = (
         "import sys, time\n"
