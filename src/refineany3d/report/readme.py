@@ -157,6 +157,35 @@ def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     return out
 
 
+def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
+    """The tiny VLM's recipe, val accuracy with the CoT and its quality; the ablation's orderings."""
+    if s2 is None:
+        return ["* Tiny VLM: metrics/vlm_stage2.json is missing."]
+    ev = (s2.get("eval") or {}).get("with_cot") or {}
+    q = ev.get("cot_quality") or {}
+    head = (
+        f"* Tiny VLM ({s2.get('recipe') or 'paper'} recipe, {s2.get('steps')} stage-2 steps, `metrics/vlm_stage2.json`)"
+    )
+    out = [
+        f"{head}: val DirAcc / FullAcc with CoT {pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} "
+        f"(n {ev.get('n')}); its CoT: {pct(q.get('distinct_sentence_share'))} % distinct sentences, "
+        f"{pct(q.get('repetitive_share'))} % looping, {pct(q.get('validator_pass_rate'))} % pass the validator, "
+        f"{pct(q.get('agreement_rate'))} % agree with the Action."
+    ]
+    if ab:
+        held = [o["claim"] for o in ab["orderings"] if o["holds_every_seed"]]
+        out.append(
+            f"* Ablation at tiny scale (`metrics/vlm_ablation.json`, {ab['budget']['stage2_steps']} steps x "
+            f"seeds {ab['budget']['seeds']}): {len(held)} of the paper's {len(ab['orderings'])} orderings hold on "
+            f"every seed" + (f" ({'; '.join(held)})." if held else ".")
+        )
+    return out
+
+
+def pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
 def results_block(metrics: Path) -> str:
     lines = (
         closed_set_lines(load(metrics, "closed_set.json"))
@@ -165,6 +194,7 @@ def results_block(metrics: Path) -> str:
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
+        + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )
     return "\n".join(lines)
