@@ -35,3 +35,11 @@ experiments:
     - gated:models/decision.onnx
     - geometric
   optional: []
+
+refine3d:
+  backends:                        # the demo's Refine3D table: the CNN, its geometric and trivial baselines, the tiny VLM
+    - models/decision.onnx         # (the full run adds the int8 and torch copies of the CNN and the random baseline)
+    - geometric
+    - always-ok
+    - vlm-nocot:models/refiner
+    - vlm:models/refiner

@@ -163,9 +163,8 @@ def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
         return ["* Tiny VLM: metrics/vlm_stage2.json is missing."]
     ev = (s2.get("eval") or {}).get("with_cot") or {}
     q = ev.get("cot_quality") or {}
-    head = (
-        f"* Tiny VLM ({s2.get('recipe') or 'paper'} recipe, {s2.get('steps')} stage-2 steps, `metrics/vlm_stage2.json`)"
-    )
+    recipe = s2.get("recipe") or "unrecorded"
+    head = f"* Tiny VLM ({recipe} recipe, {s2.get('steps')} stage-2 steps, `metrics/vlm_stage2.json`)"
     out = [
         f"{head}: val DirAcc / FullAcc with CoT {pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} "
         f"(n {ev.get('n')}); its CoT: {pct(q.get('distinct_sentence_share'))} % distinct sentences, "

@@ -74,7 +74,7 @@ def ablation_table(ab: dict) -> str:
 def vlm_section(s2: dict | None, ab: dict | None) -> str:
     if s2 is None:
         return missing("metrics/vlm_stage2.json")
-    recipe = s2.get("recipe") or "paper"
+    recipe = s2.get("recipe") or "not recorded in this metrics file (see the run folder's run.json)"
     head = (
         f"<p>{esc(s2.get('label', ''))}. Recipe: <b>{esc(recipe)}</b> (vlm.recipe; the tiny model's "
         "from-scratch recipe trains the vision tower at lr 3e-4 on 128 px crops, docs/scaling.md). Stage 2: "
