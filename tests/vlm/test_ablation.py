@@ -38,8 +38,9 @@ def test_each_row_changes_one_choice_of_the_resolved_recipe_on_the_same_budget(r
         "no_cot": {"use_cot", "infer_use_cot"},
         "vision_frozen": {"stage2.unfreeze_vision"},
     }[row]
-    assert diff == expected
-    assert changed["stage2.max_steps"] == 2 and changed["recipe"] == "from_scratch"
+    assert diff - {k for k in diff if k.startswith("from_scratch.")} == expected
+    again = flat(row_config(VLMConfig(), row, 0, BUDGET).resolved())  # training resolves the recipe again
+    assert again == changed and again["stage2.max_steps"] == 2 and again["recipe"] == "from_scratch"
 
 
 def test_an_ordering_holds_only_when_every_seed_shows_it():
@@ -65,4 +66,5 @@ def test_two_rows_train_and_score_on_the_same_val_samples(vlm_data, tmp_path):
     assert set(rows) == {"default", "no_stage1"} and rec["recipe"] == "from_scratch"
     assert {r["seeds"]["0"]["n"] for r in rows.values()} == {rec["budget"]["val_samples"]} != {0}
     assert all(0 <= r["DirAcc"] <= 100 and r["seeds"]["0"]["cot"] for r in rows.values())
+    assert {r["seeds"]["0"]["steps"] for r in rows.values()} == {1}  # the budget, not the recipe's epochs
     assert rec["orderings"][0]["claim"].startswith("stage 1") and list(tmp_path.iterdir()) == []

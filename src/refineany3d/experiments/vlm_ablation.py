@@ -61,18 +61,29 @@ def row_config(base: VLMConfig, row: str, seed: int, budget: VLMAblationConfig) 
     cfg = base.resolved()
     s1 = replace(cfg.stage1, max_steps=budget.stage1_steps, epochs=100.0)
     s2 = replace(cfg.stage2, max_steps=budget.stage2_steps, epochs=100.0)
-    cfg = replace(cfg, seed=seed, stage1=s1, stage2=s2, eval_max_samples=budget.eval_samples)
+    cfg = replace(cfg, seed=seed, eval_max_samples=budget.eval_samples)
     change = {
         "default": {},
         "plain_text": {"token_scheme": "plain"},
         "joint_tokens": {"token_scheme": "joint"},
         "init_random": {"token_init": "random"},
         "init_anchor": {"token_init": "anchor"},
-        "no_stage1": {"stage1": replace(s1, skip=True)},
+        "no_stage1": {},
         "no_cot": {"use_cot": False, "infer_use_cot": False},
-        "vision_frozen": {"stage2": replace(s2, unfreeze_vision=False)},
+        "vision_frozen": {},
     }[row]
-    return replace(cfg, **change)
+    s1 = replace(s1, skip=True) if row == "no_stage1" else s1
+    s2 = replace(s2, unfreeze_vision=False) if row == "vision_frozen" else s2
+    return with_stages(replace(cfg, **change), s1, s2)
+
+
+def with_stages(cfg: VLMConfig, s1, s2) -> VLMConfig:
+    """cfg with these stage settings, in the recipe section it resolves to as well (training resolves
+    the recipe again, and must find the same stages)."""
+    cfg = replace(cfg, stage1=s1, stage2=s2)
+    if cfg.recipe == "from_scratch":
+        cfg = replace(cfg, from_scratch=replace(cfg.from_scratch, stage1=s1, stage2=s2))
+    return cfg
 
 
 def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: list[str]) -> dict:
@@ -100,6 +111,7 @@ def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: li
         "DirAcc": round(100 * row["dir_acc"], 2),
         "FullAcc": round(100 * row["full_acc"], 2),
         "n": row["n"],
+        "steps": s2.get("steps"),
         "loss_last": (s2.get("losses") or [None])[-1],
         "train_s": round(train_s, 1),
         "cot": bool(cfg.infer_use_cot),
