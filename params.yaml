@@ -295,8 +295,8 @@ vlm_ablation:
   rows: [default, plain_text, joint_tokens, init_random, init_anchor, no_stage1, no_cot, vision_frozen]
   seeds: [0, 1]
   stage1_steps: 20
-  stage2_steps: 250                # x batch 8 = 2,000 samples per row (the full model trains on 2 x 17,304)
-  eval_samples: 96                 # the same stratified val samples for every row
+  stage2_steps: 120                # x batch 8 = 960 samples per row (the full model trains on 2 x 17,304 and stays at chance)
+  eval_samples: 64                 # the same stratified val samples for every row
 
 flows:
   # Prefect orchestration (flows/pipeline.py, docs/orchestration.md); no DVC stage reads this

@@ -767,9 +767,9 @@ class VLMAblationConfig:
     """One training per seed and row (model init, token init, data order)."""
     stage1_steps: int = 20
     """Stage 1 optimiser steps of every row (0 = the recipe's epochs)."""
-    stage2_steps: int = 250
+    stage2_steps: int = 120
     """Stage 2 optimiser steps of every row: the fixed budget (batch vlm.batch_size)."""
-    eval_samples: int = 96
+    eval_samples: int = 64
     """Stratified val samples every row is scored on (the same ones; 0 = all)."""
 
     def __post_init__(self) -> None:
