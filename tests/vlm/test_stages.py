@@ -15,6 +15,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[2]
 
 VLM = {
+    "recipe": "paper",  # the stages given below, not the tiny model's from-scratch defaults
     "batch_size": 4,
     "max_cot_tokens": 8,
     "eval_max_samples": 9,
