@@ -173,10 +173,12 @@ def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
     ]
     if ab:
         held = [o["claim"] for o in ab["orderings"] if o["holds_every_seed"]]
+        dirs = [r["DirAcc"] for r in ab["rows"].values()]
         out.append(
             f"* Ablation at tiny scale (`metrics/vlm_ablation.json`, {ab['budget']['stage2_steps']} steps x "
-            f"seeds {ab['budget']['seeds']}): {len(held)} of the paper's {len(ab['orderings'])} orderings hold on "
-            f"every seed" + (f" ({'; '.join(held)})." if held else ".")
+            f"seeds {ab['budget']['seeds']}, n {ab['budget']['val_samples']} val samples): the rows' DirAcc "
+            f"{min(dirs)}-{max(dirs)} (chance 33.3); {len(held)} of the paper's {len(ab['orderings'])} orderings "
+            f"hold on every seed" + (f" ({'; '.join(held)})." if held else ".")
         )
     return out
 
