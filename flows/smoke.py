@@ -190,13 +190,9 @@ def scratch_env(dest: Path) -> dict[str, str]:
 
 
 def dvc_command(*args: str) -> list[str]:
+    """`dvc ARGS` with the venv's dvc (else the one on PATH)."""
     exe = Path(sys.executable).parent / "dvc"
     return [str(exe) if exe.exists() else "dvc", *args]
-
-
-def dvc(dest: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    """`dvc ARGS` in the scratch (the venv's dvc)."""
-    return subprocess.run(dvc_command(*args), cwd=dest, env=scratch_env(dest), check=check)
 
 
 STAGE_START = re.compile(rb"Running stage '([A-Za-z0-9_@.-]+)'")

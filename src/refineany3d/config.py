@@ -741,6 +741,14 @@ class VLMConfig:
         r = self.from_scratch
         return replace(self, recipe=name, stage1=r.stage1, stage2=r.stage2, max_pixels=r.max_pixels)
 
+    def with_stages(self, stage1: VLMStage1Config, stage2: VLMStage2Config) -> VLMConfig:
+        """This config with other stage settings, written where its recipe takes them from (the
+        from_scratch section too when it resolves to from_scratch), so that resolving it (again) keeps them."""
+        cfg = replace(self, stage1=stage1, stage2=stage2)
+        if self.recipe_name() == "from_scratch":
+            cfg = replace(cfg, from_scratch=replace(self.from_scratch, stage1=stage1, stage2=stage2))
+        return cfg
+
 
 ABLATION_ROWS = (
     "default",

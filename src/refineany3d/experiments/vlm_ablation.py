@@ -74,16 +74,7 @@ def row_config(base: VLMConfig, row: str, seed: int, budget: VLMAblationConfig) 
     }[row]
     s1 = replace(s1, skip=True) if row == "no_stage1" else s1
     s2 = replace(s2, unfreeze_vision=False) if row == "vision_frozen" else s2
-    return with_stages(replace(cfg, **change), s1, s2)
-
-
-def with_stages(cfg: VLMConfig, s1, s2) -> VLMConfig:
-    """cfg with these stage settings, in the recipe section it resolves to as well (training resolves
-    the recipe again, and must find the same stages)."""
-    cfg = replace(cfg, stage1=s1, stage2=s2)
-    if cfg.recipe == "from_scratch":
-        cfg = replace(cfg, from_scratch=replace(cfg.from_scratch, stage1=s1, stage2=s2))
-    return cfg
+    return replace(cfg, **change).with_stages(s1, s2)
 
 
 def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: list[str]) -> dict:

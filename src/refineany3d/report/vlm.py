@@ -43,7 +43,7 @@ def ablation_table(ab: dict) -> str:
                 f"<b>{esc(name)}</b>",
                 f"{num(r['DirAcc'])} ± {num(r['DirAcc_sd'])}",
                 f"{num(r['FullAcc'])} ± {num(r['FullAcc_sd'])}",
-                " / ".join(num(s[k]) for s in r["seeds"].values() for k in ("DirAcc",)),
+                " / ".join(num(s["DirAcc"]) for s in r["seeds"].values()),
                 f"{paper[0]} / {paper[1]}" if paper else "–",
             ]
         )

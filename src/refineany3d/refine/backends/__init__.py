@@ -38,7 +38,9 @@ register_backend("gated", "refineany3d.refine.backends.gated:make_gated")
 register_backend("fusion", "refineany3d.refine.backends.fusion:make_fusion")
 register_backend("regressor", "refineany3d.refine.backends.fusion:make_regressor")
 register_backend("gainhead", "refineany3d.refine.gainhead:make_gain_head")
-register_backend("ground", "refineany3d.refine.backends.overlay:make_ground_overlay")
+register_backend(
+    "ground", "refineany3d.refine.backends.overlay:make_ground_overlay", inner_spec=lambda t: t.partition(",")[2]
+)
 
 __all__ = [
     "AlwaysOkDecider",

@@ -29,12 +29,18 @@ class BackendError(RefineAny3DError, ValueError):
     """An unknown backend spec."""
 
 
-def register_backend(name: str, factory: Union[Factory, str]) -> None:
+INNER_SPECS: dict[str, Callable[[str], str]] = {}  # wrapper name -> its argument's inner backend spec
+
+
+def register_backend(name: str, factory: Union[Factory, str], inner_spec: Callable[[str], str] | None = None) -> None:
     """Add a backend under a name the CLI and stages accept: a callable, or "package.module:function"
-    imported when the name is first used."""
+    imported when the name is first used. A wrapper whose argument is not just a model path names
+    the backend it wraps with `inner_spec(argument) -> spec` (so spec_model_path finds its model)."""
     if name in BACKENDS:
         raise ValueError(f"backend {name!r} is already registered")
     BACKENDS[name] = factory
+    if inner_spec is not None:
+        INNER_SPECS[name] = inner_spec
 
 
 def factory_of(name: str) -> Factory:
@@ -64,12 +70,12 @@ def has_prefix(spec: str) -> bool:
 
 
 def spec_model_path(spec: str) -> Path:
-    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner; a
-    wrapper's inner model for 'ground:FUSION,SPEC' (the overlay, backends.overlay)."""
+    """The model file or folder a spec names: 'vlm-nocot:models/refiner' -> models/refiner; for a
+    wrapper registered with `inner_spec`, the model of the backend it wraps."""
     if not has_prefix(spec):
         return Path(spec)
     name, target = spec.split(":", 1)
-    return spec_model_path(target.partition(",")[2]) if name == "ground" else Path(target)
+    return spec_model_path(INNER_SPECS[name](target)) if name in INNER_SPECS else Path(target)
 
 
 def make_decider(spec: str, threads: int = 2, seed: int = 0) -> Decider:
