@@ -226,6 +226,166 @@ stages:
     metrics:
       - metrics/cot_stats.json:
           cache: false
+  filter_real:
+    cmd: python -m stages.filter --params params.yaml --sources real_training --out data/real/annotations.parquet --rejects data/real/rejects.parquet --metrics metrics/retention_real.json
+    deps:
+      - stages/filter.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/io
+      - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - data/kitti
+      - ../shared/data/real/kitti_tiny101
+    params:
+      - real_training.sources
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+    outs:
+      - data/real/annotations.parquet
+      - data/real/rejects.parquet
+      - metrics/retention_real.md:
+          cache: false
+    metrics:
+      - metrics/retention_real.json:
+          cache: false
+    plots:
+      - metrics/retention_real.csv:
+          cache: false
+          x: dataset
+          y: pct
+  semantic_filter_real:
+    cmd: python -m stages.semantic_filter --params params.yaml --annotations data/real/annotations.parquet --judged data/real/judged.parquet --rejects data/real/rejects_semantic.parquet --metrics metrics/retention_semantic_real.json --run data/real/semantic_run.json --examples plots/semantic_examples_real.png --geometric-retention metrics/retention_real.json
+    deps:
+      - stages/semantic_filter.py
+      - src/refineany3d/curation/semantic.py
+      - src/refineany3d/curation/judges
+      - src/refineany3d/render.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/io/responses.py
+      - data/real/annotations.parquet
+      - ../shared/data/real/kitti_tiny101
+      - metrics/retention_real.json
+    params:
+      - semantic_filter.backend
+      - semantic_filter.base_url
+      - semantic_filter.model
+      - semantic_filter.structured_output
+      - semantic_filter.checkpoint
+      - semantic_filter.dtype
+      - semantic_filter.malformed_retries
+      - semantic_filter.max_tokens
+      - semantic_filter.temperature
+      - semantic_filter.examples
+    outs:
+      - data/real/judged.parquet
+      - data/real/rejects_semantic.parquet
+      - data/real/semantic_run.json
+      - metrics/retention_semantic_real.md:
+          cache: false
+    metrics:
+      - metrics/retention_semantic_real.json:
+          cache: false
+    plots:
+      - plots/semantic_examples_real.png:
+          cache: false
+  perturb_real:
+    cmd: python -m stages.perturb --params params.yaml --input data/real/judged.parquet --crops data/real/crops --out data/real/samples.parquet --rejects data/real/rejects_perturb.parquet --metrics metrics/perturb_distribution_real.json --plot plots/perturb_examples_real.png
+    deps:
+      - stages/perturb.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/synth/presets.py
+      - data/real/judged.parquet
+      - ../shared/data/real/kitti_tiny101
+    params:
+      - perturb.seed
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.jpeg_quality
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+      - perturb.shard_size
+      - perturb.workers
+      - perturb.render_samples
+      - perturb.contact_sheet_objects
+    outs:
+      - data/real/crops
+      - data/real/samples.parquet
+      - data/real/rejects_perturb.parquet
+    metrics:
+      - metrics/perturb_distribution_real.json:
+          cache: false
+    plots:
+      - plots/perturb_examples_real.png:
+          cache: false
+  cot_real:
+    cmd: python -m stages.cot --params params.yaml --samples data/real/samples.parquet --crops data/real/crops --out data/real/cot.parquet --rejects data/real/rejects_cot.parquet --metrics metrics/cot_stats_real.json --run data/real/cot_run.json --cache data/real/cache/cot
+    deps:
+      - stages/cot.py
+      - src/refineany3d/curation/cot
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/io/responses.py
+      - data/real/samples.parquet
+      - data/real/crops
+    params:
+      - cot.backend
+      - cot.seed
+      - cot.framing_weights
+      - cot.recall_skip
+      - cot.max_attempts
+      - cot.captioner.base_url
+      - cot.captioner.model
+      - cot.captioner.temperature
+      - cot.captioner.max_tokens
+      - cot.composer.base_url
+      - cot.composer.model
+      - cot.composer.temperature
+      - cot.composer.max_tokens
+    outs:
+      - data/real/cot.parquet
+      - data/real/rejects_cot.parquet
+      - data/real/cot_run.json
+    metrics:
+      - metrics/cot_stats_real.json:
+          cache: false
   train_decision:
     cmd: python -m stages.train_decision --params params.yaml --samples data/samples.parquet --crops data/crops --out models/decision
     deps:
@@ -285,6 +445,66 @@ stages:
       - models/decision.int8.onnx
     metrics:
       - metrics/export.json:
+          cache: false
+  train_real:
+    cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
+    deps:
+      - stages/train_real.py
+      - src/refineany3d/experiments/real_training.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/decision
+      - src/refineany3d/refine
+      - src/refineany3d/config.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/iou.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/samples.parquet
+      - data/crops
+      - data/real/samples.parquet
+      - data/real/crops
+      - data/kitti
+      - data/omni3d
+      - models/decision.onnx
+    params:
+      - decision
+      - perturb
+      - filter
+      - refine3d.splits
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.threads
+      - real_training
+    outs:
+      - models/real_training
+    metrics:
+      - metrics/real_training.json:
           cache: false
   detect:
     cmd: python -m stages.detect --params params.yaml --model models/detector --out data/detections --metrics metrics/detector.json
@@ -1520,6 +1740,7 @@ stages:
       - metrics/refine.json
       - metrics/vlm_stage2.json
       - metrics/vlm_ablation.json
+      - metrics/real_training.json
       - plots/gallery
       - plots/refine_kitti
     params:

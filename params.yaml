@@ -147,6 +147,8 @@ decision:
     color_jitter: 0.2              # saturation / contrast / brightness x U(0.8, 1.2)
     crop_jitter: 0.0               # zoom / shift the fixed crop by up to this before drawing (0.04 cost ~9 DirAcc)
     blur_prob: 0.2                 # down-and-up resample of the crop (small objects)
+    noise_sd: 0.0                  # sensor noise sd U(0, x) * 255 before the wireframe (sim-to-real; train_real variants)
+    jpeg_prob: 0.0                 # JPEG round trip at quality U(20, 80) before the wireframe (sim-to-real)
 
 export:
   opset: 18
@@ -459,6 +461,22 @@ coupled:
   strength: 1.0                    # residual scale (0 = depth-only samples)
   seed: 0
   epochs: null                     # null = decision.epochs (the same recipe)
+
+real_training:
+  # Training on real annotations (stages filter_real -> semantic_filter_real -> perturb_real ->
+  # cot_real -> train_real; docs/custom_data.md): the same curation stages as the synthetic data,
+  # then a decision model trained on synthetic + real samples against its synthetic-only twin.
+  sources:                         # Omni3D JSONs with their image roots (the KITTI conversion writes one)
+    - {dataset: data/kitti/kitti_tiny101_train.json, image_root: ../shared/data/real/kitti_tiny101}   # frames 000000-000034
+  test:                            # held-out real frames both twins are scored on (never a training frame)
+    - {dataset: data/kitti/kitti_tiny101_test.json, image_root: ../shared/data/real/kitti_tiny101}    # frames 000035-000049
+  real_share: 0.25                 # share of the mixed model's samples per epoch drawn from the real rows
+  samples_per_epoch: 8000          # training samples per epoch of BOTH twins: the equal budget
+  epochs: 2
+  seeds: [0, 1]
+  standard_max_objects: 200        # synthetic Standard objects the twins are also scored on (seeded)
+  variants:                        # sim-to-real candidates: synthetic-only twins with decision.augment overrides
+    sim2real_aug: {noise_sd: 0.03, jpeg_prob: 0.5}   # sensor noise + JPEG artefacts on the crop
 
 report:
   title: RefineAny3D on the embedded synthetic benchmark

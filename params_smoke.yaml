@@ -72,3 +72,9 @@ vlm_ablation:
   stage1_steps: 1
   stage2_steps: 2
   eval_samples: 4
+
+real_training:
+  samples_per_epoch: 128
+  epochs: 1
+  seeds: [0]
+  standard_max_objects: 8

@@ -64,7 +64,9 @@ from refineany3d.config import FlowsConfig, Params
 
 REMOTE_STAGES = (
     "semantic_filter",
+    "semantic_filter_real",
     "cot",
+    "cot_real",
     "evaluate_refine3d",
     "evaluate_closed_set",
     "evaluate_autolabel",

@@ -5,6 +5,9 @@ with .md and .csv renderings beside it).
 
     python -m stages.filter [--params params.yaml] --out data/annotations.parquet
                             --rejects data/rejects.parquet --metrics metrics/retention_geometric.json
+
+`--sources real_training` filters the datasets of params `real_training.sources` instead (each
+JSON with its own image root; the thresholds stay `filter.*`): stage `filter_real`.
 """
 
 from __future__ import annotations
@@ -22,9 +25,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--rejects", type=Path, required=True)
     ap.add_argument("--metrics", type=Path, required=True)
+    ap.add_argument(
+        "--sources",
+        choices=["filter", "real_training"],
+        default="filter",
+        help="params section whose datasets are filtered (filter.inputs, or real_training.sources)",
+    )
     args = ap.parse_args()
-    cfg = Params.from_yaml(args.params).filter
-    res = run_filter(cfg, args.out, args.rejects, args.metrics)
+    p = Params.from_yaml(args.params)
+    sources = p.real_training.sources if args.sources == "real_training" else None
+    res = run_filter(p.filter, args.out, args.rejects, args.metrics, sources=sources)
     tot = res.retention["total"]
     print(
         f"filter: {len(res.retention['inputs'])} files, {tot['raw']} annotations -> {tot['after_geometric']} kept "

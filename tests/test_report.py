@@ -239,3 +239,45 @@ def test_the_vlm_section_shows_the_recipe_the_cot_quality_and_the_ablation_besid
     assert "75.0" in vlm and "12.5" in vlm  # validator pass, looping share; agreement missing -> "–"
     assert "84.5 / 70.2" in vlm and "89.2 / 76.7" in vlm  # the paper's no-CoT and default rows
     assert "+5.0, -1.0" in vlm and "on the mean only" in vlm  # an ordering one seed contradicts
+
+
+def test_the_real_training_section_shows_both_twins_and_the_per_seed_verdict(tmp_path):
+    from refineany3d.experiments.real_training import summarize, verdict
+
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    head = {"real_test": {"DirAcc": 70.0, "FullAcc": 50.0}, "standard": {"DirAcc": 88.0, "FullAcc": 75.0}}
+    better = {"real_test": {"DirAcc": 80.0, "FullAcc": 60.0}, "standard": {"DirAcc": 87.5, "FullAcc": 74.0}}
+    rows = {"geometric": head, "synthetic_seed0": head, "mixed_seed0": better}
+    paired = {
+        "mixed": {
+            "0": {
+                "real_test": {"delta": 10.0, "lo": 2.0, "hi": 18.0, "objects": 23},
+                "standard": {"delta": -0.5, "lo": -2.0, "hi": 1.0, "objects": 200},
+            }
+        }
+    }
+    rt = {
+        "note": "CNN decision models (the CPU STAND-IN for the VLM)",
+        "budget": {"epochs": 2, "samples_per_epoch": 8000, "real_share": 0.25},
+        "sources": [{"dataset": "data/kitti/kitti_tiny101_train.json", "image_root": "x"}],
+        "accounting": {
+            "real_test": {"objects": 23, "samples": 207},
+            "standard": {"objects": 500, "scored_objects": 200},
+        },
+        "rows": rows,
+        "summary": summarize(rows, [0], ["synthetic", "mixed"]),
+        "paired_minus_synthetic_DirAcc": paired,
+        "verdicts": {"mixed": verdict(paired["mixed"])},
+        "variants": {"sim2real_aug": {"noise_sd": 0.03}},
+    }
+    (m / "real_training.json").write_text(json.dumps(rt))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    sec = html[html.index('<section id="real-training">') :]
+    assert "80.0 / 60.0" in sec and "88.0 / 75.0" in sec  # mixed on real, synthetic twin on Standard
+    assert "+10.0 [+2.0, +18.0]" in sec and "gain on every seed" in sec
+    assert "STAND-IN" in sec and "kitti_tiny101_train.json" in sec and "noise_sd" in sec
+    from refineany3d.report.readme import real_training_lines
+
+    line = real_training_lines(rt)[0]
+    assert "synthetic-only 70.0" in line and "mixed 80.0 (vs synthetic: seed 0 +10.00 [+2.00, +18.00]" in line

@@ -281,9 +281,15 @@ class DecisionAugmentConfig:
     DirAcc points in a measured dev run."""
     blur_prob: float = 0.2
     """Probability of a down-and-up resample (a low-resolution object) of the crop."""
+    noise_sd: float = 0.0
+    """Sensor noise (sim-to-real): Gaussian pixel noise of sd U(0, noise_sd) x 255 added to the crop
+    before the wireframe is drawn (the wireframe stays clean, as at inference). 0 = off."""
+    jpeg_prob: float = 0.0
+    """Probability of a JPEG round trip of the crop at quality U(20, 80) before the wireframe is drawn
+    (the compression artefacts of real photos). 0 = off."""
 
     def __post_init__(self) -> None:
-        for name in ("color_jitter", "crop_jitter", "blur_prob"):
+        for name in ("color_jitter", "crop_jitter", "blur_prob", "noise_sd", "jpeg_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"decision.augment.{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -1287,6 +1293,54 @@ class GainHeadConfig:
 
 
 @dataclass
+class RealTrainingConfig:
+    """Training on real annotations next to the synthetic data (stages `filter_real` ...
+    `train_real`; refineany3d.experiments.real_training): any Omni3D-format JSONs (the KITTI
+    conversion gives one) run through the same filter, semantic filter, perturb and CoT stages as
+    the synthetic data, then a decision model trained on the mix is compared with its
+    synthetic-only twin (same budget, same seed) on held-out real frames."""
+
+    sources: list[dict] = field(
+        default_factory=lambda: [
+            {"dataset": "data/kitti/kitti_tiny101_train.json", "image_root": "../shared/data/real/kitti_tiny101"}
+        ]
+    )
+    """Real training datasets: [{dataset: Omni3D JSON, image_root: folder its file_paths are relative to}]."""
+    test: list[dict] = field(
+        default_factory=lambda: [
+            {"dataset": "data/kitti/kitti_tiny101_test.json", "image_root": "../shared/data/real/kitti_tiny101"}
+        ]
+    )
+    """Held-out real frames both twins are scored on (Refine3D protocol); never a training frame."""
+    real_share: float = 0.25
+    """Share of the mixed model's training samples per epoch drawn (with replacement) from the real rows."""
+    samples_per_epoch: int = 8000
+    """Training samples per epoch of BOTH twins (the synthetic-only twin: all synthetic): the equal budget."""
+    epochs: int = 2
+    """Epochs of both twins."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    """One pair of twins per seed (init, data order, synthetic subset, augmentation)."""
+    standard_max_objects: int = 200
+    """Objects of the synthetic Refine3D Standard split the twins are also scored on (seeded; 0 = all)."""
+    variants: dict[str, dict] = field(default_factory=lambda: {"sim2real_aug": {"noise_sd": 0.03, "jpeg_prob": 0.5}})
+    """Sim-to-real candidates: name -> decision.augment overrides; each a synthetic-only twin at the same budget."""
+
+    def __post_init__(self) -> None:
+        for what, entries in (("sources", self.sources), ("test", self.test)):
+            if not entries or any(not isinstance(e, dict) or {"dataset", "image_root"} - set(e) for e in entries):
+                raise ValueError(f"real_training.{what}: need a list of {{dataset, image_root}}, got {entries}")
+        if not 0.0 < self.real_share < 1.0:
+            raise ValueError(f"real_training.real_share must be in (0, 1), got {self.real_share}")
+        known = {f.name for f in fields(DecisionAugmentConfig)}
+        for name, over in self.variants.items():
+            if name in ("synthetic", "mixed") or not isinstance(over, dict) or set(over) - known:
+                raise ValueError(f"real_training.variants.{name}: a new name -> decision.augment keys {sorted(known)}")
+            DecisionAugmentConfig(**over)  # its values validate
+        if self.samples_per_epoch < 1 or self.epochs < 1 or not self.seeds or self.standard_max_objects < 0:
+            raise ValueError("real_training: need samples_per_epoch, epochs >= 1, seeds, standard_max_objects >= 0")
+
+
+@dataclass
 class Params:
     """All sections of params.yaml."""
 
@@ -1309,6 +1363,7 @@ class Params:
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
+    real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     flows: FlowsConfig = field(default_factory=FlowsConfig)
     autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)

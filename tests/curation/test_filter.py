@@ -293,3 +293,78 @@ def test_real_kitti_frames_flatten_and_account_for_every_record(kitti_roots, tmp
     assert "valid3D" in reasons  # DontCare rows
     kept = res.kept.to_pylist()
     assert all(r["footprint_w"] >= 32 and r["footprint_h"] >= 32 and r["visibility"] >= 0.8 for r in kept)
+
+
+def test_sources_give_each_dataset_its_own_image_root(tiny_omni3d, kitti_roots, tmp_path):
+    """A real source beside the synthetic files: one table, each row keeps its own image root,
+    records in = kept + rejected per source, and the retention table has a row per dataset."""
+    from refineany3d.io import kitti_root_to_omni3d, save_omni3d
+
+    root, kroot = tiny_omni3d["root"], kitti_roots["pr653"]
+    ds = kitti_root_to_omni3d(kroot, name="my_kitti")
+    kjson = save_omni3d(ds, tmp_path / "my_kitti.json")
+    sources = [
+        {"dataset": str(root / "Omni3D" / "*_train.json"), "image_root": str(root)},
+        {"dataset": str(root / "Omni3D" / "*_val.json"), "image_root": str(root)},
+        {"dataset": str(kjson), "image_root": str(kroot)},
+    ]
+    res = run_filter(
+        FilterConfig(),
+        tmp_path / "a.parquet",
+        tmp_path / "r.parquet",
+        tmp_path / "m.json",
+        progress=False,
+        sources=sources,
+    )
+    rows = res.kept.to_pylist()
+    assert {r["image_root"] for r in rows if r["dataset"] == "my_kitti"} == {str(kroot)}
+    assert {r["image_root"] for r in rows if r["dataset"] != "my_kitti"} == {str(root)}
+    assert all((Path(r["image_root"]) / r["file_path"]).is_file() for r in rows)
+    ret = {d["dataset"]: d for d in res.retention["datasets"]}
+    assert ret["my_kitti"]["raw"] == len(ds.annotations)
+    assert res.retention["total"]["raw"] == 17 + len(ds.annotations)
+    assert res.kept.num_rows + res.rejects.num_rows == res.retention["total"]["raw"] + 1  # + the missing image
+    assert {r["split"] for r in rows if r["dataset"] == "my_kitti"} == {"train"}  # KITTI's "training" folder
+
+
+@pytest.mark.parametrize(
+    "info, split",
+    [
+        ({"split": "train"}, "train"),
+        ({"split": "Train"}, "train"),
+        ({"split": "training"}, "train"),
+        ({"split": "training", "partition": "test"}, "test"),
+        ({"split": "Val"}, "val"),
+        ({}, ""),
+    ],
+)
+def test_split_names_follow_partition_then_split(info, split):
+    from refineany3d.curation.filter import split_name
+
+    assert split_name(info) == split
+
+
+def test_stage_cli_filters_the_real_training_sources(kitti_roots, tmp_path):
+    from refineany3d.io import kitti_root_to_omni3d, save_omni3d
+
+    kroot = kitti_roots["pr653"]
+    kjson = save_omni3d(kitti_root_to_omni3d(kroot, name="my_kitti"), tmp_path / "my_kitti.json")
+    params = {"real_training": {"sources": [{"dataset": str(kjson), "image_root": str(kroot)}]}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    args = [
+        "--params",
+        str(tmp_path / "params.yaml"),
+        "--sources",
+        "real_training",
+        "--out",
+        str(tmp_path / "a.parquet"),
+        "--rejects",
+        str(tmp_path / "r.parquet"),
+        "--metrics",
+        str(tmp_path / "ret.json"),
+    ]
+    out = subprocess.run(
+        [sys.executable, "-m", "stages.filter", *args], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert "1 files" in out.stdout
+    assert [d["dataset"] for d in json.loads((tmp_path / "ret.json").read_text())["datasets"]] == ["my_kitti"]

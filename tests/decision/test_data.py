@@ -1,5 +1,8 @@
 """Training samples: read from the perturb stage's table, rendered with the shared render function."""
 
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -16,7 +19,7 @@ def test_read_samples_keeps_every_row_and_valid_targets(kitti_samples):
     assert len(t) == kitti_samples["n"] > 100
     assert set(np.unique(t.slot)) == set(range(9))
     assert np.all((t.direction == 0) == (t.magnitude == -1))
-    assert len(read_samples(kitti_samples["samples"], kitti_samples["crops"], splits=["train"])) == 0
+    assert len(read_samples(kitti_samples["samples"], kitti_samples["crops"], splits=["val"])) == 0  # all "train"
 
 
 def test_unaugmented_render_is_the_perturb_stage_render(kitti_samples):
@@ -92,3 +95,33 @@ def test_redrawn_perturbation_keeps_slot_target_and_ray(kitti_samples):
         assert target_action(r) == SLOTS[t.slot[i]].action
         np.testing.assert_allclose(box.center / box.depth, gt.center / gt.depth, atol=1e-12)
         np.testing.assert_allclose(t.box(i).depth - gt.depth, t.r[i] * gt.s_obj, atol=1e-9)
+
+
+def test_concat_tables_keeps_each_sources_crops_and_ids_apart(kitti_samples, monkeypatch):
+    from refineany3d.decision.data import concat_tables
+
+    a = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    monkeypatch.chdir(kitti_samples["crops"].parent)  # the extra table's crops root given relative, as in dvc.yaml
+    b = read_samples(kitti_samples["samples"], Path(kitti_samples["crops"].name))
+    c = concat_tables(a, b)
+    assert len(c) == len(a) + len(b) and c.root == a.root
+    assert set(c.ann_id[: len(a)]).isdisjoint(c.ann_id[len(a) :])  # no object on both sides of a split
+    assert all(Path(p).is_absolute() and Path(p).is_file() for p in c.crop_path[len(a) :])
+    assert all(c.crop_file(i).is_file() for i in range(len(c)))
+    np.testing.assert_array_equal(c.center[len(a) :], b.center)
+
+
+def test_sim_to_real_degradations_change_the_crop_not_the_wireframe_geometry(kitti_samples):
+    from refineany3d.decision.data import add_noise, jpeg_roundtrip
+
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    crop = cv2.imread(str(t.crop_file(0)))
+    rng = np.random.default_rng(0)
+    noisy, jpg = add_noise(crop, rng, 0.05), jpeg_roundtrip(crop, rng)
+    assert noisy.shape == jpg.shape == crop.shape and noisy.dtype == jpg.dtype == np.uint8
+    assert 0 < np.abs(noisy.astype(int) - crop).mean() < 0.05 * 255 and np.abs(jpg.astype(int) - crop).mean() > 0
+    off = DecisionAugmentConfig()  # defaults off: the default's augmentation stream is unchanged
+    on = DecisionAugmentConfig(noise_sd=0.05, jpeg_prob=1.0)
+    a, b, c = (render_row(t, 0, aug, np.random.default_rng(1)) for aug in (off, off, on))
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a.astype(int) - c).mean() > 0

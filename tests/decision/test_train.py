@@ -31,7 +31,7 @@ def test_run_folder_records_params_git_and_history(trained_model):
 
 
 def test_recorded_val_scores_match_the_torch_backend(trained_model):
-    t = read_samples(trained_model["samples"], trained_model["crops"], ["training"])
+    t = read_samples(trained_model["samples"], trained_model["crops"], ["train"])
     _, va = split_by_annotation(t.ann_id, TINY["val_fraction"], 0)
     val = t.subset(va)
     dummy = dict(box=None, K=None, transform=None)
@@ -46,9 +46,23 @@ def test_recorded_val_scores_match_the_torch_backend(trained_model):
 def test_training_needs_samples_of_the_splits(kitti_samples, tmp_path):
     with pytest.raises(DataError, match="no samples of splits"):
         train_decision(
-            DecisionConfig(**{**TINY, "splits": ["train"]}),
+            DecisionConfig(**{**TINY, "splits": ["val"]}),
             kitti_samples["samples"],
             tmp_path,
             kitti_samples["crops"],
             progress=False,
         )
+
+
+def test_mix_in_gives_the_extra_rows_their_share_at_an_unchanged_budget(kitti_samples):
+    from refineany3d.decision.train import mix_in
+
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    tr, _ = split_by_annotation(t.ann_id, 0.3, 0)
+    mixed, rows = mix_in(t, tr, t, 0.25, seed=0)
+    n_extra = int(round(0.25 * len(tr)))
+    assert len(rows) == len(tr)  # the epoch length (the budget) does not change
+    assert int((rows >= len(t)).sum()) == n_extra and rows.max() < len(mixed)
+    assert set(rows[rows < len(t)].tolist()) <= set(tr.tolist())  # no validation row leaks in
+    again = mix_in(t, tr, t, 0.25, seed=0)[1]
+    np.testing.assert_array_equal(rows, again)

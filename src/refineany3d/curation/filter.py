@@ -266,6 +266,16 @@ def flatten_dataset(ds: Omni3DDataset, raw_index: np.ndarray, source: str, image
         return _flatten(ds, raw_index, source, image_root)
 
 
+SPLIT_ALIASES = {"training": "train", "validation": "val", "testing": "test"}
+
+
+def split_name(info: dict) -> str:
+    """The split a record trains or tests in: info.partition (the KITTI conversion's fixed part of a
+    root) else info.split, lower-cased, KITTI / Omni3D spellings mapped (Train, training -> train)."""
+    name = str(info.get("partition") or info.get("split", "")).lower()
+    return SPLIT_ALIASES.get(name, name)
+
+
 def _flatten(ds: Omni3DDataset, raw_index: np.ndarray, source: str, image_root: str) -> dict[str, np.ndarray]:
     anns, images = ds.annotations, ds.images
     n = len(anns)
@@ -279,7 +289,7 @@ def _flatten(ds: Omni3DDataset, raw_index: np.ndarray, source: str, image_root: 
         "ann_id": ann_id,
         "image_id": image_id,
         "dataset": np.full(n, dataset_name(ds), dtype=object),
-        "split": np.full(n, str(info.get("split", "")), dtype=object),
+        "split": np.full(n, split_name(info), dtype=object),
         "source_file": np.full(n, source, dtype=object),
         "image_root": np.full(n, image_root, dtype=object),
         "file_path": np.array([im["file_path"] for im in images] + [""], dtype=object)[ii],
@@ -644,10 +654,24 @@ def resolve_inputs(patterns: list[str], base: str | Path = ".") -> list[Path]:
 
 def filter_files(files: list[Path], image_root: str | Path, cfg: FilterConfig, progress: bool = False) -> FilterResult:
     """Read each dataset JSON (bad records become rejects) and apply the geometric filter."""
+    return filter_pairs([(f, image_root) for f in files], cfg, progress)
+
+
+def filter_pairs(pairs: list[tuple[Path, str | Path]], cfg: FilterConfig, progress: bool = False) -> FilterResult:
+    """filter_files for (dataset JSON, its own image root) pairs: several sources in one table."""
     from tqdm import tqdm
 
-    parts = [load_file(f, image_root) for f in tqdm(files, desc="filter: read", unit="file", disable=not progress)]
-    return filter_columns(parts, cfg)
+    bar = tqdm(pairs, desc="filter: read", unit="file", disable=not progress)
+    return filter_columns([load_file(f, root) for f, root in bar], cfg)
+
+
+def resolve_sources(sources: list[dict], base: str | Path = ".") -> list[tuple[Path, str]]:
+    """[{dataset: glob, image_root}] -> (file, image root) pairs, roots relative to base unless absolute."""
+    pairs: list[tuple[Path, str]] = []
+    for src in sources:
+        root = src["image_root"] if Path(src["image_root"]).is_absolute() else str(Path(base) / src["image_root"])
+        pairs += [(f, root) for f in resolve_inputs([src["dataset"]], base) if (f, root) not in pairs]
+    return pairs
 
 
 def retention_markdown(ret: dict) -> str:
@@ -673,12 +697,16 @@ def run_filter(
     metrics_out: str | Path,
     base: str | Path = ".",
     progress: bool = True,
+    sources: list[dict] | None = None,
 ) -> FilterResult:
-    """The DVC stage: resolve filter.inputs, filter, write annotations / rejects / retention (.json/.md/.csv)."""
-    files = resolve_inputs(cfg.inputs, base)
-    root = cfg.image_root if Path(cfg.image_root).is_absolute() else str(Path(base) / cfg.image_root)
-    result = filter_files(files, root, cfg, progress=progress)
-    result.retention["inputs"] = [source_name(f, root) for f in files]
+    """The DVC stage: resolve filter.inputs (or `sources`: [{dataset, image_root}], each JSON with
+    its own image root, e.g. params real_training.sources), filter, write annotations / rejects /
+    retention (.json/.md/.csv)."""
+    if sources is None:
+        sources = [{"dataset": pat, "image_root": cfg.image_root} for pat in cfg.inputs]
+    pairs = resolve_sources(sources, base)
+    result = filter_pairs(pairs, cfg, progress=progress)
+    result.retention["inputs"] = [source_name(f, root) for f, root in pairs]
     result.retention["thresholds"] = {k: v for k, v in vars(cfg).items() if k not in ("inputs", "image_root")}
     write_parquet(result.kept, out)
     write_parquet(result.rejects, rejects_out)
@@ -698,6 +726,8 @@ __all__ = [
     "FilterResult",
     "filter_columns",
     "filter_files",
+    "filter_pairs",
+    "resolve_sources",
     "first_failing_rule",
     "flatten_dataset",
     "load_file",

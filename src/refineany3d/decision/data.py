@@ -139,6 +139,18 @@ def read_samples(
     return table
 
 
+def concat_tables(base: SampleTable, extra: SampleTable) -> SampleTable:
+    """base's rows, then extra's (another samples table, e.g. real annotations' samples): extra's crop
+    paths made absolute (they belong to its own crops folder) and its ann ids shifted past base's,
+    so an object of one source never shares an id (and a train / val side) with one of the other."""
+    shift = int(base.ann_id.max()) + 1 if len(base) else 0
+    moved = extra.subset(np.arange(len(extra)))
+    moved.crop_path = np.asarray([str(extra.crop_file(i).absolute()) for i in range(len(extra))], dtype=object)
+    moved.ann_id = extra.ann_id + shift
+    arrays = {k: np.concatenate([v, getattr(moved, k)]) for k, v in vars(base).items() if isinstance(v, np.ndarray)}
+    return SampleTable(**arrays, root=base.root, source=f"{base.source} + {extra.source}")
+
+
 def _matrix(values: list, width: int) -> np.ndarray:
     return np.asarray(values, dtype=np.float64).reshape(-1, width)
 
@@ -206,6 +218,18 @@ def degrade(crop: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.resize(small, (s, s), interpolation=cv2.INTER_LINEAR)
 
 
+def add_noise(crop: np.ndarray, rng: np.random.Generator, max_sd: float) -> np.ndarray:
+    """Gaussian pixel noise of sd U(0, max_sd) x 255 (uint8, saturating): a real sensor's grain."""
+    sd = rng.uniform(0.0, max_sd) * 255.0
+    return np.clip(crop.astype(np.float32) + rng.normal(0.0, sd, crop.shape), 0, 255).astype(np.uint8)
+
+
+def jpeg_roundtrip(crop: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Encode and decode as JPEG at quality U(20, 80): the blocking and ringing of real photos."""
+    ok, buf = cv2.imencode(".jpg", crop, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(20, 81))])
+    return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if ok else crop
+
+
 def color_jitter(crop: np.ndarray, rng: np.random.Generator, amount: float) -> np.ndarray:
     """Saturation, contrast (about the mean) and brightness scaled by U(1 - a, 1 + a) each (uint8, saturating)."""
     sat, con, bri = rng.uniform(1 - amount, 1 + amount, size=3)
@@ -244,6 +268,10 @@ def render_row(
             crop = degrade(crop, rng)
         if aug.color_jitter > 0:
             crop = color_jitter(crop, rng, aug.color_jitter)
+        if aug.noise_sd > 0:  # draws only when on: the default's augmentation stream stays as it was
+            crop = add_noise(crop, rng, aug.noise_sd)
+        if aug.jpeg_prob > 0 and rng.random() < aug.jpeg_prob:
+            crop = jpeg_roundtrip(crop, rng)
     img = render_sample(crop, transform, box, t.K[i].reshape(3, 3))
     if aug is not None and rng is not None and aug.hflip and rng.random() < 0.5:
         img = np.ascontiguousarray(img[:, ::-1])
@@ -284,9 +312,12 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "RenderedSamples",
     "SampleTable",
+    "add_noise",
     "color_jitter",
+    "concat_tables",
     "degrade",
     "jitter_crop",
+    "jpeg_roundtrip",
     "load_crop",
     "read_samples",
     "render_row",

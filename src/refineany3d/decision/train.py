@@ -32,7 +32,7 @@ from ..eval.decisions import first_step_metrics
 from ..io.atomic import atomic_write_json
 from ..provenance import git_revision
 from ..render import PAPER_CROP, CropSpec
-from .data import RenderedSamples, SampleTable, read_samples, split_by_annotation
+from .data import RenderedSamples, SampleTable, concat_tables, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 
 WARMUP_FRACTION = 0.05
@@ -188,6 +188,17 @@ def prepare(cfg: DecisionConfig, samples: Path, crops_root: Path | None) -> tupl
     return table, tr, va
 
 
+def mix_in(table: SampleTable, tr: np.ndarray, extra: SampleTable, share: float, seed: int):
+    """Append extra's rows to table and give them `share` of the len(tr) training rows: a seeded
+    (1 - share) subset of tr stays, the rest is drawn from extra's rows with replacement (each
+    draw re-rendered with its own augmentation). The epoch length, and so the budget, is unchanged."""
+    rng = np.random.default_rng([seed, 1])
+    n_extra = int(round(share * len(tr)))
+    keep = rng.choice(tr, len(tr) - n_extra, replace=False)
+    drawn = len(table) + rng.choice(len(extra), n_extra, replace=True)
+    return concat_tables(table, extra), np.sort(np.concatenate([keep, drawn]))
+
+
 def train_decision(
     cfg: DecisionConfig,
     samples: str | Path,
@@ -195,15 +206,21 @@ def train_decision(
     crops_root: str | Path | None = None,
     progress: bool = True,
     crop: CropSpec = PAPER_CROP,
+    extra: SampleTable | None = None,
+    extra_share: float = 0.0,
 ) -> dict:
     """Train, keep the best validation epoch, write out_dir/{decision.pt, run.json}; returns run.json.
     `crop` is how the samples' crops were cut (params perturb.crop_size / crop_margin): recorded in
-    the checkpoint, so that inference cuts the same crops (refineany3d.render.crop_of)."""
+    the checkpoint, so that inference cuts the same crops (refineany3d.render.crop_of). `extra`
+    (e.g. real annotations' samples) takes `extra_share` of every epoch's training rows (mix_in);
+    validation stays on `samples`' held-out objects, so a twin without `extra` selects alike."""
     t_start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     samples, out_dir = Path(samples), Path(out_dir)
     table, tr, va = prepare(cfg, samples, Path(crops_root) if crops_root else None)
+    if extra is not None and len(extra):
+        table, tr = mix_in(table, tr, extra, extra_share, cfg.seed)
     arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch, cfg.coords, cfg.global_pool)
     model = DecisionCNN(arch)
     train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed)
@@ -244,6 +261,9 @@ def train_decision(
         best = {**best, **evaluate(model, val_ds, val_dl), "calibration": cal}
     run = run_record(cfg, samples, table, tr, va, arch, history, best, time.perf_counter() - t_start)
     run["crop"] = crop.to_dict()
+    if extra is not None:
+        n_extra = int((tr >= len(table) - len(extra)).sum())
+        run["extra"] = {"source": extra.source, "share": extra_share, "train_rows": n_extra}
     save_checkpoint(
         model,
         out_dir / "decision.pt",

@@ -254,9 +254,12 @@ def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCac
     return out
 
 
-def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progress: bool = False) -> dict:
+def score_backend(
+    ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progress: bool = False, keep_first: bool = False
+) -> dict:
     """Run the loop on every sample, `chunk` samples (their crops) at a time: first-step metrics,
-    DepthErr, per-slot accuracy, timing."""
+    DepthErr, per-slot accuracy, timing; with keep_first, also every sample's first action
+    (`first_actions`, for paired comparisons)."""
     from tqdm import tqdm
 
     from ..refine.loop import refine_objects
@@ -284,6 +287,8 @@ def score_backend(ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progre
     m["per_class"] = per_class_accuracy(ts, first)
     m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0
     m["seconds"] = round(seconds, 2)
+    if keep_first:
+        m["first_actions"] = first
     return m
 
 

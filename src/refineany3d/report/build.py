@@ -23,6 +23,7 @@ from pathlib import Path
 from ..io.atomic import atomic_write_text
 from . import figures
 from .html import esc, img, load, missing, num, section, table
+from .real import real_training_section
 from .vlm import vlm_section
 
 SECTIONS = (
@@ -39,6 +40,7 @@ SECTIONS = (
     "refine",
     "oracle",
     "refine3d",
+    "real-training",
     "vlm",
     "gallery",
 )
@@ -813,6 +815,10 @@ def build_report(
         ),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
+        "real-training": (
+            "Training on real annotations: mixed vs synthetic-only",
+            real_training_section(load(m, "real_training.json")),
+        ),
         "vlm": (
             "The tiny VLM: recipe, CoT, ablations",
             vlm_section(load(m, "vlm_stage2.json"), load(m, "vlm_ablation.json")),

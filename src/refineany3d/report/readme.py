@@ -183,6 +183,41 @@ def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
     return out
 
 
+def real_training_lines(rt: dict | None) -> list[str]:
+    """The synthetic-only, mixed (synthetic + real annotations) and sim-to-real variant decision
+    models on held-out real frames, each twin against the synthetic-only one."""
+    if rt is None:
+        return ["* Training on real annotations: metrics/real_training.json is missing."]
+    s, b = rt["summary"], rt["budget"]
+
+    def mean(twin: str, split: str) -> float:
+        return s[twin][split]["DirAcc"]["mean"]
+
+    def cis(twin: str) -> str:
+        per = rt["paired_minus_synthetic_DirAcc"][twin]
+        return ", ".join(
+            f"seed {k} {signed(c['delta'])} [{signed(c['lo'])}, {signed(c['hi'])}]"
+            for k, c in ((k, v["real_test"]) for k, v in per.items())
+        )
+
+    refs = ", ".join(
+        f"{name} {r['real_test']['DirAcc']} / {r['real_test']['FullAcc']}"
+        for name, r in rt["rows"].items()
+        if "_seed" not in name
+    )
+    twins = "; ".join(
+        f"{t} {mean(t, 'real_test')} (vs synthetic: {cis(t)}; {rt['verdicts'][t]}; Standard {mean(t, 'standard')})"
+        for t in rt["verdicts"]
+    )
+    n = rt["accounting"]["real_test"]["objects"]
+    return [
+        f"* Training on real annotations (`metrics/real_training.json`, CNN stand-in twins, {b['epochs']} x "
+        f"{b['samples_per_epoch']} samples, {100 * b['real_share']:.0f} % real in the mixed one): held-out real "
+        f"frames ({n} objects), DirAcc mean over seeds: synthetic-only {mean('synthetic', 'real_test')} (Standard "
+        f"{mean('synthetic', 'standard')}); {twins}. References on the same real samples (DirAcc / FullAcc): {refs}."
+    ]
+
+
 def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
@@ -195,6 +230,7 @@ def results_block(metrics: Path) -> str:
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
+        + real_training_lines(load(metrics, "real_training.json"))
         + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )
