@@ -30,10 +30,17 @@ def main() -> None:
     args = ap.parse_args()
     paths = {k: getattr(args, k) for k in ("samples", "crops", "real_samples", "real_crops", "reference")}
     res = run_real_training(Params.from_yaml(args.params), paths, args.out, args.metrics)
-    syn, mix = (res["summary"][t]["real_test"]["DirAcc"]["mean"] for t in ("synthetic", "mixed"))
-    print(
-        f"train_real (CNN stand-in): real test DirAcc synthetic {syn:.1f} vs mixed {mix:.1f} "
-        f"(mean of {len(res['runs']) // 2} seeds): {res['verdict']}; {res['seconds']:.0f} s -> {args.metrics}"
+    print(summary_line(res, args.metrics))
+
+
+def summary_line(res: dict, metrics: Path) -> str:
+    """The stage's one-line summary: every twin's mean real-test DirAcc and its verdict."""
+    s = res["summary"]
+    twins = ", ".join(f"{t} {s[t]['real_test']['DirAcc']['mean']:.1f} ({v})" for t, v in res["verdicts"].items())
+    return (
+        f"train_real (CNN stand-in): real test DirAcc, mean of {len(res['paired_minus_synthetic_DirAcc']['mixed'])} "
+        f"seeds: synthetic {s['synthetic']['real_test']['DirAcc']['mean']:.1f}, {twins}; "
+        f"{res['seconds']:.0f} s -> {metrics}"
     )
 
 

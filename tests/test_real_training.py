@@ -55,6 +55,9 @@ def test_twins_share_the_budget_and_the_test_objects(samples, tmp_path):
     assert ci["lo"] <= ci["delta"] <= ci["hi"] and ci["objects"] == res["accounting"]["real_test"]["objects"]
     assert res["accounting"]["standard"]["scored_objects"] == 2
     assert (tmp_path / "models" / "mixed_seed0" / "decision.pt").is_file()
+    from stages.train_real import summary_line
+
+    assert summary_line(res, tmp_path / "m.json").startswith("train_real (CNN stand-in): real test DirAcc, mean of 1")
 
 
 def test_a_gain_counts_only_when_every_seed_shows_it():
