@@ -478,6 +478,18 @@ real_training:
   variants:                        # sim-to-real candidates: synthetic-only twins with decision.augment overrides
     sim2real_aug: {noise_sd: 0.03, jpeg_prob: 0.5}   # sensor noise + JPEG artefacts on the crop
 
+heldout:
+  # The held-out real check (stage evaluate_heldout): nuScenes frames never tuned on, scored once.
+  nuscenes_info: ../shared/data/real/mmdetection3d/demo/data/nuscenes/n015-2018-07-24-11-22-45+0800.pkl
+  backends:                        # a model path that does not exist is skipped and reported
+    - models/decision.onnx
+    - models/real_training/synthetic_seed0
+    - models/real_training/synthetic_seed1
+    - models/real_training/mixed_seed0
+    - models/real_training/mixed_seed1
+    - geometric
+    - always-ok
+
 report:
   title: RefineAny3D on the embedded synthetic benchmark
   max_categories: 30               # bars in the per-category AP chart

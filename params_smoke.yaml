@@ -78,3 +78,6 @@ real_training:
   epochs: 1
   seeds: [0]
   standard_max_objects: 8
+
+heldout:
+  backends: [models/real_training/mixed_seed0, geometric]   # the smoke's train_real has seed 0 only

@@ -272,6 +272,11 @@ def test_the_real_training_section_shows_both_twins_and_the_per_seed_verdict(tmp
         "variants": {"sim2real_aug": {"noise_sd": 0.03}},
     }
     (m / "real_training.json").write_text(json.dumps(rt))
+    nus = {
+        "geometric": {"DirAcc": 99.8, "FullAcc": 99.8, "n": 522},
+        "models/decision.onnx": {"DirAcc": 65.9, "FullAcc": 42.9, "n": 522},
+    }
+    (m / "heldout.json").write_text(json.dumps({"accounting": {"objects": 58}, "rows": {"nuscenes": nus}}))
     html = build_report(m, p, tmp_path / "index.html", "t").read_text()
     sec = html[html.index('<section id="real-training">') :]
     assert "80.0 / 60.0" in sec and "88.0 / 75.0" in sec  # mixed on real, synthetic twin on Standard
@@ -280,4 +285,8 @@ def test_the_real_training_section_shows_both_twins_and_the_per_seed_verdict(tmp
     from refineany3d.report.readme import real_training_lines
 
     line = real_training_lines(rt)[0]
+    from refineany3d.report.readme import heldout_lines
+
+    assert ">65.9<" in sec and ">42.9<" in sec and "an oracle, not a comparison" in sec
+    assert "decision.onnx 65.9 / 42.9" in heldout_lines(json.loads((m / "heldout.json").read_text()))[0]
     assert "synthetic-only 70.0" in line and "mixed 80.0 (vs synthetic: seed 0 +10.00 [+2.00, +18.00]" in line

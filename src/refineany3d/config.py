@@ -1341,6 +1341,31 @@ class RealTrainingConfig:
 
 
 @dataclass
+class HeldoutConfig:
+    """The held-out real check (stage evaluate_heldout; refineany3d.experiments.heldout): frames
+    never tuned on, scored once at the end with the Refine3D protocol."""
+
+    nuscenes_info: str = "../shared/data/real/mmdetection3d/demo/data/nuscenes/n015-2018-07-24-11-22-45+0800.pkl"
+    """mmdetection3d nuScenes info file (info_version 1.1, cam_instances); its images lie beside it."""
+    backends: list[str] = field(
+        default_factory=lambda: [
+            "models/decision.onnx",
+            "models/real_training/synthetic_seed0",
+            "models/real_training/synthetic_seed1",
+            "models/real_training/mixed_seed0",
+            "models/real_training/mixed_seed1",
+            "geometric",
+            "always-ok",
+        ]
+    )
+    """Backends scored (a model path that does not exist is skipped and reported)."""
+
+    def __post_init__(self) -> None:
+        if not self.backends:
+            raise ValueError("heldout.backends must not be empty")
+
+
+@dataclass
 class Params:
     """All sections of params.yaml."""
 
@@ -1364,6 +1389,7 @@ class Params:
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
     real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)
+    heldout: HeldoutConfig = field(default_factory=HeldoutConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     flows: FlowsConfig = field(default_factory=FlowsConfig)
     autolabel_job: AutolabelJobConfig = field(default_factory=AutolabelJobConfig)

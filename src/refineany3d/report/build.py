@@ -817,7 +817,7 @@ def build_report(
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
         "real-training": (
             "Training on real annotations: mixed vs synthetic-only",
-            real_training_section(load(m, "real_training.json")),
+            real_training_section(load(m, "real_training.json"), load(m, "heldout.json")),
         ),
         "vlm": (
             "The tiny VLM: recipe, CoT, ablations",

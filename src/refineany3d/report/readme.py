@@ -218,6 +218,19 @@ def real_training_lines(rt: dict | None) -> list[str]:
     ]
 
 
+def heldout_lines(ho: dict | None) -> list[str]:
+    """The held-out real check: every backend on the nuScenes frames, scored once."""
+    if ho is None:
+        return ["* Held-out real check: metrics/heldout.json is missing."]
+    rows = ho["rows"]["nuscenes"]
+    cells = ", ".join(f"{Path(k).name} {v['DirAcc']} / {v['FullAcc']}" for k, v in rows.items())
+    return [
+        f"* Held-out real check (`metrics/heldout.json`, nuScenes, {ho['accounting']['objects']} objects, scored once, "
+        f"never tuned on; DirAcc / FullAcc): {cells}. nuScenes has no hand-drawn 2D boxes, so geometric fitting is "
+        "handed the GT box's own projection here: an oracle, not a comparison."
+    ]
+
+
 def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
@@ -231,6 +244,7 @@ def results_block(metrics: Path) -> str:
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
         + real_training_lines(load(metrics, "real_training.json"))
+        + heldout_lines(load(metrics, "heldout.json"))
         + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )

@@ -37,7 +37,21 @@ def paired_table(rt: dict) -> str:
     return table(header, rows, left=2) + table(["twin", "verdict on the real test frames"], verdicts)
 
 
-def real_training_section(rt: dict | None) -> str:
+def heldout_table(ho: dict | None) -> str:
+    if ho is None:
+        return missing("metrics/heldout.json")
+    rows = [
+        [f"<b>{esc(k)}</b>", one(v["DirAcc"]), one(v["FullAcc"]), esc(v["n"])]
+        for k, v in ho["rows"]["nuscenes"].items()
+    ]
+    return (
+        f"<h3>Held-out real check: nuScenes ({esc(ho['accounting']['objects'])} objects), scored once</h3>"
+        "<p>Never tuned on. nuScenes has no hand-drawn 2D boxes, so geometric fitting is handed the GT box's own "
+        "projection here: an oracle, not a comparison.</p>" + table(["backend", "DirAcc", "FullAcc", "n"], rows)
+    )
+
+
+def real_training_section(rt: dict | None, ho: dict | None = None) -> str:
     if rt is None:
         return missing("metrics/real_training.json")
     b, acc = rt["budget"], rt["accounting"]
@@ -53,7 +67,7 @@ def real_training_section(rt: dict | None) -> str:
         + twins_table(rt)
         + "<p>Each twin minus the synthetic-only twin of the same seed: paired object bootstrap (95 % CI); a "
         "gain counts only where every seed's CI is above 0. Variants (synthetic only, sim-to-real "
-        f"augmentation): {esc(rt.get('variants', {}))}.</p>" + paired_table(rt)
+        f"augmentation): {esc(rt.get('variants', {}))}.</p>" + paired_table(rt) + heldout_table(ho)
     )
 
 
