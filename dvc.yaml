@@ -506,6 +506,67 @@ stages:
     metrics:
       - metrics/real_training.json:
           cache: false
+  evaluate_real_twins:
+    cmd: python -m stages.evaluate_real_twins --params params.yaml --models models/real_training --metrics metrics/real_training_synthetic.json
+    deps:
+      - stages/evaluate_real_twins.py
+      - src/refineany3d/experiments/real_training.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/iou.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/omni3d
+      - models/real_training
+    params:
+      - filter
+      - perturb
+      - refine3d.splits
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.threads
+      - real_training.standard_max_objects
+    metrics:
+      - metrics/real_training_synthetic.json:
+          cache: false
   evaluate_heldout:
     cmd: python -m stages.evaluate_heldout --params params.yaml --out data/heldout/nuscenes.json --metrics metrics/heldout.json
     deps:

@@ -55,7 +55,13 @@ def test_twins_share_the_budget_and_the_test_objects(samples, tmp_path):
     assert ci["lo"] <= ci["delta"] <= ci["hi"] and ci["objects"] == res["accounting"]["real_test"]["objects"]
     assert res["accounting"]["standard"]["scored_objects"] == 2
     assert (tmp_path / "models" / "mixed_seed0" / "decision.pt").is_file()
+    from refineany3d.experiments.real_training import run_twin_splits
     from stages.train_real import summary_line
+
+    ts = run_twin_splits(tiny_params(samples), tmp_path / "models", tmp_path / "t.json", splits=("standard",))
+    assert set(ts["rows"]) == {"synthetic_seed0", "mixed_seed0", "sim2real_aug_seed0"}
+    assert set(ts["paired_minus_synthetic_DirAcc"]) == {"mixed", "sim2real_aug"}
+    assert ts["paired_minus_synthetic_DirAcc"]["mixed"]["0"]["standard"]["objects"] == 2
 
     assert summary_line(res, tmp_path / "m.json").startswith("train_real (CNN stand-in): real test DirAcc, mean of 1")
 

@@ -198,4 +198,38 @@ def run_real_training(p: Params, paths: dict, out_dir: str | Path, metrics: str 
     return result
 
 
-__all__ = ["run_real_training", "train_twins"]
+def run_twin_splits(
+    p: Params, models_dir: str | Path, metrics: str | Path, splits: tuple[str, ...] = ("novel_category", "novel_camera")
+) -> dict:
+    """Stage `evaluate_real_twins`: the twins of train_real on the other synthetic Refine3D splits
+    (seeded subsets of real_training.standard_max_objects objects), each against the synthetic twin
+    of its seed, so that a gain on real frames cannot hide a loss there."""
+    rt, r3, models_dir = p.real_training, p.refine3d, Path(models_dir)
+    names = sorted(d.name for d in models_dir.iterdir() if (d / "decision.pt").is_file())
+    rows, per_obj, accounting = {}, {}, {}
+    for split in splits:
+        ts = build_test_set(r3.splits[split], p.filter, p.perturb, r3.seed)
+        ts = object_subset(ts, rt.standard_max_objects, r3.seed)
+        accounting[split] = ts.accounting
+        for name in names:
+            h, o = score(str(models_dir / name), {split: ts}, p)
+            rows.setdefault(name, {}).update(h)
+            per_obj.setdefault(name, {}).update(o)
+    paired = {name.rsplit("_seed", 1)[0]: {} for name in names if not name.startswith("synthetic_seed")}
+    for name in names:
+        twin, seed = name.rsplit("_seed", 1)
+        if twin in paired and f"synthetic_seed{seed}" in per_obj:
+            base = per_obj[f"synthetic_seed{seed}"]
+            paired[twin][seed] = {sp: paired_ci(base[sp], per_obj[name][sp], int(seed)) for sp in splits}
+    result = {
+        "experiment": "real_training_synthetic_splits",
+        "note": "the train_real twins (CNN STAND-IN for the VLM) on the other synthetic Refine3D splits",
+        "accounting": accounting,
+        "rows": rows,
+        "paired_minus_synthetic_DirAcc": paired,
+    }
+    atomic_write_json(Path(metrics), result, indent=2)
+    return result
+
+
+__all__ = ["run_real_training", "run_twin_splits", "train_twins"]

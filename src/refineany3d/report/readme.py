@@ -218,6 +218,26 @@ def real_training_lines(rt: dict | None) -> list[str]:
     ]
 
 
+def twin_splits_lines(ts: dict | None) -> list[str]:
+    """The train_real twins on the other synthetic splits, each against its seed's synthetic twin."""
+    if ts is None:
+        return [
+            "* The real-training twins on the other synthetic splits: metrics/real_training_synthetic.json is missing."
+        ]
+    parts = []
+    for twin, per_seed in ts["paired_minus_synthetic_DirAcc"].items():
+        for sp in next(iter(per_seed.values()), {}):
+            ds = ", ".join(
+                f"{signed(v[sp]['delta'])} [{signed(v[sp]['lo'])}, {signed(v[sp]['hi'])}]" for v in per_seed.values()
+            )
+            parts.append(f"{twin} {sp} {ds}")
+    n = {sp: a.get("scored_objects", a["objects"]) for sp, a in ts["accounting"].items()}
+    return [
+        f"* The same twins on the other synthetic splits (`metrics/real_training_synthetic.json`, objects {n}; "
+        f"DirAcc minus the synthetic twin, per seed): {'; '.join(parts)}."
+    ]
+
+
 def heldout_lines(ho: dict | None) -> list[str]:
     """The held-out real check: every backend on the nuScenes frames, scored once."""
     if ho is None:
@@ -244,6 +264,7 @@ def results_block(metrics: Path) -> str:
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
         + real_training_lines(load(metrics, "real_training.json"))
+        + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))
         + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
