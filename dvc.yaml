@@ -614,6 +614,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/io/convert.py
       - ../shared/data/real/mmdetection3d/demo/data/nuscenes
       - models/decision.onnx
       - models/real_training

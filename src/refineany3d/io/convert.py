@@ -211,13 +211,13 @@ def kitti_object_to_annotation(obj: KittiObject, camera: Camera, delta: np.ndarr
         valid3D=True,
         behind_camera=box.is_behind(),
         **box.to_json(),
-        bbox2D_proj=_box_or_unset(proj),
-        bbox2D_trunc=_box_or_unset(trunc),
+        bbox2D_proj=box_or_unset(proj),
+        bbox2D_trunc=box_or_unset(trunc),
     )
     return ann
 
 
-def _box_or_unset(b: np.ndarray | None) -> list[float]:
+def box_or_unset(b: np.ndarray | None) -> list[float]:
     return [-1.0] * 4 if b is None else [float(v) for v in b]
 
 

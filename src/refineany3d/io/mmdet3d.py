@@ -27,6 +27,7 @@ from ..errors import DataError, GeometryError
 from ..geometry.box import Box3D
 from ..geometry.camera import Camera
 from ..geometry.project import projected_envelope, truncated_envelope
+from .convert import box_or_unset
 from .kitti import rotation_y
 from .omni3d import Omni3DDataset
 
@@ -42,7 +43,6 @@ NUSCENES_TO_OMNI3D = {
     "traffic_cone": "traffic cone",
     "barrier": "barrier",
 }
-UNSET4 = [-1.0] * 4
 
 
 def read_info(path: Path) -> dict:
@@ -87,13 +87,12 @@ def instance_annotation(inst: dict, names: dict[int, str], camera: Camera, where
     except GeometryError as e:
         raise DataError(where, None, str(e)) from None
     proj, trunc = projected_envelope(box, camera), truncated_envelope(box, camera)
-    unset = UNSET4
     return {
         "category_id": category_id(name),
         "category_name": name,
-        "bbox2D_tight": unset,
-        "bbox2D_proj": unset if proj is None else [float(v) for v in proj],
-        "bbox2D_trunc": unset if trunc is None else [float(v) for v in trunc],
+        "bbox2D_tight": box_or_unset(None),
+        "bbox2D_proj": box_or_unset(proj),
+        "bbox2D_trunc": box_or_unset(trunc),
         "truncation": -1.0,
         "visibility": -1.0,
         "segmentation_pts": -1,
