@@ -406,6 +406,7 @@ stages:
       - src/refineany3d/io/kitti.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/decision/context.py
       - data/samples.parquet
       - data/crops
     params:
@@ -435,6 +436,7 @@ stages:
       - src/refineany3d/io/kitti.py
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/decision/context.py
       - models/decision
       - data/samples.parquet
       - data/crops
@@ -445,6 +447,39 @@ stages:
       - models/decision.int8.onnx
     metrics:
       - metrics/export.json:
+          cache: false
+  train_camaware:
+    cmd: python -m stages.train_camaware --params params.yaml --samples data/samples.parquet --crops data/crops --model models/decision_cam --onnx models/decision_cam.onnx --metrics metrics/camaware.json --twin models/decision/run.json
+    deps:
+      - stages/train_camaware.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/decision
+      - src/refineany3d/actions.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - data/samples.parquet
+      - data/crops
+      - models/decision
+    params:
+      - decision
+      - camaware
+      - export
+      - perturb.crop_size
+      - perturb.crop_margin
+    outs:
+      - models/decision_cam
+      - models/decision_cam.onnx
+    metrics:
+      - metrics/camaware.json:
           cache: false
   train_real:
     cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
@@ -554,6 +589,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - models/real_training
     params:
@@ -615,6 +651,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/io/convert.py
+      - src/refineany3d/decision/context.py
       - ../shared/data/real/mmdetection3d/demo/data/nuscenes
       - models/decision.onnx
       - models/real_training
@@ -812,6 +849,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/detections
       - data/omni3d
       - models/decision.onnx
@@ -906,6 +944,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/detections
       - data/omni3d
     params:
@@ -976,6 +1015,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/autolabels
       - data/omni3d
     params:
@@ -1055,6 +1095,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
+      - src/refineany3d/decision/context.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -1135,6 +1176,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
+      - src/refineany3d/decision/context.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -1214,6 +1256,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
+      - src/refineany3d/decision/context.py
       - data/detections
       - data/omni3d
       - models/fusion.json
@@ -1261,6 +1304,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1349,8 +1393,10 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - models/decision
       - models/decision.onnx
+      - models/decision_cam.onnx
       - models/decision.int8.onnx
       - models/refiner
       - data/omni3d
@@ -1417,11 +1463,13 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - data/detections
       - models/detector
       - models/decision
       - models/decision.onnx
+      - models/decision_cam.onnx
       - models/decision_coupled.onnx
       - models/decision.onnx.gate.json
       - models/decision_coupled.onnx.gate.json
@@ -1483,6 +1531,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1539,6 +1588,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -1604,6 +1654,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1849,6 +1900,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
       - metrics/closed_set.json
       - metrics/autolabel.json
       - metrics/convergence.json

@@ -126,6 +126,7 @@ decision:
   patch: 4                         # stem: 4x4 stride-4 patchify conv (2 = 3x3 stride-2, needs 4 widths)
   coords: true                     # CoordConv: x, y coordinate input channels
   global_pool: true                # global max + mean of the last map beside the flattened map
+  context: false                   # camera-aware inputs: ray channels, angular size, log(d / s_obj) (train_camaware)
   hidden: 128                      # shared fully connected layer before the direction / magnitude heads
   epochs: 5
   lr: 0.001                        # AdamW peak; 5% linear warm-up, cosine decay
@@ -199,6 +200,7 @@ refine3d:
     - models/decision.onnx
     - models/decision.int8.onnx
     - models/decision
+    - models/decision_cam.onnx     # camera-aware twin (stage train_camaware): + ray channels, angular size
     - geometric
     - always-ok
     - random
@@ -401,6 +403,7 @@ experiments:
     - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - regressor:models/scene_regressor.json   # scene regressor on cross-fitted detector boxes (stage train_regressor), non-visual
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)
+    - models/decision_cam.onnx     # its camera-aware twin (stage train_camaware): same samples, + camera inputs
     - models/decision_coupled.onnx # the same model trained on coupled perturbations (stage train_coupled)
     - gated:models/decision.onnx   # ... behind the abstention gate calibrated on val (stage calibrate_gate)
     - gated:models/decision_coupled.onnx
@@ -461,6 +464,12 @@ coupled:
   strength: 1.0                    # residual scale (0 = depth-only samples)
   seed: 0
   epochs: null                     # null = decision.epochs (the same recipe)
+
+camaware:
+  # The camera-aware decision CNN (stage train_camaware -> models/decision_cam.onnx): the decision
+  # recipe on the same samples with decision.context on (f-normalised ray channels from K and the crop,
+  # the crop's angular size and log(d / s_obj)): the image-only model's paired twin.
+  epochs: null                     # null = decision.epochs (the same recipe and budget)
 
 real_training:
   # Training on real annotations (stages filter_real -> semantic_filter_real -> perturb_real ->

@@ -23,6 +23,9 @@ decision:
 coupled:
   epochs: 1                        # a comparison row only; the demo's model is the depth-only one
 
+camaware:
+  epochs: 1                        # likewise (stage train_camaware): the full run compares it at the same budget
+
 gain_head:
   seeds: [0]                       # one seed (the full run scores three)
 

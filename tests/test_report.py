@@ -290,3 +290,36 @@ def test_the_real_training_section_shows_both_twins_and_the_per_seed_verdict(tmp
     assert ">65.9<" in sec and ">42.9<" in sec and "an oracle, not a comparison" in sec
     assert "decision.onnx 65.9 / 42.9" in heldout_lines(json.loads((m / "heldout.json").read_text()))[0]
     assert "synthetic-only 70.0" in line and "mixed 80.0 (vs synthetic: seed 0 +10.00 [+2.00, +18.00]" in line
+
+
+def test_the_camaware_section_sets_the_twin_beside_the_camera_aware_model(tmp_path):
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    cam = {
+        "context": ["ray_x", "ray_y", "span_x", "span_y", "log_span", "log_depth_over_size"],
+        "epochs": 5,
+        "train": {"best": {"epoch": 4, "DirAcc": 91.5, "FullAcc": 78.25}},
+        "image_only_twin": {"epoch": 5, "DirAcc": 89.27, "FullAcc": 75.25},
+    }
+    r3d = {
+        "decision-cnn-onnx": {"standard": {"DirAcc": 88.98, "FullAcc": 75.71, "DepthErr": 0.09, "n": 9}},
+        "decision-cnn-onnx-camaware": {"novel_camera": {"DirAcc": 87.5, "FullAcc": 70.5, "DepthErr": 0.1, "n": 9}},
+    }
+    cs_backend = backend("decision-cnn-onnx-camaware", "stand-in", -3.0)
+    cs_backend["delta_ci"] = {"overall": {"delta": -3.0, "lo": -4.5, "hi": -1.25}}
+    cs_backend["iou_change"] = {"improved_pct": 20.0, "worsened_pct": 35.0}
+    write_fixtures(m, p)
+    cs = json.loads((m / "closed_set.json").read_text())
+    cs["backends"]["models/decision_cam.onnx"] = cs_backend
+    for name, obj in (("camaware", cam), ("refine3d", r3d), ("closed_set", cs)):
+        (m / f"{name}.json").write_text(json.dumps(obj))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    sec = html[html.index('<section id="camaware">') : html.index('<section id="real-training">')]
+    assert "91.50 / 78.25" in sec and "89.27 / 75.25" in sec  # val: camera-aware, twin
+    assert "88.98 / 75.71" in sec and "87.50 / 70.50" in sec  # Refine3D: twin Standard, camera-aware Novel Camera
+    assert "-3.00" in sec and "-4.50" in sec and "20.00 / 35.00" in sec  # closed set with its CI
+    assert "log_depth_over_size" in sec and "paired twin" in sec
+    from refineany3d.report.readme import camaware_lines
+
+    assert "91.5 / 78.25 vs its image-only twin 89.27 / 75.25" in camaware_lines(cam)[0]
+    assert "missing" in camaware_lines(None)[0]

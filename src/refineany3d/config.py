@@ -310,6 +310,10 @@ class DecisionConfig:
     """Two constant coordinate input channels (x, y in [-1, 1], CoordConv)."""
     global_pool: bool = True
     """Feed the global max and mean of the last conv map to the hidden layer besides the flattened map."""
+    context: bool = False
+    """Camera-aware inputs (issue 12, item 5; refineany3d.decision.context): f-normalised ray-direction
+    channels from K and the crop transform, plus the crop's angular size and log(d / s_obj) as numbers.
+    False = the paper's image-only classifier (models/decision.onnx); stage train_camaware sets it."""
     hidden: int = 128
     """Width of the shared fully connected layer before the two heads."""
     epochs: int = 5
@@ -446,6 +450,7 @@ class Refine3DConfig:
             "models/decision.onnx",
             "models/decision.int8.onnx",
             "models/decision",
+            "models/decision_cam.onnx",
             "geometric",
             "always-ok",
             "random",
@@ -1039,6 +1044,7 @@ class ExperimentsConfig:
             "fusion:models/fusion.json",
             "regressor:models/scene_regressor.json",
             "models/decision.onnx",
+            "models/decision_cam.onnx",
             "models/decision_coupled.onnx",
             "gated:models/decision.onnx",
             "gated:models/decision_coupled.onnx",
@@ -1110,6 +1116,21 @@ class CoupledConfig:
             raise ValueError(f"coupled.strength must be >= 0, got {self.strength}")
         if self.epochs is not None and self.epochs < 1:
             raise ValueError(f"coupled.epochs must be >= 1 or null, got {self.epochs}")
+
+
+@dataclass
+class CamawareConfig:
+    """The camera-aware decision CNN (stage `train_camaware`; issue 12, item 5): the `decision`
+    recipe on the same samples with decision.context on (f-normalised ray channels, the crop's
+    angular size and log(d / s_obj) as inputs), so that it is the image-only model's paired twin."""
+
+    epochs: int | None = None
+    """Training epochs; None = decision.epochs (the same recipe, the same budget). The demo profile
+    trains it briefly: its row is a comparison, not the demo's model."""
+
+    def __post_init__(self) -> None:
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"camaware.epochs must be >= 1 or null, got {self.epochs}")
 
 
 @dataclass
@@ -1386,6 +1407,7 @@ class Params:
     autolabel: AutolabelConfig = field(default_factory=AutolabelConfig)
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
+    camaware: CamawareConfig = field(default_factory=CamawareConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
     real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)

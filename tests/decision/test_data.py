@@ -53,14 +53,36 @@ def test_crop_jitter_keeps_the_crop_transform_consistent():
 def test_dataset_items_and_augmentation_reproducibility(kitti_samples):
     t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
     ds = RenderedSamples(t, 64, DecisionAugmentConfig(), seed=1)
-    x, d, m, r = ds[3]
+    x, c, d, m, r = ds[3]
     assert x.shape == (3, 64, 64) and d == t.direction[3] + 1 and m == t.magnitude[3]
+    assert c.shape == (0,)  # an image-only model gets no context
     from refineany3d.actions import SLOTS, target_action
 
     assert target_action(float(r)) == SLOTS[t.slot[3]].action  # the re-drawn r stays in the slot
     assert np.array_equal(ds[3][0].numpy(), x.numpy())
     ds.set_epoch(1)
     assert not np.array_equal(ds[3][0].numpy(), x.numpy())
+
+
+def test_context_follows_the_redrawn_box_and_the_mirror(kitti_samples):
+    from refineany3d.decision.context import CONTEXT_FEATURES, context_vector
+
+    t = read_samples(kitti_samples["samples"], kitti_samples["crops"])
+    plain = RenderedSamples(t, 64, DecisionAugmentConfig(), seed=1)
+    ds = RenderedSamples(t, 64, DecisionAugmentConfig(), seed=1, context=True)
+    mirrored = {}
+    for i in range(12):
+        x, c, *_, r = ds[i]
+        assert np.array_equal(x.numpy(), plain[i][0].numpy())  # the context draws no random numbers
+        assert c.shape == (len(CONTEXT_FEATURES),)
+        gt = t.gt_box(i)
+        box = gt.shifted_depth(float(r) * gt.s_obj)
+        want = context_vector(t.K[i].reshape(3, 3), t.transform(i), box)
+        np.testing.assert_allclose(c[5], want[5], rtol=1e-4)  # log(d / s_obj) of the redrawn box
+        np.testing.assert_allclose(c[1:], want[1:], rtol=1e-4)
+        mirrored[i] = bool(np.isclose(c[0], -want[0], rtol=1e-5) and not np.isclose(want[0], 0))
+        assert mirrored[i] or np.isclose(c[0], want[0], rtol=1e-5)
+    assert any(mirrored.values()) and not all(mirrored.values())  # hflip p = 0.5 flips the ray's x
 
 
 def test_bad_tables_are_errors_naming_the_file(tmp_path, kitti_samples):

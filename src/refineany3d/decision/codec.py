@@ -18,6 +18,18 @@ DIRECTIONS = (Direction.CLOSER, Direction.OK, Direction.FARTHER)  # head index -
 MAGNITUDES = (Magnitude.SMALL, Magnitude.MEDIUM, Magnitude.LARGE)  # head index -> magnitude
 
 
+INPUT_NAME = "image"  # the exported graph's image input
+CONTEXT_NAME = "context"  # the camera-aware variant's second input (refineany3d.decision.context)
+
+
+def feeds(x: np.ndarray, ctx: np.ndarray | None, names: tuple[str, str] = (INPUT_NAME, CONTEXT_NAME)) -> dict:
+    """onnxruntime's inputs: the image batch, and the context batch for a camera-aware model."""
+    out = {names[0]: np.ascontiguousarray(x, dtype=np.float32)}
+    if ctx is not None:
+        out[names[1]] = np.ascontiguousarray(ctx, dtype=np.float32)
+    return out
+
+
 def preprocess(images: Sequence[np.ndarray], size: int) -> np.ndarray:
     """Rendered samples (each (336, 336, 3) RGB uint8) -> (B, 3, size, size) float32 in [0, 1]."""
     out = np.empty((len(images), 3, size, size), dtype=np.float32)

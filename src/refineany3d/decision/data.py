@@ -34,6 +34,7 @@ from ..config import DecisionAugmentConfig, PerturbConfig
 from ..errors import DataError
 from ..geometry.box import Box3D
 from ..render import CropTransform, render_sample, wireframe_extent
+from .context import context_vector, mirror_context
 from .model import preprocess
 
 MIN_WIREFRAME_PX = PerturbConfig().min_wireframe_px
@@ -258,6 +259,14 @@ def render_row(
     t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None, box: Box3D | None = None
 ) -> np.ndarray:
     """Sample i as the model sees it at 336 px: the crop with the (given, else stored) box's wireframe."""
+    return render_view(t, i, aug, rng, box)[0]
+
+
+def render_view(
+    t: SampleTable, i: int, aug: DecisionAugmentConfig | None, rng: np.random.Generator | None, box: Box3D | None = None
+) -> tuple[np.ndarray, CropTransform, bool]:
+    """render_row's picture, the crop transform it was drawn with (crop jitter moves it) and whether
+    the augmentation mirrored it: a camera-aware model's context follows both."""
     transform = t.transform(i)
     crop = load_crop(t.crop_file(i), transform.size)
     box = t.box(i) if box is None else box
@@ -274,21 +283,37 @@ def render_row(
             crop = jpeg_roundtrip(crop, rng)
     img = render_sample(crop, transform, box, t.K[i].reshape(3, 3))
     if aug is not None and rng is not None and aug.hflip and rng.random() < 0.5:
-        img = np.ascontiguousarray(img[:, ::-1])
-    return img
+        return np.ascontiguousarray(img[:, ::-1]), transform, True
+    return img, transform, False
+
+
+def row_context(
+    t: SampleTable, i: int, box: Box3D | None = None, transform: CropTransform | None = None, mirrored: bool = False
+) -> np.ndarray:
+    """(C,) the camera-aware context of sample i with the (given, else stored) box and crop (decision.context)."""
+    box, transform = t.box(i) if box is None else box, t.transform(i) if transform is None else transform
+    ctx = context_vector(t.K[i].reshape(3, 3), transform, box)
+    return mirror_context(ctx) if mirrored else ctx
 
 
 class RenderedSamples(torch.utils.data.Dataset):
-    """(image (3, S, S) float32, direction index 0..2, magnitude index 0..2 or -1, shift ratio r) per sample.
+    """(image (3, S, S) float32, context (C,) float32, direction index 0..2, magnitude index 0..2 or -1,
+    shift ratio r) per sample; the context is empty (0,) unless `context` (a camera-aware model).
 
     With `augment`, item i of epoch e draws its augmentation from RNG (seed, e, i): call
     set_epoch(e) before each epoch (DataLoader workers are re-created per epoch, so they see it).
     """
 
     def __init__(
-        self, table: SampleTable, input_size: int, augment: DecisionAugmentConfig | None = None, seed: int = 0
+        self,
+        table: SampleTable,
+        input_size: int,
+        augment: DecisionAugmentConfig | None = None,
+        seed: int = 0,
+        context: bool = False,
     ):
         self.table, self.size, self.augment, self.seed, self.epoch = table, input_size, augment, seed, 0
+        self.context = context
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -304,8 +329,10 @@ class RenderedSamples(torch.utils.data.Dataset):
             box = redraw_box(t, i, rng)
             gt = t.gt_box(i)
             r = (box.depth - gt.depth) / gt.s_obj
-        x = torch.from_numpy(preprocess([render_row(t, i, self.augment, rng, box)], self.size)[0])
-        return x, int(t.direction[i]) + 1, int(t.magnitude[i]), np.float32(r)
+        img, transform, mirrored = render_view(t, i, self.augment, rng, box)
+        x = torch.from_numpy(preprocess([img], self.size)[0])
+        ctx = row_context(t, i, box, transform, mirrored) if self.context else np.zeros(0, np.float32)
+        return x, torch.from_numpy(ctx), int(t.direction[i]) + 1, int(t.magnitude[i]), np.float32(r)
 
 
 __all__ = [
@@ -321,5 +348,7 @@ __all__ = [
     "load_crop",
     "read_samples",
     "render_row",
+    "render_view",
+    "row_context",
     "split_by_annotation",
 ]

@@ -26,10 +26,10 @@ import torch
 from ..config import ExportConfig
 from ..errors import RefineAny3DError
 from ..io.atomic import atomic_write_bytes, atomic_write_json
-from .data import read_samples, render_row, split_by_annotation
+from .codec import CONTEXT_NAME, INPUT_NAME, feeds
+from .data import read_samples, render_row, row_context, split_by_annotation
 from .model import CHECKPOINT_FORMAT, STAND_IN_NOTE, DecisionCNN, decode, load_model, preprocess
 
-INPUT_NAME = "image"
 OUTPUT_NAMES = ["direction_logits", "magnitude_logits"]
 
 
@@ -38,23 +38,27 @@ class ParityError(RefineAny3DError):
 
 
 def onnx_bytes(model: DecisionCNN, opset: int, metadata: dict[str, str]) -> bytes:
-    """The serialised ONNX graph of the model (dynamic batch axis) with metadata props."""
+    """The serialised ONNX graph of the model (dynamic batch axis) with metadata props; a
+    camera-aware model takes (image, context)."""
     import onnx
 
-    s = model.arch.input_size
-    x = torch.zeros(2, 3, s, s)
+    s, c = model.arch.input_size, model.arch.context
+    batch = torch.export.Dim("batch", min=1, max=65536)
+    args, names, shapes = (torch.zeros(2, 3, s, s),), [INPUT_NAME], {"x": {0: batch}}
+    if c:
+        args, names, shapes = (*args, torch.zeros(2, c)), [*names, CONTEXT_NAME], {**shapes, "ctx": {0: batch}}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "m.onnx"
         torch.onnx.export(
             model.eval(),
-            (x,),
+            args,
             str(path),
-            input_names=[INPUT_NAME],
+            input_names=names,
             output_names=OUTPUT_NAMES,
             opset_version=opset,
             dynamo=True,
             verbose=False,
-            dynamic_shapes={"x": {0: torch.export.Dim("batch", min=1, max=65536)}},
+            dynamic_shapes=shapes,
         )
         proto = onnx.load(str(path))
     onnx.helper.set_model_props(proto, metadata)
@@ -62,8 +66,11 @@ def onnx_bytes(model: DecisionCNN, opset: int, metadata: dict[str, str]) -> byte
     return proto.SerializeToString()
 
 
-def validation_images(checkpoint: dict, samples: Path, crops_root: Path | None, n: int) -> tuple[np.ndarray, list]:
-    """Up to n rendered validation samples (B, 3, S, S) of the checkpoint's own split, and targets."""
+def validation_images(
+    checkpoint: dict, samples: Path, crops_root: Path | None, n: int
+) -> tuple[np.ndarray, np.ndarray | None, list]:
+    """Up to n rendered validation samples (B, 3, S, S) of the checkpoint's own split, their
+    contexts (B, C) (None for an image-only model), and targets."""
     from .train import table_actions
 
     split = checkpoint["split"]
@@ -73,7 +80,8 @@ def validation_images(checkpoint: dict, samples: Path, crops_root: Path | None, 
         va = va[np.linspace(0, len(va) - 1, min(n, len(va))).astype(int)] if len(va) > n else va
     sub = table.subset(va)
     imgs = [render_row(sub, i, None, None) for i in range(len(sub))]
-    return preprocess(imgs, int(checkpoint["arch"]["input_size"])), table_actions(sub)
+    ctx = np.stack([row_context(sub, i) for i in range(len(sub))]) if checkpoint.get("context") else None
+    return preprocess(imgs, int(checkpoint["arch"]["input_size"])), ctx, table_actions(sub)
 
 
 def session(model_bytes: bytes, threads: int):
@@ -84,27 +92,30 @@ def session(model_bytes: bytes, threads: int):
     return ort.InferenceSession(model_bytes, opts, providers=["CPUExecutionProvider"])
 
 
-def run_session(sess, x: np.ndarray, batch: int) -> tuple[np.ndarray, np.ndarray]:
-    outs = [sess.run(None, {INPUT_NAME: x[i : i + batch]}) for i in range(0, len(x), batch)]
+def run_session(sess, x: np.ndarray, batch: int, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    outs = [
+        sess.run(None, feeds(x[i : i + batch], None if ctx is None else ctx[i : i + batch]))
+        for i in range(0, len(x), batch)
+    ]
     return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
 
 
-def parity(model: DecisionCNN, sess, x: np.ndarray) -> dict:
+def parity(model: DecisionCNN, sess, x: np.ndarray, ctx: np.ndarray | None = None) -> dict:
     """Max |torch - onnxruntime| over both heads, with batch 1 and batch len(x)."""
     with torch.inference_mode():
-        ref = [t.numpy() for t in model(torch.from_numpy(x))]
+        ref = [t.numpy() for t in model(torch.from_numpy(x), None if ctx is None else torch.from_numpy(ctx))]
     diffs = {}
     for batch in (1, len(x)):
-        got = run_session(sess, x, batch)
+        got = run_session(sess, x, batch, ctx)
         diffs[batch] = float(max(np.abs(got[k] - ref[k]).max() for k in range(2)))
     return {"max_abs_diff": max(diffs.values()), "by_batch": {str(b): d for b, d in diffs.items()}, "samples": len(x)}
 
 
-def accuracy(sess, x: np.ndarray, targets: list, batch: int = 64) -> dict:
+def accuracy(sess, x: np.ndarray, targets: list, batch: int = 64, ctx: np.ndarray | None = None) -> dict:
     from ..eval.decisions import first_step_metrics
 
     t0 = time.perf_counter()
-    d, m = run_session(sess, x, batch)
+    d, m = run_session(sess, x, batch, ctx)
     ms = 1000 * (time.perf_counter() - t0) / max(len(x), 1)
     r = first_step_metrics(decode(d, m), targets)
     return {"DirAcc": r["DirAcc"], "FullAcc": r["FullAcc"], "n": r["n"], "ms_per_sample": round(ms, 3)}
@@ -144,13 +155,17 @@ def export_decision(
         "git_sha": git_revision()["sha"],
         "inputs": "float32 RGB in [0, 1], (batch, 3, S, S)",
     }
+    if model.arch.context:
+        meta["inputs"] += f"; context float32 (batch, {model.arch.context})"
+        meta["context"] = json.dumps(ckpt.get("context") or [])
     if ckpt.get("crop"):  # the crops it was trained on (absent in checkpoints from before they were recorded)
         meta["crop"] = json.dumps(ckpt["crop"])
     blob = onnx_bytes(model, cfg.opset, meta)
     sess = session(blob, cfg.threads)
     n = max(cfg.parity_samples, cfg.eval_samples) if cfg.eval_samples else 0
-    x, targets = validation_images(ckpt, Path(samples), Path(crops_root) if crops_root else None, n)
-    par = {**parity(model, sess, x[: cfg.parity_samples]), "atol": cfg.parity_atol}
+    x, ctx, targets = validation_images(ckpt, Path(samples), Path(crops_root) if crops_root else None, n)
+    head = None if ctx is None else ctx[: cfg.parity_samples]
+    par = {**parity(model, sess, x[: cfg.parity_samples], head), "atol": cfg.parity_atol}
     par["passed"] = par["max_abs_diff"] <= cfg.parity_atol
     report = {
         "model": "decision-cnn",
@@ -169,11 +184,11 @@ def export_decision(
             f"{out} not written"
         )
     atomic_write_bytes(out, blob)
-    report["float"] = accuracy(sess, x, targets)
+    report["float"] = accuracy(sess, x, targets, ctx=ctx)
     if cfg.int8 and int8_out:
         q = quantize_int8(blob, meta)
         atomic_write_bytes(int8_out, q)
-        acc = accuracy(session(q, cfg.threads), x, targets)
+        acc = accuracy(session(q, cfg.threads), x, targets, ctx=ctx)
         report["int8"] = {
             "path": str(int8_out),
             **acc,

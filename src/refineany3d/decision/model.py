@@ -19,6 +19,12 @@ supervision of "how far off" than the three magnitude buckets); it is not part o
 graph and never decides. Input normalisation lives inside the module, so the ONNX graph takes
 float32 RGB in [0, 1], (B, 3, S, S).
 
+With `context` > 0 (the camera-aware variant, issue 12 item 5; refineany3d.decision.context) the
+module also takes a (B, C) context vector: its first four numbers (the crop centre's viewing ray
+and the crop's half-span in ray units) become two more input channels, the ray direction of every
+pixel (ray + span x the CoordConv grid: CAM-Convs' f-normalised ray channels), and the whole vector,
+batch-normalised, joins the hidden layer through a small linear layer.
+
 A checkpoint (`decision.pt`) is a plain dict {format, arch, state_dict, ...}, loadable with
 `torch.load(weights_only=True)`; `load_model(path)` rebuilds the module.
 """
@@ -56,6 +62,7 @@ class Arch:
     patch: int = 4  # stem: a patch x patch conv with stride patch (4: patchify; 2: a 3x3 stride-2 conv)
     coords: bool = True  # two constant input channels: the pixel's x and y in [-1, 1] (CoordConv)
     global_pool: bool = True  # also feed the global max and mean of the last conv map to the hidden layer
+    context: int = 0  # camera-aware context features (refineany3d.decision.context); 0 = image only
 
     def __post_init__(self) -> None:
         if self.patch not in (2, 4) or len(self.width) < 2 or self.input_size % self.downsample:
@@ -85,7 +92,13 @@ class Arch:
             int(d.get("patch", 2)),
             bool(d.get("coords", False)),
             bool(d.get("global_pool", False)),
+            int(d.get("context", 0)),
         )
+
+    @property
+    def in_channels(self) -> int:
+        """RGB, + x / y coordinates (coords), + x / y ray directions (context)."""
+        return 3 + (2 if self.coords else 0) + (2 if self.context else 0)
 
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequential:
@@ -98,11 +111,14 @@ def conv_bn_relu(c_in: int, c_out: int, stride: int, kernel: int = 3) -> nn.Sequ
 def stem(arch: Arch) -> nn.Sequential:
     """patch 4: a 4x4 stride-4 'patchify' conv (no full-resolution maps: cheap to train on a CPU);
     patch 2: a 3x3 stride-2 conv."""
-    return conv_bn_relu(5 if arch.coords else 3, arch.width[0], arch.patch, 4 if arch.patch == 4 else 3)
+    return conv_bn_relu(arch.in_channels, arch.width[0], arch.patch, 4 if arch.patch == 4 else 3)
+
+
+CONTEXT_HIDDEN = 32
 
 
 class DecisionCNN(nn.Module):
-    """(B, 3, S, S) float RGB in [0, 1] -> (direction logits (B, 3), magnitude logits (B, 3))."""
+    """(B, 3, S, S) float RGB in [0, 1] [, (B, C) context] -> (direction logits (B, 3), magnitude logits (B, 3))."""
 
     def __init__(self, arch: Arch = Arch()):
         super().__init__()
@@ -113,6 +129,11 @@ class DecisionCNN(nn.Module):
         self.features = nn.Sequential(*layers)
         self.reduce = nn.Sequential(nn.Conv2d(arch.width[-1], HEAD_CHANNELS, 1), nn.ReLU(inplace=True), nn.Flatten())
         n_in = HEAD_CHANNELS * arch.cells + (2 * arch.width[-1] if arch.global_pool else 0)
+        if arch.context:
+            self.context = nn.Sequential(
+                nn.BatchNorm1d(arch.context), nn.Linear(arch.context, CONTEXT_HIDDEN), nn.ReLU(inplace=True)
+            )
+            n_in += CONTEXT_HIDDEN
         self.hidden = nn.Sequential(nn.Linear(n_in, arch.hidden), nn.ReLU(inplace=True), nn.Dropout(0.1))
         self.direction = nn.Linear(arch.hidden, 3)
         self.magnitude = nn.Linear(arch.hidden, 3)
@@ -123,23 +144,32 @@ class DecisionCNN(nn.Module):
         grid = torch.stack([side.view(1, -1).expand(arch.input_size, -1), side.view(-1, 1).expand(-1, arch.input_size)])
         self.register_buffer("grid", grid.unsqueeze(0).contiguous(), persistent=False)  # (1, 2, S, S): x, y
 
-    def embed(self, x: torch.Tensor) -> torch.Tensor:
+    def embed(self, x: torch.Tensor, ctx: torch.Tensor | None = None) -> torch.Tensor:
         x = (x - self.mean) / self.std
         if self.arch.coords:
             x = torch.cat([x, self.grid.expand(x.shape[0], -1, -1, -1)], dim=1)  # (B, 5, S, S)
+        if self.arch.context:
+            if ctx is None or ctx.shape[-1] != self.arch.context:
+                raise ValueError(f"this decision CNN needs a (B, {self.arch.context}) context input")
+            rays = ctx[:, 0:2, None, None] + ctx[:, 2:4, None, None] * self.grid  # (B, 2, S, S)
+            x = torch.cat([x, rays], dim=1)  # (B, 7, S, S)
         f = self.features(x)  # (B, C, S/16, S/16)
         parts = [self.reduce(f)]
         if self.arch.global_pool:
             parts += [f.amax(dim=(2, 3)), f.mean(dim=(2, 3))]
+        if self.arch.context:
+            parts.append(self.context(ctx))  # (B, CONTEXT_HIDDEN)
         return self.hidden(torch.cat(parts, dim=1))  # (B, hidden)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.embed(x)
+    def forward(self, x: torch.Tensor, ctx: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.embed(x, ctx)
         return self.direction(h), self.magnitude(h)
 
-    def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward_train(
+        self, x: torch.Tensor, ctx: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The two heads plus the auxiliary shift-ratio regression (B,)."""
-        h = self.embed(x)
+        h = self.embed(x, ctx)
         return self.direction(h), self.magnitude(h), self.ratio(h)[:, 0]
 
 
@@ -205,11 +235,14 @@ def count_macs(arch: Arch) -> int:
     """Multiply-accumulates of one forward pass (convs + linears), for the docs and run.json."""
     k = 16 if arch.patch == 4 else 9
     side = arch.input_size // arch.patch
-    macs = (5 if arch.coords else 3) * arch.width[0] * k * side * side
+    macs = arch.in_channels * arch.width[0] * k * side * side
     for c_in, c_out in zip(arch.width, arch.width[1:]):
         side //= 2
         macs += (c_in + c_out) * c_out * 9 * side * side
     n_in = HEAD_CHANNELS * arch.cells + (2 * arch.width[-1] if arch.global_pool else 0)
+    if arch.context:
+        macs += arch.context * CONTEXT_HIDDEN
+        n_in += CONTEXT_HIDDEN
     macs += arch.width[-1] * HEAD_CHANNELS * arch.cells + n_in * arch.hidden + arch.hidden * 6
     return int(macs)
 

@@ -32,6 +32,7 @@ from ..eval.decisions import first_step_metrics
 from ..io.atomic import atomic_write_json
 from ..provenance import git_revision
 from ..render import PAPER_CROP, CropSpec
+from .context import CONTEXT_FEATURES
 from .data import RenderedSamples, SampleTable, concat_tables, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
 
@@ -87,8 +88,8 @@ def train_epoch(model, loader, opt, sched, loss, bar) -> float:
     """One pass; returns the mean training loss."""
     model.train()
     total, n = 0.0, 0
-    for x, d, m, r in loader:
-        value = loss(*model.forward_train(x), d, m, r)
+    for x, c, d, m, r in loader:
+        value = loss(*model.forward_train(x, c), d, m, r)
         opt.zero_grad(set_to_none=True)
         value.backward()
         opt.step()
@@ -104,8 +105,8 @@ def predict(model: DecisionCNN, loader) -> tuple[np.ndarray, np.ndarray]:
     """Head logits (N, 3), (N, 3) over a loader, in order."""
     model.eval()
     dirs, mags = [], []
-    for x, *_ in loader:
-        dl, ml = model(x)
+    for x, c, *_ in loader:
+        dl, ml = model(x, c)
         dirs.append(dl.numpy())
         mags.append(ml.numpy())
     return np.concatenate(dirs), np.concatenate(mags)
@@ -221,10 +222,11 @@ def train_decision(
     table, tr, va = prepare(cfg, samples, Path(crops_root) if crops_root else None)
     if extra is not None and len(extra):
         table, tr = mix_in(table, tr, extra, extra_share, cfg.seed)
-    arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch, cfg.coords, cfg.global_pool)
+    n_ctx = len(CONTEXT_FEATURES) if cfg.context else 0
+    arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch, cfg.coords, cfg.global_pool, n_ctx)
     model = DecisionCNN(arch)
-    train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed)
-    val_ds = RenderedSamples(table.subset(va), cfg.input_size)
+    train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed, cfg.context)
+    val_ds = RenderedSamples(table.subset(va), cfg.input_size, context=cfg.context)
     train_dl = make_loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed)
     val_dl = make_loader(val_ds, 128, False, cfg.workers, cfg.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
@@ -274,6 +276,7 @@ def train_decision(
             "git": run["git"],
             "split": {"splits": list(cfg.splits), "val_fraction": cfg.val_fraction, "seed": cfg.seed},
             "crop": crop.to_dict(),
+            "context": list(CONTEXT_FEATURES) if cfg.context else [],
         },
     )
     atomic_write_json(out_dir / "run.json", run, indent=2)

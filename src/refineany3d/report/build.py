@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ..io.atomic import atomic_write_text
 from . import figures
+from .camaware import camaware_section
 from .html import esc, img, load, missing, num, section, table
 from .real import real_training_section
 from .vlm import vlm_section
@@ -40,6 +41,7 @@ SECTIONS = (
     "refine",
     "oracle",
     "refine3d",
+    "camaware",
     "real-training",
     "vlm",
     "gallery",
@@ -815,6 +817,10 @@ def build_report(
         ),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
+        "camaware": (
+            "Camera-aware inputs: the decision CNN with the camera",
+            camaware_section(load(m, "camaware.json"), load(m, "refine3d.json"), cs),
+        ),
         "real-training": (
             "Training on real annotations: mixed vs synthetic-only",
             real_training_section(load(m, "real_training.json"), load(m, "heldout.json")),

@@ -251,6 +251,18 @@ def heldout_lines(ho: dict | None) -> list[str]:
     ]
 
 
+def camaware_lines(cam: dict | None) -> list[str]:
+    if cam is None:
+        return ["* Camera-aware CNN: metrics/camaware.json is missing."]
+    b, t = cam["train"]["best"], cam.get("image_only_twin") or {}
+    twin = f" vs its image-only twin {t['DirAcc']} / {t['FullAcc']}" if t else ""
+    return [
+        "* Camera-aware decision CNN (stand-in; ray channels, angular size, log(d / s_obj); `metrics/camaware.json`, "
+        f"one seed): val DirAcc / FullAcc {b['DirAcc']} / {b['FullAcc']}{twin} on the same objects; its Refine3D "
+        "and closed-set rows are `decision-cnn-onnx-camaware` above."
+    ]
+
+
 def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
@@ -263,6 +275,7 @@ def results_block(metrics: Path) -> str:
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
+        + camaware_lines(load(metrics, "camaware.json"))
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))

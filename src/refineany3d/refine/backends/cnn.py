@@ -3,7 +3,9 @@
 Both are the CPU STAND-IN for the VLM (refineany3d.decision.model): they read only the rendered
 image of each query, downscale it to the model's input size, and decode the two heads into an
 action (argmax direction; argmax magnitude unless ok). `decide` runs the queries in batches of
-`batch_size`; `logits(x)` exposes the raw heads for the export parity check.
+`batch_size`; `logits(x)` exposes the raw heads for the export parity check. A camera-aware model
+(decision.context, issue 12 item 5) also gets each query's context from its K, crop transform and
+box (refineany3d.decision.context); its backend name ends in `-camaware`.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ DEFAULT_BATCH = 64
 class _CNNDecider:
     input_size: int
     batch_size: int
+    context: tuple[str, ...] = ()  # the camera-aware context features the model reads; () = image only
 
-    def logits(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - interface
+    def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
@@ -33,9 +36,29 @@ class _CNNDecider:
 
         actions = []
         for i in range(0, len(queries), self.batch_size):
-            x = preprocess([q.image for q in queries[i : i + self.batch_size]], self.input_size)  # (B, 3, S, S)
-            actions += decode(*self.logits(x))
+            chunk = queries[i : i + self.batch_size]
+            x = preprocess([q.image for q in chunk], self.input_size)  # (B, 3, S, S)
+            actions += decode(*self.logits(x, self.contexts(chunk)))
         return [Decision(a) for a in actions]
+
+    def contexts(self, queries: Sequence[Query]) -> np.ndarray | None:
+        """(B, C) the queries' camera-aware contexts, None for an image-only model."""
+        if not self.context:
+            return None
+        from ...decision.context import context_matrix
+
+        return context_matrix([q.K for q in queries], [q.transform for q in queries], [q.box for q in queries])
+
+
+def check_context(path: Path, names: list[str]) -> tuple[str, ...]:
+    """The model's recorded context features, which must be the ones this code computes."""
+    from ...decision.context import CONTEXT_FEATURES
+
+    if names and list(names) != list(CONTEXT_FEATURES):
+        raise DataError(
+            path, None, f"decision model reads context {names}, this version computes {list(CONTEXT_FEATURES)}"
+        )
+    return tuple(names)
 
 
 class OnnxDecider(_CNNDecider):
@@ -55,24 +78,27 @@ class OnnxDecider(_CNNDecider):
             shape = self.session.get_inputs()[0].shape  # ['batch', 3, S, S]
             self.input_size = int(meta.get("input_size", shape[-1]))
             self.crop = CropSpec.from_dict(json.loads(meta["crop"]) if "crop" in meta else None)
+            names = json.loads(meta.get("context", "[]"))
         except Exception as e:  # noqa: BLE001 - onnxruntime's InvalidProtobuf / Fail / ... share no base class
             first = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
             raise DataError(
                 self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}"
             ) from None
-        self.input_name = self.session.get_inputs()[0].name
+        self.context = check_context(self.path, names)
+        self.input_names = tuple(i.name for i in self.session.get_inputs()) + ("context",)
         self.batch_size = batch_size
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"
+        self.name += "-camaware" if self.context else ""
 
-    def logits(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d, m = self.session.run(None, {self.input_name: np.ascontiguousarray(x, dtype=np.float32)})
+    def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        from ...decision.codec import feeds
+
+        d, m = self.session.run(None, feeds(x, ctx, self.input_names))
         return d, m
 
 
 class TorchDecider(_CNNDecider):
     """The trained checkpoint (decision.pt, or its run folder) under torch, `threads` threads."""
-
-    name = "decision-cnn-torch"
 
     def __init__(self, path: str | Path, threads: int = 2, batch_size: int = DEFAULT_BATCH):
         import torch
@@ -83,11 +109,14 @@ class TorchDecider(_CNNDecider):
         self.model, self.checkpoint = load_model(path)
         self.input_size = self.model.arch.input_size
         self.crop = CropSpec.from_dict(self.checkpoint.get("crop"))
+        self.context = check_context(Path(path), self.checkpoint.get("context") or [])
         self.batch_size = batch_size
+        self.name = "decision-cnn-torch-camaware" if self.context else "decision-cnn-torch"
 
-    def logits(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         import torch
 
+        c = None if ctx is None else torch.from_numpy(np.ascontiguousarray(ctx, dtype=np.float32))
         with torch.inference_mode():
-            d, m = self.model(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
+            d, m = self.model(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), c)
         return d.numpy(), m.numpy()

@@ -37,8 +37,9 @@ class GatedDecider:
 
         out = []
         for i in range(0, len(queries), self.inner.batch_size):
-            x = preprocess([q.image for q in queries[i : i + self.inner.batch_size]], self.inner.input_size)
-            d, m = self.inner.logits(x)
+            chunk = queries[i : i + self.inner.batch_size]
+            x = preprocess([q.image for q in chunk], self.inner.input_size)  # (B, 3, S, S)
+            d, m = self.inner.logits(x, self.inner.contexts(chunk))
             p = np.exp(d - d.max(axis=1, keepdims=True))
             p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther
             for a, pr in zip(decode(d, m), p):
