@@ -892,6 +892,29 @@ stages:
     metrics:
       - metrics/crossfit.json:
           cache: false
+  crossfit_seed1:
+    cmd: python -m stages.crossfit --params params.yaml --seed 1 --out data/crossfit_seed1 --metrics metrics/crossfit_seed1.json
+    deps:
+      - stages/crossfit.py
+      - src/refineany3d/detector
+      - src/refineany3d/render.py
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - data/omni3d
+    params:
+      - detector
+      - scene.crossfit_folds
+    outs:
+      - data/crossfit_seed1
+    metrics:
+      - metrics/crossfit_seed1.json:
+          cache: false
   calibrate_fusion:
     cmd: python -m stages.calibrate_fusion --params params.yaml --detections data/detections --out models/fusion.json --metrics metrics/fusion.json
     deps:
@@ -1195,6 +1218,86 @@ stages:
     metrics:
       - metrics/gain_head.json:
           cache: false
+  train_gain_head_cf1:
+    cmd: python -m stages.train_gain_head --params params.yaml --crossfit data/crossfit_seed1 --detections data/detections --fusion models/fusion.json --out models/gain_head_cf1 --metrics metrics/gain_head_cf1.json
+    deps:
+      - stages/train_gain_head.py
+      - src/refineany3d/experiments/gain_head.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/backends/geometric.py
+      - src/refineany3d/geometry
+      - src/refineany3d/eval
+      - src/refineany3d/config.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends/__init__.py
+      - src/refineany3d/refine/backends/cnn.py
+      - src/refineany3d/refine/backends/fusion.py
+      - src/refineany3d/refine/backends/gated.py
+      - src/refineany3d/refine/backends/oracle.py
+      - src/refineany3d/refine/backends/registry.py
+      - src/refineany3d/refine/backends/trivial.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/refine/backends/overlay.py
+      - src/refineany3d/decision/context.py
+      - data/crossfit_seed1
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+    params:
+      - gain_head
+      - scene.n_boot
+      - detector.train
+      - detector.val
+      - detector.image_root
+      - experiments.groups
+      - experiments.t_max
+      - experiments.chunk
+    outs:
+      - models/gain_head_cf1
+    metrics:
+      - metrics/gain_head_cf1.json:
+          cache: false
   ceilings:
     cmd: python -m stages.ceilings --params params.yaml --detections data/detections --fusion models/fusion.json --metrics metrics/ceilings.json
     deps:
@@ -1312,6 +1415,7 @@ stages:
       - models/gain_head
       - models/fusion_autolabel.json
       - models/decision.onnx
+      - models/decision_cam.onnx
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
     params:
@@ -1476,6 +1580,7 @@ stages:
       - models/fusion.json
       - models/scene_regressor.json
       - models/gain_head
+      - models/gain_head_cf1
       - models/refiner
     params:
       - experiments

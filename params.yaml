@@ -166,6 +166,7 @@ refine:
   kitti_backends:                  # real KITTI LiDAR boxes (already accurate): share of first-call <depth_ok> = do no harm
     - gainhead:models/gain_head/seed0.json
     - models/decision.onnx
+    - models/decision_cam.onnx
   t_max: 2                         # decide calls per object at most (the paper's T_max)
   threads: 2
   chunk: 256                       # objects refined together (one batched decide per step)
@@ -400,6 +401,9 @@ experiments:
     - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual; 3 seeds
     - gainhead:models/gain_head/seed1.json    #   (first: the best val AP3D of all refiners, metrics/gain_head.json)
     - gainhead:models/gain_head/seed2.json
+    - gainhead:models/gain_head_cf1/seed0.json   # the 3 seeds on the 2nd cross-fitting (crossfit_seed1)
+    - gainhead:models/gain_head_cf1/seed1.json
+    - gainhead:models/gain_head_cf1/seed2.json
     - fusion:models/fusion.json    # scene fusion: detector depth x ground plane (stage calibrate_fusion), non-visual
     - regressor:models/scene_regressor.json   # scene regressor on cross-fitted detector boxes (stage train_regressor), non-visual
     - models/decision.onnx         # CNN decision model trained on depth-only perturbations (stand-in for the VLM)

@@ -46,3 +46,25 @@ def test_the_block_follows_the_metrics(tmp_path):
     assert "| scene-fusion | 34.5 | +4.50 [+2.00, +7.00] | +4.50 [+2.00, +7.00] | 0.08 | 40 / 10 |" in block
     with pytest.raises(ValueError):
         splice("no markers here", block)
+
+
+def test_the_seed_grid_line_counts_every_cross_fitting_and_model_seed():
+    from refineany3d.report.readme import seed_grid, seed_grid_lines
+
+    def row(x, room, table):
+        return {"delta": {"AP3D": x, "per_dataset": {"SynthRoom": room, "SynthTabletop": table}}}
+
+    cs = {
+        "backends": {
+            "gainhead:models/gain_head/seed0.json": row(3.0, 2.0, 0.0),
+            "gainhead:models/gain_head/seed1.json": row(2.0, 1.0, 0.0),
+            "gainhead:models/gain_head_cf1/seed0.json": row(1.0, -0.5, 0.0),
+            "fusion:models/fusion.json": row(9.0, 9.0, 9.0),  # not a gain-head seed
+        }
+    }
+    assert sorted(seed_grid(cs)) == [(0, 0), (0, 1), (1, 0)]
+    line = seed_grid_lines(cs)[0]
+    assert "2 cross-fitting x 2 model seeds" in line and "mean +2.00" in line and "min +1.00" in line
+    assert "cf1/s0 +1.00" in line and "SynthRoom 2 up / 0 never moved / 1 down" in line
+    assert "SynthTabletop 0 up / 3 never moved / 0 down" in line
+    assert seed_grid_lines({"backends": {}}) == []

@@ -416,7 +416,11 @@ class RefineConfig:
     scene backend (gainhead:, fusion:, regressor:) or a name (geometric, always-ok, random; see
     refineany3d.refine.backends.make_decider). Default: the closed-set refiner with the best val AP3D."""
     kitti_backends: list[str] = field(
-        default_factory=lambda: ["gainhead:models/gain_head/seed0.json", "models/decision.onnx"]
+        default_factory=lambda: [
+            "gainhead:models/gain_head/seed0.json",
+            "models/decision.onnx",
+            "models/decision_cam.onnx",
+        ]
     )
     """Backends run on the real KITTI LiDAR boxes (kitti.results): the share of first-call <depth_ok>
     answers is the do-no-harm check (those boxes are already accurate)."""
@@ -1041,6 +1045,9 @@ class ExperimentsConfig:
             "gainhead:models/gain_head/seed0.json",
             "gainhead:models/gain_head/seed1.json",
             "gainhead:models/gain_head/seed2.json",
+            "gainhead:models/gain_head_cf1/seed0.json",
+            "gainhead:models/gain_head_cf1/seed1.json",
+            "gainhead:models/gain_head_cf1/seed2.json",
             "fusion:models/fusion.json",
             "regressor:models/scene_regressor.json",
             "models/decision.onnx",

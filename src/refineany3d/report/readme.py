@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
+
+import numpy as np
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
@@ -62,6 +65,41 @@ def closed_set_lines(cs: dict | None) -> list[str]:
         f"95 % CIs, {next(iter(cs['backends'].values()))['delta_ci'].get('n_boot', '?')} resamples):",
         "",
     ] + rows
+
+
+GAIN_HEAD_SPEC = re.compile(r"^gainhead:models/gain_head(?:_cf(\d+))?/seed(\d+)\.json$")
+
+
+def seed_grid(cs: dict | None) -> dict[tuple[int, int], dict]:
+    """(cross-fitting seed, model seed) -> the gain head's closed-set row (crossfit seed 0 = models/gain_head)."""
+    out = {}
+    for spec, b in (cs or {}).get("backends", {}).items():
+        m = GAIN_HEAD_SPEC.match(spec)
+        if m:
+            out[(int(m.group(1) or 0), int(m.group(2)))] = b
+    return out
+
+
+def seed_grid_lines(cs: dict | None) -> list[str]:
+    """The protocol's seed rule: a gain counts only if every (cross-fitting, model) seed gains on every sub-dataset."""
+    grid = seed_grid(cs)
+    if len(grid) < 2:
+        return []
+    overall = np.array([b["delta"]["AP3D"] for b in grid.values()])
+    per = {
+        d: [b["delta"]["per_dataset"][d] for b in grid.values()]
+        for d in next(iter(grid.values()))["delta"]["per_dataset"]
+    }
+    counts = "; ".join(
+        f"{d} {sum(v > 0 for v in vs)} up / {sum(v == 0 for v in vs)} never moved / {sum(v < 0 for v in vs)} down"
+        for d, vs in per.items()
+    )
+    cells = ", ".join(f"cf{c}/s{m} {signed(grid[(c, m)]['delta']['AP3D'])}" for c, m in sorted(grid))
+    return [
+        f"* Gain head over {len({c for c, _ in grid})} cross-fitting x {len({m for _, m in grid})} model seeds "
+        f"(closed set): ΔAP3D mean {signed(float(overall.mean()))}, sd {overall.std(ddof=1):.2f}, min "
+        f"{signed(float(overall.min()))} ({cells}); per sub-dataset: {counts}."
+    ]
 
 
 def ceilings_lines(c: dict | None) -> list[str]:
@@ -271,6 +309,7 @@ def results_block(metrics: Path) -> str:
     lines = (
         closed_set_lines(load(metrics, "closed_set.json"))
         + [""]
+        + seed_grid_lines(load(metrics, "closed_set.json"))
         + ceilings_lines(load(metrics, "ceilings.json"))
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
