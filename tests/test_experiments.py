@@ -516,3 +516,17 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
         s_obj = prediction_box(p).s_obj
         for t, d0, d1 in zip(r.tokens, r.depths, r.depths[1:]):
             assert d1 == pytest.approx(max(d0 + tokens[t].depth_delta(s_obj), 0.1))
+
+
+def test_display_names_tell_two_trainings_seeds_apart():
+    from types import SimpleNamespace
+
+    from refineany3d.experiments.closed_set import display_name
+
+    d = SimpleNamespace(name="gain-head")
+    a = display_name("gainhead:models/gain_head/seed0.json", d)
+    b = display_name("gainhead:models/gain_head_cf1/seed0.json", d)
+    assert a == "gain-head (gain_head/seed0.json)" and b == "gain-head (gain_head_cf1/seed0.json)"
+    cnn = SimpleNamespace(name="decision-cnn-onnx")
+    assert display_name("models/decision_coupled.onnx", cnn) == "decision-cnn-onnx (decision_coupled.onnx)"
+    assert display_name("geometric", SimpleNamespace(name="geometric-fit")) == "geometric-fit"

@@ -61,10 +61,13 @@ def stand_in_note(name: str) -> str:
 
 def display_name(spec: str, decider) -> str:
     """The backend's name, plus its model file when the spec names one (two CNN models share a
-    Decider.name): 'decision-cnn-onnx (decision_coupled.onnx)'."""
+    Decider.name): 'decision-cnn-onnx (decision_coupled.onnx)'; a file in a model folder keeps
+    the folder, so that seeds of two trainings differ: 'gain-head (gain_head_cf1/seed0.json)'."""
     from ..refine.backends import spec_model_path
 
     target = spec_model_path(spec)
+    if len(target.parts) > 2 and target.suffix:
+        return f"{decider.name} ({target.parent.name}/{target.name})"
     if len(target.parts) > 1 or target.suffix in (".onnx", ".pt"):
         return f"{decider.name} ({target.name})"
     return decider.name
