@@ -27,7 +27,6 @@ from ..geometry.box import Box3D
 from ..render import CropTransform
 
 CONTEXT_FEATURES = ("ray_x", "ray_y", "span_x", "span_y", "log_span", "log_depth_over_size")
-RAY_FEATURES = 4  # the first four: the ray-channel parameters (centre x, y; half-span x, y)
 
 
 def context_vector(K: np.ndarray, transform: CropTransform, box: Box3D) -> np.ndarray:
@@ -54,4 +53,4 @@ def mirror_context(ctx: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["CONTEXT_FEATURES", "RAY_FEATURES", "context_matrix", "context_vector", "mirror_context"]
+__all__ = ["CONTEXT_FEATURES", "context_matrix", "context_vector", "mirror_context"]

@@ -85,7 +85,7 @@ class OnnxDecider(_CNNDecider):
                 self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}"
             ) from None
         self.context = check_context(self.path, names)
-        self.input_names = tuple(i.name for i in self.session.get_inputs()) + ("context",)
+        self.input_names = tuple(i.name for i in self.session.get_inputs())  # (image[, context])
         self.batch_size = batch_size
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"
         self.name += "-camaware" if self.context else ""
