@@ -481,6 +481,248 @@ stages:
     metrics:
       - metrics/camaware.json:
           cache: false
+  detbox_samples:
+    cmd: python -m stages.detbox_samples --params params.yaml --crossfit data/crossfit --out data/detbox --metrics metrics/detbox_samples.json
+    deps:
+      - stages/detbox_samples.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/omni3d
+      - data/crossfit
+    params:
+      - detbox.label_margin
+      - detbox.with_moves
+      - detector.train
+      - detector.image_root
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.jpeg_quality
+    outs:
+      - data/detbox
+    metrics:
+      - metrics/detbox_samples.json:
+          cache: false
+  train_detbox:
+    cmd: python -m stages.train_detbox --params params.yaml --samples data/samples.parquet --crops data/crops --detbox data/detbox --model models/decision_det --onnx models/decision_det.onnx --metrics metrics/detbox.json
+    deps:
+      - stages/train_detbox.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/samples.parquet
+      - data/crops
+      - data/detbox
+    params:
+      - decision
+      - detbox
+      - export
+      - perturb.crop_size
+      - perturb.crop_margin
+    outs:
+      - models/decision_det
+      - models/decision_det.onnx
+    metrics:
+      - metrics/detbox.json:
+          cache: false
+  evaluate_detbox:
+    cmd: python -m stages.evaluate_detbox --params params.yaml --model models/decision_det.onnx --detections data/detections --out data/detbox_eval --metrics metrics/detbox_eval.json
+    deps:
+      - stages/evaluate_detbox.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - models/decision_det.onnx
+      - data/detections
+      - data/omni3d
+      - data/kitti
+      - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
+      - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+      - ../shared/data/real/kitti_tiny101
+    params:
+      - experiments
+      - refine3d
+      - scene.n_boot
+      - scene.seed
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+    outs:
+      - data/detbox_eval
+    metrics:
+      - metrics/detbox_eval.json:
+          cache: false
   train_real:
     cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
     deps:
@@ -2023,6 +2265,9 @@ stages:
       - metrics/vlm_ablation.json
       - metrics/real_training.json
       - metrics/heldout.json
+      - metrics/camaware.json
+      - metrics/detbox.json
+      - metrics/detbox_eval.json
       - plots/gallery
       - plots/refine_kitti
     params:

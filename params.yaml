@@ -475,6 +475,15 @@ camaware:
   # the crop's angular size and log(d / s_obj)): the image-only model's paired twin.
   epochs: null                     # null = decision.epochs (the same recipe and budget)
 
+detbox:
+  # The decision CNN trained on the detector's own boxes (stages detbox_samples, train_detbox ->
+  # models/decision_det.onnx): the camera-aware recipe with a share of every epoch drawn from the
+  # cross-fitted detector boxes of the train split, each labelled with its best-IoU action.
+  share: 0.5                       # share of each epoch's training rows from the detector-box samples
+  label_margin: 0.01               # a move is the label only when it raises the 3D IoU by > this (a priori)
+  with_moves: true                 # also each box moved by each moving action (a second call's states)
+  epochs: null                     # null = decision.epochs (the camera-aware twin's budget)
+
 real_training:
   # Training on real annotations (stages filter_real -> semantic_filter_real -> perturb_real ->
   # cot_real -> train_real; docs/custom_data.md): the same curation stages as the synthetic data,

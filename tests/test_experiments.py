@@ -530,3 +530,131 @@ def test_display_names_tell_two_trainings_seeds_apart():
     cnn = SimpleNamespace(name="decision-cnn-onnx")
     assert display_name("models/decision_coupled.onnx", cnn) == "decision-cnn-onnx (decision_coupled.onnx)"
     assert display_name("geometric", SimpleNamespace(name="geometric-fit")) == "geometric-fit"
+
+
+def test_detector_box_samples_label_the_best_iou_action_and_account_for_every_prediction(tiny, setup, tmp_path):
+    """Cross-fitted boxes -> one crop per object (cut around its own 2D box, as at inference) and 7
+    states each, labelled with the move of largest IoU gain (ok unless it clears the margin); every
+    prediction is kept or rejected with a reason; the table reads as decision-model samples."""
+    from refineany3d.actions import ALL_ACTIONS
+    from refineany3d.config import DetboxConfig
+    from refineany3d.experiments.common import TestSet
+    from refineany3d.experiments.detbox import build_detbox_samples, read_detbox
+    from refineany3d.refine.gainhead import action_gains, moved
+    from refineany3d.refine.predictions import prediction_box2d
+    from refineany3d.render import CropSpec
+
+    cf = tmp_path / "cf"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    n_in = 0
+    for k, f in enumerate(train):
+        preds = noisy_predictions(f, 5)
+        far = dict(preds[0], ann_id=-1, center_cam=[50.0, 0.0, 60.0])  # matches no GT
+        preds.append(far)
+        if k == 0:
+            preds[2]["category_name"] = "novelthing"  # not an evaluated class: never a training state
+        save_results(preds, cf / f.name)
+        n_in += len(preds)
+    spec, cfg = CropSpec(96, 1.5), DetboxConfig(label_margin=0.01)
+    s = build_detbox_samples(train, tiny, cf, spec, cfg, tmp_path / "out", progress=False)
+    assert s["predictions"] == n_in == s["objects"] + s["rejected"] and s["rows"] == 7 * s["objects"] > 0
+    assert s["reject_reasons"]["no evaluated-class GT match (3D IoU >= 0.5 or its ann_id)"] >= len(train) + 1
+    rej = pq.read_table(tmp_path / "out/rejects.parquet").to_pylist()
+    assert len(rej) == s["rejected"] and all(r["stage"] == "detbox_samples" and r["reason"] for r in rej)
+    t = read_detbox(tmp_path / "out")
+    assert len(t) == s["rows"] and set(t.slot) == {-1} and set(t.split) == {"train"}
+    rows = pq.read_table(tmp_path / "out/samples.parquet").to_pylist()
+    test = TestSet.load(train, tiny)
+    tokens = {a.tokens: a for a in ALL_ACTIONS}
+    for i in range(0, len(t), 11):
+        row, box = rows[i], t.box(i)
+        gt = annotation_box(test.anns[int(t.ann_id[i])])
+        gains = action_gains([box], [gt])[0]
+        label = tokens[row["target_tokens"]]
+        assert row["best_gain"] == pytest.approx(gains[label.index])
+        if label.index == 6:
+            assert gains[:6].max() <= cfg.label_margin
+        else:
+            assert gains[label.index] == pytest.approx(gains[:6].max()) and gains[label.index] > cfg.label_margin
+            assert moved(box, label).depth != box.depth
+        assert t.crop_file(i).is_file() and int(t.crop[i, 3]) == 96
+    first = next(i for i in range(len(t)) if rows[i]["start"] == "detector")
+    pred = next(p for f in train for p in json.loads((cf / f.name).read_text()) if p.get("ann_id") == t.ann_id[first])
+    want = spec.around(prediction_box2d(pred, t.box(first), test.camera(int(rows[first]["image_id"]))))
+    assert np.allclose(t.crop[first], [want.x0, want.y0, want.scale, want.size])
+
+    # train_detbox end to end at toy size (the detector-box table standing in for the slot samples too)
+    from dataclasses import replace
+
+    from refineany3d.config import DecisionConfig, Params
+    from refineany3d.experiments.detbox import train_detbox
+    from refineany3d.refine.backends import OnnxDecider
+
+    params = Params()
+    params.decision = DecisionConfig(
+        input_size=64, epochs=1, batch_size=32, workers=0, calibrate=False, splits=["train"], val_fraction=0.3
+    )
+    params.export = replace(params.export, parity_samples=4, eval_samples=8, int8=False)
+    params.perturb = replace(params.perturb, crop_size=96)
+    out = tmp_path / "out"
+    rec = train_detbox(
+        params,
+        out / "samples.parquet",
+        out / "crops",
+        out,
+        tmp_path / "m",
+        tmp_path / "m.onnx",
+        tmp_path / "detbox.json",
+        progress=False,
+    )
+    assert rec["detbox_rows"] == len(t) and rec["train"]["extra"]["share"] == 0.5
+    assert rec["train"]["extra"]["train_rows"] > 0 and rec["export"]["parity"]["passed"]
+    dec = OnnxDecider(tmp_path / "m.onnx")
+    assert dec.name == "decision-cnn-onnx-camaware" and dec.crop == CropSpec(96, 1.5)
+
+    # evaluate_detbox: the closed-set row and Refine3D of that model alone, on the tiny test files
+    from refineany3d.config import Refine3DConfig
+    from refineany3d.experiments.detbox_eval import evaluate_detbox
+
+    params.experiments = replace(setup["cfg"], gallery=2)
+    std = [{"dataset": str(tiny / "Omni3D/SynthStreet_test.json"), "image_root": str(tiny)}]
+    params.refine3d = replace(Refine3DConfig(), splits={"standard": std}, max_objects=6)
+    params.filter = FilterConfig(
+        min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0, max_geom_truncation=1.0
+    )
+    onnx = str(tmp_path / "m.onnx")
+    ev = evaluate_detbox(params, onnx, setup["det"], tmp_path / "ev", progress=False)
+    cs = ev["closed_set"]
+    assert cs["backend"] and set(cs["delta"]["per_dataset"]) == {"SynthStreet", "SynthRoom"}
+    assert cs["delta_ci"]["overall"]["lo"] <= cs["delta"]["AP3D"] <= cs["delta_ci"]["overall"]["hi"]
+    assert ev["refine3d"]["backend"] == dec.name and 0 < ev["refine3d"]["splits"]["standard"]["n"] <= 6 * 9
+
+
+def test_fixed_states_are_never_redrawn_by_the_augmentation(tiny, tmp_path):
+    """A slot -1 row (a detector's box) keeps its box and target under resample_r; slot rows still redraw."""
+    from refineany3d.config import DecisionAugmentConfig
+    from refineany3d.decision.data import SampleTable, redraw_box
+
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    box = Box3D([0.5, 0.2, 8.0], [1.0, 1.0, 2.0], np.eye(3))
+    n = 2
+    t = SampleTable(
+        np.array(["a", "b"], dtype=object),
+        np.array([1, 2]),
+        np.array([-1, 0]),
+        np.array([0.3, 0.3]),
+        np.array([-1, -1]),
+        np.array([0, 0]),
+        np.array(["x.jpg"] * n, dtype=object),
+        np.array([[200.0, 100.0, 1.0, 336]] * n),
+        np.stack([K.ravel()] * n),
+        np.stack([box.center] * n),
+        np.stack([box.dims] * n),
+        np.stack([np.eye(3).ravel()] * n),
+        np.array(["train"] * n, dtype=object),
+        tmp_path,
+    )
+    assert DecisionAugmentConfig().resample_r
+    rng = np.random.default_rng(0)
+    assert np.allclose(redraw_box(t, 0, rng).center, box.center)
+    assert not np.allclose(redraw_box(t, 1, rng).center, box.center)

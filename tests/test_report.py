@@ -323,3 +323,61 @@ def test_the_camaware_section_sets_the_twin_beside_the_camera_aware_model(tmp_pa
 
     assert "91.5 / 78.25 vs its image-only twin 89.27 / 75.25" in camaware_lines(cam)[0]
     assert "missing" in camaware_lines(None)[0]
+
+
+def test_the_detector_box_model_gets_its_own_row_in_the_camaware_section_and_the_readme(tmp_path):
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    write_fixtures(m, p)
+    det = {
+        "detbox_rows": 1234,
+        "share": 0.5,
+        "label_margin": 0.01,
+        "train": {"best": {"epoch": 3, "DirAcc": 81.25, "FullAcc": 60.5}},
+    }
+    closed = backend("models/decision_det.onnx", "stand-in", 1.5)
+    closed["delta_ci"] = {"overall": {"delta": 1.5, "lo": 0.25, "hi": 2.75}}
+    closed["iou_change"] = {"improved_pct": 30.0, "worsened_pct": 12.5}
+    closed["shift"] = {
+        "detector_boxes": {"DirAcc": 44.4, "FullAcc": 22.2},
+        "detector_boxes_best_action": {"DirAcc": 55.5, "FullAcc": 33.3},
+    }
+    ev = {
+        "closed_set": closed,
+        "refine3d": {"backend": "decision-cnn-onnx-det", "splits": {"standard": {"DirAcc": 86.5, "FullAcc": 71.25}}},
+    }
+    cam = {"context": ["ray_x"], "epochs": 5, "train": {"best": {"epoch": 4, "DirAcc": 91.5, "FullAcc": 78.25}}}
+    for name, obj in (("detbox", det), ("detbox_eval", ev), ("camaware", cam)):
+        (m / f"{name}.json").write_text(json.dumps(obj))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    sec = html[html.index('<section id="camaware">') : html.index('<section id="real-training">')]
+    assert "camera-aware + detector boxes" in sec and "1234 rows" in sec
+    assert "86.50 / 71.25" in sec and "30.00 / 12.50" in sec and "55.50 / 33.30" not in sec
+    assert all(x in sec for x in ("+1.50", "+0.25", "+2.75", "44.40 / 22.20"))
+    from refineany3d.report.readme import detbox_lines
+
+    line = detbox_lines(det, ev)[0]
+    assert "ΔAP3D +1.50 [+0.25, +2.75]" in line and "44.4 / 22.2 (best-action labels 55.5 / 33.3)" in line
+    assert "standard 86.5 / 71.25" in line and "val 81.25 / 60.5" in line
+    assert "missing" in detbox_lines(det, None)[0]
+
+
+def test_the_closed_set_rows_are_ranked_best_first_with_other_stages_rows_merged_in(tmp_path):
+    from refineany3d.report.html import ranked_closed_set
+    from refineany3d.report.readme import closed_set_lines
+
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    write_fixtures(m, p)
+    cs = json.loads((m / "closed_set.json").read_text())
+    for b in cs["backends"].values():
+        b["delta"]["per_dataset"] = {d: 0.5 for d in cs["before"]["per_dataset"]}
+    det = json.loads(json.dumps(next(iter(cs["backends"].values()))))
+    det["backend"], det["delta"]["AP3D"] = "decision-cnn-onnx-camaware (decision_det.onnx)", 99.0
+    ranked = ranked_closed_set(cs, det, None)
+    deltas = [b["delta"]["AP3D"] for b in ranked["backends"].values()]
+    assert deltas == sorted(deltas, reverse=True) and deltas[0] == 99.0
+    assert len(ranked["backends"]) == len(cs["backends"]) + 1 and ranked_closed_set(None, det) is None
+    lines = closed_set_lines(ranked)
+    first = next(i for i, line in enumerate(lines) if line.startswith("| the detector"))
+    assert lines[first + 1].startswith("| decision-cnn-onnx-camaware (decision_det.onnx) |")

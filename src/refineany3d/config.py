@@ -1141,6 +1141,33 @@ class CamawareConfig:
 
 
 @dataclass
+class DetboxConfig:
+    """The decision CNN trained on the detector's own boxes (stages detbox_samples, train_detbox;
+    issue 12, item 2 for the visual model): the camera-aware recipe, with a share of every epoch
+    drawn from the CROSS-FITTED detector boxes of the train split (and copies moved by each action),
+    each labelled with the action that raises its 3D IoU with GT the most."""
+
+    share: float = 0.5
+    """Share of every epoch's training rows drawn from the detector-box samples (the rest: the paper's
+    perturbed-GT slot samples, so that Refine3D holds); the epoch length stays decision's budget."""
+    label_margin: float = 0.01
+    """A state is labelled with its best move only when that move raises the 3D IoU by more than this
+    (IoU, 0..1), else `<depth_ok>`: abstention learnt from the labels. Set a priori, not tuned."""
+    with_moves: bool = True
+    """Also add each box moved by each of the 6 moving actions (the states a second call meets)."""
+    epochs: int | None = None
+    """Training epochs; None = decision.epochs (the camera-aware twin's budget)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.share < 1.0:
+            raise ValueError(f"detbox.share must be in [0, 1), got {self.share}")
+        if not 0.0 <= self.label_margin < 1.0:
+            raise ValueError(f"detbox.label_margin must be in [0, 1), got {self.label_margin}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"detbox.epochs must be >= 1 or null, got {self.epochs}")
+
+
+@dataclass
 class ReportConfig:
     """The report (stage `report`): reports/index.html, self-contained."""
 
@@ -1415,6 +1442,7 @@ class Params:
     experiments: ExperimentsConfig = field(default_factory=ExperimentsConfig)
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
     camaware: CamawareConfig = field(default_factory=CamawareConfig)
+    detbox: DetboxConfig = field(default_factory=DetboxConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
     real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)

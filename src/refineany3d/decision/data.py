@@ -243,6 +243,8 @@ def color_jitter(crop: np.ndarray, rng: np.random.Generator, amount: float) -> n
 def redraw_box(t: SampleTable, i: int, rng: np.random.Generator, min_px: float = MIN_WIREFRAME_PX) -> Box3D:
     """A fresh r in the sample's slot (same target action) applied to the GT box; the stored box
     when the new one is behind the camera or its wireframe degenerate (the perturb stage's rules)."""
+    if t.slot[i] < 0:  # a fixed state (e.g. a detector's box, experiments.detbox): no slot to draw in
+        return t.box(i)
     slot = SLOTS[int(t.slot[i])]
     gt = t.gt_box(i)
     r = sample_ratio(slot, rng)
@@ -325,7 +327,7 @@ class RenderedSamples(torch.utils.data.Dataset):
         t, i = self.table, int(i)
         rng = np.random.default_rng([self.seed, self.epoch, i]) if self.augment is not None else None
         box, r = t.box(i), float(t.r[i])
-        if rng is not None and self.augment.resample_r:
+        if rng is not None and self.augment.resample_r and t.slot[i] >= 0:  # slot -1: a fixed box (detector's)
             box = redraw_box(t, i, rng)
             gt = t.gt_box(i)
             r = (box.depth - gt.depth) / gt.s_obj

@@ -23,7 +23,7 @@ from pathlib import Path
 from ..io.atomic import atomic_write_text
 from . import figures
 from .camaware import camaware_section
-from .html import esc, img, load, missing, num, section, table
+from .html import esc, img, load, missing, num, ranked_closed_set, section, table
 from .real import real_training_section
 from .vlm import vlm_section
 
@@ -799,7 +799,10 @@ def build_report(
             "Ceilings: what depth-only refinement could reach",
             ceilings_section(load(m, "ceilings.json"), load(m, "fusion.json")),
         ),
-        "closed-set": ("(a) Closed-set: refining the detector", closed_set_section(cs)),
+        "closed-set": (
+            "(a) Closed-set: refining the detector",
+            closed_set_section(ranked_closed_set(cs, (load(m, "detbox_eval.json") or {}).get("closed_set"))),
+        ),
         "shift": (
             "The shift: depth-only vs coupled errors",
             shift_section(cs, load(m, "coupled.json"), load(m, "gate.json")),
@@ -819,7 +822,13 @@ def build_report(
         "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
         "camaware": (
             "Camera-aware inputs: the decision CNN with the camera",
-            camaware_section(load(m, "camaware.json"), load(m, "refine3d.json"), cs),
+            camaware_section(
+                load(m, "camaware.json"),
+                load(m, "refine3d.json"),
+                cs,
+                load(m, "detbox.json"),
+                load(m, "detbox_eval.json"),
+            ),
         ),
         "real-training": (
             "Training on real annotations: mixed vs synthetic-only",

@@ -1,7 +1,9 @@
 """The report's camera-aware section (issue 12, item 5): the decision CNN with f-normalised ray
 channels, the crop's angular size and log(d / s_obj) as inputs against its image-only twin (same
 samples, recipe, seed and validation objects): validation, Refine3D on every split, and the
-closed set on the detector's boxes (metrics/camaware.json, refine3d.json, closed_set.json)."""
+closed set on the detector's boxes (metrics/camaware.json, refine3d.json, closed_set.json); beside them
+the camera-aware recipe trained with the cross-fitted detector's own boxes mixed in (issue 12, item 2:
+metrics/detbox.json, detbox_eval.json), scored by its own stage on the same protocol."""
 
 from __future__ import annotations
 
@@ -16,36 +18,60 @@ def pair(a: dict | None, key: str = "DirAcc", other: str = "FullAcc") -> str:
     return "–" if not a else f"{num(a.get(key))} / {num(a.get(other))}"
 
 
-def refine3d_rows(r3d: dict | None) -> list[list[str]]:
+DETBOX = "camera-aware + detector boxes"
+
+
+def refine3d_rows(r3d: dict | None, det_eval: dict | None = None) -> list[list[str]]:
     rows = []
     for label, (_, name) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE)):
         cells = (r3d or {}).get(name, {})
         rows.append([f"<b>{esc(label)}</b>"] + [pair(cells.get(s)) for s in SPLITS])
-    return rows
+    cells = ((det_eval or {}).get("refine3d") or {}).get("splits", {})
+    return rows + [[f"<b>{esc(DETBOX)}</b>"] + [pair(cells.get(s)) for s in SPLITS]]
 
 
-def closed_set_rows(cs: dict | None) -> list[list[str]]:
-    rows = []
-    for label, (spec, _) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE)):
-        b = (cs or {}).get("backends", {}).get(spec)
-        if b is None:
-            rows.append([f"<b>{esc(label)}</b>"] + ["–"] * 4)
-            continue
-        ci, sh, iou = b.get("delta_ci", {}).get("overall"), b.get("shift", {}), b.get("iou_change", {})
-        delta = num(b["delta"]["AP3D"], True)
-        rows.append(
-            [
-                f"<b>{esc(label)}</b>",
-                f"{delta} [{num(ci['lo'], True)}, {num(ci['hi'], True)}]" if ci else delta,
-                pair(sh.get("depth_only_gt_boxes")),
-                pair(sh.get("detector_boxes")),
-                f"{num(iou.get('improved_pct'))} / {num(iou.get('worsened_pct'))}",
-            ]
-        )
-    return rows
+def closed_set_row(label: str, b: dict | None) -> list[str]:
+    """One model's closed-set cells: ΔAP3D [CI], DirAcc on GT / detector boxes, IoU up / down."""
+    if b is None:
+        return [f"<b>{esc(label)}</b>"] + ["–"] * 4
+    ci, sh, iou = b.get("delta_ci", {}).get("overall"), b.get("shift", {}), b.get("iou_change", {})
+    delta = num(b["delta"]["AP3D"], True)
+    return [
+        f"<b>{esc(label)}</b>",
+        f"{delta} [{num(ci['lo'], True)}, {num(ci['hi'], True)}]" if ci else delta,
+        pair(sh.get("depth_only_gt_boxes")),
+        pair(sh.get("detector_boxes")),
+        f"{num(iou.get('improved_pct'))} / {num(iou.get('worsened_pct'))}",
+    ]
 
 
-def camaware_section(cam: dict | None, r3d: dict | None, cs: dict | None) -> str:
+def closed_set_rows(cs: dict | None, det_eval: dict | None = None) -> list[list[str]]:
+    backends = (cs or {}).get("backends", {})
+    rows = [
+        closed_set_row(label, backends.get(spec))
+        for label, (spec, _) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE))
+    ]
+    return rows + [closed_set_row(DETBOX, (det_eval or {}).get("closed_set"))]
+
+
+def detbox_intro(det: dict | None) -> str:
+    """What the third row is: the mix-in's size and share, its own validation numbers."""
+    if det is None:
+        return "<p class='note'>metrics/detbox.json is missing: the detector-box row stays empty.</p>"
+    best = det["train"]["best"]
+    return (
+        "<p>Third row: the camera-aware recipe with the cross-fitted detector's own TRAIN boxes mixed in "
+        f"({det['detbox_rows']} rows, share {num(det['share'])} of each batch; each matched box and six copies "
+        "moved along its ray, the crop built from the detector's 2D box as at inference, the label the action "
+        f"with the largest 3D-IoU gain, ok unless it gains over {num(det['label_margin'])}); "
+        f"val DirAcc / FullAcc {pair(best)} on the twins' validation objects. One seed; its closed set and "
+        "Refine3D come from stage <code>evaluate_detbox</code>, same test files and bootstrap.</p>"
+    )
+
+
+def camaware_section(
+    cam: dict | None, r3d: dict | None, cs: dict | None, det: dict | None = None, det_eval: dict | None = None
+) -> str:
     if cam is None:
         return missing("metrics/camaware.json")
     twin, best = cam.get("image_only_twin") or {}, cam["train"]["best"]
@@ -60,7 +86,7 @@ def camaware_section(cam: dict | None, r3d: dict | None, cs: dict | None) -> str
         ["model", "val DirAcc / FullAcc"],
         [["<b>image-only twin</b>", pair(twin)], ["<b>camera-aware</b>", pair(best)]],
     )
-    r3 = table(["model"] + [f"{s} DirAcc / FullAcc" for s in SPLITS], refine3d_rows(r3d))
+    r3 = table(["model"] + [f"{s} DirAcc / FullAcc" for s in SPLITS], refine3d_rows(r3d, det_eval))
     closed = table(
         [
             "model",
@@ -69,9 +95,11 @@ def camaware_section(cam: dict | None, r3d: dict | None, cs: dict | None) -> str
             "DirAcc detector boxes",
             "IoU up / down %",
         ],
-        closed_set_rows(cs),
+        closed_set_rows(cs, det_eval),
     )
-    return intro + val + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
+    return (
+        intro + detbox_intro(det) + val + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
+    )
 
 
 __all__ = ["camaware_section"]

@@ -49,3 +49,13 @@ def missing(name: str) -> str:
 
 
 __all__ = ["esc", "img", "load", "missing", "num", "section", "table"]
+
+
+def ranked_closed_set(cs: dict | None, *extra: dict | None) -> dict | None:
+    """closed_set.json with the rows of other stages' closed-set runs (e.g. detbox_eval.json's
+    `closed_set`, same test files and bootstrap) added, every row ordered by ΔAP3D, best first."""
+    if cs is None:
+        return None
+    rows = list(cs["backends"].items()) + [(f"extra:{i}", e) for i, e in enumerate(extra) if e]
+    rows.sort(key=lambda kv: -kv[1]["delta"]["AP3D"])
+    return {**cs, "backends": dict(rows)}

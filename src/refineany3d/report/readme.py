@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .html import ranked_closed_set
+
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
 
@@ -61,8 +63,9 @@ def closed_set_lines(cs: dict | None) -> list[str]:
             + f" | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |"
         )
     return [
-        f"Refining the project's detector (closed set, `metrics/closed_set.json`; paired image-bootstrap "
-        f"95 % CIs, {next(iter(cs['backends'].values()))['delta_ci'].get('n_boot', '?')} resamples):",
+        f"Refining the project's detector (closed set, `metrics/closed_set.json` and stage evaluate_detbox's row; "
+        "best first; paired image-bootstrap "
+        f"95 % CIs, {next(iter(cs['backends'].values())).get('delta_ci', {}).get('n_boot', '?')} resamples):",
         "",
     ] + rows
 
@@ -301,13 +304,36 @@ def camaware_lines(cam: dict | None) -> list[str]:
     ]
 
 
+def detbox_lines(det: dict | None, ev: dict | None) -> list[str]:
+    """The detector-box-trained model (issue 12, item 2): its closed set, DirAcc on detector boxes, Refine3D."""
+    if det is None or ev is None:
+        return ["* Trained on the detector's boxes: metrics/detbox.json or detbox_eval.json is missing."]
+    cs, splits = ev["closed_set"], ev["refine3d"]["splits"]
+    ci_s = ci_text((cs.get("delta_ci") or {}).get("overall"))
+    sh, ba = ((cs.get("shift") or {}).get(k) or {} for k in ("detector_boxes", "detector_boxes_best_action"))
+    r3 = ", ".join(f"{s} {v['DirAcc']} / {v['FullAcc']}" for s, v in splits.items())
+    b = det["train"]["best"]
+    return [
+        f"* Trained on the detector's own boxes (stand-in CNN, camera-aware recipe + {det['detbox_rows']} "
+        f"cross-fitted detector-box rows at share {det['share']}, IoU-gain labels; `metrics/detbox.json`, "
+        f"`detbox_eval.json`, one seed, test scored once): closed-set ΔAP3D {signed(cs['delta']['AP3D'])}{ci_s}, "
+        f"DirAcc / FullAcc on detector boxes {sh.get('DirAcc', '–')} / {sh.get('FullAcc', '–')} (best-action labels "
+        f"{ba.get('DirAcc', '–')} / {ba.get('FullAcc', '–')}); Refine3D "
+        f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}."
+    ]
+
+
 def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
 
 def results_block(metrics: Path) -> str:
     lines = (
-        closed_set_lines(load(metrics, "closed_set.json"))
+        closed_set_lines(
+            ranked_closed_set(
+                load(metrics, "closed_set.json"), (load(metrics, "detbox_eval.json") or {}).get("closed_set")
+            )
+        )
         + [""]
         + seed_grid_lines(load(metrics, "closed_set.json"))
         + ceilings_lines(load(metrics, "ceilings.json"))
@@ -315,6 +341,7 @@ def results_block(metrics: Path) -> str:
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
         + camaware_lines(load(metrics, "camaware.json"))
+        + detbox_lines(load(metrics, "detbox.json"), load(metrics, "detbox_eval.json"))
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))

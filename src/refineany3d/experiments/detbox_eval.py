@@ -1,0 +1,74 @@
+"""Score the detector-box-trained decision CNN (stage `evaluate_detbox`; refineany3d.experiments.detbox)
+with the project's two protocols, for that model alone:
+
+* the closed set (experiments.closed_set.run_closed_set): the detector's test boxes refined, AP3D
+  before / after with the paired image-bootstrap CI, per sub-dataset, DirAcc on the detector's boxes;
+* Refine3D (experiments.refine3d.evaluate_refine3d) on every split of refine3d.splits.
+
+Same test files, seeds, bootstrap and splits as evaluate_closed_set / evaluate_refine3d, so its rows
+compare with theirs; it is its own stage so that a new model is scored without re-running the other
+refiners. The test split is scored once per trained model.
+
+    python -m stages.evaluate_detbox --model models/decision_det.onnx --detections data/detections \
+        --out data/detbox_eval --metrics metrics/detbox_eval.json
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+ROW_KEYS = (
+    "backend",
+    "stand_in",
+    "after",
+    "kitti_after",
+    "delta",
+    "delta_ci",
+    "termination",
+    "depth_after",
+    "change",
+    "iou_change",
+    "shift",
+)
+
+
+def closed_set_row(params, model: str, det_dir: Path, out: Path, progress: bool) -> dict:
+    """The model's closed-set row (run_closed_set with only this backend) and the detector's AP3D before."""
+    from .closed_set import run_closed_set
+
+    cfg = replace(params.experiments, backends=[model], optional=[], gallery_backend=model)
+    r = run_closed_set(
+        cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
+    )
+    row = r["backends"][model]
+    return {
+        "before": r["before"]["overall"],
+        "depth_before": r["depth_before"],
+        **{k: row[k] for k in ROW_KEYS if k in row},
+        "gallery": r.get("gallery"),
+    }
+
+
+def refine3d_rows(params, model: str, out: Path, progress: bool) -> dict:
+    """{split: headline} of the model on every Refine3D split."""
+    from .refine3d import evaluate_refine3d
+
+    cfg = replace(params.refine3d, backends=[model], optional=[], backend_max_objects={})
+    table = evaluate_refine3d(cfg, params.filter, params.perturb, out / "refine3d", out / "plots/refine3d", progress)
+    (name,) = table
+    return {"backend": name, "splits": table[name]}
+
+
+def evaluate_detbox(params, model: str, det_dir: Path, out: Path, progress: bool = True) -> dict:
+    """Closed set + Refine3D of one decision model -> the record (metrics/detbox_eval.json)."""
+    return {
+        "model": model,
+        "closed_set": closed_set_row(params, model, Path(det_dir), Path(out), progress),
+        "refine3d": refine3d_rows(params, model, Path(out), progress),
+        "note": "one trained seed; same test files, bootstrap and Refine3D splits as evaluate_closed_set / "
+        "evaluate_refine3d",
+    }
+
+
+__all__ = ["evaluate_detbox"]
