@@ -635,6 +635,80 @@ stages:
     metrics:
       - metrics/detbox.json:
           cache: false
+  calibrate_gate_detbox:
+    cmd: python -m stages.calibrate_gate --params params.yaml --models models/decision_det.onnx --by-dataset --detections data/detections --metrics metrics/gate_detbox.json
+    deps:
+      - stages/calibrate_gate.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/gate.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/detections
+      - data/omni3d
+      - models/decision_det.onnx
+    params:
+      - experiments.t_max
+      - experiments.chunk
+      - experiments.threads
+      - detector.val
+      - detector.image_root
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - models/decision_det.onnx.gate.json
+    metrics:
+      - metrics/gate_detbox.json:
+          cache: false
   evaluate_detbox:
     cmd: python -m stages.evaluate_detbox --params params.yaml --model models/decision_det.onnx --detections data/detections --out data/detbox_eval --metrics metrics/detbox_eval.json
     deps:
@@ -694,6 +768,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - models/decision_det.onnx.gate.json
       - models/decision_det.onnx
       - data/detections
       - data/omni3d

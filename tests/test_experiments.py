@@ -284,6 +284,59 @@ def test_the_gate_abstains_below_tau_and_is_calibrated_on_val(tiny, setup, tmp_p
     assert gated.tau == rec["tau"] and gate_path(tmp_path / "m").is_file() and "+gate" in gated.name
 
 
+def test_the_per_dataset_gate_picks_a_tau_per_sub_dataset_and_never_moves_without_a_val_gain(tiny, setup, tmp_path):
+    """calibrate_gate --by-dataset: each sub-dataset's tau is its best val AP3D (largest among ties),
+    replaced by 1.01 where the val bootstrap lower bound is < 0; the gated backend reads it per query."""
+    import torch
+
+    from refineany3d.decision.model import Arch, DecisionCNN, save_checkpoint
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all
+    from refineany3d.experiments.gate import NEVER_TAU, calibrate_models, pick_taus
+    from refineany3d.refine.backends import make_decider
+
+    scores = {"0.00": {"A": 10.0, "B": 5.0}, "0.60": {"A": 12.0, "B": 5.0}, "1.01": {"A": 11.0, "B": 5.0}}
+    assert pick_taus(scores, (0.0, 0.6, 1.01)) == {"A": 0.6, "B": 1.01}  # B: a tie -> the fewer moves
+    torch.manual_seed(0)
+    model = DecisionCNN(Arch(input_size=64, width=(8, 16, 16)))
+    with torch.no_grad():  # a model that moves: "closer" dominates, so the gate has something to stop
+        model.direction.bias.copy_(torch.tensor([3.0, 0.0, 0.0]))
+    save_checkpoint(model, tmp_path / "m" / "decision.pt")
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    out = calibrate_models(
+        [str(tmp_path / "m")],
+        val,
+        tiny,
+        setup["det"],
+        GROUPS,
+        2,
+        16,
+        None,
+        grid=(0.0, 1.01),
+        by_dataset=True,
+        n_boot=20,
+    )
+    rec = out[str(tmp_path / "m")]
+    names = {TestSet.load(val, tiny).name_of(k) for k in range(len(val))}
+    assert set(rec["tau_by_dataset"]) == names == set(rec["val_delta_ci"]) and rec["tau"] == NEVER_TAU
+    for n, tau in rec["tau_by_dataset"].items():
+        lo = (rec["val_delta_ci"][n] or {}).get("lo")
+        assert tau == (NEVER_TAU if lo is None or lo < 0 else rec["best_tau_by_dataset"][n])
+        assert (n in rec["never_move"]) == (tau == NEVER_TAU and rec["best_tau_by_dataset"][n] != NEVER_TAU)
+    gated = make_decider(f"gated:{tmp_path / 'm'}")
+    assert gated.by_dataset == rec["tau_by_dataset"] and gated.name.endswith("+gate-per-dataset")
+    # per query: a sub-dataset at tau 1.01 never moves, one at tau 0 keeps the model's own decisions
+    gated.by_dataset = {"SynthStreet": 0.0, "SynthRoom": NEVER_TAU}
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, setup["det"])
+    own = refine_all(test, preds, gated.inner, 1)
+    names = [test.name_of(test.owner[int(p["image_id"])]) for p in preds]
+    for name, r, o in zip(names, refine_all(test, preds, gated, 1), own):
+        assert r.tokens == (o.tokens if name == "SynthStreet" else ["<depth_ok>"])
+    moves = {n for n, o in zip(names, own) if o.tokens != ["<depth_ok>"]}
+    assert moves == {"SynthStreet", "SynthRoom"}  # the model itself moves boxes of both
+
+
 def test_factor_boxes_interpolate_between_the_gt_box_and_the_detector_box():
     from refineany3d.experiments.closed_set import factor_box
     from refineany3d.geometry.box import Box3D
@@ -623,7 +676,11 @@ def test_detector_box_samples_label_the_best_iou_action_and_account_for_every_pr
         min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0, max_geom_truncation=1.0
     )
     onnx = str(tmp_path / "m.onnx")
+    (tmp_path / "m.onnx.gate.json").write_text(json.dumps({"tau": 1.01, "tau_by_dataset": {"SynthStreet": 0.0}}))
     ev = evaluate_detbox(params, onnx, setup["det"], tmp_path / "ev", progress=False)
+    g = ev["closed_set_gated"]  # the gated row: SynthRoom never moves, SynthStreet as the model decides
+    assert "+gate-per-dataset" in g["backend"] and g["delta"]["per_dataset"]["SynthRoom"] == 0.0
+    assert g["delta"]["per_dataset"]["SynthStreet"] == ev["closed_set"]["delta"]["per_dataset"]["SynthStreet"]
     cs = ev["closed_set"]
     assert cs["backend"] and set(cs["delta"]["per_dataset"]) == {"SynthStreet", "SynthRoom"}
     assert cs["delta_ci"]["overall"]["lo"] <= cs["delta"]["AP3D"] <= cs["delta_ci"]["overall"]["hi"]

@@ -359,7 +359,21 @@ def test_the_detector_box_model_gets_its_own_row_in_the_camaware_section_and_the
     line = detbox_lines(det, ev)[0]
     assert "ΔAP3D +1.50 [+0.25, +2.75]" in line and "44.4 / 22.2 (best-action labels 55.5 / 33.3)" in line
     assert "standard 86.5 / 71.25" in line and "val 81.25 / 60.5" in line
-    assert "missing" in detbox_lines(det, None)[0]
+    assert "missing" in detbox_lines(det, None)[0] and "val gate" not in line
+    gated = json.loads(json.dumps(closed))
+    gated["backend"], gated["delta"]["AP3D"] = "det+gate-per-dataset", 0.0
+    gated["delta_ci"] = {"overall": {"delta": 0.0, "lo": -0.5, "hi": 0.75}}
+    ev["closed_set_gated"] = gated
+    gate = {"tau_by_dataset": {"SynthRoom": 1.01, "SynthStreet": 0.9}}
+    line = detbox_lines(det, ev, gate)[0]
+    assert "val gate (one tau per sub-dataset, `metrics/gate_detbox.json`: SynthRoom 1.01, SynthStreet 0.90" in line
+    assert "+0.00 [-0.50, +0.75]" in line
+    (m / "detbox_eval.json").write_text(json.dumps(ev))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    sec = html[html.index('<section id="camaware">') : html.index('<section id="real-training">')]
+    assert "val gate per sub-dataset" in sec and "+0.75" in sec
+    closed_sec = html[html.index('<section id="closed-set">') : html.index('<section id="shift">')]
+    assert "det+gate-per-dataset" in closed_sec and "models/decision_det.onnx" in closed_sec
 
 
 def test_the_closed_set_rows_are_ranked_best_first_with_other_stages_rows_merged_in(tmp_path):

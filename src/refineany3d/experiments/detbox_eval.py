@@ -3,6 +3,7 @@ with the project's two protocols, for that model alone:
 
 * the closed set (experiments.closed_set.run_closed_set): the detector's test boxes refined, AP3D
   before / after with the paired image-bootstrap CI, per sub-dataset, DirAcc on the detector's boxes;
+  also `gated:<model>` behind its per-sub-dataset val gate (stage calibrate_gate_detbox) when present;
 * Refine3D (experiments.refine3d.evaluate_refine3d) on every split of refine3d.splits.
 
 Same test files, seeds, bootstrap and splits as evaluate_closed_set / evaluate_refine3d, so its rows
@@ -33,21 +34,21 @@ ROW_KEYS = (
 )
 
 
-def closed_set_row(params, model: str, det_dir: Path, out: Path, progress: bool) -> dict:
-    """The model's closed-set row (run_closed_set with only this backend) and the detector's AP3D before."""
+def closed_set_rows(params, model: str, det_dir: Path, out: Path, progress: bool) -> dict:
+    """{spec: closed-set row} of the model and, when its gate file exists (stage calibrate_gate_detbox),
+    of `gated:<model>` (one run_closed_set), each with the detector's AP3D before."""
+    from ..refine.backends.gated import gate_path
     from .closed_set import run_closed_set
 
-    cfg = replace(params.experiments, backends=[model], optional=[], gallery_backend=model)
+    specs = [model] + ([f"gated:{model}"] if gate_path(model).is_file() else [])
+    cfg = replace(params.experiments, backends=specs, optional=[], gallery_backend=model)
     r = run_closed_set(
         cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
     )
-    row = r["backends"][model]
-    return {
-        "before": r["before"]["overall"],
-        "depth_before": r["depth_before"],
-        **{k: row[k] for k in ROW_KEYS if k in row},
-        "gallery": r.get("gallery"),
-    }
+    head = {"before": r["before"]["overall"], "depth_before": r["depth_before"]}
+    rows = {s: {**head, **{k: r["backends"][s][k] for k in ROW_KEYS if k in r["backends"][s]}} for s in specs}
+    rows[model]["gallery"] = r.get("gallery")
+    return rows
 
 
 def refine3d_rows(params, model: str, out: Path, progress: bool) -> dict:
@@ -62,9 +63,11 @@ def refine3d_rows(params, model: str, out: Path, progress: bool) -> dict:
 
 def evaluate_detbox(params, model: str, det_dir: Path, out: Path, progress: bool = True) -> dict:
     """Closed set + Refine3D of one decision model -> the record (metrics/detbox_eval.json)."""
+    rows = closed_set_rows(params, model, Path(det_dir), Path(out), progress)
     return {
         "model": model,
-        "closed_set": closed_set_row(params, model, Path(det_dir), Path(out), progress),
+        "closed_set": rows[model],
+        "closed_set_gated": rows.get(f"gated:{model}"),
         "refine3d": refine3d_rows(params, model, Path(out), progress),
         "note": "one trained seed; same test files, bootstrap and Refine3D splits as evaluate_closed_set / "
         "evaluate_refine3d",

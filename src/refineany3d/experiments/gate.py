@@ -13,6 +13,10 @@ so the calibrated gate cannot do worse than the detector on val.
 
     make_decider("gated:models/decision_coupled.onnx")   # reads models/decision_coupled.onnx.gate.json
 
+`calibrate_gate_by_dataset` (calibrate_gate --by-dataset) chooses one tau PER SUB-DATASET, each the
+best of that sub-dataset's val AP3D, and keeps it only where the paired image-bootstrap lower bound
+of the val gain is >= 0 (else that sub-dataset never moves): issue 12's per-object abstention rule.
+
 The gated decider itself is refineany3d.refine.backends.gated (the backend name "gated").
 """
 
@@ -24,6 +28,7 @@ from pathlib import Path
 from ..refine.backends.gated import GatedDecider, gate_path, make_gated
 
 GRID = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
+NEVER_TAU = 1.01
 
 
 def calibrate_gate(
@@ -59,6 +64,60 @@ def calibrate_gate(
     }
 
 
+def pick_taus(scores: dict[str, dict[str, float]], grid: Sequence[float]) -> dict[str, float]:
+    """{dataset: tau of its best val AP3D}, the LARGEST tau among ties (the fewer moves)."""
+    names = next(iter(scores.values())).keys()
+    return {n: float(max(grid, key=lambda t, n=n: (scores[f"{t:.2f}"][n], t))) for n in names}
+
+
+def gated_by_dataset(val, preds: list[dict], refined: dict[float, list[dict]], taus: dict[str, float]) -> list[dict]:
+    """The val predictions, each refined under its own sub-dataset's tau."""
+    ds = [val.name_of(val.owner[int(p["image_id"])]) for p in preds]
+    return [refined[taus[d]][i] for i, d in enumerate(ds)]
+
+
+def calibrate_gate_by_dataset(
+    model: str,
+    val,
+    preds: list[dict],
+    t_max: int = 2,
+    chunk: int = 256,
+    grid: Sequence[float] = GRID,
+    threads: int = 2,
+    n_boot: int = 500,
+    seed: int = 0,
+) -> dict:
+    """Per sub-dataset: the tau of the grid with the best val AP3D, kept only where the paired
+    image-bootstrap CI of the val gain has lo >= 0 (else 1.01, never move)."""
+    from ..eval.bootstrap import paired_bootstrap
+    from ..refine.backends import make_decider
+    from .common import ap3d, refine_all, refined_predictions
+
+    inner = make_decider(model, threads=threads)
+    refined, scores = {}, {}
+    for tau in grid:
+        dec = GatedDecider(inner, tau)
+        refined[tau] = refined_predictions(preds, refine_all(val, preds, dec, t_max, None, chunk), dec.name)
+        scores[f"{tau:.2f}"] = {n: r["AP3D"] for n, r in ap3d(val, refined[tau])["per_dataset"].items()}
+    taus = pick_taus(scores, grid)
+    names = [val.name_of(k) for k in range(len(val.datasets))]
+    ci = paired_bootstrap(val.datasets, preds, gated_by_dataset(val, preds, refined, taus), n_boot, seed, names=names)
+    never = {n for n in taus if (ci.get(n) or {}).get("lo") is None or ci[n]["lo"] < 0}
+    final = {n: (NEVER_TAU if n in never else t) for n, t in taus.items()}
+    return {
+        "model": model,
+        "backend": inner.name,
+        "tau": NEVER_TAU,
+        "tau_by_dataset": final,
+        "best_tau_by_dataset": taus,
+        "val_AP3D_by_tau": scores,
+        "val_delta_ci": {n: ci.get(n) for n in names},
+        "never_move": sorted(never),
+        "note": "per sub-dataset tau on the val split (largest tau among ties); a sub-dataset whose val gain has a "
+        "bootstrap lower bound < 0 never moves (tau 1.01); `tau` = any other sub-dataset (never move)",
+    }
+
+
 def calibrate_models(
     models: list[str],
     val_files: list[Path],
@@ -70,8 +129,12 @@ def calibrate_models(
     metrics_out: str | Path | None = None,
     threads: int = 2,
     grid: Sequence[float] = GRID,
+    by_dataset: bool = False,
+    n_boot: int = 500,
+    seed: int = 0,
 ) -> dict:
-    """The `calibrate_gate` stage: a gate per model -> <model>.gate.json (+ a metrics summary)."""
+    """The `calibrate_gate` stage: a gate per model -> <model>.gate.json (+ a metrics summary);
+    by_dataset: one tau per sub-dataset behind the val bootstrap check (calibrate_gate_by_dataset)."""
     from ..io.atomic import atomic_write_json
     from .closed_set import load_predictions
     from .common import TestSet
@@ -80,7 +143,10 @@ def calibrate_models(
     preds = load_predictions(val, Path(det_dir))
     out = {}
     for model in models:
-        rec = calibrate_gate(model, val, preds, groups, t_max, chunk, grid, threads)
+        if by_dataset:
+            rec = calibrate_gate_by_dataset(model, val, preds, t_max, chunk, grid, threads, n_boot, seed)
+        else:
+            rec = calibrate_gate(model, val, preds, groups, t_max, chunk, grid, threads)
         atomic_write_json(gate_path(model), rec, indent=1)
         out[model] = rec
     if metrics_out:
@@ -88,4 +154,14 @@ def calibrate_models(
     return out
 
 
-__all__ = ["GRID", "GatedDecider", "calibrate_gate", "calibrate_models", "gate_path", "make_gated"]
+__all__ = [
+    "GRID",
+    "NEVER_TAU",
+    "GatedDecider",
+    "calibrate_gate",
+    "calibrate_gate_by_dataset",
+    "calibrate_models",
+    "gate_path",
+    "make_gated",
+    "pick_taus",
+]

@@ -24,6 +24,7 @@ from ..io.atomic import atomic_write_text
 from . import figures
 from .camaware import camaware_section
 from .html import esc, img, load, missing, num, ranked_closed_set, section, table
+from .readme import detbox_rows
 from .real import real_training_section
 from .vlm import vlm_section
 
@@ -801,7 +802,7 @@ def build_report(
         ),
         "closed-set": (
             "(a) Closed-set: refining the detector",
-            closed_set_section(ranked_closed_set(cs, (load(m, "detbox_eval.json") or {}).get("closed_set"))),
+            closed_set_section(ranked_closed_set(cs, *detbox_rows(load(m, "detbox_eval.json")))),
         ),
         "shift": (
             "The shift: depth-only vs coupled errors",

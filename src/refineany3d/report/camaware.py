@@ -51,7 +51,9 @@ def closed_set_rows(cs: dict | None, det_eval: dict | None = None) -> list[list[
         closed_set_row(label, backends.get(spec))
         for label, (spec, _) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE))
     ]
-    return rows + [closed_set_row(DETBOX, (det_eval or {}).get("closed_set"))]
+    rows.append(closed_set_row(DETBOX, (det_eval or {}).get("closed_set")))
+    gated = (det_eval or {}).get("closed_set_gated")
+    return rows + ([closed_set_row(f"{DETBOX}, val gate per sub-dataset", gated)] if gated else [])
 
 
 def detbox_intro(det: dict | None) -> str:

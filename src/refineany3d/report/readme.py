@@ -304,7 +304,22 @@ def camaware_lines(cam: dict | None) -> list[str]:
     ]
 
 
-def detbox_lines(det: dict | None, ev: dict | None) -> list[str]:
+def detbox_rows(ev: dict | None) -> tuple[dict | None, dict | None]:
+    """evaluate_detbox's closed-set rows: the model, and the model behind its per-sub-dataset gate."""
+    return (ev or {}).get("closed_set"), (ev or {}).get("closed_set_gated")
+
+
+def gated_text(g: dict | None, gate: dict | None) -> str:
+    if g is None:
+        return ""
+    taus = ", ".join(f"{k} {v:.2f}" for k, v in ((gate or {}).get("tau_by_dataset") or {}).items())
+    return (
+        f"; behind its val gate (one tau per sub-dataset, `metrics/gate_detbox.json`: {taus or '?'}; 1.01 = never "
+        f"move) {signed(g['delta']['AP3D'])}{ci_text((g.get('delta_ci') or {}).get('overall'))}"
+    )
+
+
+def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None) -> list[str]:
     """The detector-box-trained model (issue 12, item 2): its closed set, DirAcc on detector boxes, Refine3D."""
     if det is None or ev is None:
         return ["* Trained on the detector's boxes: metrics/detbox.json or detbox_eval.json is missing."]
@@ -316,7 +331,8 @@ def detbox_lines(det: dict | None, ev: dict | None) -> list[str]:
     return [
         f"* Trained on the detector's own boxes (stand-in CNN, camera-aware recipe + {det['detbox_rows']} "
         f"cross-fitted detector-box rows at share {det['share']}, IoU-gain labels; `metrics/detbox.json`, "
-        f"`detbox_eval.json`, one seed, test scored once): closed-set ΔAP3D {signed(cs['delta']['AP3D'])}{ci_s}, "
+        f"`detbox_eval.json`, one seed, test scored once): closed-set ΔAP3D {signed(cs['delta']['AP3D'])}{ci_s}"
+        f"{gated_text(ev.get('closed_set_gated'), gate)}, "
         f"DirAcc / FullAcc on detector boxes {sh.get('DirAcc', '–')} / {sh.get('FullAcc', '–')} (best-action labels "
         f"{ba.get('DirAcc', '–')} / {ba.get('FullAcc', '–')}); Refine3D "
         f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}."
@@ -330,9 +346,7 @@ def pct(x) -> str:
 def results_block(metrics: Path) -> str:
     lines = (
         closed_set_lines(
-            ranked_closed_set(
-                load(metrics, "closed_set.json"), (load(metrics, "detbox_eval.json") or {}).get("closed_set")
-            )
+            ranked_closed_set(load(metrics, "closed_set.json"), *detbox_rows(load(metrics, "detbox_eval.json")))
         )
         + [""]
         + seed_grid_lines(load(metrics, "closed_set.json"))
@@ -341,7 +355,9 @@ def results_block(metrics: Path) -> str:
         + do_no_harm_lines(load(metrics, "refine.json"))
         + refine3d_lines(load(metrics, "refine3d.json"))
         + camaware_lines(load(metrics, "camaware.json"))
-        + detbox_lines(load(metrics, "detbox.json"), load(metrics, "detbox_eval.json"))
+        + detbox_lines(
+            load(metrics, "detbox.json"), load(metrics, "detbox_eval.json"), load(metrics, "gate_detbox.json")
+        )
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))

@@ -3,7 +3,8 @@ of the STAND-IN; the calibration is refineany3d.experiments.gate, stage calibrat
 
 The model's own decode takes the argmax direction; the gate keeps an argmax move only when the
 model gives that direction probability >= tau (read from `<model>.gate.json`), else it answers
-<depth_ok>. tau = 1.01 is "never move".
+<depth_ok>. tau = 1.01 is "never move". A gate file with `tau_by_dataset` gives each sub-dataset
+its own tau (the query's `dataset`; `tau` for any other): a per-object abstention rule.
 
     make_decider("gated:models/decision_coupled.onnx")   # reads models/decision_coupled.onnx.gate.json
 """
@@ -25,12 +26,16 @@ from ..base import Decision, Query
 class GatedDecider:
     """Wraps a CNN decider (one with `logits(x)` and `input_size`): argmax move only if p >= tau."""
 
-    def __init__(self, inner, tau: float):
+    def __init__(self, inner, tau: float, tau_by_dataset: dict[str, float] | None = None):
         if not hasattr(inner, "logits"):
             raise ValueError(f"the gate needs a decider with logits (the CNN ones), got {inner.name}")
         self.inner, self.tau = inner, float(tau)
+        self.by_dataset = {str(k): float(v) for k, v in (tau_by_dataset or {}).items()}
         self.crop = crop_of(inner)  # the inner model's training crops
-        self.name = f"{inner.name}+gate{self.tau:.2f}"
+        self.name = f"{inner.name}+gate" + ("-per-dataset" if self.by_dataset else f"{self.tau:.2f}")
+
+    def tau_of(self, q: Query) -> float:
+        return self.by_dataset.get(q.dataset, self.tau)
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
         from ...decision.codec import decode, preprocess
@@ -42,8 +47,8 @@ class GatedDecider:
             d, m = self.inner.logits(x, self.inner.contexts(chunk))
             p = np.exp(d - d.max(axis=1, keepdims=True))
             p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther
-            for a, pr in zip(decode(d, m), p):
-                keep = a.direction is Direction.OK or pr[int(a.direction) + 1] >= self.tau
+            for q, a, pr in zip(chunk, decode(d, m), p):
+                keep = a.direction is Direction.OK or pr[int(a.direction) + 1] >= self.tau_of(q)
                 out.append(Decision(a if keep else Action(Direction.OK)))
         return out
 
@@ -60,7 +65,8 @@ def make_gated(spec: str, threads: int = 2, **_) -> GatedDecider:
     path = gate_path(model)
     if not path.is_file():
         raise DataError(path, None, "no calibrated gate for this model (run the calibrate_gate stage)")
-    return GatedDecider(make_decider(model, threads=threads), float(json.loads(path.read_text())["tau"]))
+    raw = json.loads(path.read_text())
+    return GatedDecider(make_decider(model, threads=threads), float(raw["tau"]), raw.get("tau_by_dataset"))
 
 
 __all__ = ["GatedDecider", "gate_path", "make_gated"]
