@@ -798,6 +798,91 @@ stages:
     metrics:
       - metrics/detbox_eval.json:
           cache: false
+  detbox_seeds:
+    cmd: python -m stages.detbox_seeds --params params.yaml --samples data/samples.parquet --crops data/crops --detbox data/detbox --detections data/detections --seed0 metrics/detbox_eval.json --seed0-train metrics/detbox.json --models models/decision_det_seeds --out data/detbox_seeds --metrics metrics/detbox_seeds.json
+    deps:
+      - stages/detbox_seeds.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/experiments/detbox_seeds.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/samples.parquet
+      - data/crops
+      - data/detbox
+      - data/detections
+      - data/omni3d
+      - metrics/detbox_eval.json
+      - metrics/detbox.json
+    params:
+      - decision
+      - detbox
+      - export
+      - experiments
+      - perturb.crop_size
+      - perturb.crop_margin
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - models/decision_det_seeds
+      - data/detbox_seeds
+    metrics:
+      - metrics/detbox_seeds.json:
+          cache: false
   train_real:
     cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
     deps:
@@ -2343,6 +2428,7 @@ stages:
       - metrics/camaware.json
       - metrics/detbox.json
       - metrics/detbox_eval.json
+      - metrics/detbox_seeds.json
       - plots/gallery
       - plots/refine_kitti
     params:

@@ -483,6 +483,7 @@ detbox:
   label_margin: 0.01               # a move is the label only when it raises the 3D IoU by > this (a priori)
   with_moves: true                 # also each box moved by each moving action (a second call's states)
   epochs: null                     # null = decision.epochs (the camera-aware twin's budget)
+  extra_seeds: [1, 2]              # further decision.seed values (stage detbox_seeds): 3 seeds with decision.seed
 
 real_training:
   # Training on real annotations (stages filter_real -> semantic_filter_real -> perturb_real ->

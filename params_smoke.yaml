@@ -63,6 +63,9 @@ scene:
 autolabel:
   retrain_seeds: [0, 1]           # two seeds: the per-seed layout and gain summary run, at half the cost of three
 
+detbox:
+  extra_seeds: [1]                # one further seed: the stage's per-seed layout and summary run
+
 gain_head:
   epochs: 3
   margins: [0.0, 0.01]

@@ -686,6 +686,35 @@ def test_detector_box_samples_label_the_best_iou_action_and_account_for_every_pr
     assert cs["delta_ci"]["overall"]["lo"] <= cs["delta"]["AP3D"] <= cs["delta_ci"]["overall"]["hi"]
     assert ev["refine3d"]["backend"] == dec.name and 0 < ev["refine3d"]["splits"]["standard"]["n"] <= 6 * 9
 
+    # detbox_seeds: a further seed trained with the same recipe, scored once; seed 0 read, not re-scored
+    from refineany3d.experiments.detbox_seeds import run_detbox_seeds, seed_summary
+
+    (tmp_path / "ev.json").write_text(json.dumps(ev))
+    params.detbox = replace(params.detbox, extra_seeds=[3])
+    sd = run_detbox_seeds(
+        params,
+        out / "samples.parquet",
+        out / "crops",
+        out,
+        setup["det"],
+        tmp_path / "ev.json",
+        tmp_path / "detbox.json",
+        tmp_path / "seeds",
+        tmp_path / "seeds_out",
+        progress=False,
+    )
+    assert set(sd["closed_set"]) == {"0", "3"} == set(sd["val"]) and (tmp_path / "seeds/seed3.onnx").is_file()
+    assert sd["closed_set"]["0"]["delta"] == cs["delta"] and sd["trained"][0]["parity"]
+    assert sd["summary"]["seeds"] == [0, 3] and sd["summary"]["min"] <= sd["summary"]["mean"] <= sd["summary"]["max"]
+    rows = {
+        0: {"delta": {"AP3D": 1.0, "per_dataset": {"A": 1.0, "B": 0.0}}},
+        1: {"delta": {"AP3D": 2.0, "per_dataset": {"A": 0.5, "B": 0.0}}},
+    }
+    summ = seed_summary(rows)
+    assert summ["gain_on_every_seed"] and summ["per_dataset"]["B"] == {"up": 0, "zero": 2, "down": 0}
+    rows[1]["delta"]["per_dataset"]["B"] = -0.1
+    assert not seed_summary(rows)["gain_on_every_seed"] and seed_summary(rows)["mean"] == 1.5
+
 
 def test_fixed_states_are_never_redrawn_by_the_augmentation(tiny, tmp_path):
     """A slot -1 row (a detector's box) keeps its box and target under resample_r; slot rows still redraw."""

@@ -374,6 +374,22 @@ def test_the_detector_box_model_gets_its_own_row_in_the_camaware_section_and_the
     assert "val gate per sub-dataset" in sec and "+0.75" in sec
     closed_sec = html[html.index('<section id="closed-set">') : html.index('<section id="shift">')]
     assert "det+gate-per-dataset" in closed_sec and "models/decision_det.onnx" in closed_sec
+    sd = {
+        "closed_set": {"0": {"delta": {"AP3D": -7.94}}, "1": {"delta": {"AP3D": -6.5}}},
+        "summary": {
+            "seeds": [0, 1],
+            "mean": -7.22,
+            "sd": 1.02,
+            "per_dataset": {"SynthRoom": {"up": 0, "zero": 0, "down": 2}},
+        },
+    }
+    assert (
+        "seed 0 -7.94, seed 1 -6.50; mean -7.22, sd 1.02; per sub-dataset: SynthRoom 0 up / 0 never moved / 2 down"
+        in (detbox_lines(det, ev, gate, sd)[0])
+    )
+    (m / "detbox_seeds.json").write_text(json.dumps(sd))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    assert "Over 2 decision-model seeds" in html[html.index('<section id="camaware">') :]
 
 
 def test_the_closed_set_rows_are_ranked_best_first_with_other_stages_rows_merged_in(tmp_path):

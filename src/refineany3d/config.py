@@ -1157,8 +1157,13 @@ class DetboxConfig:
     """Also add each box moved by each of the 6 moving actions (the states a second call meets)."""
     epochs: int | None = None
     """Training epochs; None = decision.epochs (the camera-aware twin's budget)."""
+    extra_seeds: list[int] = field(default_factory=lambda: [1, 2])
+    """Further decision.seed values (stage detbox_seeds), each trained with the same recipe and scored
+    once on the closed set; with decision.seed they are the protocol's 3 seeds."""
 
     def __post_init__(self) -> None:
+        if any(not isinstance(s, int) or s < 0 for s in self.extra_seeds):
+            raise ValueError(f"detbox.extra_seeds must be non-negative integers, got {self.extra_seeds}")
         if not 0.0 <= self.share < 1.0:
             raise ValueError(f"detbox.share must be in [0, 1), got {self.share}")
         if not 0.0 <= self.label_margin < 1.0:

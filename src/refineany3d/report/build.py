@@ -829,6 +829,7 @@ def build_report(
                 cs,
                 load(m, "detbox.json"),
                 load(m, "detbox_eval.json"),
+                load(m, "detbox_seeds.json"),
             ),
         ),
         "real-training": (

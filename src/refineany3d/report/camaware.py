@@ -8,6 +8,7 @@ metrics/detbox.json, detbox_eval.json), scored by its own stage on the same prot
 from __future__ import annotations
 
 from .html import esc, missing, num, table
+from .readme import seeds_text
 
 TWIN = ("models/decision.onnx", "decision-cnn-onnx")  # (closed-set spec, Refine3D backend name)
 CAMAWARE = ("models/decision_cam.onnx", "decision-cnn-onnx-camaware")
@@ -72,7 +73,12 @@ def detbox_intro(det: dict | None) -> str:
 
 
 def camaware_section(
-    cam: dict | None, r3d: dict | None, cs: dict | None, det: dict | None = None, det_eval: dict | None = None
+    cam: dict | None,
+    r3d: dict | None,
+    cs: dict | None,
+    det: dict | None = None,
+    det_eval: dict | None = None,
+    det_seeds: dict | None = None,
 ) -> str:
     if cam is None:
         return missing("metrics/camaware.json")
@@ -99,9 +105,9 @@ def camaware_section(
         ],
         closed_set_rows(cs, det_eval),
     )
-    return (
-        intro + detbox_intro(det) + val + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
-    )
+    seeds = f"<p>{esc(seeds_text(det_seeds).strip())}</p>" if det_seeds else ""
+    head = intro + detbox_intro(det) + seeds + val
+    return head + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
 
 
 __all__ = ["camaware_section"]

@@ -319,7 +319,22 @@ def gated_text(g: dict | None, gate: dict | None) -> str:
     )
 
 
-def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None) -> list[str]:
+def seeds_text(sd: dict | None) -> str:
+    """The detector-box model's seeds (metrics/detbox_seeds.json): each seed's ΔAP3D, mean, sd, signs."""
+    if not sd:
+        return ""
+    s = sd["summary"]
+    cells = ", ".join(f"seed {k} {signed(v['delta']['AP3D'])}" for k, v in sd["closed_set"].items())
+    per = "; ".join(
+        f"{n} {c['up']} up / {c['zero']} never moved / {c['down']} down" for n, c in s["per_dataset"].items()
+    )
+    return (
+        f" Over {len(s['seeds'])} decision-model seeds (`metrics/detbox_seeds.json`, closed set): {cells}; mean "
+        f"{signed(s['mean'])}, sd {s['sd']}; per sub-dataset: {per}."
+    )
+
+
+def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None) -> list[str]:
     """The detector-box-trained model (issue 12, item 2): its closed set, DirAcc on detector boxes, Refine3D."""
     if det is None or ev is None:
         return ["* Trained on the detector's boxes: metrics/detbox.json or detbox_eval.json is missing."]
@@ -331,11 +346,11 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None) ->
     return [
         f"* Trained on the detector's own boxes (stand-in CNN, camera-aware recipe + {det['detbox_rows']} "
         f"cross-fitted detector-box rows at share {det['share']}, IoU-gain labels; `metrics/detbox.json`, "
-        f"`detbox_eval.json`, one seed, test scored once): closed-set ΔAP3D {signed(cs['delta']['AP3D'])}{ci_s}"
+        f"`detbox_eval.json`, seed 0, test scored once): closed-set ΔAP3D {signed(cs['delta']['AP3D'])}{ci_s}"
         f"{gated_text(ev.get('closed_set_gated'), gate)}, "
         f"DirAcc / FullAcc on detector boxes {sh.get('DirAcc', '–')} / {sh.get('FullAcc', '–')} (best-action labels "
         f"{ba.get('DirAcc', '–')} / {ba.get('FullAcc', '–')}); Refine3D "
-        f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}."
+        f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}.{seeds_text(seeds)}"
     ]
 
 
@@ -356,7 +371,10 @@ def results_block(metrics: Path) -> str:
         + refine3d_lines(load(metrics, "refine3d.json"))
         + camaware_lines(load(metrics, "camaware.json"))
         + detbox_lines(
-            load(metrics, "detbox.json"), load(metrics, "detbox_eval.json"), load(metrics, "gate_detbox.json")
+            load(metrics, "detbox.json"),
+            load(metrics, "detbox_eval.json"),
+            load(metrics, "gate_detbox.json"),
+            load(metrics, "detbox_seeds.json"),
         )
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))

@@ -1,0 +1,122 @@
+"""Further training seeds of the detector-box decision CNN (stage `detbox_seeds`; issue 12's protocol:
+3 seeds of the decision model, a gain counting only where every seed is positive).
+
+Each seed of `detbox.extra_seeds` trains the same recipe as stage train_detbox (the camera-aware
+CNN with the cross-fitted detector-box samples mixed in at detbox.share) with `decision.seed` set
+to it: a new initialisation, batch order, mix-in draw and validation split of the train objects.
+Each is scored once on the closed set (the same test files and bootstrap as evaluate_detbox); seed
+0 is read from evaluate_detbox's record, not scored again. Refine3D is not run per seed.
+
+    python -m stages.detbox_seeds --samples data/samples.parquet --crops data/crops --detbox data/detbox \
+        --detections data/detections --seed0 metrics/detbox_eval.json --seed0-train metrics/detbox.json \
+        --models models/decision_det_seeds --out data/detbox_seeds --metrics metrics/detbox_seeds.json
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .detbox import read_detbox
+
+ROW_KEYS = ("backend", "delta", "delta_ci", "depth_after", "iou_change", "termination")
+
+
+def train_seed(params, samples: Path, crops: Path, detbox: Path, seed: int, model_dir: Path, progress: bool) -> dict:
+    """One seed of the train_detbox recipe -> model_dir/seed<s>/ (the checkpoint); its val result."""
+    from ..decision.train import train_decision
+
+    cfg_d = params.detbox
+    epochs = params.decision.epochs if cfg_d.epochs is None else cfg_d.epochs
+    cfg = replace(params.decision, context=True, epochs=epochs, seed=seed)
+    run = train_decision(
+        cfg,
+        samples,
+        model_dir / f"seed{seed}",
+        crops,
+        progress,
+        crop=params.perturb.crop,
+        extra=read_detbox(detbox),
+        extra_share=cfg_d.share,
+    )
+    best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
+    return {"seed": seed, "onnx": str(model_dir / f"seed{seed}.onnx"), "val": best, "seconds": run["seconds"]}
+
+
+def export_seed(params, samples: Path, crops: Path, trained: dict) -> dict:
+    """The seed's checkpoint -> its ONNX file (parity-checked); adds `parity` to its record."""
+    from ..decision.export import export_decision
+
+    run_dir = Path(trained["onnx"]).with_suffix("")
+    exp = export_decision(params.export, run_dir, samples, Path(trained["onnx"]), None, run_dir / "export.json", crops)
+    return {**trained, "parity": exp["parity"]["passed"]}
+
+
+def score_models(params, onnx: list[str], det_dir: Path, out: Path, progress: bool) -> dict[str, dict]:
+    """{onnx: closed-set row} of every model in one run_closed_set (same test files and bootstrap)."""
+    from .closed_set import run_closed_set
+
+    cfg = replace(params.experiments, backends=list(onnx), optional=[], gallery=0, gallery_backend=onnx[0])
+    r = run_closed_set(
+        cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
+    )
+    return {m: {k: r["backends"][m][k] for k in ROW_KEYS if k in r["backends"][m]} for m in onnx}
+
+
+def seed_summary(rows: dict[int, dict]) -> dict:
+    """Mean / sd / min / max of ΔAP3D over the seeds, and per sub-dataset how many seeds go up / down."""
+    d = np.array([r["delta"]["AP3D"] for r in rows.values()])
+    names = next(iter(rows.values()))["delta"]["per_dataset"]
+    per = {}
+    for n in names:
+        v = [r["delta"]["per_dataset"][n] for r in rows.values()]
+        per[n] = {"up": sum(x > 0 for x in v), "zero": sum(x == 0 for x in v), "down": sum(x < 0 for x in v)}
+    return {
+        "seeds": sorted(rows),
+        "mean": round(float(d.mean()), 2),
+        "sd": round(float(d.std(ddof=1)), 2) if len(d) > 1 else None,
+        "min": round(float(d.min()), 2),
+        "max": round(float(d.max()), 2),
+        "per_dataset": per,
+        "gain_on_every_seed": bool((d > 0).all() and all(p["down"] == 0 for p in per.values())),
+    }
+
+
+def run_detbox_seeds(
+    params,
+    samples: Path,
+    crops: Path,
+    detbox: Path,
+    det_dir: Path,
+    seed0: Path,
+    seed0_train: Path,
+    model_dir: Path,
+    out: Path,
+    progress: bool = True,
+) -> dict:
+    """Train every extra seed, score them on the closed set, join seed 0's record -> the summary record."""
+    base = params.decision.seed
+    # every seed trains before any export: DataLoader workers forked after onnxruntime has started can hang
+    seeds = params.detbox.extra_seeds
+    trained = [train_seed(params, samples, crops, detbox, s, Path(model_dir), progress) for s in seeds]
+    trained = [export_seed(params, samples, crops, t) for t in trained]
+    scored = score_models(params, [t["onnx"] for t in trained], Path(det_dir), Path(out), progress)
+    ev, tr = json.loads(Path(seed0).read_text()), json.loads(Path(seed0_train).read_text())
+    rows = {base: {k: ev["closed_set"][k] for k in ROW_KEYS if k in ev["closed_set"]}}
+    rows.update({t["seed"]: scored[t["onnx"]] for t in trained})
+    val = {base: tr["train"]["best"], **{t["seed"]: t["val"] for t in trained}}
+    return {
+        "model": "decision-cnn trained on detector boxes (stand-in for the VLM)",
+        "closed_set": {str(s): r for s, r in rows.items()},
+        "val": {str(s): v for s, v in val.items()},
+        "trained": trained,
+        "summary": seed_summary(rows),
+        "note": f"seed {base} = stages train_detbox / evaluate_detbox (not scored again); the others trained here with "
+        "decision.seed set to them (init, batch order, mix-in draw and val split change); closed set only",
+    }
+
+
+__all__ = ["export_seed", "run_detbox_seeds", "score_models", "seed_summary", "train_seed"]
