@@ -861,6 +861,8 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/refine3d.py
       - data/samples.parquet
       - data/crops
       - data/detbox

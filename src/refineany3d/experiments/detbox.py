@@ -245,6 +245,21 @@ def read_detbox(folder: Path):
     return read_samples(Path(folder) / "samples.parquet", Path(folder) / "crops")
 
 
+def fit_detbox(params, samples: Path, crops: Path, extra, run_dir: Path, progress: bool, seed: int | None = None):
+    """The detector-box recipe (the camera-aware decision params, detbox.epochs, detbox.share of every
+    epoch from `extra`, the detector-box SampleTable) trained into run_dir; seed None = decision.seed.
+    Returns train_decision's run record with the `epochs` it used."""
+    from ..decision.train import train_decision
+
+    cfg_d, d = params.detbox, params.decision
+    epochs = d.epochs if cfg_d.epochs is None else cfg_d.epochs
+    cfg = replace(d, context=True, epochs=epochs, seed=d.seed if seed is None else seed)
+    run = train_decision(
+        cfg, samples, run_dir, crops, progress, crop=params.perturb.crop, extra=extra, extra_share=cfg_d.share
+    )
+    return {**run, "epochs": epochs}
+
+
 def train_detbox(
     params,
     samples: Path,
@@ -258,16 +273,12 @@ def train_detbox(
 ) -> dict:
     """camera-aware decision params + mix-in of the detector-box samples -> train -> ONNX -> metrics_out."""
     from ..decision.export import export_decision
-    from ..decision.train import train_decision
     from .camaware import twin_record
 
     cfg_d = params.detbox
-    epochs = params.decision.epochs if cfg_d.epochs is None else cfg_d.epochs
-    cfg = replace(params.decision, context=True, epochs=epochs)
     extra = read_detbox(detbox)
-    run = train_decision(
-        cfg, samples, model_dir, crops, progress, crop=params.perturb.crop, extra=extra, extra_share=cfg_d.share
-    )
+    run = fit_detbox(params, samples, crops, extra, model_dir, progress)
+    epochs = run["epochs"]
     exp = export_decision(params.export, model_dir, samples, onnx_out, None, model_dir / "export.json", crops)
     best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
     twin = twin_record(twin_run)
@@ -288,4 +299,12 @@ def train_detbox(
     return record
 
 
-__all__ = ["MODEL_NAME", "best_labels", "build_detbox_samples", "object_states", "read_detbox", "train_detbox"]
+__all__ = [
+    "MODEL_NAME",
+    "best_labels",
+    "build_detbox_samples",
+    "fit_detbox",
+    "object_states",
+    "read_detbox",
+    "train_detbox",
+]

@@ -34,19 +34,30 @@ ROW_KEYS = (
 )
 
 
+def score_closed_set(
+    params, specs: list[str], det_dir: Path, out: Path, progress: bool, keys=ROW_KEYS, gallery: int | None = None
+) -> tuple[dict, dict[str, dict]]:
+    """One run_closed_set of these backends only (the same test files and bootstrap as stage evaluate;
+    gallery of specs[0]) -> (its record, {spec: the row's `keys`})."""
+    from .closed_set import run_closed_set
+
+    cfg = replace(params.experiments, backends=list(specs), optional=[], gallery_backend=specs[0])
+    cfg = cfg if gallery is None else replace(cfg, gallery=gallery)
+    r = run_closed_set(
+        cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
+    )
+    return r, {s: {k: r["backends"][s][k] for k in keys if k in r["backends"][s]} for s in specs}
+
+
 def closed_set_rows(params, model: str, det_dir: Path, out: Path, progress: bool) -> dict:
     """{spec: closed-set row} of the model and, when its gate file exists (stage calibrate_gate_detbox),
     of `gated:<model>` (one run_closed_set), each with the detector's AP3D before."""
     from ..refine.backends.gated import gate_path
-    from .closed_set import run_closed_set
 
     specs = [model] + ([f"gated:{model}"] if gate_path(model).is_file() else [])
-    cfg = replace(params.experiments, backends=specs, optional=[], gallery_backend=model)
-    r = run_closed_set(
-        cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
-    )
+    r, rows = score_closed_set(params, specs, det_dir, out, progress)
     head = {"before": r["before"]["overall"], "depth_before": r["depth_before"]}
-    rows = {s: {**head, **{k: r["backends"][s][k] for k in ROW_KEYS if k in r["backends"][s]}} for s in specs}
+    rows = {s: {**head, **row} for s, row in rows.items()}
     rows[model]["gallery"] = r.get("gallery")
     return rows
 

@@ -15,33 +15,19 @@ Each is scored once on the closed set (the same test files and bootstrap as eval
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .detbox import read_detbox
+from .detbox import fit_detbox, read_detbox
+from .detbox_eval import score_closed_set
 
 ROW_KEYS = ("backend", "delta", "delta_ci", "depth_after", "iou_change", "termination")
 
 
-def train_seed(params, samples: Path, crops: Path, detbox: Path, seed: int, model_dir: Path, progress: bool) -> dict:
-    """One seed of the train_detbox recipe -> model_dir/seed<s>/ (the checkpoint); its val result."""
-    from ..decision.train import train_decision
-
-    cfg_d = params.detbox
-    epochs = params.decision.epochs if cfg_d.epochs is None else cfg_d.epochs
-    cfg = replace(params.decision, context=True, epochs=epochs, seed=seed)
-    run = train_decision(
-        cfg,
-        samples,
-        model_dir / f"seed{seed}",
-        crops,
-        progress,
-        crop=params.perturb.crop,
-        extra=read_detbox(detbox),
-        extra_share=cfg_d.share,
-    )
+def train_seed(params, samples: Path, crops: Path, extra, seed: int, model_dir: Path, progress: bool) -> dict:
+    """One seed of the train_detbox recipe (detbox.fit_detbox) -> model_dir/seed<s>/; its val result."""
+    run = fit_detbox(params, samples, crops, extra, model_dir / f"seed{seed}", progress, seed)
     best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
     return {"seed": seed, "onnx": str(model_dir / f"seed{seed}.onnx"), "val": best, "seconds": run["seconds"]}
 
@@ -53,17 +39,6 @@ def export_seed(params, samples: Path, crops: Path, trained: dict) -> dict:
     run_dir = Path(trained["onnx"]).with_suffix("")
     exp = export_decision(params.export, run_dir, samples, Path(trained["onnx"]), None, run_dir / "export.json", crops)
     return {**trained, "parity": exp["parity"]["passed"]}
-
-
-def score_models(params, onnx: list[str], det_dir: Path, out: Path, progress: bool) -> dict[str, dict]:
-    """{onnx: closed-set row} of every model in one run_closed_set (same test files and bootstrap)."""
-    from .closed_set import run_closed_set
-
-    cfg = replace(params.experiments, backends=list(onnx), optional=[], gallery=0, gallery_backend=onnx[0])
-    r = run_closed_set(
-        cfg, det_dir, out / "closed_set", out / "plots", None, progress, params.scene.n_boot, params.scene.seed
-    )
-    return {m: {k: r["backends"][m][k] for k in ROW_KEYS if k in r["backends"][m]} for m in onnx}
 
 
 def seed_summary(rows: dict[int, dict]) -> dict:
@@ -101,9 +76,11 @@ def run_detbox_seeds(
     base = params.decision.seed
     # every seed trains before any export: DataLoader workers forked after onnxruntime has started can hang
     seeds = params.detbox.extra_seeds
-    trained = [train_seed(params, samples, crops, detbox, s, Path(model_dir), progress) for s in seeds]
+    extra = read_detbox(detbox)
+    trained = [train_seed(params, samples, crops, extra, s, Path(model_dir), progress) for s in seeds]
     trained = [export_seed(params, samples, crops, t) for t in trained]
-    scored = score_models(params, [t["onnx"] for t in trained], Path(det_dir), Path(out), progress)
+    specs = [t["onnx"] for t in trained]
+    _, scored = score_closed_set(params, specs, Path(det_dir), Path(out), progress, ROW_KEYS, gallery=0)
     ev, tr = json.loads(Path(seed0).read_text()), json.loads(Path(seed0_train).read_text())
     rows = {base: {k: ev["closed_set"][k] for k in ROW_KEYS if k in ev["closed_set"]}}
     rows.update({t["seed"]: scored[t["onnx"]] for t in trained})
@@ -119,4 +96,4 @@ def run_detbox_seeds(
     }
 
 
-__all__ = ["export_seed", "run_detbox_seeds", "score_models", "seed_summary", "train_seed"]
+__all__ = ["export_seed", "run_detbox_seeds", "seed_summary", "train_seed"]

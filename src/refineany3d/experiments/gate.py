@@ -31,6 +31,17 @@ GRID = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
 NEVER_TAU = 1.01
 
 
+def gated_runs(inner, val, preds: list[dict], grid: Sequence[float], t_max: int, chunk: int) -> dict:
+    """{tau: the val predictions refined by the model behind a gate at tau}, one refinement per tau."""
+    from .common import refine_all, refined_predictions
+
+    out = {}
+    for tau in grid:
+        dec = GatedDecider(inner, tau)
+        out[tau] = refined_predictions(preds, refine_all(val, preds, dec, t_max, None, chunk), dec.name)
+    return out
+
+
 def calibrate_gate(
     model: str,
     val,
@@ -43,15 +54,12 @@ def calibrate_gate(
 ) -> dict:
     """Val AP3D for each tau of the grid; the best tau (the smallest among ties)."""
     from ..refine.backends import make_decider
-    from .common import ap3d, refine_all, refined_predictions
+    from .common import ap3d
 
     inner = make_decider(model, threads=threads)
     base = ap3d(val, preds, groups)["overall"]["AP3D"]
-    scores = {}
-    for tau in grid:
-        dec = GatedDecider(inner, tau)
-        res = refine_all(val, preds, dec, t_max, None, chunk)
-        scores[f"{tau:.2f}"] = ap3d(val, refined_predictions(preds, res, dec.name), groups)["overall"]["AP3D"]
+    runs = gated_runs(inner, val, preds, grid, t_max, chunk)
+    scores = {f"{tau:.2f}": ap3d(val, runs[tau], groups)["overall"]["AP3D"] for tau in grid}
     best = max(grid, key=lambda t: (scores[f"{t:.2f}"], -t))
     return {
         "model": model,
@@ -91,14 +99,11 @@ def calibrate_gate_by_dataset(
     image-bootstrap CI of the val gain has lo >= 0 (else 1.01, never move)."""
     from ..eval.bootstrap import paired_bootstrap
     from ..refine.backends import make_decider
-    from .common import ap3d, refine_all, refined_predictions
+    from .common import ap3d
 
     inner = make_decider(model, threads=threads)
-    refined, scores = {}, {}
-    for tau in grid:
-        dec = GatedDecider(inner, tau)
-        refined[tau] = refined_predictions(preds, refine_all(val, preds, dec, t_max, None, chunk), dec.name)
-        scores[f"{tau:.2f}"] = {n: r["AP3D"] for n, r in ap3d(val, refined[tau])["per_dataset"].items()}
+    refined = gated_runs(inner, val, preds, grid, t_max, chunk)
+    scores = {f"{t:.2f}": {n: r["AP3D"] for n, r in ap3d(val, refined[t])["per_dataset"].items()} for t in grid}
     taus = pick_taus(scores, grid)
     names = [val.name_of(k) for k in range(len(val.datasets))]
     ci = paired_bootstrap(val.datasets, preds, gated_by_dataset(val, preds, refined, taus), n_boot, seed, names=names)
