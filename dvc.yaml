@@ -407,6 +407,9 @@ stages:
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/scene.py
       - data/samples.parquet
       - data/crops
     params:
@@ -437,6 +440,9 @@ stages:
       - src/refineany3d/provenance.py
       - src/refineany3d/synth/presets.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/scene.py
       - models/decision
       - data/samples.parquet
       - data/crops
@@ -466,6 +472,8 @@ stages:
       - src/refineany3d/provenance.py
       - src/refineany3d/render.py
       - src/refineany3d/synth/presets.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/scene.py
       - data/samples.parquet
       - data/crops
       - models/decision
@@ -543,6 +551,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/crossfit
     params:
@@ -620,6 +629,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/decision/scene.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -693,6 +703,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/decision/scene.py
       - data/detections
       - data/omni3d
       - models/decision_det.onnx
@@ -768,6 +779,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/decision/scene.py
       - models/decision_det.onnx.gate.json
       - models/decision_det.onnx
       - data/detections
@@ -863,6 +875,8 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/experiments/detbox_eval.py
       - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/experiments/scenecnn.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -884,6 +898,419 @@ stages:
       - data/detbox_seeds
     metrics:
       - metrics/detbox_seeds.json:
+          cache: false
+  scene_samples:
+    cmd: python -m stages.scene_samples --params params.yaml --crossfit data/crossfit --detbox data/detbox --fusion models/fusion.json --out data/scenecnn --metrics metrics/scene_samples.json
+    deps:
+      - stages/scene_samples.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/experiments/scenecnn.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/omni3d
+      - data/crossfit
+      - data/detbox
+      - models/fusion.json
+    params:
+      - detector.train
+      - detector.image_root
+    outs:
+      - data/scenecnn
+    metrics:
+      - metrics/scene_samples.json:
+          cache: false
+  train_scenecnn:
+    cmd: python -m stages.train_scenecnn --params params.yaml --samples data/samples.parquet --crops data/crops --scene data/scenecnn --detbox data/detbox --fusion models/fusion.json --model models/decision_scene --onnx models/decision_scene.onnx --metrics metrics/scenecnn.json
+    deps:
+      - stages/train_scenecnn.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/experiments/scenecnn.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/samples.parquet
+      - data/crops
+      - data/scenecnn
+      - data/detbox
+      - models/fusion.json
+    params:
+      - decision
+      - detbox
+      - export
+      - perturb.crop_size
+      - perturb.crop_margin
+    outs:
+      - models/decision_scene
+      - models/decision_scene.onnx
+    metrics:
+      - metrics/scenecnn.json:
+          cache: false
+  calibrate_gate_scenecnn:
+    cmd: python -m stages.calibrate_gate --params params.yaml --models models/decision_scene.onnx --by-dataset --detections data/detections --metrics metrics/gate_scenecnn.json
+    deps:
+      - stages/calibrate_gate.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/gate.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/detections
+      - data/omni3d
+      - models/decision_scene.onnx
+    params:
+      - experiments.t_max
+      - experiments.chunk
+      - experiments.threads
+      - detector.val
+      - detector.image_root
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - models/decision_scene.onnx.gate.json
+    metrics:
+      - metrics/gate_scenecnn.json:
+          cache: false
+  evaluate_scenecnn:
+    cmd: python -m stages.evaluate_detbox --params params.yaml --model models/decision_scene.onnx --detections data/detections --out data/scenecnn_eval --metrics metrics/scenecnn_eval.json
+    deps:
+      - stages/evaluate_detbox.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - models/decision_scene.onnx.gate.json
+      - models/decision_scene.onnx
+      - data/detections
+      - data/omni3d
+      - data/kitti
+      - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
+      - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+      - ../shared/data/real/kitti_tiny101
+    params:
+      - experiments
+      - refine3d
+      - scene.n_boot
+      - scene.seed
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+    outs:
+      - data/scenecnn_eval
+    metrics:
+      - metrics/scenecnn_eval.json:
+          cache: false
+  scenecnn_seeds:
+    cmd: python -m stages.detbox_seeds --params params.yaml --samples data/samples.parquet --crops data/crops --detbox data/detbox --scene data/scenecnn --fusion models/fusion.json --detections data/detections --seed0 metrics/scenecnn_eval.json --seed0-train metrics/scenecnn.json --models models/decision_scene_seeds --out data/scenecnn_seeds --metrics metrics/scenecnn_seeds.json
+    deps:
+      - stages/detbox_seeds.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/detbox_seeds.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/experiments/scenecnn.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/samples.parquet
+      - data/crops
+      - data/detbox
+      - data/scenecnn
+      - models/fusion.json
+      - data/detections
+      - data/omni3d
+      - metrics/scenecnn_eval.json
+      - metrics/scenecnn.json
+    params:
+      - decision
+      - detbox
+      - export
+      - experiments
+      - perturb.crop_size
+      - perturb.crop_margin
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - models/decision_scene_seeds
+      - data/scenecnn_seeds
+    metrics:
+      - metrics/scenecnn_seeds.json:
           cache: false
   train_real:
     cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
@@ -994,6 +1421,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - models/real_training
     params:
@@ -1056,6 +1484,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/io/convert.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - ../shared/data/real/mmdetection3d/demo/data/nuscenes
       - models/decision.onnx
       - models/real_training
@@ -1254,6 +1683,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/detections
       - data/omni3d
       - models/decision.onnx
@@ -1372,6 +1802,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/detections
       - data/omni3d
     params:
@@ -1443,6 +1874,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/autolabels
       - data/omni3d
     params:
@@ -1523,6 +1955,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -1604,6 +2037,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -1684,6 +2118,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/crossfit_seed1
       - data/detections
       - data/omni3d
@@ -1764,6 +2199,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/detections
       - data/omni3d
       - models/fusion.json
@@ -1812,6 +2248,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -1902,6 +2339,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - models/decision
       - models/decision.onnx
       - models/decision_cam.onnx
@@ -1972,6 +2410,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -2041,6 +2480,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -2098,6 +2538,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/detections
       - models/detector
@@ -2164,6 +2605,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - data/omni3d
       - data/detections
       - data/autolabels
@@ -2410,6 +2852,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
       - metrics/closed_set.json
       - metrics/autolabel.json
       - metrics/convergence.json
@@ -2431,6 +2874,11 @@ stages:
       - metrics/detbox.json
       - metrics/detbox_eval.json
       - metrics/detbox_seeds.json
+      - metrics/scene_samples.json
+      - metrics/scenecnn.json
+      - metrics/scenecnn_eval.json
+      - metrics/gate_scenecnn.json
+      - metrics/scenecnn_seeds.json
       - plots/gallery
       - plots/refine_kitti
     params:

@@ -4,7 +4,10 @@ move, all steps). Prints one JSON line and writes metrics/bench_refine.json.
 
     .venv/bin/python benchmarks/refine.py [--objects 256] [--batch 64] [--threads 2] [--dataset SynthStreet]
         [--backends fusion:models/fusion.json regressor:models/scene_regressor.json \
-         gainhead:models/gain_head/seed0.json ...]
+         gainhead:models/gain_head/seed0.json ...] [--update]
+
+`--update` keeps the rows of --out's backends that this run does not measure (each row's `run` says
+which run measured it, its `spec` what it ran), so a new model can be added without the others.
 
 The objects are random boxes (cars, people, furniture sizes; 4-40 m) in front of a 1242x375
 KITTI-like camera on a random-texture image, each with its fixed 336x336 crop, so the speed
@@ -44,6 +47,8 @@ DEFAULT_BACKENDS = [
     "regressor:models/scene_regressor.json",
     "gainhead:models/gain_head/seed0.json",
     "models/decision.onnx",
+    "models/decision_det.onnx",
+    "models/decision_scene.onnx",
     "models/decision.int8.onnx",
     "models/decision",
     "geometric",
@@ -122,18 +127,25 @@ def main() -> None:
     ap.add_argument("--backends", nargs="+", default=DEFAULT_BACKENDS)
     ap.add_argument("--dataset", default="SynthStreet", help="the objects' sub-dataset (a scene backend's calibration)")
     ap.add_argument("--out", type=Path, default=Path("metrics/bench_refine.json"))
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="keep the rows of --out's backends not run now (each row says which run measured it)",
+    )
     args = ap.parse_args()
     if args.batch < 32:
         ap.error("--batch must be >= 32 (the latency target is stated at batch >= 32)")
     cv2.setNumThreads(1)
     objs = random_objects(args.objects, args.dataset)
     per_backend, skipped = {}, []
+    run_id = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     for spec in args.backends:
         if spec not in ("geometric", "always-ok", "random", "oracle") and not spec_model_path(spec).exists():
             skipped.append(spec)
             continue
         decider = make_decider(spec, threads=args.threads)
-        per_backend[decider.name] = bench_backend(decider, objs, args.batch, args.repeats)
+        name = decider.name if decider.name not in per_backend else f"{decider.name} ({Path(spec).name})"
+        per_backend[name] = {"spec": spec, **bench_backend(decider, objs, args.batch, args.repeats), "run": run_id}
     result = {
         "benchmark": "refine",
         "objects": args.objects,
@@ -149,6 +161,10 @@ def main() -> None:
         "load_avg_1m": round(os.getloadavg()[0], 2),
         "note": "decision-cnn-* = the small CNN stand-in for the VLM; shared CPU, timings noisy (best of repeats)",
     }
+    if args.update and args.out.is_file():
+        old = json.loads(args.out.read_text())
+        result["backends"] = {**old.get("backends", {}), **per_backend}
+        result["skipped"] = [s for s in skipped if s not in {b.get("spec") for b in result["backends"].values()}]
     atomic_write_json(args.out, result)
     print(json.dumps(result))
 

@@ -24,7 +24,11 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     for name in ("samples", "crops", "detbox", "detections", "seed0", "seed0-train", "models", "out", "metrics"):
         ap.add_argument(f"--{name}", type=Path, required=True)
+    ap.add_argument("--scene", type=Path, help="the scene_samples folder: seeds of the scene-aware recipe")
+    ap.add_argument("--fusion", type=Path, help="the fusion calibration the scene inputs were computed with")
     args = ap.parse_args()
+    if (args.scene is None) != (args.fusion is None):
+        ap.error("--scene and --fusion go together")
     r = run_detbox_seeds(
         Params.from_yaml(args.params),
         args.samples,
@@ -35,11 +39,15 @@ def main() -> None:
         args.seed0_train,
         args.models,
         args.out,
+        scene=None if args.scene is None else (args.scene, args.fusion),
     )
     atomic_write_json(args.metrics, r, indent=1)
     s = r["summary"]
     cells = ", ".join(f"seed {k} {v['delta']['AP3D']:+.2f}" for k, v in r["closed_set"].items())
-    print(f"detbox_seeds: closed-set ΔAP3D {cells}; mean {s['mean']:+.2f} sd {s['sd']} -> {args.metrics}")
+    print(
+        f"{'scenecnn' if args.scene else 'detbox'}_seeds: closed-set ΔAP3D {cells}; mean {s['mean']:+.2f} "
+        f"sd {s['sd']} -> {args.metrics}"
+    )
 
 
 if __name__ == "__main__":

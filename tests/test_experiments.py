@@ -744,3 +744,137 @@ def test_fixed_states_are_never_redrawn_by_the_augmentation(tiny, tmp_path):
     rng = np.random.default_rng(0)
     assert np.allclose(redraw_box(t, 0, rng).center, box.center)
     assert not np.allclose(redraw_box(t, 1, rng).center, box.center)
+
+
+def test_the_scene_cnn_reads_the_fusion_opinions_as_at_inference(tiny, setup, fusion, tmp_path):
+    """scene_samples adds each detector-box state's scene vector (its image's leave-one-out ground fit
+    under the val calibration), exactly what the backend's prepare_image computes at inference; the
+    trained model carries the calibration, reads the scene features, and moves only depth."""
+    from dataclasses import replace
+
+    from refineany3d.config import DecisionConfig, DetboxConfig, Params
+    from refineany3d.decision.scene import SCENE_FEATURES, relative_scene
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all, refined_predictions
+    from refineany3d.experiments.detbox import build_detbox_samples
+    from refineany3d.experiments.scenecnn import build_scene_samples, train_scenecnn
+    from refineany3d.imagefile import read_rgb
+    from refineany3d.refine.backends import OnnxDecider
+    from refineany3d.refine.predictions import objects_of_image
+    from refineany3d.render import CropSpec
+
+    cf, out = tmp_path / "cf", tmp_path / "detbox"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:
+        save_results(noisy_predictions(f, 7), cf / f.name)
+    spec = CropSpec(96, 1.5)
+    s = build_detbox_samples(train, tiny, cf, spec, DetboxConfig(), out, progress=False)
+    sc = build_scene_samples(train, tiny, cf, out, fusion["path"], tmp_path / "scene", progress=False)
+    assert sc["rows"] == s["rows"] > 0 and 0 < sc["scene_available"] <= 1 and sc["row_available"] > 0
+    rows = pq.read_table(tmp_path / "scene/samples.parquet").to_pylist()
+    assert all(len(r["scene"]) == len(SCENE_FEATURES) for r in rows)
+
+    # the stored vector of a detector state = the backend's own, computed from that image's predictions
+    dec_rows = [r for r in rows if r["start"] == "detector" and r["scene"][0] == 1.0]
+    row = dec_rows[0]
+    test = TestSet.load(train, tiny)
+    preds = load_predictions(test, cf)
+    i = int(row["sample_id"][3:].split("_")[0])
+    image_id = int(preds[i]["image_id"])
+    group = [(j, p) for j, p in enumerate(preds) if int(p["image_id"]) == image_id]
+    image = test.images[image_id]
+    objs = objects_of_image(
+        image, read_rgb(tiny / image["file_path"]), test.camera(image_id), group, [""] * len(preds), "<t>",
+        test.name_of(test.owner[image_id]), spec,
+    )  # fmt: skip
+
+    params = Params()
+    params.decision = DecisionConfig(
+        input_size=64, epochs=1, batch_size=32, workers=0, calibrate=False, splits=["train"], val_fraction=0.3
+    )
+    params.export = replace(params.export, parity_samples=4, eval_samples=8, int8=False)
+    params.perturb = replace(params.perturb, crop_size=96)
+    rec = train_scenecnn(
+        params,
+        out / "samples.parquet",
+        out / "crops",
+        tmp_path / "scene",
+        out / "crops",
+        fusion["path"],
+        tmp_path / "m",
+        tmp_path / "m.onnx",
+        tmp_path / "scenecnn.json",
+        progress=False,
+    )
+    assert rec["scene_rows"] == s["rows"] and rec["export"]["parity"]["passed"]
+    dec = OnnxDecider(tmp_path / "m.onnx")
+    assert dec.name == "decision-cnn-onnx-camaware-scene" and dec.fusion is not None
+    dec.prepare_image(objs)
+    k = [j for j, _ in group].index(i)
+    assert np.allclose(objs[k].scene.raw, row["scene"])
+    assert np.allclose(
+        relative_scene(objs[k].scene.raw, row["depth"]), relative_scene(np.array(row["scene"]), row["depth"])
+    )
+
+    # it reads the scene: the same queries without their scene give other logits
+    from refineany3d.refine.loop import make_query
+    from refineany3d.render import crop_image
+
+    rgb = read_rgb(tiny / image["file_path"])
+    for o in objs:
+        o.crop = crop_image(rgb, o.transform)
+    qs = [make_query(o, o.box) for o in objs]
+    ctx = dec.contexts(qs)
+    assert ctx.shape == (len(qs), 6 + len(SCENE_FEATURES)) and np.abs(ctx[:, 6:]).sum() > 0
+    from refineany3d.decision.codec import preprocess
+
+    x = preprocess([q.image for q in qs], dec.input_size)
+    blank = ctx.copy()
+    blank[:, 6:] = 0.0
+    assert not np.allclose(dec.logits(x, ctx)[0], dec.logits(x, blank)[0])
+
+    # in the closed-set loop: only depth moves, score / dims / pose untouched, at most 2 calls
+    tests = sorted((tiny / "Omni3D").glob("*_test.json"))
+    tset = TestSet.load(tests, tiny)
+    tp = load_predictions(tset, setup["det"])
+    res = refine_all(tset, tp, dec, 2)
+    for p, r, q in zip(tp, res, refined_predictions(tp, res, dec.name)):
+        assert r.n_calls <= 2 and q["score"] == p["score"] and q["dimensions"] == p["dimensions"]
+        assert np.allclose(q["pose"], p["pose"])
+
+
+def test_a_scene_seed_trains_the_scene_recipe(tiny, setup, fusion, tmp_path):
+    """detbox_seeds with scene inputs (stage scenecnn_seeds): each seed's checkpoint reads the scene
+    features and carries the fusion calibration, and its ONNX file is the scene-aware backend."""
+    from dataclasses import replace
+
+    from refineany3d.config import DecisionConfig, DetboxConfig, Params
+    from refineany3d.decision.data import read_samples
+    from refineany3d.decision.model import load_model
+    from refineany3d.decision.scene import SCENE_FEATURES
+    from refineany3d.experiments.detbox import build_detbox_samples
+    from refineany3d.experiments.detbox_seeds import export_seed, train_seed
+    from refineany3d.experiments.scenecnn import build_scene_samples
+    from refineany3d.refine.backends import OnnxDecider
+    from refineany3d.refine.fusion import FusionModel
+    from refineany3d.render import CropSpec
+
+    cf, out = tmp_path / "cf", tmp_path / "detbox"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:
+        save_results(noisy_predictions(f, 8), cf / f.name)
+    build_detbox_samples(train, tiny, cf, CropSpec(96, 1.5), DetboxConfig(), out, progress=False)
+    build_scene_samples(train, tiny, cf, out, fusion["path"], tmp_path / "scene", progress=False)
+    params = Params()
+    params.decision = DecisionConfig(
+        input_size=64, epochs=1, batch_size=32, workers=0, calibrate=False, splits=["train"], val_fraction=0.3
+    )
+    params.export = replace(params.export, parity_samples=4, eval_samples=8, int8=False)
+    params.perturb = replace(params.perturb, crop_size=96)
+    extra = read_samples(tmp_path / "scene/samples.parquet", out / "crops")
+    cal = FusionModel.load(fusion["path"]).to_json()
+    t = train_seed(params, out / "samples.parquet", out / "crops", extra, 5, tmp_path / "seeds", False, cal)
+    t = export_seed(params, out / "samples.parquet", out / "crops", t)
+    _, ckpt = load_model(tmp_path / "seeds/seed5")
+    assert ckpt["context"][-len(SCENE_FEATURES) :] == list(SCENE_FEATURES) and ckpt["scene_calibration"] == cal
+    assert t["parity"] and OnnxDecider(t["onnx"]).name.endswith("-camaware-scene")

@@ -411,3 +411,45 @@ def test_the_closed_set_rows_are_ranked_best_first_with_other_stages_rows_merged
     lines = closed_set_lines(ranked)
     first = next(i for i, line in enumerate(lines) if line.startswith("| the detector"))
     assert lines[first + 1].startswith("| decision-cnn-onnx-camaware (decision_det.onnx) |")
+
+
+def test_the_scene_aware_model_gets_a_fourth_row_a_readme_line_and_joins_the_ranked_closed_set(tmp_path):
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    write_fixtures(m, p)
+    cs = json.loads((m / "closed_set.json").read_text())
+    names = list(cs["before"]["per_dataset"])
+    for b in cs["backends"].values():
+        b["delta"]["per_dataset"] = {d: 0.5 for d in names}
+    (m / "closed_set.json").write_text(json.dumps(cs))
+    closed = backend("models/decision_scene.onnx", "stand-in", 77.5)
+    closed["backend"] = "decision-cnn-onnx-camaware-scene (decision_scene.onnx)"
+    closed["delta_ci"] = {"overall": {"delta": 77.5, "lo": 70.25, "hi": 80.75}}
+    closed["delta"]["per_dataset"] = dict(zip(names, (1.25, -0.5)))
+    gated = json.loads(json.dumps(closed))
+    gated["backend"], gated["delta"]["AP3D"] = "scene+gate-per-dataset", 66.5
+    ev = {
+        "closed_set": closed,
+        "closed_set_gated": gated,
+        "refine3d": {"backend": "x-scene", "splits": {"standard": {"DirAcc": 85.5, "FullAcc": 70.25}}},
+    }
+    sc = {"train": {"best": {"epoch": 2, "DirAcc": 83.75, "FullAcc": 66.5}}}
+    cam = {"context": ["ray_x"], "epochs": 5, "train": {"best": {"epoch": 4, "DirAcc": 91.5, "FullAcc": 78.25}}}
+    samples = {"fused_direction_agrees_with_label": 71.58}
+    for name, obj in (("scenecnn", sc), ("scenecnn_eval", ev), ("camaware", cam), ("scene_samples", samples)):
+        (m / f"{name}.json").write_text(json.dumps(obj))
+    html = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    sec = html[html.index('<section id="camaware">') : html.index('<section id="real-training">')]
+    assert "camera-aware + detector boxes + scene inputs" in sec and "71.58 %" in sec
+    assert "85.50 / 70.25" in sec and all(x in sec for x in ("+77.50", "+70.25", "+80.75", "+66.50"))
+    closed_sec = html[html.index('<section id="closed-set">') : html.index('<section id="shift">')]
+    assert closed_sec.index("decision_scene.onnx") < closed_sec.index("scene+gate-per-dataset")  # best first
+    from refineany3d.report.readme import results_block, scenecnn_lines
+
+    line = scenecnn_lines(sc, ev, {"tau_by_dataset": {"SynthRoom": 0.9}})[0]
+    assert f"ΔAP3D +77.50 [+70.25, +80.75] ({names[0]} +1.25, {names[1]} -0.50)" in line
+    assert "`metrics/gate_scenecnn.json`: SynthRoom 0.90) +66.50" in line and "standard 85.5 / 70.25" in line
+    assert "missing" in scenecnn_lines(sc, None)[0]
+    block = results_block(m)
+    rows = [r for r in block.splitlines() if r.startswith("| ")]
+    assert "decision_scene.onnx" in rows[2]  # header, the detector, then the best row

@@ -21,7 +21,7 @@ rendered sample.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -36,6 +36,7 @@ from ..geometry.box import Box3D
 from ..render import CropTransform, render_sample, wireframe_extent
 from .context import context_vector, mirror_context
 from .model import preprocess
+from .scene import relative_scene
 
 MIN_WIREFRAME_PX = PerturbConfig().min_wireframe_px
 REQUIRED_COLUMNS = (
@@ -77,6 +78,7 @@ class SampleTable:
     split: np.ndarray  # (N,) str
     root: Path
     source: str = "<memory>"
+    scene: np.ndarray | None = None  # (N, F) raw scene vectors (decision.scene; None = no row has one)
 
     def __len__(self) -> int:
         return len(self.ann_id)
@@ -96,6 +98,10 @@ class SampleTable:
         """The unperturbed box: the sample's box moved back along its ray by r * s_obj."""
         box = self.box(i)
         return box.with_depth(box.depth - self.r[i] * box.s_obj)
+
+    def scene_raw(self, i: int) -> np.ndarray | None:
+        """Sample i's raw scene vector (refineany3d.decision.scene), None when it has none."""
+        return None if self.scene is None else self.scene[i]
 
     def crop_file(self, i: int) -> Path:
         p = Path(self.crop_path[i])
@@ -133,6 +139,7 @@ def read_samples(
         np.asarray(col["split"], dtype=object),
         Path(crops_root) if crops_root else path.parent / "crops",
         str(path),
+        _scene_column(t),
     )
     check_targets(table)
     if splits is not None:
@@ -148,8 +155,27 @@ def concat_tables(base: SampleTable, extra: SampleTable) -> SampleTable:
     moved = extra.subset(np.arange(len(extra)))
     moved.crop_path = np.asarray([str(extra.crop_file(i).absolute()) for i in range(len(extra))], dtype=object)
     moved.ann_id = extra.ann_id + shift
+    base, moved = with_scene(base, moved)
     arrays = {k: np.concatenate([v, getattr(moved, k)]) for k, v in vars(base).items() if isinstance(v, np.ndarray)}
     return SampleTable(**arrays, root=base.root, source=f"{base.source} + {extra.source}")
+
+
+def with_scene(a: SampleTable, b: SampleTable) -> tuple[SampleTable, SampleTable]:
+    """Both tables with a scene column when either has one (rows without a scene: zeros = unavailable)."""
+    if (a.scene is None) == (b.scene is None):
+        return a, b
+    width = (a.scene if a.scene is not None else b.scene).shape[1]
+    fill = lambda t: t if t.scene is not None else replace(t, scene=np.zeros((len(t), width)))  # noqa: E731
+    return fill(a), fill(b)
+
+
+def _scene_column(t) -> np.ndarray | None:
+    """The optional `scene` list column (detector-box samples with scene inputs), else None."""
+    if "scene" not in t.column_names:
+        return None
+    from .scene import SCENE_FEATURES
+
+    return _matrix(t.column("scene").to_pylist(), len(SCENE_FEATURES))
 
 
 def _matrix(values: list, width: int) -> np.ndarray:
@@ -290,12 +316,19 @@ def render_view(
 
 
 def row_context(
-    t: SampleTable, i: int, box: Box3D | None = None, transform: CropTransform | None = None, mirrored: bool = False
+    t: SampleTable,
+    i: int,
+    box: Box3D | None = None,
+    transform: CropTransform | None = None,
+    mirrored: bool = False,
+    scene: bool = False,
 ) -> np.ndarray:
-    """(C,) the camera-aware context of sample i with the (given, else stored) box and crop (decision.context)."""
+    """(C,) the camera-aware context of sample i with the (given, else stored) box and crop (decision.context),
+    followed (scene) by its scene features relative to that box (decision.scene; zeros without a scene)."""
     box, transform = t.box(i) if box is None else box, t.transform(i) if transform is None else transform
     ctx = context_vector(t.K[i].reshape(3, 3), transform, box)
-    return mirror_context(ctx) if mirrored else ctx
+    ctx = mirror_context(ctx) if mirrored else ctx
+    return np.concatenate([ctx, relative_scene(t.scene_raw(i), box.depth)]) if scene else ctx
 
 
 class RenderedSamples(torch.utils.data.Dataset):
@@ -313,9 +346,10 @@ class RenderedSamples(torch.utils.data.Dataset):
         augment: DecisionAugmentConfig | None = None,
         seed: int = 0,
         context: bool = False,
+        scene: bool = False,
     ):
         self.table, self.size, self.augment, self.seed, self.epoch = table, input_size, augment, seed, 0
-        self.context = context
+        self.context, self.scene = context, scene
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -333,7 +367,7 @@ class RenderedSamples(torch.utils.data.Dataset):
             r = (box.depth - gt.depth) / gt.s_obj
         img, transform, mirrored = render_view(t, i, self.augment, rng, box)
         x = torch.from_numpy(preprocess([img], self.size)[0])
-        ctx = row_context(t, i, box, transform, mirrored) if self.context else np.zeros(0, np.float32)
+        ctx = row_context(t, i, box, transform, mirrored, self.scene) if self.context else np.zeros(0, np.float32)
         return x, torch.from_numpy(ctx), int(t.direction[i]) + 1, int(t.magnitude[i]), np.float32(r)
 
 

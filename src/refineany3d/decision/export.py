@@ -29,6 +29,7 @@ from ..io.atomic import atomic_write_bytes, atomic_write_json
 from .codec import CONTEXT_NAME, INPUT_NAME, feeds
 from .data import read_samples, render_row, row_context, split_by_annotation
 from .model import CHECKPOINT_FORMAT, STAND_IN_NOTE, DecisionCNN, decode, load_model, preprocess
+from .scene import SCENE_FEATURES
 
 OUTPUT_NAMES = ["direction_logits", "magnitude_logits"]
 
@@ -80,7 +81,9 @@ def validation_images(
         va = va[np.linspace(0, len(va) - 1, min(n, len(va))).astype(int)] if len(va) > n else va
     sub = table.subset(va)
     imgs = [render_row(sub, i, None, None) for i in range(len(sub))]
-    ctx = np.stack([row_context(sub, i) for i in range(len(sub))]) if checkpoint.get("context") else None
+    names = checkpoint.get("context") or []
+    scene = SCENE_FEATURES[0] in names
+    ctx = np.stack([row_context(sub, i, scene=scene) for i in range(len(sub))]) if names else None
     return preprocess(imgs, int(checkpoint["arch"]["input_size"])), ctx, table_actions(sub)
 
 
@@ -158,6 +161,8 @@ def export_decision(
     if model.arch.context:
         meta["inputs"] += f"; context float32 (batch, {model.arch.context})"
         meta["context"] = json.dumps(ckpt.get("context") or [])
+    if ckpt.get("scene_calibration"):  # a scene-aware model reads its opinions under this fusion calibration
+        meta["scene_calibration"] = json.dumps(ckpt["scene_calibration"])
     if ckpt.get("crop"):  # the crops it was trained on (absent in checkpoints from before they were recorded)
         meta["crop"] = json.dumps(ckpt["crop"])
     blob = onnx_bytes(model, cfg.opset, meta)

@@ -35,6 +35,7 @@ from ..render import PAPER_CROP, CropSpec
 from .context import CONTEXT_FEATURES
 from .data import RenderedSamples, SampleTable, concat_tables, read_samples, split_by_annotation
 from .model import STAND_IN_NOTE, Arch, DecisionCNN, count_macs, decode, save_checkpoint
+from .scene import SCENE_FEATURES
 
 WARMUP_FRACTION = 0.05
 
@@ -209,12 +210,18 @@ def train_decision(
     crop: CropSpec = PAPER_CROP,
     extra: SampleTable | None = None,
     extra_share: float = 0.0,
+    checkpoint_extra: dict | None = None,
+    scene: bool = False,
 ) -> dict:
     """Train, keep the best validation epoch, write out_dir/{decision.pt, run.json}; returns run.json.
     `crop` is how the samples' crops were cut (params perturb.crop_size / crop_margin): recorded in
     the checkpoint, so that inference cuts the same crops (refineany3d.render.crop_of). `extra`
     (e.g. real annotations' samples) takes `extra_share` of every epoch's training rows (mix_in);
-    validation stays on `samples`' held-out objects, so a twin without `extra` selects alike."""
+    validation stays on `samples`' held-out objects, so a twin without `extra` selects alike.
+    `checkpoint_extra` joins the checkpoint's metadata (a scene-aware model's fusion calibration);
+    `scene` (needs cfg.context) appends the scene inputs to the context (refineany3d.decision.scene)."""
+    if scene and not cfg.context:
+        raise ValueError("scene inputs need decision.context (the scene numbers join the camera context)")
     t_start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -222,11 +229,12 @@ def train_decision(
     table, tr, va = prepare(cfg, samples, Path(crops_root) if crops_root else None)
     if extra is not None and len(extra):
         table, tr = mix_in(table, tr, extra, extra_share, cfg.seed)
-    n_ctx = len(CONTEXT_FEATURES) if cfg.context else 0
+    names = context_names(cfg, scene)
+    n_ctx = len(names)
     arch = Arch(cfg.input_size, tuple(cfg.width), cfg.hidden, cfg.patch, cfg.coords, cfg.global_pool, n_ctx)
     model = DecisionCNN(arch)
-    train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed, cfg.context)
-    val_ds = RenderedSamples(table.subset(va), cfg.input_size, context=cfg.context)
+    train_ds = RenderedSamples(table.subset(tr), cfg.input_size, cfg.augment, cfg.seed, cfg.context, scene)
+    val_ds = RenderedSamples(table.subset(va), cfg.input_size, context=cfg.context, scene=scene)
     train_dl = make_loader(train_ds, cfg.batch_size, True, cfg.workers, cfg.seed)
     val_dl = make_loader(val_ds, 128, False, cfg.workers, cfg.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
@@ -276,11 +284,17 @@ def train_decision(
             "git": run["git"],
             "split": {"splits": list(cfg.splits), "val_fraction": cfg.val_fraction, "seed": cfg.seed},
             "crop": crop.to_dict(),
-            "context": list(CONTEXT_FEATURES) if cfg.context else [],
+            "context": names,
+            **(checkpoint_extra or {}),
         },
     )
     atomic_write_json(out_dir / "run.json", run, indent=2)
     return run
+
+
+def context_names(cfg: DecisionConfig, scene: bool = False) -> list[str]:
+    """The context features the model reads, in order: the camera's, then (scene) the scene's."""
+    return (list(CONTEXT_FEATURES) if cfg.context else []) + (list(SCENE_FEATURES) if scene else [])
 
 
 def run_record(cfg, samples, table, tr, va, arch, history, best, seconds) -> dict:

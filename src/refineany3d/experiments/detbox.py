@@ -245,17 +245,38 @@ def read_detbox(folder: Path):
     return read_samples(Path(folder) / "samples.parquet", Path(folder) / "crops")
 
 
-def fit_detbox(params, samples: Path, crops: Path, extra, run_dir: Path, progress: bool, seed: int | None = None):
+def fit_detbox(
+    params,
+    samples: Path,
+    crops: Path,
+    extra,
+    run_dir: Path,
+    progress: bool,
+    seed: int | None = None,
+    scene: bool = False,
+    fusion: dict | None = None,
+):
     """The detector-box recipe (the camera-aware decision params, detbox.epochs, detbox.share of every
-    epoch from `extra`, the detector-box SampleTable) trained into run_dir; seed None = decision.seed.
+    epoch from `extra`, the detector-box SampleTable) trained into run_dir; seed None = decision.seed;
+    `scene` adds the scene inputs (experiments.scenecnn; `fusion` is the calibration stored with it).
     Returns train_decision's run record with the `epochs` it used."""
     from ..decision.train import train_decision
 
     cfg_d, d = params.detbox, params.decision
     epochs = d.epochs if cfg_d.epochs is None else cfg_d.epochs
     cfg = replace(d, context=True, epochs=epochs, seed=d.seed if seed is None else seed)
+    meta = {"scene_calibration": fusion} if fusion else None
     run = train_decision(
-        cfg, samples, run_dir, crops, progress, crop=params.perturb.crop, extra=extra, extra_share=cfg_d.share
+        cfg,
+        samples,
+        run_dir,
+        crops,
+        progress,
+        crop=params.perturb.crop,
+        extra=extra,
+        extra_share=cfg_d.share,
+        checkpoint_extra=meta,
+        scene=scene,
     )
     return {**run, "epochs": epochs}
 

@@ -5,7 +5,9 @@ Each seed of `detbox.extra_seeds` trains the same recipe as stage train_detbox (
 CNN with the cross-fitted detector-box samples mixed in at detbox.share) with `decision.seed` set
 to it: a new initialisation, batch order, mix-in draw and validation split of the train objects.
 Each is scored once on the closed set (the same test files and bootstrap as evaluate_detbox); seed
-0 is read from evaluate_detbox's record, not scored again. Refine3D is not run per seed.
+0 is read from evaluate_detbox's record, not scored again. Refine3D is not run per seed. With
+`scene` (the scene_samples folder and the fusion calibration; stage scenecnn_seeds) the seeds are of
+the scene-aware recipe (experiments.scenecnn) instead, seed 0 from evaluate_scenecnn.
 
     python -m stages.detbox_seeds --samples data/samples.parquet --crops data/crops --detbox data/detbox \
         --detections data/detections --seed0 metrics/detbox_eval.json --seed0-train metrics/detbox.json \
@@ -25,9 +27,22 @@ from .detbox_eval import score_closed_set
 ROW_KEYS = ("backend", "delta", "delta_ci", "depth_after", "iou_change", "termination")
 
 
-def train_seed(params, samples: Path, crops: Path, extra, seed: int, model_dir: Path, progress: bool) -> dict:
-    """One seed of the train_detbox recipe (detbox.fit_detbox) -> model_dir/seed<s>/; its val result."""
-    run = fit_detbox(params, samples, crops, extra, model_dir / f"seed{seed}", progress, seed)
+def train_seed(
+    params, samples: Path, crops: Path, extra, seed: int, model_dir: Path, progress: bool, fusion: dict | None = None
+) -> dict:
+    """One seed of the train_detbox recipe (detbox.fit_detbox; `fusion`: with scene inputs) ->
+    model_dir/seed<s>/; its val result."""
+    run = fit_detbox(
+        params,
+        samples,
+        crops,
+        extra,
+        model_dir / f"seed{seed}",
+        progress,
+        seed,
+        scene=fusion is not None,
+        fusion=fusion,
+    )
     best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
     return {"seed": seed, "onnx": str(model_dir / f"seed{seed}.onnx"), "val": best, "seconds": run["seconds"]}
 
@@ -71,13 +86,22 @@ def run_detbox_seeds(
     model_dir: Path,
     out: Path,
     progress: bool = True,
+    scene: tuple[Path, Path] | None = None,
 ) -> dict:
-    """Train every extra seed, score them on the closed set, join seed 0's record -> the summary record."""
+    """Train every extra seed, score them on the closed set, join seed 0's record -> the summary record.
+    `scene` = (scene_samples folder, fusion calibration): the seeds of the scene-aware recipe."""
     base = params.decision.seed
     # every seed trains before any export: DataLoader workers forked after onnxruntime has started can hang
     seeds = params.detbox.extra_seeds
-    extra = read_detbox(detbox)
-    trained = [train_seed(params, samples, crops, extra, s, Path(model_dir), progress) for s in seeds]
+    extra, fusion, model = read_detbox(detbox), None, "decision-cnn trained on detector boxes (stand-in for the VLM)"
+    if scene is not None:
+        from ..decision.data import read_samples
+        from ..refine.fusion import FusionModel
+        from .scenecnn import MODEL_NAME
+
+        extra = read_samples(Path(scene[0]) / "samples.parquet", Path(detbox) / "crops")
+        fusion, model = FusionModel.load(scene[1]).to_json(), MODEL_NAME
+    trained = [train_seed(params, samples, crops, extra, s, Path(model_dir), progress, fusion) for s in seeds]
     trained = [export_seed(params, samples, crops, t) for t in trained]
     specs = [t["onnx"] for t in trained]
     _, scored = score_closed_set(params, specs, Path(det_dir), Path(out), progress, ROW_KEYS, gallery=0)
@@ -86,7 +110,7 @@ def run_detbox_seeds(
     rows.update({t["seed"]: scored[t["onnx"]] for t in trained})
     val = {base: tr["train"]["best"], **{t["seed"]: t["val"] for t in trained}}
     return {
-        "model": "decision-cnn trained on detector boxes (stand-in for the VLM)",
+        "model": model,
         "closed_set": {str(s): r for s, r in rows.items()},
         "val": {str(s): v for s, v in val.items()},
         "trained": trained,

@@ -802,7 +802,11 @@ def build_report(
         ),
         "closed-set": (
             "(a) Closed-set: refining the detector",
-            closed_set_section(ranked_closed_set(cs, *detbox_rows(load(m, "detbox_eval.json")))),
+            closed_set_section(
+                ranked_closed_set(
+                    cs, *detbox_rows(load(m, "detbox_eval.json")), *detbox_rows(load(m, "scenecnn_eval.json"))
+                )
+            ),
         ),
         "shift": (
             "The shift: depth-only vs coupled errors",
@@ -830,6 +834,10 @@ def build_report(
                 load(m, "detbox.json"),
                 load(m, "detbox_eval.json"),
                 load(m, "detbox_seeds.json"),
+                load(m, "scenecnn.json"),
+                load(m, "scenecnn_eval.json"),
+                load(m, "scene_samples.json"),
+                load(m, "scenecnn_seeds.json"),
             ),
         ),
         "real-training": (

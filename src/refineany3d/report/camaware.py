@@ -20,15 +20,19 @@ def pair(a: dict | None, key: str = "DirAcc", other: str = "FullAcc") -> str:
 
 
 DETBOX = "camera-aware + detector boxes"
+SCENE = "camera-aware + detector boxes + scene inputs"
 
 
-def refine3d_rows(r3d: dict | None, det_eval: dict | None = None) -> list[list[str]]:
+def refine3d_rows(r3d: dict | None, det_eval: dict | None = None, scene_eval: dict | None = None) -> list[list[str]]:
     rows = []
     for label, (_, name) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE)):
         cells = (r3d or {}).get(name, {})
         rows.append([f"<b>{esc(label)}</b>"] + [pair(cells.get(s)) for s in SPLITS])
-    cells = ((det_eval or {}).get("refine3d") or {}).get("splits", {})
-    return rows + [[f"<b>{esc(DETBOX)}</b>"] + [pair(cells.get(s)) for s in SPLITS]]
+    for label, ev in ((DETBOX, det_eval), (SCENE, scene_eval)):
+        if label == DETBOX or ev:
+            cells = ((ev or {}).get("refine3d") or {}).get("splits", {})
+            rows.append([f"<b>{esc(label)}</b>"] + [pair(cells.get(s)) for s in SPLITS])
+    return rows
 
 
 def closed_set_row(label: str, b: dict | None) -> list[str]:
@@ -46,15 +50,37 @@ def closed_set_row(label: str, b: dict | None) -> list[str]:
     ]
 
 
-def closed_set_rows(cs: dict | None, det_eval: dict | None = None) -> list[list[str]]:
+def closed_set_rows(cs: dict | None, det_eval: dict | None = None, scene_eval: dict | None = None) -> list[list[str]]:
     backends = (cs or {}).get("backends", {})
     rows = [
         closed_set_row(label, backends.get(spec))
         for label, (spec, _) in (("image-only twin", TWIN), ("camera-aware", CAMAWARE))
     ]
-    rows.append(closed_set_row(DETBOX, (det_eval or {}).get("closed_set")))
-    gated = (det_eval or {}).get("closed_set_gated")
-    return rows + ([closed_set_row(f"{DETBOX}, val gate per sub-dataset", gated)] if gated else [])
+    for label, ev in ((DETBOX, det_eval), (SCENE, scene_eval)):
+        if label == DETBOX or ev:
+            rows.append(closed_set_row(label, (ev or {}).get("closed_set")))
+            gated = (ev or {}).get("closed_set_gated")
+            rows += [closed_set_row(f"{label}, val gate per sub-dataset", gated)] if gated else []
+    return rows
+
+
+def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None) -> str:
+    """What the fourth row is: the scene inputs, how often they point the label's way."""
+    if sc is None:
+        return ""
+    agree = (samples or {}).get("fused_direction_agrees_with_label")
+    return (
+        "<p>Fourth row: the same detector-box recipe with the scene fusion's opinions as further numbers "
+        "(the fused depth, the detector's, the two ground-plane depths with their sds, -log score, the plane "
+        "fit's consistency; each relative to the judged box, from the image's other detector boxes under the "
+        "val-fitted fusion calibration, which the model carries). "
+        + (f"On the training states the fused depth points the way of the best-IoU move for {num(agree)} % of "
+           "the moving labels. " if agree is not None else "")
+        + f"Val DirAcc / FullAcc {pair(sc['train']['best'])} (the twins' validation objects have no scene). "
+        "Stage <code>evaluate_scenecnn</code>, same protocol."
+        + (esc(seeds_text(seeds, "scenecnn_seeds.json")) if seeds else "")
+        + "</p>"
+    )  # fmt: skip
 
 
 def detbox_intro(det: dict | None) -> str:
@@ -79,6 +105,10 @@ def camaware_section(
     det: dict | None = None,
     det_eval: dict | None = None,
     det_seeds: dict | None = None,
+    scene: dict | None = None,
+    scene_eval: dict | None = None,
+    scene_samples: dict | None = None,
+    scene_seeds: dict | None = None,
 ) -> str:
     if cam is None:
         return missing("metrics/camaware.json")
@@ -94,7 +124,7 @@ def camaware_section(
         ["model", "val DirAcc / FullAcc"],
         [["<b>image-only twin</b>", pair(twin)], ["<b>camera-aware</b>", pair(best)]],
     )
-    r3 = table(["model"] + [f"{s} DirAcc / FullAcc" for s in SPLITS], refine3d_rows(r3d, det_eval))
+    r3 = table(["model"] + [f"{s} DirAcc / FullAcc" for s in SPLITS], refine3d_rows(r3d, det_eval, scene_eval))
     closed = table(
         [
             "model",
@@ -103,10 +133,10 @@ def camaware_section(
             "DirAcc detector boxes",
             "IoU up / down %",
         ],
-        closed_set_rows(cs, det_eval),
+        closed_set_rows(cs, det_eval, scene_eval),
     )
     seeds = f"<p>{esc(seeds_text(det_seeds).strip())}</p>" if det_seeds else ""
-    head = intro + detbox_intro(det) + seeds + val
+    head = intro + detbox_intro(det) + seeds + scene_intro(scene, scene_samples, scene_seeds) + val
     return head + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
 
 

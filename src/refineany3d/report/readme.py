@@ -319,8 +319,8 @@ def gated_text(g: dict | None, gate: dict | None) -> str:
     )
 
 
-def seeds_text(sd: dict | None) -> str:
-    """The detector-box model's seeds (metrics/detbox_seeds.json): each seed's ΔAP3D, mean, sd, signs."""
+def seeds_text(sd: dict | None, source: str = "detbox_seeds.json") -> str:
+    """A model's seeds (metrics/detbox_seeds.json, scenecnn_seeds.json): each seed's ΔAP3D, mean, sd, signs."""
     if not sd:
         return ""
     s = sd["summary"]
@@ -329,7 +329,7 @@ def seeds_text(sd: dict | None) -> str:
         f"{n} {c['up']} up / {c['zero']} never moved / {c['down']} down" for n, c in s["per_dataset"].items()
     )
     return (
-        f" Over {len(s['seeds'])} decision-model seeds (`metrics/detbox_seeds.json`, closed set): {cells}; mean "
+        f" Over {len(s['seeds'])} decision-model seeds (`metrics/{source}`, closed set): {cells}; mean "
         f"{signed(s['mean'])}, sd {s['sd']}; per sub-dataset: {per}."
     )
 
@@ -354,6 +354,31 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, se
     ]
 
 
+def scenecnn_lines(sc: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None) -> list[str]:
+    """The scene-aware model (issue 12, item 4): its closed set (and gated row), Refine3D, val."""
+    if sc is None or ev is None:
+        return ["* With scene inputs: metrics/scenecnn.json or scenecnn_eval.json is missing."]
+    cs, splits = ev["closed_set"], ev["refine3d"]["splits"]
+    ci_s = ci_text((cs.get("delta_ci") or {}).get("overall"))
+    g = ev.get("closed_set_gated")
+    taus = ", ".join(f"{k} {v:.2f}" for k, v in ((gate or {}).get("tau_by_dataset") or {}).items())
+    gated = (
+        f"; behind its val gate (`metrics/gate_scenecnn.json`: {taus or '?'}) {signed(g['delta']['AP3D'])}"
+        f"{ci_text((g.get('delta_ci') or {}).get('overall'))}"
+        if g
+        else ""
+    )
+    per = ", ".join(f"{k} {signed(v)}" for k, v in cs["delta"].get("per_dataset", {}).items())
+    r3 = ", ".join(f"{s} {v['DirAcc']} / {v['FullAcc']}" for s, v in splits.items())
+    return [
+        f"* With scene inputs too (the same detector-box recipe + the scene fusion's opinions as numbers; "
+        f"`metrics/scenecnn.json`, `scenecnn_eval.json`, seed 0, test scored once): closed-set ΔAP3D "
+        f"{signed(cs['delta']['AP3D'])}{ci_s} ({per}){gated}; Refine3D DirAcc / FullAcc {r3}; "
+        f"val {sc['train']['best']['DirAcc']} / {sc['train']['best']['FullAcc']}."
+        + seeds_text(seeds, "scenecnn_seeds.json")
+    ]
+
+
 def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
@@ -361,7 +386,11 @@ def pct(x) -> str:
 def results_block(metrics: Path) -> str:
     lines = (
         closed_set_lines(
-            ranked_closed_set(load(metrics, "closed_set.json"), *detbox_rows(load(metrics, "detbox_eval.json")))
+            ranked_closed_set(
+                load(metrics, "closed_set.json"),
+                *detbox_rows(load(metrics, "detbox_eval.json")),
+                *detbox_rows(load(metrics, "scenecnn_eval.json")),
+            )
         )
         + [""]
         + seed_grid_lines(load(metrics, "closed_set.json"))
@@ -375,6 +404,12 @@ def results_block(metrics: Path) -> str:
             load(metrics, "detbox_eval.json"),
             load(metrics, "gate_detbox.json"),
             load(metrics, "detbox_seeds.json"),
+        )
+        + scenecnn_lines(
+            load(metrics, "scenecnn.json"),
+            load(metrics, "scenecnn_eval.json"),
+            load(metrics, "gate_scenecnn.json"),
+            load(metrics, "scenecnn_seeds.json"),
         )
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))

@@ -5,7 +5,11 @@ image of each query, downscale it to the model's input size, and decode the two 
 action (argmax direction; argmax magnitude unless ok). `decide` runs the queries in batches of
 `batch_size`; `logits(x)` exposes the raw heads for the export parity check. A camera-aware model
 (decision.context, issue 12 item 5) also gets each query's context from its K, crop transform and
-box (refineany3d.decision.context); its backend name ends in `-camaware`.
+box (refineany3d.decision.context); its backend name ends in `-camaware`. A scene-aware model
+(decision.scene, issue 12 item 4) carries the scene-fusion calibration it was trained with: its
+`prepare_image` fits each image's ground plane from the detector's boxes (leave-one-out) and its
+context gains the scene opinions relative to the judged box (refineany3d.decision.scene); its name
+ends in `-scene`. Objects without a score, 2D box or calibrated dataset read "no scene" (zeros).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ class _CNNDecider:
     input_size: int
     batch_size: int
     context: tuple[str, ...] = ()  # the camera-aware context features the model reads; () = image only
+    fusion = None  # a scene-aware model's FusionModel (refine.fusion); None = no scene inputs
 
     def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
@@ -47,18 +52,67 @@ class _CNNDecider:
             return None
         from ...decision.context import context_matrix
 
-        return context_matrix([q.K for q in queries], [q.transform for q in queries], [q.box for q in queries])
+        ctx = context_matrix([q.K for q in queries], [q.transform for q in queries], [q.box for q in queries])
+        if self.fusion is None:
+            return ctx
+        from ...decision.scene import scene_matrix
+
+        raws = [getattr(q.scene, "raw", None) for q in queries]
+        return np.concatenate([ctx, scene_matrix(raws, [q.box.depth for q in queries])], axis=1)  # (B, C + F)
+
+    def prepare_image(self, objects: Sequence) -> None:
+        """A scene-aware model: set each object's SceneInput from ONE image's detector boxes (all of
+        one sub-dataset); objects without a score or 2D box get none. An image-only model: nothing."""
+        if self.fusion is None:
+            return
+        from ...decision.scene import SceneInput, object_scenes
+
+        first = objects[0]
+        usable = [o for o in objects if o.box2d is not None and o.image_size is not None and o.score is not None]
+        for o in objects:
+            o.scene = None
+        if not usable:
+            return
+        raws = object_scenes(
+            self.fusion.for_dataset(first.dataset),
+            [o.box for o in usable],
+            [np.asarray(o.box2d) for o in usable],
+            [float(o.score) for o in usable],
+            np.asarray(first.K),
+            first.image_size,
+            [o.category for o in usable],
+        )
+        for o, raw in zip(usable, raws):
+            o.scene = SceneInput(raw)
 
 
 def check_context(path: Path, names: list[str]) -> tuple[str, ...]:
-    """The model's recorded context features, which must be the ones this code computes."""
+    """The model's recorded context features, which must be ones this code computes: the camera's,
+    optionally followed by the scene's."""
     from ...decision.context import CONTEXT_FEATURES
+    from ...decision.scene import SCENE_FEATURES
 
-    if names and list(names) != list(CONTEXT_FEATURES):
-        raise DataError(
-            path, None, f"decision model reads context {names}, this version computes {list(CONTEXT_FEATURES)}"
-        )
+    known = (list(CONTEXT_FEATURES), list(CONTEXT_FEATURES) + list(SCENE_FEATURES))
+    if names and list(names) not in known:
+        raise DataError(path, None, f"decision model reads context {names}, this version computes {known[-1]}")
     return tuple(names)
+
+
+def scene_fusion(path: Path, names: tuple[str, ...], raw: dict | None):
+    """A scene-aware model's FusionModel (from the calibration stored with it), None for the others;
+    a DataError when the model reads scene features but carries no calibration."""
+    from ...decision.scene import SCENE_FEATURES
+    from ..fusion import FusionModel
+
+    if SCENE_FEATURES[0] not in names:
+        return None
+    if not raw:
+        raise DataError(path, None, "scene-aware decision model without its scene_calibration")
+    return FusionModel.from_json(raw, path)
+
+
+def backend_suffix(decider: _CNNDecider) -> str:
+    return ("-camaware" if decider.context else "") + ("-scene" if decider.fusion is not None else "")
 
 
 class OnnxDecider(_CNNDecider):
@@ -85,10 +139,11 @@ class OnnxDecider(_CNNDecider):
                 self.path, None, f"not a loadable ONNX decision model (truncated or not ONNX?): {first}"
             ) from None
         self.context = check_context(self.path, names)
+        self.fusion = scene_fusion(self.path, self.context, json.loads(meta.get("scene_calibration", "null")))
         self.input_names = tuple(i.name for i in self.session.get_inputs())  # (image[, context])
         self.batch_size = batch_size
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"
-        self.name += "-camaware" if self.context else ""
+        self.name += backend_suffix(self)
 
     def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         from ...decision.codec import feeds
@@ -110,8 +165,9 @@ class TorchDecider(_CNNDecider):
         self.input_size = self.model.arch.input_size
         self.crop = CropSpec.from_dict(self.checkpoint.get("crop"))
         self.context = check_context(Path(path), self.checkpoint.get("context") or [])
+        self.fusion = scene_fusion(Path(path), self.context, self.checkpoint.get("scene_calibration"))
         self.batch_size = batch_size
-        self.name = "decision-cnn-torch-camaware" if self.context else "decision-cnn-torch"
+        self.name = "decision-cnn-torch" + backend_suffix(self)
 
     def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         import torch

@@ -34,6 +34,12 @@ class GatedDecider:
         self.crop = crop_of(inner)  # the inner model's training crops
         self.name = f"{inner.name}+gate" + ("-per-dataset" if self.by_dataset else f"{self.tau:.2f}")
 
+    def prepare_image(self, objects) -> None:
+        """The inner model's per-image preparation (a scene-aware model's ground fit), if it has one."""
+        hook = getattr(self.inner, "prepare_image", None)
+        if hook is not None:
+            hook(objects)
+
     def tau_of(self, q: Query) -> float:
         return self.by_dataset.get(q.dataset, self.tau)
 
