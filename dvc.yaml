@@ -1047,6 +1047,7 @@ stages:
     params:
       - decision
       - detbox
+      - scenecnn
       - export
       - perturb.crop_size
       - perturb.crop_margin
@@ -1300,6 +1301,7 @@ stages:
     params:
       - decision
       - detbox
+      - scenecnn
       - export
       - experiments
       - perturb.crop_size

@@ -485,6 +485,12 @@ detbox:
   epochs: null                     # null = decision.epochs (the camera-aware twin's budget)
   extra_seeds: [1, 2]              # further decision.seed values (stage detbox_seeds): 3 seeds with decision.seed
 
+scenecnn:
+  # The scene-aware decision CNN (stages scene_samples, train_scenecnn -> models/decision_scene.onnx):
+  # the detector-box recipe with the scene fusion's opinions (models/fusion.json) as further inputs.
+  share: 0.8                       # share of each epoch from the scene samples (null = detbox.share); chosen on val
+  epochs: 8                        # null = the detbox recipe's; 8 chosen on val (2 configurations tried)
+
 real_training:
   # Training on real annotations (stages filter_real -> semantic_filter_real -> perturb_real ->
   # cot_real -> train_real; docs/custom_data.md): the same curation stages as the synthetic data,

@@ -66,6 +66,9 @@ autolabel:
 detbox:
   extra_seeds: [1]                # one further seed: the stage's per-seed layout and summary run
 
+scenecnn:
+  epochs: null                    # the smoke decision budget (decision.epochs), not the full size's 8
+
 gain_head:
   epochs: 3
   margins: [0.0, 0.01]

@@ -1173,6 +1173,26 @@ class DetboxConfig:
 
 
 @dataclass
+class SceneCNNConfig:
+    """The scene-aware decision CNN (stages scene_samples, train_scenecnn, scenecnn_seeds; issue 12,
+    item 4): the detector-box recipe (`detbox`) with the scene fusion's opinions as further inputs;
+    its own budget, since the scene rows are what it learns from (label_margin, with_moves and the
+    seeds are detbox's)."""
+
+    share: float | None = 0.8
+    """Share of every epoch's training rows drawn from the scene samples; None = detbox.share. 0.8 with
+    8 epochs was chosen on val over detbox's 0.5 with 5 (the val closed set under the per-dataset gate)."""
+    epochs: int | None = 8
+    """Training epochs; None = the detbox recipe's (detbox.epochs, else decision.epochs)."""
+
+    def __post_init__(self) -> None:
+        if self.share is not None and not 0.0 <= self.share < 1.0:
+            raise ValueError(f"scenecnn.share must be in [0, 1) or null, got {self.share}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"scenecnn.epochs must be >= 1 or null, got {self.epochs}")
+
+
+@dataclass
 class ReportConfig:
     """The report (stage `report`): reports/index.html, self-contained."""
 
@@ -1448,6 +1468,7 @@ class Params:
     coupled: CoupledConfig = field(default_factory=CoupledConfig)
     camaware: CamawareConfig = field(default_factory=CamawareConfig)
     detbox: DetboxConfig = field(default_factory=DetboxConfig)
+    scenecnn: SceneCNNConfig = field(default_factory=SceneCNNConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
     real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)

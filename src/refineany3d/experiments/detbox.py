@@ -263,7 +263,10 @@ def fit_detbox(
     from ..decision.train import train_decision
 
     cfg_d, d = params.detbox, params.decision
-    epochs = d.epochs if cfg_d.epochs is None else cfg_d.epochs
+    epochs, share = d.epochs if cfg_d.epochs is None else cfg_d.epochs, cfg_d.share
+    if scene:  # the scene recipe's own budget (scenecnn), detbox's where it gives none
+        sc = params.scenecnn
+        epochs, share = epochs if sc.epochs is None else sc.epochs, share if sc.share is None else sc.share
     cfg = replace(d, context=True, epochs=epochs, seed=d.seed if seed is None else seed)
     meta = {"scene_calibration": fusion} if fusion else None
     run = train_decision(
@@ -274,11 +277,11 @@ def fit_detbox(
         progress,
         crop=params.perturb.crop,
         extra=extra,
-        extra_share=cfg_d.share,
+        extra_share=share,
         checkpoint_extra=meta,
         scene=scene,
     )
-    return {**run, "epochs": epochs}
+    return {**run, "epochs": epochs, "share": share}
 
 
 def train_detbox(

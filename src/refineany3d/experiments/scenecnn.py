@@ -176,7 +176,7 @@ def train_scenecnn(
     record = {
         "model": MODEL_NAME,
         "epochs": run["epochs"],
-        "share": params.detbox.share,
+        "share": run["share"],
         "label_margin": params.detbox.label_margin,
         "scene_rows": len(extra),
         "fusion": str(fusion_path),
