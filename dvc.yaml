@@ -877,6 +877,7 @@ stages:
       - src/refineany3d/experiments/refine3d.py
       - src/refineany3d/decision/scene.py
       - src/refineany3d/experiments/scenecnn.py
+      - src/refineany3d/experiments/gate.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -1289,6 +1290,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/experiments/gate.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -1313,6 +1315,91 @@ stages:
       - data/scenecnn_seeds
     metrics:
       - metrics/scenecnn_seeds.json:
+          cache: false
+  scenecnn_seed_gates:
+    cmd: python -m stages.seed_gates --params params.yaml --seeds metrics/scenecnn_seeds.json --seed0 metrics/scenecnn_eval.json --detections data/detections --out data/scenecnn_seed_gates --metrics metrics/scenecnn_seed_gates.json
+    deps:
+      - stages/seed_gates.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/data.py
+      - src/refineany3d/decision/export.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/decision/train.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/camaware.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/detbox_seeds.py
+      - src/refineany3d/experiments/gate.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/experiments/scenecnn.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - models/decision_scene_seeds
+      - metrics/scenecnn_seeds.json
+      - metrics/scenecnn_eval.json
+      - data/detections
+      - data/omni3d
+    params:
+      - experiments
+      - detector.val
+      - detector.image_root
+      - decision.seed
+      - scene.n_boot
+      - scene.seed
+    outs:
+      - data/scenecnn_seed_gates
+    metrics:
+      - metrics/scenecnn_seed_gates.json:
           cache: false
   train_real:
     cmd: python -m stages.train_real --params params.yaml --samples data/samples.parquet --crops data/crops --real-samples data/real/samples.parquet --real-crops data/real/crops --reference models/decision.onnx --out models/real_training --metrics metrics/real_training.json
@@ -2881,6 +2968,7 @@ stages:
       - metrics/scenecnn_eval.json
       - metrics/gate_scenecnn.json
       - metrics/scenecnn_seeds.json
+      - metrics/scenecnn_seed_gates.json
       - plots/gallery
       - plots/refine_kitti
     params:

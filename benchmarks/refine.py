@@ -148,6 +148,7 @@ def main() -> None:
         per_backend[name] = {"spec": spec, **bench_backend(decider, objs, args.batch, args.repeats), "run": run_id}
     result = {
         "benchmark": "refine",
+        "run": run_id,
         "objects": args.objects,
         "batch": args.batch,
         "threads": args.threads,

@@ -878,3 +878,29 @@ def test_a_scene_seed_trains_the_scene_recipe(tiny, setup, fusion, tmp_path):
     _, ckpt = load_model(tmp_path / "seeds/seed5")
     assert ckpt["context"][-len(SCENE_FEATURES) :] == list(SCENE_FEATURES) and ckpt["scene_calibration"] == cal
     assert t["parity"] and OnnxDecider(t["onnx"]).name.endswith("-camaware-scene")
+
+    # scenecnn_seed_gates: the seed behind a val gate of its own (kept in the stage's folder), scored once
+    from refineany3d.config import DetectorConfig
+    from refineany3d.errors import DataError
+    from refineany3d.experiments.detbox_seeds import gate_seeds
+
+    params.experiments = replace(setup["cfg"], gallery=0)
+    params.detector = replace(DetectorConfig(), val=[str(tiny / "Omni3D/*_val.json")], image_root=str(tiny))
+    params.scene = replace(params.scene, n_boot=20)
+    seed0_row = {
+        "backend": "x+gate-per-dataset",
+        "delta": {"AP3D": 0.5, "per_dataset": {"SynthRoom": 0.0, "SynthStreet": 1.0}},
+    }
+    (tmp_path / "seeds.json").write_text(json.dumps({"model": "m", "trained": [t]}))
+    (tmp_path / "ev.json").write_text(json.dumps({"closed_set_gated": seed0_row}))
+    g = gate_seeds(
+        params, tmp_path / "seeds.json", tmp_path / "ev.json", setup["det"], tmp_path / "gates", progress=False
+    )
+    gate_file = tmp_path / "gates/seed5.gate.json"
+    assert gate_file.is_file() and not (tmp_path / "seeds/seed5.onnx.gate.json").exists()
+    assert set(g["closed_set"]) == {"0", "5"} and g["closed_set"]["0"]["delta"] == seed0_row["delta"]
+    assert g["closed_set"]["5"]["backend"].startswith("decision-cnn-onnx-camaware-scene+gate-per-dataset")
+    assert set(g["gates"]["5"]["tau_by_dataset"]) == {"SynthRoom", "SynthStreet"} and g["summary"]["seeds"] == [0, 5]
+    (tmp_path / "ev.json").write_text(json.dumps({"closed_set_gated": None}))
+    with pytest.raises(DataError, match="no gated row"):
+        gate_seeds(params, tmp_path / "seeds.json", tmp_path / "ev.json", setup["det"], tmp_path / "g2", progress=False)

@@ -453,3 +453,19 @@ def test_the_scene_aware_model_gets_a_fourth_row_a_readme_line_and_joins_the_ran
     block = results_block(m)
     rows = [r for r in block.splitlines() if r.startswith("| ")]
     assert "decision_scene.onnx" in rows[2]  # header, the detector, then the best row
+
+
+def test_benchmark_rows_kept_from_an_earlier_run_are_marked():
+    from refineany3d.report.readme import bench_lines
+
+    br = {
+        "threads": 2,
+        "cpu_count": 2,
+        "load_avg_1m": 1.5,
+        "run": "B",
+        "backends": {"new": {"loop_ms": 6.0, "loop_cpu_ms": 7.0, "run": "B"}, "old": {"loop_ms": 1.0}},
+    }
+    line = bench_lines(br, None)[0]
+    assert "new 6.0 ms" in line and "old† 1.0 ms" in line and "earlier run" in line
+    br["backends"].pop("old")
+    assert "†" not in bench_lines(br, None)[0]

@@ -17,8 +17,10 @@ reads how far it now is from each opinion:
     log1p_chi2, inv_boxes the plane fit's consistency and 1 / (1 + boxes it was fitted on)
 
 Per object it is computed ONCE, from the detector's boxes of its image (leave-one-out, never a GT
-field), as a raw vector of absolute log depths (`object_scenes`); `relative_scene` turns it into
-the features above for any current depth. A left-right mirror changes none of them. Torch-free.
+field), as a raw vector of absolute log depths (`raw_scene`; for one image's boxes:
+refine.backends.cnn.object_scenes); `relative_scene` turns it into the features above for any
+current depth. A left-right mirror changes none of them. Torch-free, and it imports nothing of
+refine/ (the calibration is passed in).
 """
 
 from __future__ import annotations
@@ -87,24 +89,6 @@ def raw_scene(cal, box: Box3D, score: float, hint, category: str = "") -> np.nda
     )
 
 
-def object_scenes(
-    cal,
-    boxes: Sequence[Box3D],
-    boxes2d: Sequence[np.ndarray],
-    scores: Sequence[float],
-    K: np.ndarray,
-    image_size: tuple[int, int],
-    categories: Sequence[str],
-) -> list[np.ndarray]:
-    """The raw scene vectors of ONE image's detector boxes (all of one sub-dataset; cal None: none)."""
-    from ..refine.fusion import image_hints
-
-    if cal is None:
-        return [unavailable() for _ in boxes]
-    hints = image_hints(cal, boxes, boxes2d, K, image_size)
-    return [raw_scene(cal, b, s, h, c) for b, s, h, c in zip(boxes, scores, hints, categories)]
-
-
 def relative_scene(raw: np.ndarray | None, depth: float) -> np.ndarray:
     """(F,) float32 features of a box at `depth` (order SCENE_FEATURES): each available log depth
     minus log(depth); all zeros without a scene."""
@@ -125,7 +109,6 @@ def scene_matrix(raws: Sequence[np.ndarray | None], depths: Sequence[float]) -> 
 __all__ = [
     "SCENE_FEATURES",
     "SceneInput",
-    "object_scenes",
     "raw_scene",
     "relative_scene",
     "scene_matrix",

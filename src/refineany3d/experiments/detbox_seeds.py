@@ -120,4 +120,51 @@ def run_detbox_seeds(
     }
 
 
-__all__ = ["export_seed", "run_detbox_seeds", "seed_summary", "train_seed"]
+def gate_seeds(params, seeds: Path, seed0: Path, det_dir: Path, out: Path, progress: bool = True) -> dict:
+    """The seeds of a seeds record (stage detbox_seeds / scenecnn_seeds) behind gates of their own: each
+    extra seed's per-sub-dataset val gate (gate.calibrate_gate_by_dataset, the VAL split only) ->
+    out/seed<s>.gate.json, then its gated row scored once on the closed set; seed decision.seed's gated
+    row read from its evaluate record (`closed_set_gated`, stage evaluate_detbox / evaluate_scenecnn)."""
+    from ..detector.train import expand_globs
+    from ..errors import DataError
+    from ..io.atomic import atomic_write_json
+    from .closed_set import load_predictions
+    from .common import TestSet
+    from .gate import calibrate_gate_by_dataset
+
+    rec, ev = json.loads(Path(seeds).read_text()), json.loads(Path(seed0).read_text())
+    if not ev.get("closed_set_gated"):
+        raise DataError(seed0, None, "no gated row for seed 0 (run its calibrate_gate stage, then its evaluate stage)")
+    e, out = params.experiments, Path(out)
+    val = TestSet.load(expand_globs(params.detector.val), params.detector.image_root)
+    preds = load_predictions(val, Path(det_dir))
+    specs, gates = {}, {}
+    for t in rec["trained"]:
+        g = calibrate_gate_by_dataset(
+            t["onnx"],
+            val,
+            preds,
+            e.t_max,
+            e.chunk,
+            threads=e.threads,
+            n_boot=params.scene.n_boot,
+            seed=params.scene.seed,
+        )
+        path = out / f"seed{t['seed']}.gate.json"
+        atomic_write_json(path, g, indent=1)
+        specs[t["seed"]] = f"gated:{t['onnx']}@{path}"
+        gates[str(t["seed"])] = {k: g[k] for k in ("tau_by_dataset", "never_move", "val_delta_ci")}
+    _, scored = score_closed_set(params, list(specs.values()), Path(det_dir), out, progress, ROW_KEYS, gallery=0)
+    rows = {params.decision.seed: {k: ev["closed_set_gated"][k] for k in ROW_KEYS if k in ev["closed_set_gated"]}}
+    rows.update({s: scored[sp] for s, sp in specs.items()})
+    return {
+        "model": rec.get("model"),
+        "closed_set": {str(s): r for s, r in rows.items()},
+        "gates": gates,
+        "summary": seed_summary(rows),
+        "note": f"every seed behind its own per-sub-dataset gate fitted on val; seed {params.decision.seed}'s gated "
+        "row from its evaluate stage (not scored again), the others scored once here",
+    }
+
+
+__all__ = ["export_seed", "gate_seeds", "run_detbox_seeds", "seed_summary", "train_seed"]

@@ -42,8 +42,9 @@ SAMPLE_ID = re.compile(r"^det(\d+)_\d+$")  # experiments.detbox.state_row: det<p
 def image_scenes(test: TestSet, image_id: int, items: list[tuple[int, dict]], fusion) -> dict[int, np.ndarray]:
     """{prediction index: raw scene vector} of ONE image's predictions (all of them fit the plane,
     as at inference); a prediction without a score or usable 2D box gets the "no scene" vector."""
-    from ..decision.scene import object_scenes, unavailable
+    from ..decision.scene import unavailable
     from ..io.omni3d import prediction_box
+    from ..refine.backends.cnn import object_scenes
     from ..refine.predictions import prediction_box2d
 
     cam = test.camera(image_id)

@@ -838,6 +838,7 @@ def build_report(
                 load(m, "scenecnn_eval.json"),
                 load(m, "scene_samples.json"),
                 load(m, "scenecnn_seeds.json"),
+                load(m, "scenecnn_seed_gates.json"),
             ),
         ),
         "real-training": (

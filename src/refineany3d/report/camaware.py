@@ -64,7 +64,7 @@ def closed_set_rows(cs: dict | None, det_eval: dict | None = None, scene_eval: d
     return rows
 
 
-def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None) -> str:
+def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None, gated: dict | None = None) -> str:
     """What the fourth row is: the scene inputs, how often they point the label's way."""
     if sc is None:
         return ""
@@ -79,6 +79,7 @@ def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None
         + f"Val DirAcc / FullAcc {pair(sc['train']['best'])} (the twins' validation objects have no scene). "
         "Stage <code>evaluate_scenecnn</code>, same protocol."
         + (esc(seeds_text(seeds, "scenecnn_seeds.json")) if seeds else "")
+        + (" Each seed behind its own val gate:" + esc(seeds_text(gated, "scenecnn_seed_gates.json")) if gated else "")
         + "</p>"
     )  # fmt: skip
 
@@ -109,6 +110,7 @@ def camaware_section(
     scene_eval: dict | None = None,
     scene_samples: dict | None = None,
     scene_seeds: dict | None = None,
+    scene_seed_gates: dict | None = None,
 ) -> str:
     if cam is None:
         return missing("metrics/camaware.json")
@@ -136,7 +138,7 @@ def camaware_section(
         closed_set_rows(cs, det_eval, scene_eval),
     )
     seeds = f"<p>{esc(seeds_text(det_seeds).strip())}</p>" if det_seeds else ""
-    head = intro + detbox_intro(det) + seeds + scene_intro(scene, scene_samples, scene_seeds) + val
+    head = intro + detbox_intro(det) + seeds + scene_intro(scene, scene_samples, scene_seeds, scene_seed_gates) + val
     return head + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
 
 

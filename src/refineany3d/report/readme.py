@@ -183,12 +183,17 @@ def do_no_harm_lines(rf: dict | None) -> list[str]:
 def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     out = []
     if br:
-        cells = [f"{k} {v['loop_ms']} ms ({v.get('loop_cpu_ms', 'n/a')} ms CPU)" for k, v in br["backends"].items()]
+        old = lambda v: "†" if br.get("run") and v.get("run") != br["run"] else ""  # noqa: E731
+        cells = [
+            f"{k}{old(v)} {v['loop_ms']} ms ({v.get('loop_cpu_ms', 'n/a')} ms CPU)" for k, v in br["backends"].items()
+        ]
+        earlier = any(old(v) for v in br["backends"].values())
         out.append(
             f"* Whole refinement loop per object, wall (CPU time of all threads) (`benchmarks/refine.py`, "
             f"{br['threads']} threads, load {br.get('load_avg_1m')} on {br.get('cpu_count')} cores): "
             + "; ".join(cells)
             + "."
+            + (" † = measured by an earlier run (`--update` kept its row; its load differed)." if earlier else "")
         )
     if bm:
         out.append(
@@ -354,7 +359,9 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, se
     ]
 
 
-def scenecnn_lines(sc: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None) -> list[str]:
+def scenecnn_lines(
+    sc: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None, gated: dict | None = None
+) -> list[str]:
     """The scene-aware model (issue 12, item 4): its closed set (and gated row), Refine3D, val."""
     if sc is None or ev is None:
         return ["* With scene inputs: metrics/scenecnn.json or scenecnn_eval.json is missing."]
@@ -376,6 +383,7 @@ def scenecnn_lines(sc: dict | None, ev: dict | None, gate: dict | None = None, s
         f"{signed(cs['delta']['AP3D'])}{ci_s} ({per}){gated}; Refine3D DirAcc / FullAcc {r3}; "
         f"val {sc['train']['best']['DirAcc']} / {sc['train']['best']['FullAcc']}."
         + seeds_text(seeds, "scenecnn_seeds.json")
+        + (" Each seed behind its own val gate:" + seeds_text(gated, "scenecnn_seed_gates.json") if gated else "")
     ]
 
 
@@ -410,6 +418,7 @@ def results_block(metrics: Path) -> str:
             load(metrics, "scenecnn_eval.json"),
             load(metrics, "gate_scenecnn.json"),
             load(metrics, "scenecnn_seeds.json"),
+            load(metrics, "scenecnn_seed_gates.json"),
         )
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))

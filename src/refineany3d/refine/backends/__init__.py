@@ -34,7 +34,7 @@ register_backend("onnx", lambda spec, threads=2, **kw: OnnxDecider(spec.split(":
 register_backend("torch", lambda spec, threads=2, **kw: TorchDecider(spec.split(":", 1)[1], threads))
 for _name in ("vlm", "vlm-nocot", "vllm", "vllm-nocot"):  # transformers is heavy
     register_backend(_name, "refineany3d.vlm.backend:vlm_factory")
-register_backend("gated", "refineany3d.refine.backends.gated:make_gated")
+register_backend("gated", "refineany3d.refine.backends.gated:make_gated", inner_spec=lambda t: t.partition("@")[0])
 register_backend("fusion", "refineany3d.refine.backends.fusion:make_fusion")
 register_backend("regressor", "refineany3d.refine.backends.fusion:make_regressor")
 register_backend("gainhead", "refineany3d.refine.gainhead:make_gain_head")

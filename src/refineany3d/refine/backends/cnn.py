@@ -65,7 +65,7 @@ class _CNNDecider:
         one sub-dataset); objects without a score or 2D box get none. An image-only model: nothing."""
         if self.fusion is None:
             return
-        from ...decision.scene import SceneInput, object_scenes
+        from ...decision.scene import SceneInput
 
         first = objects[0]
         usable = [o for o in objects if o.box2d is not None and o.image_size is not None and o.score is not None]
@@ -84,6 +84,26 @@ class _CNNDecider:
         )
         for o, raw in zip(usable, raws):
             o.scene = SceneInput(raw)
+
+
+def object_scenes(
+    cal,
+    boxes: Sequence,
+    boxes2d: Sequence[np.ndarray],
+    scores: Sequence[float],
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    categories: Sequence[str],
+) -> list[np.ndarray]:
+    """The raw scene vectors (decision.scene.raw_scene) of ONE image's detector boxes, all of one
+    sub-dataset, from their leave-one-out ground hints under `cal` (a DatasetFusion; None: none)."""
+    from ...decision.scene import raw_scene, unavailable
+    from ..fusion import image_hints
+
+    if cal is None:
+        return [unavailable() for _ in boxes]
+    hints = image_hints(cal, boxes, boxes2d, K, image_size)
+    return [raw_scene(cal, b, s, h, c) for b, s, h, c in zip(boxes, scores, hints, categories)]
 
 
 def check_context(path: Path, names: list[str]) -> tuple[str, ...]:

@@ -7,6 +7,7 @@ model gives that direction probability >= tau (read from `<model>.gate.json`), e
 its own tau (the query's `dataset`; `tau` for any other): a per-object abstention rule.
 
     make_decider("gated:models/decision_coupled.onnx")   # reads models/decision_coupled.onnx.gate.json
+    make_decider("gated:models/seed1.onnx@data/gates/seed1.gate.json")   # a gate file kept elsewhere
 """
 
 from __future__ import annotations
@@ -64,11 +65,12 @@ def gate_path(model: str | Path) -> Path:
 
 
 def make_gated(spec: str, threads: int = 2, **_) -> GatedDecider:
-    """`gated:<model>`: the model's decider behind its calibrated gate (<model>.gate.json)."""
+    """`gated:<model>`: the model's decider behind its calibrated gate (<model>.gate.json);
+    `gated:<model>@<gate file>`: behind the gate in that file (a gate written by another stage)."""
     from .registry import make_decider
 
-    model = spec.split(":", 1)[1]
-    path = gate_path(model)
+    model, _, gate = spec.split(":", 1)[1].partition("@")
+    path = Path(gate) if gate else gate_path(model)
     if not path.is_file():
         raise DataError(path, None, "no calibrated gate for this model (run the calibrate_gate stage)")
     raw = json.loads(path.read_text())
