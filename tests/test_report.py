@@ -469,3 +469,11 @@ def test_benchmark_rows_kept_from_an_earlier_run_are_marked():
     assert "new 6.0 ms" in line and "old† 1.0 ms" in line and "earlier run" in line
     br["backends"].pop("old")
     assert "†" not in bench_lines(br, None)[0]
+
+
+def test_gate_taus_read_from_a_record_or_a_one_model_metrics_file():
+    from refineany3d.report.readme import tau_text
+
+    rec = {"tau_by_dataset": {"SynthRoom": 0.5, "SynthStreet": 1.01}}
+    assert tau_text(rec) == tau_text({"models/m.onnx": rec}) == "SynthRoom 0.50, SynthStreet 1.01"
+    assert tau_text(None) == "" == tau_text({"a": rec, "b": rec})

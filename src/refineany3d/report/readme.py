@@ -314,10 +314,19 @@ def detbox_rows(ev: dict | None) -> tuple[dict | None, dict | None]:
     return (ev or {}).get("closed_set"), (ev or {}).get("closed_set_gated")
 
 
+def tau_text(gate: dict | None) -> str:
+    """'name tau, ...' of a per-dataset gate: the gate record, or a calibrate_gate metrics file
+    ({model: record}) of one model."""
+    gate = gate or {}
+    if "tau_by_dataset" not in gate and len(gate) == 1:
+        gate = next(iter(gate.values())) or {}
+    return ", ".join(f"{k} {v:.2f}" for k, v in (gate.get("tau_by_dataset") or {}).items())
+
+
 def gated_text(g: dict | None, gate: dict | None) -> str:
     if g is None:
         return ""
-    taus = ", ".join(f"{k} {v:.2f}" for k, v in ((gate or {}).get("tau_by_dataset") or {}).items())
+    taus = tau_text(gate)
     return (
         f"; behind its val gate (one tau per sub-dataset, `metrics/gate_detbox.json`: {taus or '?'}; 1.01 = never "
         f"move) {signed(g['delta']['AP3D'])}{ci_text((g.get('delta_ci') or {}).get('overall'))}"
@@ -360,15 +369,19 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, se
 
 
 def scenecnn_lines(
-    sc: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None, gated: dict | None = None
+    sc: dict | None,
+    ev: dict | None,
+    gate: dict | None = None,
+    seeds: dict | None = None,
+    seed_gates: dict | None = None,
 ) -> list[str]:
-    """The scene-aware model (issue 12, item 4): its closed set (and gated row), Refine3D, val."""
+    """The scene-aware model (issue 12, item 4): its closed set (and gated row), Refine3D, val, seeds."""
     if sc is None or ev is None:
         return ["* With scene inputs: metrics/scenecnn.json or scenecnn_eval.json is missing."]
     cs, splits = ev["closed_set"], ev["refine3d"]["splits"]
     ci_s = ci_text((cs.get("delta_ci") or {}).get("overall"))
     g = ev.get("closed_set_gated")
-    taus = ", ".join(f"{k} {v:.2f}" for k, v in ((gate or {}).get("tau_by_dataset") or {}).items())
+    taus = tau_text(gate)
     gated = (
         f"; behind its val gate (`metrics/gate_scenecnn.json`: {taus or '?'}) {signed(g['delta']['AP3D'])}"
         f"{ci_text((g.get('delta_ci') or {}).get('overall'))}"
@@ -383,7 +396,11 @@ def scenecnn_lines(
         f"{signed(cs['delta']['AP3D'])}{ci_s} ({per}){gated}; Refine3D DirAcc / FullAcc {r3}; "
         f"val {sc['train']['best']['DirAcc']} / {sc['train']['best']['FullAcc']}."
         + seeds_text(seeds, "scenecnn_seeds.json")
-        + (" Each seed behind its own val gate:" + seeds_text(gated, "scenecnn_seed_gates.json") if gated else "")
+        + (
+            " Each seed behind its own val gate:" + seeds_text(seed_gates, "scenecnn_seed_gates.json")
+            if seed_gates
+            else ""
+        )
     ]
 
 
