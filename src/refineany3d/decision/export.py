@@ -29,7 +29,7 @@ from ..io.atomic import atomic_write_bytes, atomic_write_json
 from .codec import CONTEXT_NAME, INPUT_NAME, feeds
 from .data import read_samples, render_row, row_context, split_by_annotation
 from .model import CHECKPOINT_FORMAT, STAND_IN_NOTE, DecisionCNN, decode, load_model, preprocess
-from .scene import SCENE_FEATURES
+from .scene import reads_scene
 
 OUTPUT_NAMES = ["direction_logits", "magnitude_logits"]
 
@@ -82,8 +82,7 @@ def validation_images(
     sub = table.subset(va)
     imgs = [render_row(sub, i, None, None) for i in range(len(sub))]
     names = checkpoint.get("context") or []
-    scene = SCENE_FEATURES[0] in names
-    ctx = np.stack([row_context(sub, i, scene=scene) for i in range(len(sub))]) if names else None
+    ctx = np.stack([row_context(sub, i, scene=reads_scene(names)) for i in range(len(sub))]) if names else None
     return preprocess(imgs, int(checkpoint["arch"]["input_size"])), ctx, table_actions(sub)
 
 

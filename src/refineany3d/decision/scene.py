@@ -58,6 +58,11 @@ class SceneInput:
     raw: np.ndarray  # (F,)
 
 
+def reads_scene(names) -> bool:
+    """Whether a model's recorded context features include the scene's."""
+    return SCENE_FEATURES[0] in list(names or ())
+
+
 def unavailable() -> np.ndarray:
     """(F,) the raw vector of an object without scene information."""
     return np.zeros(len(SCENE_FEATURES), np.float64)
@@ -110,6 +115,7 @@ __all__ = [
     "SCENE_FEATURES",
     "SceneInput",
     "raw_scene",
+    "reads_scene",
     "relative_scene",
     "scene_matrix",
     "unavailable",

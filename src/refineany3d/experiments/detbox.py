@@ -253,22 +253,21 @@ def fit_detbox(
     run_dir: Path,
     progress: bool,
     seed: int | None = None,
-    scene: bool = False,
     fusion: dict | None = None,
 ):
     """The detector-box recipe (the camera-aware decision params, detbox.epochs, detbox.share of every
     epoch from `extra`, the detector-box SampleTable) trained into run_dir; seed None = decision.seed;
-    `scene` adds the scene inputs (experiments.scenecnn; `fusion` is the calibration stored with it).
+    a `fusion` calibration adds the scene inputs (experiments.scenecnn; stored with the model).
     Returns train_decision's run record with the `epochs` it used."""
     from ..decision.train import train_decision
 
-    cfg_d, d = params.detbox, params.decision
+    cfg_d, d, scene = params.detbox, params.decision, fusion is not None
     epochs, share = d.epochs if cfg_d.epochs is None else cfg_d.epochs, cfg_d.share
     if scene:  # the scene recipe's own budget (scenecnn), detbox's where it gives none
         sc = params.scenecnn
         epochs, share = epochs if sc.epochs is None else sc.epochs, share if sc.share is None else sc.share
     cfg = replace(d, context=True, epochs=epochs, seed=d.seed if seed is None else seed)
-    meta = {"scene_calibration": fusion} if fusion else None
+    meta = {"scene_calibration": fusion} if scene else None
     run = train_decision(
         cfg,
         samples,

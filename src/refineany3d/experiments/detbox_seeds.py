@@ -40,7 +40,6 @@ def train_seed(
         model_dir / f"seed{seed}",
         progress,
         seed,
-        scene=fusion is not None,
         fusion=fusion,
     )
     best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
@@ -95,11 +94,10 @@ def run_detbox_seeds(
     seeds = params.detbox.extra_seeds
     extra, fusion, model = read_detbox(detbox), None, "decision-cnn trained on detector boxes (stand-in for the VLM)"
     if scene is not None:
-        from ..decision.data import read_samples
         from ..refine.fusion import FusionModel
-        from .scenecnn import MODEL_NAME
+        from .scenecnn import MODEL_NAME, read_scene_samples
 
-        extra = read_samples(Path(scene[0]) / "samples.parquet", Path(detbox) / "crops")
+        extra = read_scene_samples(scene[0], Path(detbox) / "crops")
         fusion, model = FusionModel.load(scene[1]).to_json(), MODEL_NAME
     trained = [train_seed(params, samples, crops, extra, s, Path(model_dir), progress, fusion) for s in seeds]
     trained = [export_seed(params, samples, crops, t) for t in trained]

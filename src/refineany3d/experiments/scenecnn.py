@@ -42,32 +42,26 @@ SAMPLE_ID = re.compile(r"^det(\d+)_\d+$")  # experiments.detbox.state_row: det<p
 def image_scenes(test: TestSet, image_id: int, items: list[tuple[int, dict]], fusion) -> dict[int, np.ndarray]:
     """{prediction index: raw scene vector} of ONE image's predictions (all of them fit the plane,
     as at inference); a prediction without a score or usable 2D box gets the "no scene" vector."""
+    from types import SimpleNamespace
+
     from ..decision.scene import unavailable
     from ..io.omni3d import prediction_box
     from ..refine.backends.cnn import object_scenes
     from ..refine.predictions import prediction_box2d
 
     cam = test.camera(image_id)
-    out = {i: unavailable() for i, _ in items}
-    usable = []
+    objs = []
     for i, p in items:
         box = prediction_box(p)
         try:
-            usable.append((i, p, box, prediction_box2d(p, box, cam)))
+            box2d = prediction_box2d(p, box, cam)
         except ValueError:
             continue
-    usable = [u for u in usable if u[1].get("score") is not None]
-    cal = fusion.for_dataset(test.name_of(test.owner[image_id]))
-    raws = object_scenes(
-        cal,
-        [u[2] for u in usable],
-        [u[3] for u in usable],
-        [float(u[1]["score"]) for u in usable],
-        cam.K,
-        (cam.width, cam.height),
-        [str(u[1].get("category_name", "")) for u in usable],
-    )
-    out.update({u[0]: r for u, r in zip(usable, raws)})
+        cat = str(p.get("category_name", ""))
+        size, score = (cam.width, cam.height), None if p.get("score") is None else float(p["score"])
+        objs.append(SimpleNamespace(index=i, box=box, box2d=box2d, K=cam.K, image_size=size, score=score, category=cat))
+    out = {i: unavailable() for i, _ in items}
+    out.update({o.index: raw for o, raw in object_scenes(fusion.for_dataset(test.name_of(test.owner[image_id])), objs)})
     return out
 
 
@@ -148,6 +142,18 @@ def summarize_scenes(table: pa.Table) -> dict:
     }
 
 
+def read_scene_samples(scene_dir: Path, detbox_crops: Path):
+    """The scene samples (stage scene_samples) as a SampleTable with its scene column; crops from
+    the detector-box folder. A DataError when the table has no scene column."""
+    from ..decision.data import read_samples
+
+    path = Path(scene_dir) / "samples.parquet"
+    table = read_samples(path, detbox_crops)
+    if table.scene is None:
+        raise DataError(path, None, "no scene column (run the scene_samples stage)")
+    return table
+
+
 def train_scenecnn(
     params,
     samples: Path,
@@ -162,16 +168,13 @@ def train_scenecnn(
 ) -> dict:
     """The detector-box recipe with decision.scene on (the scene samples mixed in) -> train -> ONNX
     (with the fusion calibration in its metadata) -> metrics_out."""
-    from ..decision.data import read_samples
     from ..decision.export import export_decision
     from ..refine.fusion import FusionModel
     from .detbox import fit_detbox
 
-    extra = read_samples(Path(scene_dir) / "samples.parquet", detbox_crops)
-    if extra.scene is None:
-        raise DataError(Path(scene_dir) / "samples.parquet", None, "no scene column (run the scene_samples stage)")
+    extra = read_scene_samples(scene_dir, detbox_crops)
     fusion = FusionModel.load(fusion_path)
-    run = fit_detbox(params, samples, crops, extra, model_dir, progress, scene=True, fusion=fusion.to_json())
+    run = fit_detbox(params, samples, crops, extra, model_dir, progress, fusion=fusion.to_json())
     exp = export_decision(params.export, model_dir, samples, onnx_out, None, model_dir / "export.json", crops)
     best = {k: run["best"][k] for k in ("epoch", "DirAcc", "FullAcc")}
     record = {
@@ -190,4 +193,11 @@ def train_scenecnn(
     return record
 
 
-__all__ = ["MODEL_NAME", "build_scene_samples", "image_scenes", "prediction_scenes", "train_scenecnn"]
+__all__ = [
+    "MODEL_NAME",
+    "build_scene_samples",
+    "image_scenes",
+    "prediction_scenes",
+    "read_scene_samples",
+    "train_scenecnn",
+]

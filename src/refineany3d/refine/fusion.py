@@ -142,6 +142,16 @@ def image_hints(
     return ground_hints(boxes, boxes2d, K, image_size, cal.prior, cal.rel_sd)
 
 
+def object_hints(cal: DatasetFusion | None, objects: Sequence) -> list[tuple[object, GroundHint | None]]:
+    """(object, leave-one-out ground hint) of the objects of ONE image that join the plane fit (a 2D
+    box, the image size and a score; RefineObject / Query fields); [] without a calibration."""
+    usable = [o for o in objects if o.box2d is not None and o.image_size is not None and o.score is not None]
+    if cal is None or not usable:
+        return []
+    boxes, boxes2d = [o.box for o in usable], [np.asarray(o.box2d) for o in usable]
+    return list(zip(usable, image_hints(cal, boxes, boxes2d, np.asarray(usable[0].K), usable[0].image_size)))
+
+
 def target_depths(
     cal: DatasetFusion | None,
     boxes: Sequence[Box3D],
@@ -167,4 +177,4 @@ def target_depths(
     return out
 
 
-__all__ = ["DatasetFusion", "FusionModel", "NEVER", "image_hints", "target_depths"]
+__all__ = ["DatasetFusion", "FusionModel", "NEVER", "image_hints", "object_hints", "target_depths"]

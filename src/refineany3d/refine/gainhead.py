@@ -31,7 +31,7 @@ from ..actions import ALL_ACTIONS, Action
 from ..errors import DataError
 from ..geometry.box import Box3D
 from .base import Decision, Query
-from .fusion import NEVER, FusionModel, image_hints, read_model_json
+from .fusion import NEVER, FusionModel, object_hints, read_model_json
 from .loop import MIN_DEPTH
 from .regressor import FEATURES, features
 
@@ -162,20 +162,9 @@ class GainHeadDecider:
 
     def prepare_image(self, objects: Sequence) -> None:
         """Fit the image's ground plane (leave-one-out) once; each object keeps its hint in .scene."""
-        cal = self.model.fusion.for_dataset(objects[0].dataset)
-        usable = [o for o in objects if o.box2d is not None and o.image_size is not None and o.score is not None]
         for o in objects:
             o.scene = None
-        if cal is None or not usable:
-            return
-        hints = image_hints(
-            cal,
-            [o.box for o in usable],
-            [np.asarray(o.box2d) for o in usable],
-            np.asarray(objects[0].K),
-            objects[0].image_size,
-        )
-        for o, h in zip(usable, hints):
+        for o, h in object_hints(self.model.fusion.for_dataset(objects[0].dataset), objects):
             o.scene = SceneContext(h)
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:

@@ -348,6 +348,11 @@ def seeds_text(sd: dict | None, source: str = "detbox_seeds.json") -> str:
     )
 
 
+def refine3d_text(splits: dict) -> str:
+    """'split DirAcc / FullAcc, ...' of a Refine3D record's splits."""
+    return ", ".join(f"{s} {v['DirAcc']} / {v['FullAcc']}" for s, v in splits.items())
+
+
 def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, seeds: dict | None = None) -> list[str]:
     """The detector-box-trained model (issue 12, item 2): its closed set, DirAcc on detector boxes, Refine3D."""
     if det is None or ev is None:
@@ -355,7 +360,7 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, se
     cs, splits = ev["closed_set"], ev["refine3d"]["splits"]
     ci_s = ci_text((cs.get("delta_ci") or {}).get("overall"))
     sh, ba = ((cs.get("shift") or {}).get(k) or {} for k in ("detector_boxes", "detector_boxes_best_action"))
-    r3 = ", ".join(f"{s} {v['DirAcc']} / {v['FullAcc']}" for s, v in splits.items())
+    r3 = refine3d_text(splits)
     b = det["train"]["best"]
     return [
         f"* Trained on the detector's own boxes (stand-in CNN, camera-aware recipe + {det['detbox_rows']} "
@@ -389,7 +394,7 @@ def scenecnn_lines(
         else ""
     )
     per = ", ".join(f"{k} {signed(v)}" for k, v in cs["delta"].get("per_dataset", {}).items())
-    r3 = ", ".join(f"{s} {v['DirAcc']} / {v['FullAcc']}" for s, v in splits.items())
+    r3 = refine3d_text(splits)
     return [
         f"* With scene inputs too (the same detector-box recipe + the scene fusion's opinions as numbers; "
         f"`metrics/scenecnn.json`, `scenecnn_eval.json`, seed 0, test scored once): closed-set ΔAP3D "

@@ -67,43 +67,19 @@ class _CNNDecider:
             return
         from ...decision.scene import SceneInput
 
-        first = objects[0]
-        usable = [o for o in objects if o.box2d is not None and o.image_size is not None and o.score is not None]
         for o in objects:
             o.scene = None
-        if not usable:
-            return
-        raws = object_scenes(
-            self.fusion.for_dataset(first.dataset),
-            [o.box for o in usable],
-            [np.asarray(o.box2d) for o in usable],
-            [float(o.score) for o in usable],
-            np.asarray(first.K),
-            first.image_size,
-            [o.category for o in usable],
-        )
-        for o, raw in zip(usable, raws):
+        for o, raw in object_scenes(self.fusion.for_dataset(objects[0].dataset), objects):
             o.scene = SceneInput(raw)
 
 
-def object_scenes(
-    cal,
-    boxes: Sequence,
-    boxes2d: Sequence[np.ndarray],
-    scores: Sequence[float],
-    K: np.ndarray,
-    image_size: tuple[int, int],
-    categories: Sequence[str],
-) -> list[np.ndarray]:
-    """The raw scene vectors (decision.scene.raw_scene) of ONE image's detector boxes, all of one
-    sub-dataset, from their leave-one-out ground hints under `cal` (a DatasetFusion; None: none)."""
-    from ...decision.scene import raw_scene, unavailable
-    from ..fusion import image_hints
+def object_scenes(cal, objects: Sequence) -> list[tuple[object, np.ndarray]]:
+    """(object, raw scene vector; decision.scene.raw_scene) of the objects of ONE image, all of one
+    sub-dataset, that join the plane fit (fusion.object_hints), under `cal` (a DatasetFusion; None: [])."""
+    from ...decision.scene import raw_scene
+    from ..fusion import object_hints
 
-    if cal is None:
-        return [unavailable() for _ in boxes]
-    hints = image_hints(cal, boxes, boxes2d, K, image_size)
-    return [raw_scene(cal, b, s, h, c) for b, s, h, c in zip(boxes, scores, hints, categories)]
+    return [(o, raw_scene(cal, o.box, float(o.score), h, o.category)) for o, h in object_hints(cal, objects)]
 
 
 def check_context(path: Path, names: list[str]) -> tuple[str, ...]:
@@ -121,10 +97,10 @@ def check_context(path: Path, names: list[str]) -> tuple[str, ...]:
 def scene_fusion(path: Path, names: tuple[str, ...], raw: dict | None):
     """A scene-aware model's FusionModel (from the calibration stored with it), None for the others;
     a DataError when the model reads scene features but carries no calibration."""
-    from ...decision.scene import SCENE_FEATURES
+    from ...decision.scene import reads_scene
     from ..fusion import FusionModel
 
-    if SCENE_FEATURES[0] not in names:
+    if not reads_scene(names):
         return None
     if not raw:
         raise DataError(path, None, "scene-aware decision model without its scene_calibration")
