@@ -2289,6 +2289,7 @@ stages:
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/experiments/error_inputs.py
       - data/detections
       - data/omni3d
       - models/fusion.json

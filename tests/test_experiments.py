@@ -461,6 +461,38 @@ def test_ceilings_bound_the_refiners(tiny, setup, fusion):
     e = r["test"]["errors"]["SynthStreet"]
     assert e["yaw_err_median_mod90_deg"] <= e["yaw_err_median_mod180_deg"] <= e["yaw_err_median_deg"]
     assert -1 <= e["corr_depth_err_size_err"] <= 1
+    info = r["input_information"]
+    assert info["fit_on"] == "val" and info["scored_on"] == "test"
+    rows = [row for row in info.values() if isinstance(row, dict)]
+    assert rows and all(row["n_test"] >= 10 for row in rows)
+    assert all(row[k]["r2_test"] <= 1 for row in rows for k in ("category", "scene", "scene+all"))
+
+
+def error_tables(seed, n=400, slope=0.0):
+    """Val and test error tables (error_inputs.error_table's layout) where y = slope x the dims' log
+    ratio to the category prior + noise, and the scene move carries half of y."""
+    rng = np.random.default_rng(seed)
+
+    def one():
+        cats = rng.choice(["car", "van"], n)
+        prior = np.where(cats[:, None] == "car", np.log([1.8, 1.5, 4.2]), np.log([2.0, 2.0, 5.0]))
+        gt = prior + rng.normal(0, 0.05, (n, 3))
+        dims = gt + rng.normal(0, 0.08, (n, 3))
+        y = slope * (dims - prior).mean(axis=1) + rng.normal(0, 0.05, n)
+        scene = 0.5 * y + rng.normal(0, 0.02, n)
+        return {"y": y, "category": cats, "log_dims": dims, "gt_log_dims": gt, "scene": scene}
+
+    return {"SynthStreet": one()}, {"SynthStreet": one()}
+
+
+def test_input_information_finds_an_input_that_carries_the_error_and_none_that_does_not():
+    from refineany3d.experiments.error_inputs import input_information
+
+    row = input_information(*error_tables(0, slope=2.0))["SynthStreet"]
+    assert row["dims_prior"]["r2_test"] > 0.5 and row["category"]["r2_test"] < 0.05
+    assert row["scene"]["r2_test"] > 0.8 and row["median_abs_test_none"] > row["dims_prior"]["median_abs_test"]
+    null = input_information(*error_tables(1, slope=0.0))["SynthStreet"]
+    assert null["dims_prior"]["r2_test"] < 0.05 and null["category+dims"]["r2_test"] < 0.05
 
 
 def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_it(tiny, tmp_path):

@@ -68,3 +68,30 @@ def test_the_seed_grid_line_counts_every_cross_fitting_and_model_seed():
     assert "cf1/s0 +1.00" in line and "SynthRoom 2 up / 0 never moved / 1 down" in line
     assert "SynthTabletop 0 up / 3 never moved / 0 down" in line
     assert seed_grid_lines({"backends": {}}) == []
+
+
+def test_the_input_information_line_and_table_show_each_sub_datasets_r2():
+    from refineany3d.report.build import information_table
+    from refineany3d.report.readme import information_lines
+
+    cell = lambda r2: {"r2_test": r2, "median_abs_test": 0.1}  # noqa: E731
+    info = {
+        "fit_on": "val",
+        "scored_on": "test",
+        "SynthRoom": {
+            "n_val": 30,
+            "n_test": 60,
+            "median_abs_test_none": 0.12,
+            **{
+                k: cell(v)
+                for k, v in zip(
+                    ("category", "dims_prior", "category+dims", "scene", "scene+all"), (0.03, -0.01, 0.09, 0.51, 0.54)
+                )
+            },
+        },
+    }
+    (line,) = information_lines(info)
+    assert "SynthRoom category 0.03, log(dims / prior) -0.01, both 0.09, scene fusion's move 0.51" in line
+    html = information_table(info)
+    assert "SynthRoom (n 60)" in html and "0.51" in html and "0.12" in html
+    assert information_lines(None) == [] and information_table(None) == ""

@@ -161,14 +161,20 @@ def render_sample(
     color=WIRE_RGB,
     thickness: int = 2,
     ground: GroundPlane | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """The decision models' input: the crop with the box's 12 edges drawn in green (over the
-    ground overlay when `ground` is given)."""
-    out = crop_rgb.copy()
+    ground overlay when `ground` is given). `out`: a C-contiguous array of the crop's shape to
+    draw into (the loop's batch buffer) instead of a new copy."""
+    if out is None:
+        out = crop_rgb.copy()
+    else:
+        np.copyto(out, crop_rgb)
     if ground is not None:
         draw_ground(out, transform, box, K, ground)
-    for (u1, v1), (u2, v2) in np.clip(wireframe_in_crop(transform, box, K), -1e5, 1e5):
-        cv2.line(out, (int(round(u1)), int(round(v1))), (int(round(u2)), int(round(v2))), color, thickness, cv2.LINE_AA)
+    ends = np.rint(np.clip(wireframe_in_crop(transform, box, K), -1e5, 1e5)).astype(np.int64).tolist()  # (E, 2, 2)
+    for p1, p2 in ends:  # np.rint rounds half to even, as round() does
+        cv2.line(out, tuple(p1), tuple(p2), color, thickness, cv2.LINE_AA)
     return out
 
 

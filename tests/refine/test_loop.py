@@ -124,3 +124,30 @@ def test_backend_depth_jump_and_min_depth():
 
     res = refine_objects([make_obj()], Jump(), t_max=1)[0]
     assert res.box.depth == pytest.approx(0.1)
+
+
+def test_a_steps_queries_render_into_one_buffer_exactly_as_one_by_one():
+    from refineany3d.refine.loop import make_queries, make_query
+
+    objs = [make_obj(depth=d) for d in (9.0, 11.0, 14.0)]
+    for o in objs:
+        o.crop = np.random.default_rng(1).integers(0, 256, (336, 336, 3), dtype=np.uint8)
+    boxes = [o.box.with_depth(o.box.depth * 1.05) for o in objs]
+    batch = make_queries(objs, boxes)
+    for q, o, b in zip(batch, objs, boxes):
+        assert np.array_equal(q.image, make_query(o, b).image)
+        assert not np.array_equal(q.image, o.crop)  # the wireframe is in the buffer
+    assert all(q.image.base is batch[0].image.base for q in batch)
+    assert [q.image for q in make_queries(objs, boxes, render=False)] == [None] * 3
+
+
+def test_moving_a_box_keeps_its_dims_and_rotation_and_still_refuses_bad_depths():
+    from refineany3d.errors import GeometryError
+
+    box = Box3D([1.5, 0.8, 10.0], [1.6, 1.5, 3.9], rotation_y(0.4))
+    moved = box.with_depth(12.5)
+    assert np.array_equal(moved.center, Box3D(box.center * 1.25, box.dims, box.R).center)
+    assert np.array_equal(moved.dims, box.dims) and np.array_equal(moved.R, box.R)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(GeometryError):
+            box.with_depth(bad)

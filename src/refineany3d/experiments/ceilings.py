@@ -13,7 +13,9 @@ and test, so that each backend's gain can be read as a share of its headroom.
 * (d) scene_fusion: the calibrated scene-fusion backend (ground plane from the detector's boxes);
   (d') scene_fusion_oracle_plane: the same fusion with each image's plane fitted to its GT boxes;
 * the detector's errors as a refiner meets them: corr(log depth ratio, log size ratio), and the
-  yaw error median raw, folded by 180 degrees (front / back) and by 90 degrees (square footprint).
+  yaw error median raw, folded by 180 degrees (front / back) and by 90 degrees (square footprint);
+* input_information: how much of the depth error the category, log(dims / prior) and the scene
+  fusion's move explain, fitted on val and scored on test (experiments.error_inputs).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from ..io.omni3d import annotation_box, prediction_box
 from ..refine.backends.geometric import fit_depth
 from ..refine.fusion import FusionModel
 from .common import TestSet, ap3d, evaluated_only, matched_gt, with_box
+from .error_inputs import error_table, input_information
 from .scene_fusion import fused_predictions, split_objects
 
 
@@ -122,7 +125,10 @@ def oracle_plane_predictions(test: TestSet, preds: list[dict], model: FusionMode
     return out
 
 
-def ceilings_of(test: TestSet, preds: list[dict], groups: dict, model: FusionModel | None, w: float) -> dict:
+def ceilings_of(
+    test: TestSet, preds: list[dict], groups: dict, model: FusionModel | None, w: float
+) -> tuple[dict, dict]:
+    """The split's ceiling rows and error statistics, and its error table (error_inputs.error_table)."""
     gts = evaluated_only(preds, matched_gt(test, preds))
     dv = visual_depths(test, preds, gts)
     rows = {
@@ -131,14 +137,16 @@ def ceilings_of(test: TestSet, preds: list[dict], groups: dict, model: FusionMod
         "b_perfect_visual_judge": ap3d(test, moved(preds, dv), groups),
         "c_shrunk_visual_judge": ap3d(test, moved(preds, dv, w), groups),
     }
+    fused = preds if model is None else fused_predictions(test, preds, model)[0]
     if model is not None:
-        rows["d_scene_fusion"] = ap3d(test, fused_predictions(test, preds, model)[0], groups)
+        rows["d_scene_fusion"] = ap3d(test, fused, groups)
         rows["d_scene_fusion_oracle_plane"] = ap3d(test, oracle_plane_predictions(test, preds, model), groups)
     compact = {
         k: {"AP3D": v["overall"]["AP3D"], "per_dataset": {n: r["AP3D"] for n, r in v["per_dataset"].items()}}
         for k, v in rows.items()
     }
-    return {"rows": compact, "errors": error_stats(test, preds, gts), "w": round(w, 4), "n_predictions": len(preds)}
+    out = {"rows": compact, "errors": error_stats(test, preds, gts), "w": round(w, 4), "n_predictions": len(preds)}
+    return out, error_table(test, preds, gts, fused)
 
 
 def run_ceilings(
@@ -158,9 +166,11 @@ def run_ceilings(
     vpreds = load_predictions(val, Path(det_dir))
     vgts = evaluated_only(vpreds, matched_gt(val, vpreds))
     w = best_w(vpreds, vgts, visual_depths(val, vpreds, vgts))
-    out = {"experiment": "ceilings", "w_from": "val", "val": ceilings_of(val, vpreds, groups, model, w)}
+    out: dict = {"experiment": "ceilings", "w_from": "val"}
+    out["val"], vtable = ceilings_of(val, vpreds, groups, model, w)
     test = TestSet.load(test_files, image_root)
-    out["test"] = ceilings_of(test, load_predictions(test, Path(det_dir)), groups, model, w)
+    out["test"], ttable = ceilings_of(test, load_predictions(test, Path(det_dir)), groups, model, w)
+    out["input_information"] = {"fit_on": "val", "scored_on": "test", **input_information(vtable, ttable)}
     out["seconds"] = round(time.perf_counter() - t0, 1)
     return out
 

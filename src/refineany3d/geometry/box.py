@@ -124,7 +124,16 @@ class Box3D:
             raise GeometryError(f"cannot move a box along its ray when its depth is {self.depth} <= 0")
         if not np.isfinite(new_depth) or new_depth <= 0:
             raise GeometryError(f"new depth must be positive and finite, got {new_depth!r}")
-        return Box3D(self.center * (new_depth / self.depth), self.dims, self.R)
+        return self._moved(self.center * (new_depth / self.depth))
+
+    def _moved(self, center: np.ndarray) -> Box3D:
+        """This box with a new (finite) centre; dims and R were validated when it was built, so the
+        refinement loop's every step does not pay the rotation check again."""
+        box = object.__new__(type(self))
+        object.__setattr__(box, "center", np.asarray(center, dtype=np.float64).reshape(3))
+        object.__setattr__(box, "dims", self.dims)
+        object.__setattr__(box, "R", self.R)
+        return box
 
     def shifted_depth(self, delta: float) -> Box3D:
         """Ray move by delta metres of depth (positive = farther)."""

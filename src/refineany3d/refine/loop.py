@@ -66,7 +66,7 @@ def refine_objects(
     for _ in range(steps):
         if not active:
             break
-        decisions = decider.decide([make_query(objects[i], results[i].box, render) for i in active])
+        decisions = decider.decide(make_queries([objects[i] for i in active], [results[i].box for i in active], render))
         active = apply_decisions(objects, results, active, decisions, self_terminate=forced_steps is None)
     return results
 
@@ -77,12 +77,25 @@ def needs_image(decider: Decider) -> bool:
     return bool(getattr(decider, "needs_image", True))
 
 
-def make_query(obj: RefineObject, box: Box3D, render: bool = True) -> Query:
-    """Render the current box on the object's fixed crop (render=False: no image)."""
+def make_queries(objects: Sequence[RefineObject], boxes: Sequence[Box3D], render: bool = True) -> list[Query]:
+    """One step's queries. The rendered crops are consecutive views of ONE (N, S, S, 3) buffer, so
+    that a CNN backend downscales the whole batch without first copying it together
+    (decision.codec.stacked_view); crops of unequal shapes are rendered one by one."""
+    if not render or not objects or any(o.crop is None for o in objects):
+        return [make_query(o, b, render) for o, b in zip(objects, boxes)]
+    shape = objects[0].crop.shape
+    if any(o.crop.shape != shape or o.crop.dtype != np.uint8 for o in objects):
+        return [make_query(o, b) for o, b in zip(objects, boxes)]
+    buf = np.empty((len(objects), *shape), dtype=np.uint8)  # (N, S, S, 3)
+    return [make_query(o, b, out=buf[k]) for k, (o, b) in enumerate(zip(objects, boxes))]
+
+
+def make_query(obj: RefineObject, box: Box3D, render: bool = True, out: np.ndarray | None = None) -> Query:
+    """Render the current box on the object's fixed crop (render=False: no image), into `out` when given."""
     if render and obj.crop is None:
         raise RuntimeError("RefineObject without its crop: build it (crop_image) before the loop renders")
     ground = getattr(obj.scene, "ground", None)  # the ground-overlay backend's plane (backends.overlay)
-    image = render_sample(obj.crop, obj.transform, box, obj.K, ground=ground) if render else None
+    image = render_sample(obj.crop, obj.transform, box, obj.K, ground=ground, out=out) if render else None
     return Query(
         image,
         box,

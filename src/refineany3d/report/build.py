@@ -173,6 +173,36 @@ CEILING_LABELS = {
 }
 
 
+INFORMATION_LABELS = {
+    "category": "category",
+    "dims_prior": "log(dims / prior)",
+    "category+dims": "category + dims",
+    "scene": "scene fusion's move",
+    "scene+all": "scene + category + dims",
+}
+
+
+def information_table(info: dict | None) -> str:
+    """Out-of-sample R^2 of the detector's log-depth error per input set (ceilings.json
+    input_information, experiments.error_inputs)."""
+    if not info:
+        return ""
+    names = [n for n, v in info.items() if isinstance(v, dict)]
+    rows = [
+        [label] + [f"{num(info[n][k]['r2_test'])} ({num(info[n][k]['median_abs_test'])})" for n in names]
+        for k, label in INFORMATION_LABELS.items()
+    ]
+    rows.append(["none (val mean)"] + [f"0 ({num(info[n]['median_abs_test_none'])})" for n in names])
+    return (
+        "<h3>What each candidate input explains of the depth error "
+        "(linear, fitted on val; test R² and median |residual|)</h3>"
+        + table(["inputs"] + [f"{n} (n {info[n]['n_test']})" for n in names], rows)
+        + "<p class='note'>The target is log(d_gt / d) of each matched detector box. An R² near or below 0 means "
+        "the inputs carry nothing a refiner could use; the scene fusion's move is what the scene-aware models "
+        "already read.</p>"
+    )
+
+
 def ceilings_section(ce: dict | None, fu: dict | None) -> str:
     """What depth-only refinement could reach (metrics/ceilings.json) and the fusion's val calibration."""
     if ce is None:
@@ -218,7 +248,7 @@ def ceilings_section(ce: dict | None, fu: dict | None) -> str:
             erows,
         )
         + "<p class='note'>A yaw error that folds away mod 180° / 90° is the symmetric part (front / back, a square "
-        "footprint): it draws nearly the same wireframe.</p>"
+        "footprint): it draws nearly the same wireframe.</p>" + information_table(ce.get("input_information"))
     )
     if fu:
         crows = [

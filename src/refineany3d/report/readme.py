@@ -121,7 +121,22 @@ def ceilings_lines(c: dict | None) -> list[str]:
         f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): "
         + "; ".join(parts)
         + "."
+    ] + information_lines(c.get("input_information"))
+
+
+def information_lines(info: dict | None) -> list[str]:
+    """What the candidate CNN inputs explain of the detector's depth error (out-of-sample R^2)."""
+    rows = {n: v for n, v in (info or {}).items() if isinstance(v, dict)}
+    if not rows:
+        return []
+    cell = lambda v, k: f"{v[k]['r2_test']:.2f}"  # noqa: E731
+    parts = [
+        f"{n} category {cell(v, 'category')}, log(dims / prior) {cell(v, 'dims_prior')}, "
+        f"both {cell(v, 'category+dims')}, scene fusion's move {cell(v, 'scene')}"
+        for n, v in rows.items()
     ]
+    head = "* Depth error explained by each candidate input (linear, fitted on val, test R²): "
+    return [head + "; ".join(parts) + "."]
 
 
 def refine3d_lines(r: dict | None) -> list[str]:

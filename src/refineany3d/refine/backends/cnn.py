@@ -31,20 +31,25 @@ class _CNNDecider:
     input_size: int
     batch_size: int
     context: tuple[str, ...] = ()  # the camera-aware context features the model reads; () = image only
+    threads: int = 1  # CPU threads for the model and the batch's downscale
     fusion = None  # a scene-aware model's FusionModel (refine.fusion); None = no scene inputs
 
     def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ...decision.codec import decode, preprocess  # torch-free: the ONNX path never imports torch
+        from ...decision.codec import decode  # torch-free: the ONNX path never imports torch
 
         actions = []
         for i in range(0, len(queries), self.batch_size):
-            chunk = queries[i : i + self.batch_size]
-            x = preprocess([q.image for q in chunk], self.input_size)  # (B, 3, S, S)
-            actions += decode(*self.logits(x, self.contexts(chunk)))
+            actions += decode(*self.logits(*self.inputs(queries[i : i + self.batch_size])))
         return [Decision(a) for a in actions]
+
+    def inputs(self, queries: Sequence[Query]) -> tuple[np.ndarray, np.ndarray | None]:
+        """The model's two inputs for a batch: images (B, 3, S, S) and contexts (B, C) or None."""
+        from ...decision.codec import preprocess
+
+        return preprocess([q.image for q in queries], self.input_size, self.threads), self.contexts(queries)
 
     def contexts(self, queries: Sequence[Query]) -> np.ndarray | None:
         """(B, C) the queries' camera-aware contexts, None for an image-only model."""
@@ -122,6 +127,9 @@ class OnnxDecider(_CNNDecider):
             raise DataError(self.path, None, "ONNX decision model not found (run the export stage)")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads, opts.inter_op_num_threads = threads, 1
+        # no busy-waiting between runs: the loop renders and downscales (on the same cores) between
+        # two calls, and spinning threads slowed each call by ~20 % (benchmarks/refine.py)
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
             meta = self.session.get_modelmeta().custom_metadata_map
@@ -137,7 +145,7 @@ class OnnxDecider(_CNNDecider):
         self.context = check_context(self.path, names)
         self.fusion = scene_fusion(self.path, self.context, json.loads(meta.get("scene_calibration", "null")))
         self.input_names = tuple(i.name for i in self.session.get_inputs())  # (image[, context])
-        self.batch_size = batch_size
+        self.batch_size, self.threads = batch_size, threads
         self.name = "decision-cnn-onnx-int8" if meta.get("quantization") == "int8-dynamic" else "decision-cnn-onnx"
         self.name += backend_suffix(self)
 
@@ -162,7 +170,7 @@ class TorchDecider(_CNNDecider):
         self.crop = CropSpec.from_dict(self.checkpoint.get("crop"))
         self.context = check_context(Path(path), self.checkpoint.get("context") or [])
         self.fusion = scene_fusion(Path(path), self.context, self.checkpoint.get("scene_calibration"))
-        self.batch_size = batch_size
+        self.batch_size, self.threads = batch_size, threads
         self.name = "decision-cnn-torch" + backend_suffix(self)
 
     def logits(self, x: np.ndarray, ctx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

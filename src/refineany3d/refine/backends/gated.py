@@ -45,13 +45,12 @@ class GatedDecider:
         return self.by_dataset.get(q.dataset, self.tau)
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ...decision.codec import decode, preprocess
+        from ...decision.codec import decode
 
         out = []
         for i in range(0, len(queries), self.inner.batch_size):
             chunk = queries[i : i + self.inner.batch_size]
-            x = preprocess([q.image for q in chunk], self.inner.input_size)  # (B, 3, S, S)
-            d, m = self.inner.logits(x, self.inner.contexts(chunk))
+            d, m = self.inner.logits(*self.inner.inputs(chunk))  # (B, 3), (B, 3)
             p = np.exp(d - d.max(axis=1, keepdims=True))
             p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther
             for q, a, pr in zip(chunk, decode(d, m), p):

@@ -1,0 +1,106 @@
+"""How much of the detector's depth error each candidate refiner input can explain (stage ceilings;
+issue 12, item 5's numeric inputs), fitted on val, scored on test.
+
+Issue 12 asks the decision CNN to read the object's category and log(dims / prior) besides the
+camera and the scene. Before training another model on them, this measures what they could bring
+at best to a linear reader: per sub-dataset, the target is the correction each matched detector
+box needs, y = log(d_gt / d), and each input set is fitted on VAL by least squares and scored on
+TEST as an out-of-sample R^2 (1 - SSE / SS around the val mean) and as the median |residual|
+against the median |y - val mean|:
+
+* category       one offset per category (shrunk toward the sub-dataset's mean by SHRINK objects)
+* dims_prior     log(dims / prior) (w, h, l), prior = the category's median GT dims on val
+                 (0 for a category that val does not have)
+* category+dims  both
+* scene          the calibrated scene fusion's own log move, log(d_fused / d) (0 where it holds)
+* scene+all      the scene move with the category and dims inputs
+
+The scene row is the yardstick: it is the input the scene-aware models already read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..io.omni3d import annotation_box, prediction_box
+from .common import TestSet
+from .scene_fusion import split_objects
+
+SHRINK = 5.0  # pseudo-objects pulling a category's offset toward its sub-dataset's mean
+RIDGE = 1e-6  # keeps the normal equations solvable when a column is constant
+INPUT_SETS = ("category", "dims_prior", "category+dims", "scene", "scene+all")
+
+
+def error_table(test: TestSet, preds: list[dict], gts: Sequence[dict | None], fused: list[dict]) -> dict[str, dict]:
+    """Per sub-dataset, the matched predictions' y (N,), category names (N,), log dims (N, 3), GT
+    log dims (N, 3) and the scene fusion's log move (N,)."""
+    out = {}
+    for name, idx in split_objects(test, preds, list(gts)).items():
+        m = [i for i in idx if gts[i] is not None]
+        if not m:
+            continue
+        pb = [prediction_box(preds[i]) for i in m]
+        out[name] = {
+            "y": np.log([annotation_box(gts[i]).depth / b.depth for i, b in zip(m, pb)]),
+            "category": np.array([str(preds[i].get("category_name", preds[i].get("category_id"))) for i in m]),
+            "log_dims": np.log([b.dims for b in pb]).reshape(-1, 3),
+            "gt_log_dims": np.log([annotation_box(gts[i]).dims for i in m]).reshape(-1, 3),
+            "scene": np.log([prediction_box(fused[i]).depth / b.depth for i, b in zip(m, pb)]),
+        }
+    return out
+
+
+def category_offsets(y: np.ndarray, cats: np.ndarray) -> dict[str, float]:
+    """Each category's mean of y, shrunk toward the overall mean by SHRINK pseudo-objects."""
+    mu = float(y.mean())
+    return {c: mu + float((y[cats == c] - mu).sum()) / (np.sum(cats == c) + SHRINK) for c in np.unique(cats)}
+
+
+def category_priors(t: dict) -> dict[str, np.ndarray]:
+    """The median GT log dims (3,) of each category."""
+    return {c: np.median(t["gt_log_dims"][t["category"] == c], axis=0) for c in np.unique(t["category"])}
+
+
+def design(t: dict, which: str, offsets: dict[str, float], priors: dict[str, np.ndarray]) -> np.ndarray:
+    """(N, 1 + k) the intercept and the input set's columns for the table t."""
+    n = len(t["y"])
+    mu = float(np.mean(list(offsets.values()))) if offsets else 0.0
+    cols = [np.ones(n)]
+    if "category" in which or which == "scene+all":
+        cols.append(np.array([offsets.get(c, mu) for c in t["category"]]))
+    if "dims" in which or which == "scene+all":
+        prior = np.stack([priors.get(c, ld) for c, ld in zip(t["category"], t["log_dims"])])  # (N, 3)
+        cols += list((t["log_dims"] - prior).T)
+    if which.startswith("scene"):
+        cols.append(t["scene"])
+    return np.stack(cols, axis=1)
+
+
+def fit_score(val: dict, test: dict, which: str) -> dict:
+    """Least squares on val, out-of-sample R^2 and median |residual| on test."""
+    offsets, priors = category_offsets(val["y"], val["category"]), category_priors(val)
+    Xv, Xt = design(val, which, offsets, priors), design(test, which, offsets, priors)
+    beta = np.linalg.solve(Xv.T @ Xv + RIDGE * np.eye(Xv.shape[1]), Xv.T @ val["y"])
+    res, base = test["y"] - Xt @ beta, test["y"] - val["y"].mean()
+    return {
+        "r2_test": round(float(1.0 - np.sum(res**2) / np.sum(base**2)), 4),
+        "median_abs_test": round(float(np.median(np.abs(res))), 4),
+    }
+
+
+def input_information(val: dict[str, dict], test: dict[str, dict]) -> dict:
+    """Per sub-dataset in both splits: each INPUT_SETS row fitted on val, scored on test."""
+    out = {}
+    for name in sorted(set(val) & set(test)):
+        v, t = val[name], test[name]
+        if len(v["y"]) < 10 or len(t["y"]) < 10:
+            continue
+        base = float(np.median(np.abs(t["y"] - v["y"].mean())))
+        rows = {which: fit_score(v, t, which) for which in INPUT_SETS}
+        out[name] = {"n_val": len(v["y"]), "n_test": len(t["y"]), "median_abs_test_none": round(base, 4), **rows}
+    return out
+
+
+__all__ = ["INPUT_SETS", "error_table", "input_information"]
