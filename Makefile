@@ -10,10 +10,14 @@ DEMO ?= runs/demo
 
 venv: $(VENV)/.installed
 
+# pip compiles the ~21k installed .py files one by one (about 90 s here); installing with
+# --no-compile and compiling them on all cores afterwards gives the same .pyc files in about half
+# the time. The compile step is only a speed-up: a file it cannot compile is imported from source.
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q --no-compile -e '.[dev]'
+	$(PY) -m compileall -q -j 0 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" > /dev/null || true
 	touch $@
 
 # The main job on the embedded default: the DVC pipeline (synthetic data -> filter ->
