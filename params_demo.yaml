@@ -1,5 +1,6 @@
 # The DEMO profile (`make demo`): the smoke profile with enough real-resolution data and training
-# for the method to show (measured 563, 1003, 685 and 460 s on 2 cores, DirAcc 80.0). `make demo` runs
+# for the method to show (measured 563, 1003, 685 and 460 s on 2 cores, DirAcc 80.0; 588 s for a fresh
+# clone's `make demo`, venv install included). `make demo` runs
 # only the stages its summary needs (flows.smoke --targets evaluate_refine3d evaluate_closed_set:
 # the Refine3D table, the closed set and its gallery), then refines the real KITTI frames with the
 # demo's decision model.
