@@ -480,7 +480,8 @@ def error_tables(seed, n=400, slope=0.0):
         dims = gt + rng.normal(0, 0.08, (n, 3))
         y = slope * (dims - prior).mean(axis=1) + rng.normal(0, 0.05, n)
         scene = 0.5 * y + rng.normal(0, 0.02, n)
-        return {"y": y, "category": cats, "log_dims": dims, "gt_log_dims": gt, "scene": scene}
+        box2d = rng.normal(0, 0.1, (n, 3))  # unrelated to y
+        return {"y": y, "category": cats, "log_dims": dims, "gt_log_dims": gt, "box2d": box2d, "scene": scene}
 
     return {"SynthStreet": one()}, {"SynthStreet": one()}
 
@@ -493,6 +494,7 @@ def test_input_information_finds_an_input_that_carries_the_error_and_none_that_d
     assert row["scene"]["r2_test"] > 0.8 and row["median_abs_test_none"] > row["dims_prior"]["median_abs_test"]
     null = input_information(*error_tables(1, slope=0.0))["SynthStreet"]
     assert null["dims_prior"]["r2_test"] < 0.05 and null["category+dims"]["r2_test"] < 0.05
+    assert null["box2d"]["r2_test"] < 0.05
 
 
 def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_it(tiny, tmp_path):

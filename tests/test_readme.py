@@ -85,13 +85,15 @@ def test_the_input_information_line_and_table_show_each_sub_datasets_r2():
             **{
                 k: cell(v)
                 for k, v in zip(
-                    ("category", "dims_prior", "category+dims", "scene", "scene+all"), (0.03, -0.01, 0.09, 0.51, 0.54)
+                    ("category", "dims_prior", "category+dims", "box2d", "scene", "scene+all"),
+                    (0.03, -0.01, 0.09, 0.02, 0.51, 0.54),
                 )
             },
         },
     }
     (line,) = information_lines(info)
-    assert "SynthRoom category 0.03, log(dims / prior) -0.01, both 0.09, scene fusion's move 0.51" in line
+    assert "SynthRoom category 0.03, log(dims / prior) -0.01, both 0.09, 2D box vs projection 0.02" in line
+    assert "scene fusion's move 0.51" in line
     html = information_table(info)
     assert "SynthRoom (n 60)" in html and "0.51" in html and "0.12" in html
     assert information_lines(None) == [] and information_table(None) == ""

@@ -12,8 +12,10 @@ against the median |y - val mean|:
 * dims_prior     log(dims / prior) (w, h, l), prior = the category's median GT dims on val
                  (0 for a category that val does not have)
 * category+dims  both
+* box2d          the detector's own 2D box against its 3D box's projection (clipped to the image):
+                 log width and height ratios and their IoU (0, 0, 0 when nothing projects)
 * scene          the calibrated scene fusion's own log move, log(d_fused / d) (0 where it holds)
-* scene+all      the scene move with the category and dims inputs
+* scene+all      the scene move with the category, dims and 2D-box inputs
 
 The scene row is the yardstick: it is the input the scene-aware models already read.
 """
@@ -24,18 +26,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..geometry.iou import iou_2d
+from ..geometry.project import truncated_envelope
 from ..io.omni3d import annotation_box, prediction_box
 from .common import TestSet
-from .scene_fusion import split_objects
+from .scene_fusion import split_objects, xyxy
 
 SHRINK = 5.0  # pseudo-objects pulling a category's offset toward its sub-dataset's mean
 RIDGE = 1e-6  # keeps the normal equations solvable when a column is constant
-INPUT_SETS = ("category", "dims_prior", "category+dims", "scene", "scene+all")
+INPUT_SETS = ("category", "dims_prior", "category+dims", "box2d", "scene", "scene+all")
 
 
 def error_table(test: TestSet, preds: list[dict], gts: Sequence[dict | None], fused: list[dict]) -> dict[str, dict]:
     """Per sub-dataset, the matched predictions' y (N,), category names (N,), log dims (N, 3), GT
-    log dims (N, 3) and the scene fusion's log move (N,)."""
+    log dims (N, 3), 2D-box features (N, 3; box2d_features) and the scene fusion's log move (N,)."""
     out = {}
     for name, idx in split_objects(test, preds, list(gts)).items():
         m = [i for i in idx if gts[i] is not None]
@@ -47,9 +51,21 @@ def error_table(test: TestSet, preds: list[dict], gts: Sequence[dict | None], fu
             "category": np.array([str(preds[i].get("category_name", preds[i].get("category_id"))) for i in m]),
             "log_dims": np.log([b.dims for b in pb]).reshape(-1, 3),
             "gt_log_dims": np.log([annotation_box(gts[i]).dims for i in m]).reshape(-1, 3),
+            "box2d": np.array([box2d_features(test, preds[i], b) for i, b in zip(m, pb)]).reshape(-1, 3),
             "scene": np.log([prediction_box(fused[i]).depth / b.depth for i, b in zip(m, pb)]),
         }
     return out
+
+
+def box2d_features(test: TestSet, pred: dict, box) -> list[float]:
+    """log(w_proj / w_2d), log(h_proj / h_2d) and IoU of the prediction's projected 3D box (clipped
+    to the image) with its own 2D box; zeros when either is empty."""
+    env = truncated_envelope(box, test.camera(int(pred["image_id"])))
+    b2 = xyxy(pred)
+    if env is None or min(env[2] - env[0], env[3] - env[1], b2[2] - b2[0], b2[3] - b2[1]) <= 0:
+        return [0.0, 0.0, 0.0]
+    ratio = np.log([(env[2] - env[0]) / (b2[2] - b2[0]), (env[3] - env[1]) / (b2[3] - b2[1])])
+    return [float(ratio[0]), float(ratio[1]), float(iou_2d(env[None], b2[None])[0, 0])]
 
 
 def category_offsets(y: np.ndarray, cats: np.ndarray) -> dict[str, float]:
@@ -73,6 +89,8 @@ def design(t: dict, which: str, offsets: dict[str, float], priors: dict[str, np.
     if "dims" in which or which == "scene+all":
         prior = np.stack([priors.get(c, ld) for c, ld in zip(t["category"], t["log_dims"])])  # (N, 3)
         cols += list((t["log_dims"] - prior).T)
+    if which in ("box2d", "scene+all"):
+        cols += list(t["box2d"].T)
     if which.startswith("scene"):
         cols.append(t["scene"])
     return np.stack(cols, axis=1)

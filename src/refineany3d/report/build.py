@@ -177,8 +177,9 @@ INFORMATION_LABELS = {
     "category": "category",
     "dims_prior": "log(dims / prior)",
     "category+dims": "category + dims",
+    "box2d": "2D box vs projection",
     "scene": "scene fusion's move",
-    "scene+all": "scene + category + dims",
+    "scene+all": "scene + category + dims + 2D box",
 }
 
 

@@ -132,7 +132,8 @@ def information_lines(info: dict | None) -> list[str]:
     cell = lambda v, k: f"{v[k]['r2_test']:.2f}"  # noqa: E731
     parts = [
         f"{n} category {cell(v, 'category')}, log(dims / prior) {cell(v, 'dims_prior')}, "
-        f"both {cell(v, 'category+dims')}, scene fusion's move {cell(v, 'scene')}"
+        f"both {cell(v, 'category+dims')}, 2D box vs projection {cell(v, 'box2d')}, "
+        f"scene fusion's move {cell(v, 'scene')}"
         for n, v in rows.items()
     ]
     head = "* Depth error explained by each candidate input (linear, fitted on val, test R²): "
