@@ -97,3 +97,14 @@ def test_the_input_information_line_and_table_show_each_sub_datasets_r2():
     html = information_table(info)
     assert "SynthRoom (n 60)" in html and "0.51" in html and "0.12" in html
     assert information_lines(None) == [] and information_table(None) == ""
+
+
+def test_the_probe_line_shows_each_configurations_accuracy_beside_chance():
+    from refineany3d.report.readme import probe_lines
+
+    run = {"subset": "large", "chance_pct": 53.0, "vision_depth": 4, "vision_hidden": 128, "side": 128, "steps": 1500}
+    scored = {**run, "dir_acc": 70.0, "refine3d": {"standard": {"DirAcc": 71.0, "FullAcc": 50.0}}}
+    (line,) = probe_lines({"runs": {"a": {**run, "dir_acc": 90.0}, "b": scored}})
+    assert "large (chance 53.0), vision 4 x 128, 128 px, 1500 steps, seed 0: 90.0;" in line
+    assert "seed 0: 70.0 (Refine3D DirAcc / FullAcc: standard 71.0 / 50.0)" in line
+    assert probe_lines(None) == [] and probe_lines({"runs": {}}) == []

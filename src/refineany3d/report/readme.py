@@ -6,7 +6,7 @@ README shows are the numbers `dvc repro` wrote (issue 16: results live in the re
 It rewrites the text between `<!-- results:start -->` and `<!-- results:end -->` in the README
 (or, with --check, exits 1 when that text is not what the metrics give; tests/test_readme.py
 runs the check). Reads metrics/closed_set.json, ceilings.json, refine3d.json, autolabel.json,
-refine.json and benchmarks' bench_refine.json / bench_memory.json when present; a missing file is
+refine.json and benchmarks' bench_refine.json / bench_memory.json / vlm_probe.json when present; a missing file is
 a line that says so, never an old number.
 """
 
@@ -245,6 +245,23 @@ def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
     return out
 
 
+def probe_lines(pr: dict | None) -> list[str]:
+    """The VLM capacity probes (benchmarks/vlm_probe.py): val direction accuracy per configuration."""
+    if not pr or not pr.get("runs"):
+        return []
+
+    def refine3d(r: dict) -> str:
+        cells = [f"{split} {v['DirAcc']} / {v['FullAcc']}" for split, v in (r.get("refine3d") or {}).items()]
+        return f" (Refine3D DirAcc / FullAcc: {', '.join(cells)})" if cells else ""
+
+    cells = [
+        f"{r['subset']} (chance {r['chance_pct']}), vision {r['vision_depth']} x {r['vision_hidden']}, "
+        f"{r['side']} px, {r['steps']} steps, seed {r.get('seed', 0)}: {r['dir_acc']}{refine3d(r)}"
+        for r in pr["runs"].values()
+    ]
+    return ["* Tiny VLM probes, no CoT (`benchmarks/vlm_probe.py`, val DirAcc %): " + "; ".join(cells) + "."]
+
+
 def real_training_lines(rt: dict | None) -> list[str]:
     """The synthetic-only, mixed (synthetic + real annotations) and sim-to-real variant decision
     models on held-out real frames, each twin against the synthetic-only one."""
@@ -462,6 +479,7 @@ def results_block(metrics: Path) -> str:
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))
         + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
+        + probe_lines(load(metrics, "vlm_probe.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )
     return "\n".join(lines)
