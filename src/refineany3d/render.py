@@ -172,10 +172,16 @@ def render_sample(
         np.copyto(out, crop_rgb)
     if ground is not None:
         draw_ground(out, transform, box, K, ground)
-    ends = np.rint(np.clip(wireframe_in_crop(transform, box, K), -1e5, 1e5)).astype(np.int64).tolist()  # (E, 2, 2)
-    for p1, p2 in ends:  # np.rint rounds half to even, as round() does
-        cv2.line(out, tuple(p1), tuple(p2), color, thickness, cv2.LINE_AA)
+    for p1, p2 in pixel_ends(wireframe_in_crop(transform, box, K), 1e5):
+        cv2.line(out, p1, p2, color, thickness, cv2.LINE_AA)
     return out
+
+
+def pixel_ends(segments: np.ndarray, limit: float) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """cv2.line's integer end points of (E, 2, 2) segments, clipped to +-limit and rounded half to
+    even (as round() does) in one numpy call."""
+    ends = np.rint(np.clip(segments, -limit, limit)).astype(np.int64).tolist()  # (E, 2, 2)
+    return [(tuple(p1), tuple(p2)) for p1, p2 in ends]
 
 
 def horizon_in_crop(transform: CropTransform, K: np.ndarray, ground: GroundPlane) -> np.ndarray | None:
@@ -209,8 +215,8 @@ def draw_ground(out: np.ndarray, transform: CropTransform, box: Box3D, K: np.nda
     if horizon is not None:
         (u1, v1), (u2, v2) = horizon
         cv2.line(out, (int(u1), int(v1)), (int(u2), int(v2)), HORIZON_RGB, 1, cv2.LINE_AA)
-    for (u1, v1), (u2, v2) in np.clip(drop_lines_in_crop(transform, box, K, ground), -FAR_PX, FAR_PX):
-        cv2.line(out, (int(round(u1)), int(round(v1))), (int(round(u2)), int(round(v2))), DROP_RGB, 1, cv2.LINE_AA)
+    for p1, p2 in pixel_ends(drop_lines_in_crop(transform, box, K, ground), FAR_PX):
+        cv2.line(out, p1, p2, DROP_RGB, 1, cv2.LINE_AA)
 
 
 def wireframe_extent(transform: CropTransform, box: Box3D, K: np.ndarray) -> tuple[float, float]:

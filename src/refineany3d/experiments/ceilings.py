@@ -14,8 +14,9 @@ and test, so that each backend's gain can be read as a share of its headroom.
   (d') scene_fusion_oracle_plane: the same fusion with each image's plane fitted to its GT boxes;
 * the detector's errors as a refiner meets them: corr(log depth ratio, log size ratio), and the
   yaw error median raw, folded by 180 degrees (front / back) and by 90 degrees (square footprint);
-* input_information: how much of the depth error the category, log(dims / prior) and the scene
-  fusion's move explain, fitted on val and scored on test (experiments.error_inputs).
+* input_information: how much of the depth error the category, log(dims / prior), the 2D box
+  against the projection and the scene fusion's move explain, fitted on val and scored on test
+  (experiments.error_inputs).
 """
 
 from __future__ import annotations

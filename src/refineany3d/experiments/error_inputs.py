@@ -34,7 +34,14 @@ from .scene_fusion import split_objects, xyxy
 
 SHRINK = 5.0  # pseudo-objects pulling a category's offset toward its sub-dataset's mean
 RIDGE = 1e-6  # keeps the normal equations solvable when a column is constant
-INPUT_SETS = ("category", "dims_prior", "category+dims", "box2d", "scene", "scene+all")
+INPUT_SETS = {  # each input set's column groups, in design-matrix order
+    "category": ("category",),
+    "dims_prior": ("dims",),
+    "category+dims": ("category", "dims"),
+    "box2d": ("box2d",),
+    "scene": ("scene",),
+    "scene+all": ("category", "dims", "box2d", "scene"),
+}
 
 
 def error_table(test: TestSet, preds: list[dict], gts: Sequence[dict | None], fused: list[dict]) -> dict[str, dict]:
@@ -83,15 +90,15 @@ def design(t: dict, which: str, offsets: dict[str, float], priors: dict[str, np.
     """(N, 1 + k) the intercept and the input set's columns for the table t."""
     n = len(t["y"])
     mu = float(np.mean(list(offsets.values()))) if offsets else 0.0
-    cols = [np.ones(n)]
-    if "category" in which or which == "scene+all":
+    cols, groups = [np.ones(n)], INPUT_SETS[which]
+    if "category" in groups:
         cols.append(np.array([offsets.get(c, mu) for c in t["category"]]))
-    if "dims" in which or which == "scene+all":
+    if "dims" in groups:
         prior = np.stack([priors.get(c, ld) for c, ld in zip(t["category"], t["log_dims"])])  # (N, 3)
         cols += list((t["log_dims"] - prior).T)
-    if which in ("box2d", "scene+all"):
+    if "box2d" in groups:
         cols += list(t["box2d"].T)
-    if which.startswith("scene"):
+    if "scene" in groups:
         cols.append(t["scene"])
     return np.stack(cols, axis=1)
 

@@ -81,12 +81,11 @@ def make_queries(objects: Sequence[RefineObject], boxes: Sequence[Box3D], render
     """One step's queries. The rendered crops are consecutive views of ONE (N, S, S, 3) buffer, so
     that a CNN backend downscales the whole batch without first copying it together
     (decision.codec.stacked_view); crops of unequal shapes are rendered one by one."""
-    if not render or not objects or any(o.crop is None for o in objects):
+    crops = [o.crop for o in objects]
+    same = bool(crops) and all(c is not None and c.shape == crops[0].shape and c.dtype == np.uint8 for c in crops)
+    if not render or not same:  # (a missing crop raises in make_query)
         return [make_query(o, b, render) for o, b in zip(objects, boxes)]
-    shape = objects[0].crop.shape
-    if any(o.crop.shape != shape or o.crop.dtype != np.uint8 for o in objects):
-        return [make_query(o, b) for o, b in zip(objects, boxes)]
-    buf = np.empty((len(objects), *shape), dtype=np.uint8)  # (N, S, S, 3)
+    buf = np.empty((len(crops), *crops[0].shape), dtype=np.uint8)  # (N, S, S, 3)
     return [make_query(o, b, out=buf[k]) for k, (o, b) in enumerate(zip(objects, boxes))]
 
 
