@@ -272,6 +272,7 @@ vlm:
     grad_clip: 1.0
     unfreeze_vision: false         # the "No freeze vision" ablation
     max_steps: 0
+    cot_share: 1.0                 # share of samples trained on their CoT (the rest: the bare Action line)
   recipe: auto                     # auto = from_scratch for the tiny model, paper for a checkpoint | paper | from_scratch
   from_scratch:                    # a random-init model's recipe (docs/scaling.md "can it see"): replaces stage1 / stage2 / max_pixels
     max_pixels: 16384              # 128 x 128: 16 merged visual tokens
@@ -293,14 +294,15 @@ vlm:
       grad_clip: 1.0
       unfreeze_vision: true
       max_steps: 0
+      cot_share: 0.0               # the bare Action line only: with the CoT (1.0 and 0.5) it stays at chance (docs/scaling.md)
 
 vlm_ablation:
   # The paper's ablation table at tiny scale (stage evaluate_vlm_ablation; refineany3d.experiments.vlm_ablation):
   # each row changes one choice of the vlm recipe above and trains on this fixed budget, once per seed.
-  rows: [default, plain_text, joint_tokens, init_random, init_anchor, no_stage1, no_cot, vision_frozen]
+  rows: [default, plain_text, joint_tokens, init_random, init_anchor, no_stage1, with_cot, vision_frozen]   # no_cot for a recipe that trains on the CoT
   seeds: [0, 1]
   stage1_steps: 20
-  stage2_steps: 120                # x batch 8 = 960 samples per row (the full model trains on 2 x 17,304 and stays at chance)
+  stage2_steps: 1500               # x batch 8 = 12,000 samples per row: above the onset (600 steps stayed at chance)
   eval_samples: 64                 # the same stratified val samples for every row
 
 flows:

@@ -12,13 +12,18 @@ farther by about one object size: the easiest form of the task, two balanced cla
 all six moving actions; `all` every sample (the 3-way Refine3D direction task, `<depth_ok>` included).
 
     .venv/bin/python benchmarks/vlm_probe.py [--subset large|moving|all] [--steps 1500]
-        [--vision-depth 4] [--vision-hidden 128] [--side 128] [--val 200] [--seed 0]
-    .venv/bin/python benchmarks/vlm_probe.py --refine3d NAME [--params params.yaml]
+        [--vision-depth 4] [--vision-hidden 128] [--side 128] [--val 200] [--seed 0] [--cot-share 0.5]
+    .venv/bin/python benchmarks/vlm_probe.py --refine3d NAME [--params params.yaml] [--model models/refiner]
+
+`--cot-share S` (> 0) trains that share of the samples on their CoT (data/cot.parquet; the rest answer
+with the bare Action line, `vlm.stage2.cot_share`) and also decodes the val samples WITH the CoT.
 
 `--refine3d NAME` trains nothing: it scores the probe run NAME (the model folder its row records,
 else --work/s2) on every Refine3D split of params.yaml's `refine3d` section (the
-evaluate stage's own test sets, perturbation seed and T_max; the `vlm-nocot` backend, no object
-cap) and adds the headline (DirAcc / FullAcc / DepthErr / n) to that row. It reads the TEST
+evaluate stage's own test sets, perturbation seed and T_max; the `vlm-nocot` backend, and for a run
+trained with CoT the `vlm` backend too, on --cot-cap objects per split; vlm-nocot without a cap) and adds the
+headline (DirAcc / FullAcc / DepthErr / n) to that row; with `--model FOLDER` it scores that folder
+(e.g. the pipeline's exported models/refiner) as a new row NAME. It reads the TEST
 splits: score a configuration once, after its val number, never to choose one.
 
 `--seed` sets the model's initialisation and batch order; the val draw is the same for every seed.
@@ -56,7 +61,7 @@ def probe_config(args) -> VLMConfig:
     recipe = replace(
         recipe,
         stage1=replace(recipe.stage1, subsample=1.0, max_steps=1),
-        stage2=replace(recipe.stage2, epochs=100.0, max_steps=args.steps),
+        stage2=replace(recipe.stage2, epochs=100.0, max_steps=args.steps, cot_share=max(args.cot_share, 0.0)),
     )
     tiny = replace(
         TinyVLMConfig(),
@@ -65,7 +70,7 @@ def probe_config(args) -> VLMConfig:
         vision_intermediate_size=2 * args.vision_hidden,
     )
     return VLMConfig(
-        use_cot=False,
+        use_cot=args.cot_share > 0,
         infer_use_cot=False,
         batch_size=8,
         decode_batch_size=20,
@@ -81,7 +86,8 @@ def run_probe(args) -> dict:
     from refineany3d.vlm.train import train_vlm_stage
 
     scheme = get_scheme("factored")
-    train, counts = load_examples(args.samples, None, scheme, False, split="train")
+    cot = args.cot if args.cot_share > 0 else None
+    train, counts = load_examples(args.samples, cot, scheme, cot is not None, "train", args.cot_share, args.seed)
     val, _ = load_examples(args.samples, None, scheme, False, split="val")
     train = [e for e in train if keep(e, args.subset)]
     val = [e for e in val if keep(e, args.subset)]
@@ -90,10 +96,10 @@ def run_probe(args) -> dict:
     cfg, work, t0 = probe_config(args), Path(args.work), time.perf_counter()
     train_vlm_stage(1, cfg, train, counts, args.crops, work / "s1", corpus=[e.answer for e in train[:2000]])
     s2 = train_vlm_stage(2, cfg, train, counts, args.crops, work / "s2", init_dir=work / "s1")
-    res = VLMRuntime.load(work / "s2").decode([render_example(e.row, args.crops) for e in val], use_cot=False)
-    pred = [int(r.action.direction) for r in res]
+    rt, images = VLMRuntime.load(work / "s2"), [render_example(e.row, args.crops) for e in val]
+    pred = [int(r.action.direction) for r in rt.decode(images, use_cot=False)]
     true = [int(e.action.direction) for e in val]
-    return {
+    row = {
         "label": LABEL,
         "model": str(work / "s2"),
         "subset": args.subset,
@@ -112,22 +118,62 @@ def run_probe(args) -> dict:
         "loss_last20": round(float(np.mean(s2["losses"][-20:])), 4),
         "seconds": round(time.perf_counter() - t0, 1),
     }
+    if cot is not None:
+        row.update(cot_share=args.cot_share, with_cot=score_with_cot(rt, images, val))
+    return row
 
 
-def score_refine3d(model: str, params_path: Path) -> dict:
-    """{split: headline} of the probe model (vlm-nocot) on the Refine3D splits of params_path."""
+def score_with_cot(rt, images, val) -> dict:
+    """The same val samples decoded WITH the CoT: direction / full accuracy (%) and the CoT's quality."""
+    from refineany3d.vlm.cot_quality import cot_quality
+
+    res = rt.decode(images, use_cot=True, max_cot_tokens=160)
+    dirs = [int(r.action.direction) == int(e.action.direction) for r, e in zip(res, val)]
+    full = [r.action == e.action for r, e in zip(res, val)]
+    return {
+        "dir_acc": round(100 * float(np.mean(dirs)), 2),
+        "full_acc": round(100 * float(np.mean(full)), 2),
+        "pred_counts": {str(k): v for k, v in sorted(Counter(int(r.action.direction) for r in res).items())},
+        "cot_quality": cot_quality(
+            [r.text for r in res], [r.action for r in res], [str(e.row.get("category_name", "")) for e in val]
+        ),
+    }
+
+
+def score_refine3d(model: str, params_path: Path, kind: str = "vlm-nocot", cap: int = 0) -> dict:
+    """{split: headline} of the probe model (backend `kind`: vlm-nocot, or vlm = with its CoT) on the
+    Refine3D splits of params_path; `cap` > 0 = at most that many objects per split (seeded, all slots)."""
     from refineany3d.config import Params
-    from refineany3d.experiments.refine3d import build_test_set, headline, score_backend
+    from refineany3d.experiments.refine3d import build_test_set, headline, object_subset, score_backend
     from refineany3d.refine.backends import make_decider
 
     p = Params.from_yaml(params_path)
     cfg, out = p.refine3d, {}
-    decider = make_decider(f"vlm-nocot:{model}")
+    decider = make_decider(f"{kind}:{model}")
     for split, entries in cfg.splits.items():
         ts = build_test_set(entries, p.filter, p.perturb, cfg.seed, cfg.max_objects)
-        out[split] = headline(score_backend(ts, decider, cfg.t_max, progress=True))
-        print(f"refine3d {split}: {out[split]}", flush=True)
+        out[split] = headline(score_backend(object_subset(ts, cap, cfg.seed), decider, cfg.t_max, progress=True))
+        print(f"refine3d {kind} {split}: {out[split]}", flush=True)
     return out
+
+
+def model_row(folder: Path) -> dict:
+    """A row for a model folder trained elsewhere (e.g. the pipeline's models/refiner): its training
+    facts from its run.json (steps, seed, whether Stage 2 saw any CoT)."""
+    from refineany3d.vlm.export import trained_with_cot
+    from refineany3d.vlm.runinfo import read_run_info
+
+    run = read_run_info(folder)
+    params = run.get("params") or {}
+    return {
+        "label": LABEL,
+        "model": str(folder),
+        "source": "model folder (not trained by this probe)",
+        "steps": run.get("steps"),
+        "seed": params.get("seed"),
+        "recipe": run.get("recipe"),
+        "cot_share": (params.get("stage2") or {}).get("cot_share", 1.0) if trained_with_cot(params) else 0.0,
+    }
 
 
 def main() -> None:
@@ -140,23 +186,32 @@ def main() -> None:
     ap.add_argument("--val", type=int, default=200, help="val samples decoded")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--cot-share", type=float, default=0.0, help="share of samples trained on their CoT (0 = none)")
+    ap.add_argument("--cot", type=Path, default=Path("data/cot.parquet"))
     ap.add_argument("--samples", type=Path, default=Path("data/samples.parquet"))
     ap.add_argument("--crops", type=Path, default=Path("data/crops"))
     ap.add_argument("--work", type=Path, default=Path("runs/vlm_probe"))
     ap.add_argument("--out", type=Path, default=Path("metrics/vlm_probe.json"))
     ap.add_argument("--refine3d", metavar="NAME", help="score the probe run NAME on Refine3D instead of training")
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--cot-cap", type=int, default=200, help="--refine3d with CoT: objects per split at most")
+    ap.add_argument("--model", type=Path, help="--refine3d: score this model folder as the new row NAME")
     args = ap.parse_args()
     runs = json.loads(args.out.read_text())["runs"] if args.out.is_file() else {}
     if args.refine3d:
-        if args.refine3d not in runs:
-            ap.error(f"no probe run {args.refine3d!r} in {args.out}")
-        name, row = args.refine3d, runs[args.refine3d]
-        row["refine3d"] = score_refine3d(row.get("model") or str(args.work / "s2"), args.params)
+        if args.refine3d not in runs and not args.model:
+            ap.error(f"no probe run {args.refine3d!r} in {args.out} (give --model to score another folder)")
+        name, row = args.refine3d, runs.get(args.refine3d) or model_row(args.model)
+        model = row.get("model") or str(args.work / "s2")
+        row["refine3d"] = score_refine3d(model, args.params)
+        if row.get("cot_share"):  # trained with CoT: the same model refining with its CoT too
+            row["refine3d_cot"] = score_refine3d(model, args.params, "vlm", args.cot_cap)
+            row["refine3d_cot_max_objects"] = args.cot_cap
     else:
         row = run_probe(args)
         size = f"d{args.vision_depth}_w{args.vision_hidden}_s{args.side}"
-        name = f"{args.subset}_{size}_{row['steps']}steps_seed{args.seed}"
+        mix = f"_cot{args.cot_share:g}" if args.cot_share > 0 else ""
+        name = f"{args.subset}_{size}_{row['steps']}steps{mix}_seed{args.seed}"
     runs[name] = row
     atomic_write_json(args.out, {"benchmark": "vlm_probe", "runs": runs}, indent=1)
     print(json.dumps({"benchmark": "vlm_probe", "name": name, **row}))

@@ -89,6 +89,13 @@ def test_the_tiny_model_resolves_to_the_from_scratch_recipe_and_a_checkpoint_to_
     assert forced.stage2.lr == 1e-5 and forced.resolved() == forced
 
 
+def test_a_cot_share_outside_0_1_is_an_error():
+    from refineany3d.config import VLMStage2Config
+
+    with pytest.raises(ValueError, match="cot_share"):
+        VLMStage2Config(cot_share=1.5)
+
+
 def test_an_unknown_vlm_recipe_is_an_error():
     from refineany3d.config import VLMConfig
 

@@ -149,3 +149,11 @@ def test_optional_vlm_spec_is_skipped_when_its_folder_is_missing(kitti, tmp_path
     evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "m", tmp_path / "p", progress=False)
     conf = json.loads((tmp_path / "m" / "refine3d_confusion.json").read_text())
     assert conf["skipped_backends"] == ["vlm-nocot:models/missing"]
+
+
+def test_a_spec_that_decides_as_an_earlier_one_is_skipped_with_the_reason():
+    from refineany3d.experiments.refine3d import make_backends
+
+    built, skipped = make_backends(Refine3DConfig(backends=["always-ok", "random", "always-ok"]))
+    assert [spec for spec, _ in built] == ["always-ok", "random"]
+    assert skipped == ["always-ok (decides as always-ok, scored above)"]  # one table row per decider name

@@ -607,9 +607,14 @@ class VLMStage2Config:
     """Ablation "No freeze vision": the vision tower (patch embed, blocks, mergers) trains too."""
     max_steps: int = 0
     """Stop after this many optimiser steps (0 = the epochs decide)."""
+    cot_share: float = 1.0
+    """With use_cot: the share of training samples answered with their CoT (a fixed draw per sample); the
+    others answer with the bare Action line, the no-CoT answer. 1 = every sample (the paper)."""
 
     def __post_init__(self) -> None:
         check_stage(self, "vlm.stage2")
+        if not 0.0 <= self.cot_share <= 1.0:
+            raise ValueError(f"vlm.stage2.cot_share must be in [0, 1], got {self.cot_share}")
 
 
 def scratch_stage1() -> VLMStage1Config:
@@ -617,7 +622,7 @@ def scratch_stage1() -> VLMStage1Config:
 
 
 def scratch_stage2() -> VLMStage2Config:
-    return VLMStage2Config(lr=3e-4, warmup=0.05, epochs=2.0, grad_clip=1.0, unfreeze_vision=True)
+    return VLMStage2Config(lr=3e-4, warmup=0.05, epochs=2.0, grad_clip=1.0, unfreeze_vision=True, cot_share=0.0)
 
 
 @dataclass
@@ -742,6 +747,11 @@ class VLMConfig:
                 "vlm.max_cot_tokens, checkpoint_every, eval_max_samples, cpu_threads and data_workers " "must be >= 0"
             )
 
+    def trains_cot(self) -> bool:
+        """Whether Stage 2 of the resolved recipe shows the model any CoT (use_cot and cot_share > 0)."""
+        r = self.resolved()
+        return r.use_cot and r.stage2.cot_share > 0
+
     def recipe_name(self) -> str:
         """The recipe this config trains with: "paper" or "from_scratch" (auto resolved by `model`)."""
         if self.recipe == "auto":
@@ -773,8 +783,11 @@ ABLATION_ROWS = (
     "init_anchor",
     "no_stage1",
     "no_cot",
+    "with_cot",
     "vision_frozen",
 )
+TINY_ABLATION_ROWS = tuple(r for r in ABLATION_ROWS if r != "no_cot")
+"""The rows for the tiny from-scratch recipe, which trains without the CoT: its CoT row is `with_cot`."""
 
 
 @dataclass
@@ -783,15 +796,17 @@ class VLMAblationConfig:
     refineany3d.experiments.vlm_ablation): each row changes one choice of the `vlm` recipe and trains
     on this fixed budget, once per seed."""
 
-    rows: list[str] = field(default_factory=lambda: list(ABLATION_ROWS))
+    rows: list[str] = field(default_factory=lambda: list(TINY_ABLATION_ROWS))
     """Rows to train, of ABLATION_ROWS (default, plain_text, joint_tokens, init_random, init_anchor,
-    no_stage1, no_cot, vision_frozen)."""
+    no_stage1, no_cot, with_cot, vision_frozen). no_cot removes the CoT from a recipe that trains on it
+    (the paper's); with_cot adds it (cot_share 1) to one that does not (the tiny from-scratch recipe)."""
     seeds: list[int] = field(default_factory=lambda: [0, 1])
     """One training per seed and row (model init, token init, data order)."""
     stage1_steps: int = 20
     """Stage 1 optimiser steps of every row (0 = the recipe's epochs)."""
-    stage2_steps: int = 120
-    """Stage 2 optimiser steps of every row: the fixed budget (batch vlm.batch_size)."""
+    stage2_steps: int = 1500
+    """Stage 2 optimiser steps of every row: the fixed budget (batch vlm.batch_size). Above the tiny
+    model's learning onset on the real task (600 steps stayed at chance; 3,000 reach val DirAcc 64-71)."""
     eval_samples: int = 64
     """Stratified val samples every row is scored on (the same ones; 0 = all)."""
 

@@ -3,14 +3,15 @@ budget is the same for every row, and the orderings are judged per seed."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import pytest
 
-from refineany3d.config import ABLATION_ROWS, VLMAblationConfig, VLMConfig
+from refineany3d.config import ABLATION_ROWS, VLMAblationConfig, VLMConfig, VLMRecipeConfig
 from refineany3d.experiments.vlm_ablation import check_orderings, row_config, run_ablation
 
 BUDGET = VLMAblationConfig(seeds=[0], stage1_steps=1, stage2_steps=2, eval_samples=4)
+COT_RECIPE = replace(VLMRecipeConfig(), stage2=replace(VLMRecipeConfig().stage2, cot_share=1.0))
 
 
 def flat(cfg: VLMConfig) -> dict:
@@ -26,8 +27,9 @@ def flat(cfg: VLMConfig) -> dict:
 
 @pytest.mark.parametrize("row", [r for r in ABLATION_ROWS if r != "default"])
 def test_each_row_changes_one_choice_of_the_resolved_recipe_on_the_same_budget(row):
-    base = flat(row_config(VLMConfig(), "default", 0, BUDGET))
-    changed = flat(row_config(VLMConfig(), row, 0, BUDGET))
+    model = VLMConfig() if row != "no_cot" else VLMConfig(recipe="from_scratch", from_scratch=COT_RECIPE)
+    base = flat(row_config(model, "default", 0, BUDGET))
+    changed = flat(row_config(model, row, 0, BUDGET))
     diff = {k for k in base if base[k] != changed[k]}
     expected = {
         "plain_text": {"token_scheme"},
@@ -36,11 +38,20 @@ def test_each_row_changes_one_choice_of_the_resolved_recipe_on_the_same_budget(r
         "init_anchor": {"token_init"},
         "no_stage1": {"stage1.skip"},
         "no_cot": {"use_cot", "infer_use_cot"},
+        "with_cot": {"stage2.cot_share"},
         "vision_frozen": {"stage2.unfreeze_vision"},
     }[row]
     assert diff - {k for k in diff if k.startswith("from_scratch.")} == expected
-    again = flat(row_config(VLMConfig(), row, 0, BUDGET).resolved())  # training resolves the recipe again
+    again = flat(row_config(model, row, 0, BUDGET).resolved())  # training resolves the recipe again
     assert again == changed and again["stage2.max_steps"] == 2 and again["recipe"] == "from_scratch"
+
+
+def test_the_cot_rows_are_refused_where_they_would_repeat_default():
+    with pytest.raises(ValueError, match="no_cot"):
+        row_config(VLMConfig(), "no_cot", 0, BUDGET)  # the tiny recipe trains no CoT already
+    with pytest.raises(ValueError, match="with_cot"):
+        row_config(VLMConfig(from_scratch=COT_RECIPE), "with_cot", 0, BUDGET)
+    assert "no_cot" not in VLMAblationConfig().rows and "with_cot" in VLMAblationConfig().rows
 
 
 def test_an_ordering_holds_only_when_every_seed_shows_it():
@@ -65,6 +76,6 @@ def test_two_rows_train_and_score_on_the_same_val_samples(vlm_data, tmp_path):
     rows = rec["rows"]
     assert set(rows) == {"default", "no_stage1"} and rec["recipe"] == "from_scratch"
     assert {r["seeds"]["0"]["n"] for r in rows.values()} == {rec["budget"]["val_samples"]} != {0}
-    assert all(0 <= r["DirAcc"] <= 100 and r["seeds"]["0"]["cot"] for r in rows.values())
+    assert all(0 <= r["DirAcc"] <= 100 and not r["seeds"]["0"]["cot"] for r in rows.values())  # no CoT trained
     assert {r["seeds"]["0"]["steps"] for r in rows.values()} == {1}  # the budget, not the recipe's epochs
     assert rec["orderings"][0]["claim"].startswith("stage 1") and list(tmp_path.iterdir()) == []

@@ -31,6 +31,23 @@ def test_examples_join_samples_and_cot(vlm_data, train_examples):
     assert joint[0].answer.splitlines()[-1].startswith("Action: <act_")
 
 
+def test_cot_share_trains_a_fixed_share_on_the_cot_and_the_rest_on_the_bare_action_line(vlm_data):
+    scheme = get_scheme("factored")
+    full, _ = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True)
+    mixed, counts = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True, "train", 0.5, 3)
+    bare = [e for e in mixed if e.answer == f"Action: {e.action.tokens}"]
+    assert counts["action_only"] == len(bare) and counts["cot_share"] == 0.5 and len(mixed) == len(full)
+    assert 0 < len(bare) < len(mixed)  # 36 samples: both kinds occur
+    cot_answers = {e.sample_id: e.answer for e in full}
+    assert all(e.answer == cot_answers[e.sample_id] for e in mixed if e not in bare)
+    again, _ = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True, "train", 0.5, 3)
+    assert [e.answer for e in again] == [e.answer for e in mixed]  # the draw is fixed by (seed, sample_id)
+    other, _ = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True, "train", 0.5, 4)
+    assert [e.answer for e in other] != [e.answer for e in mixed]
+    none, counts0 = load_examples(vlm_data["samples"], vlm_data["cot"], scheme, True, "train", 0.0)
+    assert counts0["action_only"] == len(none) and all(e.answer == f"Action: {e.action.tokens}" for e in none)
+
+
 def test_missing_cot_rows_are_counted_and_a_wrong_action_line_is_an_error(vlm_data, tmp_path):
     cot = pq.read_table(vlm_data["cot"]).to_pylist()
     pq.write_table(pa.Table.from_pylist(cot[2:]), tmp_path / "cot.parquet")

@@ -54,3 +54,13 @@ def test_the_export_reloads_offline_with_the_auto_classes(refiner_dir):
     assert model.get_input_embeddings().weight.shape[0] > max(t["id"] for t in c["tokens"])
     with safe_open(refiner_dir / "model.safetensors", "pt") as f:
         assert f.get_tensor("lm_head.weight").dtype == torch.float32  # the tiny model exports fp32
+
+
+def test_a_model_that_saw_no_cot_in_stage_2_is_not_served_with_one():
+    from refineany3d.vlm.export import trained_with_cot
+
+    assert trained_with_cot({"use_cot": True, "stage2": {"cot_share": 1.0}})
+    assert trained_with_cot({"use_cot": True, "stage2": {"cot_share": 0.5}})
+    assert not trained_with_cot({"use_cot": True, "stage2": {"cot_share": 0.0}})  # the tiny from-scratch recipe
+    assert not trained_with_cot({"use_cot": False, "stage2": {"cot_share": 1.0}})
+    assert trained_with_cot({"use_cot": True})  # a folder from before cot_share: every sample had its CoT

@@ -439,15 +439,22 @@ def cli_refine3d(args) -> str:
 
 
 def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
-    """(spec, decider) of cfg.backends; an optional spec whose model is missing is skipped (returned)."""
+    """(spec, decider) of cfg.backends; skipped (returned, with the reason): an optional spec whose model
+    is missing, and a spec that decides exactly as an earlier one (its decider's name repeats: e.g.
+    `vlm:FOLDER` of a model trained without the CoT, which is served without one)."""
     from ..refine.backends import make_decider, spec_model_path
 
-    deciders, skipped = [], []
+    deciders, skipped, names = [], [], {}
     for spec in cfg.backends:
         if spec in optional and not spec_model_path(spec).exists():
             skipped.append(spec)
             continue
-        deciders.append((spec, make_decider(spec, threads=cfg.threads, seed=cfg.seed)))
+        dec = make_decider(spec, threads=cfg.threads, seed=cfg.seed)
+        if dec.name in names:
+            skipped.append(f"{spec} (decides as {names[dec.name]}, scored above)")
+            continue
+        names[dec.name] = spec
+        deciders.append((spec, dec))
     return deciders, skipped
 
 

@@ -7,17 +7,21 @@ one fixed budget (params vlm_ablation: steps, seeds), then scores DirAcc / FullA
 stratified VAL samples through the inference path (constrained decoding; with the CoT where the
 row trains on it). Rows:
 
-    default        factored tokens, semantic init, stage 1, CoT, the recipe's vision setting
+    default        factored tokens, semantic init, stage 1, the recipe's CoT and vision settings
     plain_text     actions as plain text (no new tokens)        paper: 75.6 / 55.4
     joint_tokens   one token per action (7)                     paper: 86.8 / 72.5
     init_random    token rows initialised at random             paper: 86.8 / 73.2
     init_anchor    every token row copies "depth"               paper: 87.6 / 74.4
     no_stage1      stage 1 skipped (rows keep their init)       paper: not reported
     no_cot         trained and decoded without the CoT          paper: 84.5 / 70.2
+    with_cot       trained (cot_share 1) and decoded with the   paper's default (89.2 / 76.7)
+                   CoT (the from-scratch default trains none)
     vision_frozen  stage 2 keeps the vision tower frozen        paper's default (89.2 / 76.7;
                    (the from-scratch default trains it)         "no freeze vision" 82.7 / 69.6)
 
 The paper's default (factored, semantic, stage 1, CoT, vision frozen) scores 89.2 / 76.7. The
+tiny from-scratch recipe trains without the CoT (with it, it stays at chance: docs/scaling.md), so
+its CoT row is `with_cot`, and `no_cot` is refused there (it would repeat `default`). The
 tiny model starts from random weights, so its vision tower has no pretraining to protect: the
 orderings that rest on pretraining need not carry over, and the result says which do. An
 ordering counts for the tiny model only when every seed shows it.
@@ -42,6 +46,7 @@ PAPER = {  # (DirAcc, FullAcc) of the paper's Table "Ablation studies ..." (8B, 
     "init_anchor": (87.6, 74.4),
     "no_stage1": None,
     "no_cot": (84.5, 70.2),
+    "with_cot": (89.2, 76.7),
     "vision_frozen": (89.2, 76.7),
     "vision_trained": (82.7, 69.6),
 }
@@ -51,6 +56,7 @@ ORDERINGS = [  # (claim, better row, worse row, metric): the paper's, each check
     ("semantic init beats anchor init (FullAcc)", "default", "init_anchor", "full_acc"),
     ("anchor init beats random init (FullAcc)", "init_anchor", "init_random", "full_acc"),
     ("training on the CoT beats no CoT (DirAcc)", "default", "no_cot", "dir_acc"),
+    ("training on the CoT beats no CoT (DirAcc)", "with_cot", "default", "dir_acc"),
     ("a frozen vision tower beats a trained one (DirAcc)", "vision_frozen", "default", "dir_acc"),
     ("stage 1 helps (DirAcc; the paper argues it, reports no number)", "default", "no_stage1", "dir_acc"),
 ]
@@ -70,11 +76,22 @@ def row_config(base: VLMConfig, row: str, seed: int, budget: VLMAblationConfig) 
         "init_anchor": {"token_init": "anchor"},
         "no_stage1": {},
         "no_cot": {"use_cot": False, "infer_use_cot": False},
+        "with_cot": {"use_cot": True, "infer_use_cot": True},
         "vision_frozen": {},
     }[row]
+    check_cot_row(cfg, row)
     s1 = replace(s1, skip=True) if row == "no_stage1" else s1
     s2 = replace(s2, unfreeze_vision=False) if row == "vision_frozen" else s2
+    s2 = replace(s2, cot_share=1.0) if row == "with_cot" else s2
     return replace(cfg, **change).with_stages(s1, s2)
+
+
+def check_cot_row(cfg: VLMConfig, row: str) -> None:
+    """no_cot needs a recipe that trains on the CoT, with_cot one that does not: else the row is `default`."""
+    if row == "no_cot" and not cfg.trains_cot():
+        raise ValueError("vlm_ablation row no_cot: the recipe already trains without the CoT (use with_cot)")
+    if row == "with_cot" and cfg.trains_cot():
+        raise ValueError("vlm_ablation row with_cot: the recipe already trains on the CoT (use no_cot)")
 
 
 def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: list[str]) -> dict:
@@ -86,7 +103,9 @@ def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: li
     from ..vlm.train import train_vlm_stage
 
     scheme = get_scheme(cfg.token_scheme)
-    train, counts = load_examples(samples, cot if cfg.use_cot else None, scheme, cfg.use_cot, split="train")
+    train, counts = load_examples(
+        samples, cot if cfg.use_cot else None, scheme, cfg.use_cot, "train", cfg.stage2.cot_share, cfg.seed
+    )
     t0 = time.perf_counter()
     corpus = [e.answer for e in train]
     train_vlm_stage(1, cfg, train, counts, crops, work / "s1", corpus=corpus)
@@ -96,8 +115,9 @@ def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: li
     keep = set(val_ids)
     val = [e for e in val if e.sample_id in keep]
     rt = VLMRuntime.load(work / "s2", device="auto", dtype=cfg.dtype, attn=cfg.attn_implementation)
-    res = evaluate_runtime(rt, val, crops, modes=(cfg.infer_use_cot,), batch_size=cfg.decode_batch_size)
-    row = res["with_cot" if cfg.infer_use_cot else "without_cot"]
+    infer_cot = cfg.infer_use_cot and cfg.trains_cot()  # a model that saw no CoT is decoded without one
+    res = evaluate_runtime(rt, val, crops, modes=(infer_cot,), batch_size=cfg.decode_batch_size)
+    row = res["with_cot" if infer_cot else "without_cot"]
     return {
         "DirAcc": round(100 * row["dir_acc"], 2),
         "FullAcc": round(100 * row["full_acc"], 2),
@@ -105,7 +125,7 @@ def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: li
         "steps": s2.get("steps"),
         "loss_last": (s2.get("losses") or [None])[-1],
         "train_s": round(train_s, 1),
-        "cot": bool(cfg.infer_use_cot),
+        "cot": bool(infer_cot),
     }
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .html import ranked_closed_set
+from .vlm import trained_cot_share
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
@@ -223,16 +224,28 @@ def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
     """The tiny VLM's recipe, val accuracy with the CoT and its quality; the ablation's orderings."""
     if s2 is None:
         return ["* Tiny VLM: metrics/vlm_stage2.json is missing."]
-    ev = (s2.get("eval") or {}).get("with_cot") or {}
-    q = ev.get("cot_quality") or {}
     recipe = s2.get("recipe") or "unrecorded"
     head = f"* Tiny VLM ({recipe} recipe, {s2.get('steps')} stage-2 steps, `metrics/vlm_stage2.json`)"
+    if trained_cot_share(s2) <= 0:
+        ev = (s2.get("eval") or {}).get("without_cot") or {}
+        return [
+            f"{head}, trained on the bare Action line (no CoT): val DirAcc / FullAcc "
+            f"{pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} (n {ev.get('n')})."
+        ] + ablation_lines(ab)
+    ev = (s2.get("eval") or {}).get("with_cot") or {}
+    q = ev.get("cot_quality") or {}
     out = [
         f"{head}: val DirAcc / FullAcc with CoT {pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} "
         f"(n {ev.get('n')}); its CoT: {pct(q.get('distinct_sentence_share'))} % distinct sentences, "
         f"{pct(q.get('repetitive_share'))} % looping, {pct(q.get('validator_pass_rate'))} % pass the validator, "
         f"{pct(q.get('agreement_rate'))} % agree with the Action."
     ]
+    return out + ablation_lines(ab)
+
+
+def ablation_lines(ab: dict | None) -> list[str]:
+    """The ablation's row range and the paper's orderings that hold on every seed."""
+    out = []
     if ab:
         held = [o["claim"] for o in ab["orderings"] if o["holds_every_seed"]]
         dirs = [r["DirAcc"] for r in ab["rows"].values()]
@@ -254,12 +267,21 @@ def probe_lines(pr: dict | None) -> list[str]:
         cells = [f"{split} {v['DirAcc']} / {v['FullAcc']}" for split, v in (r.get("refine3d") or {}).items()]
         return f" (Refine3D DirAcc / FullAcc: {', '.join(cells)})" if cells else ""
 
-    cells = [
-        f"{r['subset']} (chance {r['chance_pct']}), vision {r['vision_depth']} x {r['vision_hidden']}, "
-        f"{r['side']} px, {r['steps']} steps, seed {r.get('seed', 0)}: {r['dir_acc']}{refine3d(r)}"
-        for r in pr["runs"].values()
-    ]
-    return ["* Tiny VLM probes, no CoT (`benchmarks/vlm_probe.py`, val DirAcc %): " + "; ".join(cells) + "."]
+    def cell(name: str, r: dict) -> str:
+        if "subset" not in r:  # a model folder trained elsewhere, scored on Refine3D only
+            return f"{name} ({r['model']}, {r.get('steps')} steps, seed {r.get('seed')}){refine3d(r)}"
+        mix = ""
+        if r.get("cot_share"):
+            w = r.get("with_cot") or {}
+            mix = f", CoT on {100 * r['cot_share']:.0f} % of the samples (decoded with it: {w.get('dir_acc')})"
+        return (
+            f"{r['subset']} (chance {r['chance_pct']}), vision {r['vision_depth']} x {r['vision_hidden']}, "
+            f"{r['side']} px, {r['steps']} steps{mix}, seed {r.get('seed', 0)}: {r['dir_acc']}{refine3d(r)}"
+        )
+
+    cells = [cell(name, r) for name, r in pr["runs"].items()]
+    head = "* Tiny VLM probes (`benchmarks/vlm_probe.py`, val DirAcc %, decoded without the CoT): "
+    return [head + "; ".join(cells) + "."]
 
 
 def real_training_lines(rt: dict | None) -> list[str]:

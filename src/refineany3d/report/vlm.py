@@ -18,6 +18,22 @@ def pct(x) -> str:
     return "–" if x is None else f"{100 * x:.1f}"
 
 
+def trained_cot_share(s2: dict) -> float:
+    """The share of Stage 2's examples that carried a CoT (1 for metrics from before the bare-answer count)."""
+    data = s2.get("data") or {}
+    n = data.get("examples") or data.get("used") or 0
+    return 1.0 - data.get("action_only", 0) / n if n else 1.0
+
+
+def answer_form(s2: dict) -> str:
+    share = trained_cot_share(s2)
+    if share <= 0:
+        return "the bare Action line on every sample (no CoT: vlm.stage2.cot_share 0 of the recipe)"
+    if share < 1:
+        return f"the CoT + Action line on {100 * share:.0f} % of the samples, the bare Action line on the rest"
+    return "the CoT + Action line on every sample"
+
+
 def training_table(s2: dict) -> str:
     ev = s2.get("eval") or {}
     rows = []
@@ -77,14 +93,16 @@ def vlm_section(s2: dict | None, ab: dict | None) -> str:
     recipe = s2.get("recipe") or "not recorded in this metrics file (see the run folder's run.json)"
     head = (
         f"<p>{esc(s2.get('label', ''))}. Recipe: <b>{esc(recipe)}</b> (vlm.recipe; the tiny model's "
-        "from-scratch recipe trains the vision tower at lr 3e-4 on 128 px crops, docs/scaling.md). Stage 2: "
+        "from-scratch recipe trains the vision tower at lr 3e-4 on 128 px crops, docs/scaling.md). Stage 2 "
+        f"trains {esc(answer_form(s2))}: "
         f"{esc(s2.get('steps'))} steps, {num(round(s2.get('samples_per_s') or 0.0, 1))} samples/s, loss "
         f"{num(round(s2.get('loss_first') or 0.0, 3))} → {num(round(s2.get('loss_last') or 0.0, 3))}. "
         "Val accuracy through the inference path, and whether the generated CoT is reasoning: the share "
         "of distinct sentences, of answers looping a 4-gram, of answers passing the CoT stage's validator "
-        "rules, and of answers whose CoT states the Action line's direction.</p>"
+        "rules, and of answers whose CoT states the Action line's direction (a model trained without the CoT "
+        "is decoded with one too, to show what it then writes).</p>"
     )
     return head + training_table(s2) + (ablation_table(ab) if ab else missing("metrics/vlm_ablation.json"))
 
 
-__all__ = ["vlm_section"]
+__all__ = ["answer_form", "trained_cot_share", "vlm_section"]

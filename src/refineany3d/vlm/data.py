@@ -16,6 +16,7 @@ is a DataError naming the sample.
 
 from __future__ import annotations
 
+import zlib
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -81,19 +82,26 @@ def load_examples(
     scheme: TokenScheme,
     use_cot: bool,
     split: str | None = "train",
+    cot_share: float = 1.0,
+    seed: int = 0,
 ) -> tuple[list[VLMExample], dict]:
-    """The split's examples and the counts {samples, examples, without_cot}; sorted by sample_id."""
+    """The split's examples and the counts {samples, examples, without_cot[, cot_share, action_only]}, sorted
+    by sample_id; action_only = the examples answered with the bare Action line.
+
+    With use_cot, `cot_share` < 1 trains only that share of the samples on their CoT (a fixed draw per
+    (seed, sample_id), `takes_cot`); the others answer with the bare Action line, the no-CoT answer."""
     rows = [r for r in read_table(samples_path, SAMPLE_COLUMNS) if split is None or r["split"] == split]
     cots = {}
     if use_cot:
         if cot_path is None:
             raise ValueError("use_cot needs cot.parquet")
         cots = {c["sample_id"]: c for c in read_table(cot_path, ("sample_id", "cot_text", "action_line"))}
-    examples, without = [], 0
+    examples, without, bare = [], 0, 0
     for row in sorted(rows, key=lambda r: r["sample_id"]):
         action = row_action(row, str(samples_path))
-        if not use_cot:
+        if not use_cot or not takes_cot(row["sample_id"], cot_share, seed):
             examples.append(VLMExample(row["sample_id"], row, action, scheme.action_line(action)))
+            bare += 1
             continue
         cot = cots.get(row["sample_id"])
         if cot is None:
@@ -108,7 +116,20 @@ def load_examples(
         answer = cot["cot_text"].strip() + "\n" + scheme.action_line(action)
         examples.append(VLMExample(row["sample_id"], row, action, answer))
     counts = {"split": split, "samples": len(rows), "examples": len(examples), "without_cot": without}
+    if use_cot and cot_share < 1.0:
+        counts["cot_share"] = cot_share
+    if bare:
+        counts["action_only"] = bare  # examples answered with the bare Action line
     return examples, counts
+
+
+def takes_cot(sample_id: str, cot_share: float, seed: int) -> bool:
+    """Whether this sample trains on its CoT: a uniform draw in [0, 1) fixed by (seed, sample_id) is below
+    cot_share, so the same samples keep their CoT in every epoch, process and run."""
+    if cot_share >= 1.0:
+        return True
+    draw = zlib.crc32(f"{seed}:{sample_id}".encode()) / 2**32
+    return draw < cot_share
 
 
 def stratified_subsample(examples: Sequence[VLMExample], fraction: float, seed: int) -> list[VLMExample]:

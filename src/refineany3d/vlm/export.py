@@ -83,11 +83,18 @@ def action_contract(
         "no_cot_prefill": NO_COT_PREFILL,
         "image_side": side,
         "max_pixels": max_pixels,
-        "trained_with_cot": bool(params.get("use_cot", True)),
+        "trained_with_cot": trained_with_cot(params),
         "max_cot_tokens": int(max_cot_tokens),
         "label": label,
         "tiny_model": bool(label),
     }
+
+
+def trained_with_cot(params: dict) -> bool:
+    """Whether Stage 2 showed the model any CoT: use_cot and a Stage 2 cot_share above 0 (the tiny
+    from-scratch recipe trains the bare Action line only)."""
+    share = float((params.get("stage2") or {}).get("cot_share", 1.0))
+    return bool(params.get("use_cot", True)) and share > 0
 
 
 def export_refiner(
@@ -116,7 +123,7 @@ def export_refiner(
     set_generation_ids(model, processor.tokenizer)
     model.generation_config.max_new_tokens = int(max_cot_tokens) + 3
     contract = action_contract(scheme, processor.tokenizer, t_max, side, max_pixels, run, max_cot_tokens)
-    contract["infer_use_cot"] = bool(infer_use_cot)
+    contract["infer_use_cot"] = bool(infer_use_cot) and contract["trained_with_cot"]  # never a CoT it never saw
     work = out.with_name(out.name + ".partial")
     shutil.rmtree(work, ignore_errors=True)
     model.to(save_dtype).save_pretrained(work, safe_serialization=True)

@@ -42,7 +42,10 @@ def run_train_stage(
 
     set_threads(cfg)
     scheme = get_scheme(cfg.token_scheme)
-    examples, counts = load_examples(samples, cot if cfg.use_cot else None, scheme, cfg.use_cot, split="train")
+    share = cfg.resolved().stage2.cot_share if stage == 2 else 1.0  # the recipe's Stage 2 mix
+    examples, counts = load_examples(
+        samples, cot if cfg.use_cot else None, scheme, cfg.use_cot, split="train", cot_share=share, seed=cfg.seed
+    )
     corpus = [e.answer for e in examples] if stage == 1 else ()
     info = train_vlm_stage(
         stage, cfg, examples, counts, crops, out, init_dir=init, corpus=corpus, keep_state=keep_state
