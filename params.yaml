@@ -302,7 +302,7 @@ vlm_ablation:
   rows: [default, plain_text, joint_tokens, init_random, init_anchor, no_stage1, with_cot, vision_frozen]   # no_cot for a recipe that trains on the CoT
   seeds: [0, 1]
   stage1_steps: 20
-  stage2_steps: 1500               # x batch 8 = 12,000 samples per row: above the onset (600 steps stayed at chance)
+  stage2_steps: 1200               # x batch 8 = 9,600 samples per row: above the onset (600 steps stayed at chance)
   eval_samples: 64                 # the same stratified val samples for every row
 
 flows:

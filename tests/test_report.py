@@ -241,6 +241,33 @@ def test_the_vlm_section_shows_the_recipe_the_cot_quality_and_the_ablation_besid
     assert "+5.0, -1.0" in vlm and "on the mean only" in vlm  # an ordering one seed contradicts
 
 
+def test_a_vlm_trained_on_the_bare_action_line_is_reported_as_such_with_its_cot_rows_quality(tmp_path):
+    from refineany3d.experiments.vlm_ablation import check_orderings, summarise
+    from refineany3d.report.readme import vlm_lines
+
+    m, p = tmp_path / "metrics", tmp_path / "plots"
+    m.mkdir()
+    ev = {"without_cot": {"dir_acc": 0.75, "full_acc": 0.5, "ms_per_object": 7.0, "n": 8}}
+    data = {"examples": 16, "used": 16, "cot_share": 0.0, "action_only": 16}
+    s2 = {"label": "tiny", "recipe": "from_scratch", "steps": 10, "samples_per_s": 20.0, "eval": ev, "data": data}
+    q = {"distinct_sentence_share": 0.5, "repetitive_share": 0.0, "validator_pass_rate": 0.25, "agreement_rate": 1.0}
+    runs = {
+        "default": {0: {"DirAcc": 70.0, "FullAcc": 40.0}},
+        "with_cot": {0: {"DirAcc": 34.0, "FullAcc": 30.0, "cot_quality": q}},
+    }
+    budget = {"stage1_steps": 1, "stage2_steps": 2, "batch_size": 8, "seeds": [0], "val_samples": 8}
+    ab = {"recipe": "from_scratch", "budget": budget, "rows": summarise(runs), "orderings": check_orderings(runs)}
+    (m / "vlm_stage2.json").write_text(json.dumps(s2))
+    (m / "vlm_ablation.json").write_text(json.dumps(ab))
+    vlm = build_report(m, p, tmp_path / "index.html", "t").read_text()
+    vlm = vlm[vlm.index('<section id="vlm">') :]
+    assert "the bare Action line on every sample" in vlm
+    assert "row <b>with_cot</b> (mean over 1 seeds): distinct sentences 50.0 %" in vlm and "validator pass 25.0" in vlm
+    line = vlm_lines(s2, ab)[0]
+    assert "trained on the bare Action line (no CoT): val DirAcc / FullAcc 75.0 / 50.0 (n 8)" in line
+    assert check_orderings(runs)[0]["better"] == "with_cot" and not check_orderings(runs)[0]["holds_every_seed"]
+
+
 def test_the_real_training_section_shows_both_twins_and_the_per_seed_verdict(tmp_path):
     from refineany3d.experiments.real_training import summarize, verdict
 

@@ -804,9 +804,10 @@ class VLMAblationConfig:
     """One training per seed and row (model init, token init, data order)."""
     stage1_steps: int = 20
     """Stage 1 optimiser steps of every row (0 = the recipe's epochs)."""
-    stage2_steps: int = 1500
+    stage2_steps: int = 1200
     """Stage 2 optimiser steps of every row: the fixed budget (batch vlm.batch_size). Above the tiny
-    model's learning onset on the real task (600 steps stayed at chance; 3,000 reach val DirAcc 64-71)."""
+    model's learning onset on the real task (600 steps stayed at chance; 3,000 reach val DirAcc 64-71),
+    and 16 rows x seeds fit in about an hour on 2 cores."""
     eval_samples: int = 64
     """Stratified val samples every row is scored on (the same ones; 0 = all)."""
 

@@ -70,12 +70,16 @@ def test_unknown_rows_are_an_error():
 
 
 def test_two_rows_train_and_score_on_the_same_val_samples(vlm_data, tmp_path):
-    budget = VLMAblationConfig(rows=["default", "no_stage1"], seeds=[0], stage1_steps=1, stage2_steps=1)
+    budget = VLMAblationConfig(rows=["default", "no_stage1", "with_cot"], seeds=[0], stage1_steps=1, stage2_steps=1)
     cfg = VLMConfig(batch_size=4, max_cot_tokens=8, decode_batch_size=8)
     rec = run_ablation(cfg, budget, vlm_data["samples"], vlm_data["cot"], vlm_data["crops"], tmp_path)
     rows = rec["rows"]
-    assert set(rows) == {"default", "no_stage1"} and rec["recipe"] == "from_scratch"
+    assert set(rows) == {"default", "no_stage1", "with_cot"} and rec["recipe"] == "from_scratch"
     assert {r["seeds"]["0"]["n"] for r in rows.values()} == {rec["budget"]["val_samples"]} != {0}
-    assert all(0 <= r["DirAcc"] <= 100 and not r["seeds"]["0"]["cot"] for r in rows.values())  # no CoT trained
+    assert all(0 <= r["DirAcc"] <= 100 for r in rows.values())
+    assert [r["seeds"]["0"]["cot"] for r in rows.values()] == [False, False, True]  # decoded as trained
+    assert "cot_quality" in rows["with_cot"]["seeds"]["0"] and "cot_quality" not in rows["default"]["seeds"]["0"]
     assert {r["seeds"]["0"]["steps"] for r in rows.values()} == {1}  # the budget, not the recipe's epochs
-    assert rec["orderings"][0]["claim"].startswith("stage 1") and list(tmp_path.iterdir()) == []
+    claims = [o["claim"] for o in rec["orderings"]]
+    assert claims[0].startswith("training on the CoT") and claims[1].startswith("stage 1")
+    assert rec["orderings"][0]["better"] == "with_cot" and list(tmp_path.iterdir()) == []

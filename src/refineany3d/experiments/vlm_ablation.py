@@ -126,6 +126,7 @@ def train_and_score(cfg: VLMConfig, samples, cot, crops, work: Path, val_ids: li
         "loss_last": (s2.get("losses") or [None])[-1],
         "train_s": round(train_s, 1),
         "cot": bool(infer_cot),
+        **({"cot_quality": row["cot_quality"]} if "cot_quality" in row else {}),  # is its CoT reasoning
     }
 
 

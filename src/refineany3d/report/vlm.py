@@ -82,9 +82,21 @@ def ablation_table(ab: dict) -> str:
         + esc(ab.get("label", ""))
         + "</p>"
         + table(["row", "DirAcc", "FullAcc", "DirAcc per seed", "paper (DirAcc / FullAcc)"], rows)
+        + cot_quality_lines(ab)
         + "<p>The paper's orderings, checked at tiny scale (difference per seed; an ordering holds only where "
         "every seed shows it):</p>" + table(["ordering", "difference per seed", "holds at tiny scale"], order)
     )
+
+
+def cot_quality_lines(ab: dict) -> str:
+    """The CoT quality of every row decoded with its CoT, mean over its seeds (the ablation's `with_cot`)."""
+    out = []
+    for name, r in ab["rows"].items():
+        qs = [s["cot_quality"] for s in r["seeds"].values() if s.get("cot_quality")]
+        if qs:
+            cells = ", ".join(f"{lbl} {pct(sum(q[k] for q in qs) / len(qs))} %" for k, lbl in QUALITY)
+            out.append(f"<p>The CoT of row <b>{esc(name)}</b> (mean over {len(qs)} seeds): {esc(cells)}.</p>")
+    return "".join(out)
 
 
 def vlm_section(s2: dict | None, ab: dict | None) -> str:
