@@ -649,6 +649,11 @@ class VLMRecipeConfig:
 VLM_RECIPES = ("auto", "paper", "from_scratch")
 
 
+def cot_trained(use_cot: bool, cot_share: float) -> bool:
+    """The one rule for whether Stage 2 showed the model any CoT (config, export and reports use it)."""
+    return bool(use_cot) and cot_share > 0
+
+
 def check_stage(cfg: Any, where: str) -> None:
     if not cfg.lr > 0 or not 0 <= cfg.warmup < 1 or not cfg.epochs > 0 or not 0 < cfg.subsample <= 1:
         raise ValueError(f"{where}: need lr > 0, 0 <= warmup < 1, epochs > 0, 0 < subsample <= 1")
@@ -750,7 +755,7 @@ class VLMConfig:
     def trains_cot(self) -> bool:
         """Whether Stage 2 of the resolved recipe shows the model any CoT (use_cot and cot_share > 0)."""
         r = self.resolved()
-        return r.use_cot and r.stage2.cot_share > 0
+        return cot_trained(r.use_cot, r.stage2.cot_share)
 
     def recipe_name(self) -> str:
         """The recipe this config trains with: "paper" or "from_scratch" (auto resolved by `model`)."""

@@ -93,8 +93,9 @@ def action_contract(
 def trained_with_cot(params: dict) -> bool:
     """Whether Stage 2 showed the model any CoT: use_cot and a Stage 2 cot_share above 0 (the tiny
     from-scratch recipe trains the bare Action line only)."""
-    share = float((params.get("stage2") or {}).get("cot_share", 1.0))
-    return bool(params.get("use_cot", True)) and share > 0
+    from ..config import cot_trained
+
+    return cot_trained(params.get("use_cot", True), float((params.get("stage2") or {}).get("cot_share", 1.0)))
 
 
 def export_refiner(
