@@ -119,24 +119,20 @@ def run_probe(args) -> dict:
         "seconds": round(time.perf_counter() - t0, 1),
     }
     if cot is not None:
-        row.update(cot_share=args.cot_share, with_cot=score_with_cot(rt, images, val))
+        row.update(cot_share=args.cot_share, with_cot=score_with_cot(rt, val, args.crops))
     return row
 
 
-def score_with_cot(rt, images, val) -> dict:
-    """The same val samples decoded WITH the CoT: direction / full accuracy (%) and the CoT's quality."""
-    from refineany3d.vlm.cot_quality import cot_quality
+def score_with_cot(rt, val, crops) -> dict:
+    """The same val samples decoded WITH the CoT (`vlm.evaluate.evaluate_runtime`, in %) and its quality."""
+    from refineany3d.vlm.evaluate import evaluate_runtime
 
-    res = rt.decode(images, use_cot=True, max_cot_tokens=160)
-    dirs = [int(r.action.direction) == int(e.action.direction) for r, e in zip(res, val)]
-    full = [r.action == e.action for r, e in zip(res, val)]
+    w = evaluate_runtime(rt, val, crops, modes=(True,), max_cot_tokens=160)["with_cot"]
     return {
-        "dir_acc": round(100 * float(np.mean(dirs)), 2),
-        "full_acc": round(100 * float(np.mean(full)), 2),
-        "pred_counts": {str(k): v for k, v in sorted(Counter(int(r.action.direction) for r in res).items())},
-        "cot_quality": cot_quality(
-            [r.text for r in res], [r.action for r in res], [str(e.row.get("category_name", "")) for e in val]
-        ),
+        "dir_acc": round(100 * w["dir_acc"], 2),
+        "full_acc": round(100 * w["full_acc"], 2),
+        "valid_rate": round(w["valid_rate"], 4),
+        "cot_quality": w["cot_quality"],
     }
 
 
