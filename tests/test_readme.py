@@ -108,3 +108,23 @@ def test_the_probe_line_shows_each_configurations_accuracy_beside_chance():
     assert "large (chance 53.0), vision 4 x 128, 128 px, 1500 steps, seed 0: 90.0;" in line
     assert "seed 0: 70.0 (Refine3D DirAcc / FullAcc: standard 71.0 / 50.0)" in line
     assert probe_lines(None) == [] and probe_lines({"runs": {}}) == []
+
+
+def test_the_refine3d_lines_say_a_cap_and_a_skipped_spec():
+    from refineany3d.report.readme import refine3d_lines
+
+    row = lambda n: {"DirAcc": 80.0, "FullAcc": 50.0, "DepthErr": 0.2, "n": n}  # noqa: E731
+    r = {"cnn": {"standard": row(4499)}, "vlm": {"standard": row(432), "kitti_real": row(270)}}
+    conf = {
+        "backends": {"vlm": {"standard": {"max_objects": 48}, "kitti_real": {"max_objects": 48}}},
+        "skipped_backends": ["vlm:models/refiner (decides as vlm-nocot:models/refiner, scored above)", "m.onnx"],
+    }
+    lines = refine3d_lines(r, conf)
+    assert lines[1] == "  cnn: standard 80.0 / 50.0 / 0.2."
+    assert lines[2].endswith("(at most 48 objects a split: n 432 / 270).")
+    assert lines[3] == (
+        "  Not scored: vlm:models/refiner (decides as vlm-nocot:models/refiner, scored above); "
+        "m.onnx (optional, absent)."
+    )
+    bare = refine3d_lines(r)  # without the confusion file: no cap, no skip line
+    assert len(bare) == 3 and bare[2] == "  vlm: standard 80.0 / 50.0 / 0.2; kitti_real 80.0 / 50.0 / 0.2."

@@ -141,19 +141,26 @@ def information_lines(info: dict | None) -> list[str]:
     return [head + "; ".join(parts) + "."]
 
 
-def refine3d_lines(r: dict | None) -> list[str]:
+def refine3d_lines(r: dict | None, conf: dict | None = None) -> list[str]:
+    """One line per backend; a capped backend says its objects and n, a skipped spec says why
+    (refine3d_confusion.json's `max_objects` and `skipped_backends`)."""
     if r is None:
         return ["* Refine3D: metrics/refine3d.json is missing."]
+    detail = (conf or {}).get("backends", {})
     out = ["* Refine3D (perturbed GT, DirAcc / FullAcc / DepthErr, `metrics/refine3d.json`):"]
     for backend, splits in r.items():
         if not isinstance(splits, dict) or "standard" not in splits:
             continue
-        cells = [
-            f"{s} {v['DirAcc']} / {v['FullAcc']} / {v['DepthErr']}"
-            for s, v in splits.items()
-            if isinstance(v, dict) and "DirAcc" in v
-        ]
-        out.append(f"  {backend}: " + "; ".join(cells) + ".")
+        scored = {s: v for s, v in splits.items() if isinstance(v, dict) and "DirAcc" in v}
+        cells = [f"{s} {v['DirAcc']} / {v['FullAcc']} / {v['DepthErr']}" for s, v in scored.items()]
+        caps = [d.get("max_objects") for d in detail.get(backend, {}).values() if d.get("max_objects")]
+        ns = " / ".join(str(v["n"]) for v in scored.values())
+        cap = f" (at most {max(caps)} objects a split: n {ns})" if caps else ""
+        out.append(f"  {backend}: " + "; ".join(cells) + cap + ".")
+    skipped = (conf or {}).get("skipped_backends") or []
+    if skipped:
+        why = [x if "(" in x else f"{x} (optional, absent)" for x in skipped]
+        out.append("  Not scored: " + "; ".join(why) + ".")
     return out
 
 
@@ -482,7 +489,7 @@ def results_block(metrics: Path) -> str:
         + ceilings_lines(load(metrics, "ceilings.json"))
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
-        + refine3d_lines(load(metrics, "refine3d.json"))
+        + refine3d_lines(load(metrics, "refine3d.json"), load(metrics, "refine3d_confusion.json"))
         + camaware_lines(load(metrics, "camaware.json"))
         + detbox_lines(
             load(metrics, "detbox.json"),
