@@ -790,7 +790,12 @@ stages:
       - ../shared/data/real/kitti_tiny101
     params:
       - experiments
-      - refine3d
+      - refine3d.splits
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.max_objects
+      - refine3d.threads
+      - refine3d.scene_score
       - scene.n_boot
       - scene.seed
       - filter.min_footprint_px
@@ -1203,7 +1208,12 @@ stages:
       - ../shared/data/real/kitti_tiny101
     params:
       - experiments
-      - refine3d
+      - refine3d.splits
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.max_objects
+      - refine3d.threads
+      - refine3d.scene_score
       - scene.n_boot
       - scene.seed
       - filter.min_footprint_px
@@ -2435,6 +2445,9 @@ stages:
       - models/decision_cam.onnx
       - models/decision.int8.onnx
       - models/refiner
+      - models/fusion.json
+      - models/scene_regressor.json
+      - models/gain_head
       - data/omni3d
       - data/kitti
       - ../shared/data/real/kitti_openpcdet_pr653/data/kitti

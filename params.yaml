@@ -205,6 +205,9 @@ refine3d:
     - geometric
     - always-ok
     - random
+    - fusion:models/fusion.json    # the non-visual scene backends (stages calibrate_fusion, train_regressor, train_gain_head),
+    - regressor:models/scene_regressor.json   # scored in scene rounds: every object of an image perturbed at once
+    - gainhead:models/gain_head/seed0.json
     - vlm-nocot:models/refiner     # the VLM path (tiny random-init Qwen3-VL on CPU), Action tokens without the CoT
     - vlm:models/refiner           # the same model generating its CoT before the Action tokens
   optional: [models/decision.int8.onnx, vlm-nocot:models/refiner, vlm:models/refiner]   # skipped (and reported) when absent
@@ -215,6 +218,7 @@ refine3d:
   t_max: 2
   max_objects: 0                   # annotations per split at most (seeded subset); 0 = all
   threads: 2
+  scene_score: 0.5                 # detector score of every perturbed box in scene rounds (Refine3D has no detector)
 
 vlm:
   # The RefineAny3D VLM (stages train_stage1, train_stage2, export_vlm; refineany3d.vlm). "tiny" builds a

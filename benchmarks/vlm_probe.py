@@ -13,6 +13,7 @@ all six moving actions; `all` every sample (the 3-way Refine3D direction task, `
 
     .venv/bin/python benchmarks/vlm_probe.py [--subset large|moving|all] [--steps 1500]
         [--vision-depth 4] [--vision-hidden 128] [--side 128] [--val 200] [--seed 0] [--cot-share 0.5]
+        [--lr 1e-4]
     .venv/bin/python benchmarks/vlm_probe.py --refine3d NAME [--params params.yaml] [--model models/refiner]
 
 `--cot-share S` (> 0) trains that share of the samples on their CoT (data/cot.parquet; the rest answer
@@ -61,7 +62,13 @@ def probe_config(args) -> VLMConfig:
     recipe = replace(
         recipe,
         stage1=replace(recipe.stage1, subsample=1.0, max_steps=1),
-        stage2=replace(recipe.stage2, epochs=100.0, max_steps=args.steps, cot_share=max(args.cot_share, 0.0)),
+        stage2=replace(
+            recipe.stage2,
+            epochs=100.0,
+            max_steps=args.steps,
+            cot_share=max(args.cot_share, 0.0),
+            lr=args.lr or recipe.stage2.lr,
+        ),
     )
     tiny = replace(
         TinyVLMConfig(),
@@ -108,6 +115,7 @@ def run_probe(args) -> dict:
         "vision_hidden": args.vision_hidden,
         "side": args.side,
         "seed": args.seed,
+        "lr": cfg.from_scratch.stage2.lr,
         "n_train": len(train),
         "n_val": len(val),
         "dir_acc": round(100 * float(np.mean([p == t for p, t in zip(pred, true)])), 2),
@@ -119,15 +127,15 @@ def run_probe(args) -> dict:
         "seconds": round(time.perf_counter() - t0, 1),
     }
     if cot is not None:
-        row.update(cot_share=args.cot_share, with_cot=score_with_cot(rt, val, args.crops))
+        row.update(cot_share=args.cot_share, with_cot=score_with_cot(rt, val, args.crops, images))
     return row
 
 
-def score_with_cot(rt, val, crops) -> dict:
+def score_with_cot(rt, val, crops, images=None) -> dict:
     """The same val samples decoded WITH the CoT (`vlm.evaluate.evaluate_runtime`, in %) and its quality."""
     from refineany3d.vlm.evaluate import evaluate_runtime
 
-    w = evaluate_runtime(rt, val, crops, modes=(True,), max_cot_tokens=160)["with_cot"]
+    w = evaluate_runtime(rt, val, crops, modes=(True,), max_cot_tokens=160, images=images)["with_cot"]
     return {
         "dir_acc": round(100 * w["dir_acc"], 2),
         "full_acc": round(100 * w["full_acc"], 2),
@@ -181,6 +189,7 @@ def main() -> None:
     ap.add_argument("--side", type=int, default=128, help="image side in px (max_pixels = side^2)")
     ap.add_argument("--val", type=int, default=200, help="val samples decoded")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--lr", type=float, default=0.0, help="Stage 2 learning rate (0 = the from-scratch recipe's)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--cot-share", type=float, default=0.0, help="share of samples trained on their CoT (0 = none)")
     ap.add_argument("--cot", type=Path, default=Path("data/cot.parquet"))
@@ -207,7 +216,8 @@ def main() -> None:
         row = run_probe(args)
         size = f"d{args.vision_depth}_w{args.vision_hidden}_s{args.side}"
         mix = f"_cot{args.cot_share:g}" if args.cot_share > 0 else ""
-        name = f"{args.subset}_{size}_{row['steps']}steps{mix}_seed{args.seed}"
+        lr = f"_lr{args.lr:g}" if args.lr else ""
+        name = f"{args.subset}_{size}_{row['steps']}steps{mix}{lr}_seed{args.seed}"
     runs[name] = row
     atomic_write_json(args.out, {"benchmark": "vlm_probe", "runs": runs}, indent=1)
     print(json.dumps({"benchmark": "vlm_probe", "name": name, **row}))

@@ -117,7 +117,10 @@ def test_the_refine3d_lines_say_a_cap_and_a_skipped_spec():
     r = {"cnn": {"standard": row(4499)}, "vlm": {"standard": row(432), "kitti_real": row(270)}}
     conf = {
         "backends": {"vlm": {"standard": {"max_objects": 48}, "kitti_real": {"max_objects": 48}}},
-        "skipped_backends": ["vlm:models/refiner (decides as vlm-nocot:models/refiner, scored above)", "m.onnx"],
+        "skipped_backends": [
+            "vlm:models/refiner (decides as vlm-nocot:models/refiner, scored above)",
+            "m.onnx (optional, absent)",
+        ],
     }
     lines = refine3d_lines(r, conf)
     assert lines[1] == "  cnn: standard 80.0 / 50.0 / 0.2."

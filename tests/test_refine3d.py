@@ -112,7 +112,9 @@ def test_bench_cli_and_evaluate_stage_outputs(kitti, tmp_path):
     assert sum(c["n"] for c in cell["per_class"].values()) == cell["n"]  # every sample in exactly one class row
     assert set(cell["per_class"]) <= {"Car", "Pedestrian", "Cyclist", "other"}
     conf = json.loads((tmp_path / "metrics" / "refine3d_confusion.json").read_text())
-    assert conf["skipped_backends"] == ["models/missing.int8.onnx"] and len(conf["action_labels"]) == 7
+    assert (
+        conf["skipped_backends"] == ["models/missing.int8.onnx (optional, absent)"] and len(conf["action_labels"]) == 7
+    )
     assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == [
         "confusion_always-ok.png",
         "confusion_geometric-fit.png",
@@ -148,7 +150,7 @@ def test_optional_vlm_spec_is_skipped_when_its_folder_is_missing(kitti, tmp_path
     )
     evaluate_refine3d(cfg, FilterConfig(), PerturbConfig(), tmp_path / "m", tmp_path / "p", progress=False)
     conf = json.loads((tmp_path / "m" / "refine3d_confusion.json").read_text())
-    assert conf["skipped_backends"] == ["vlm-nocot:models/missing"]
+    assert conf["skipped_backends"] == ["vlm-nocot:models/missing (optional, absent)"]
 
 
 def test_a_spec_that_decides_as_an_earlier_one_is_skipped_with_the_reason():
@@ -157,3 +159,57 @@ def test_a_spec_that_decides_as_an_earlier_one_is_skipped_with_the_reason():
     built, skipped = make_backends(Refine3DConfig(backends=["always-ok", "random", "always-ok"]))
     assert [spec for spec, _ in built] == ["always-ok", "random"]
     assert skipped == ["always-ok (decides as always-ok, scored above)"]  # one table row per decider name
+
+
+class SceneRecorder:
+    """A non-visual, scene-aware test backend: records what each prepare_image call sees, answers ok."""
+
+    name = "scene-recorder-test"
+    needs_image = False
+
+    def __init__(self):
+        self.calls = []
+
+    def prepare_image(self, objects):
+        self.calls.append([(o.box.depth, o.score, o.dataset, o.image_size, o.K.tobytes()) for o in objects])
+
+    def decide(self, queries):
+        from refineany3d.refine.base import Decision
+
+        return [Decision(OK) for _ in queries]
+
+
+def test_scene_rounds_score_every_sample_once_with_its_neighbours_perturbed(test_set):
+    from refineany3d.experiments.refine3d import scene_rounds
+
+    rounds = scene_rounds(test_set, seed=0)
+    flat = [i for r in rounds for i in r]
+    assert sorted(flat) == list(range(len(test_set.samples)))  # every sample in exactly one round
+    images = [{test_set.objects[test_set.samples[i].obj].image_path for i in r} for r in rounds]
+    assert all(len(im) == 1 for im in images)  # a round is one image
+    assert all(len({test_set.samples[i].obj for i in r}) == len(r) for r in rounds)  # each object once a round
+    multi = [r for r in rounds if len(r) > 1]
+    assert multi and any(len({test_set.samples[i].slot for i in r}) > 1 for r in multi)  # not one slot for all
+    rec = SceneRecorder()
+    m = score_backend(test_set, rec, scene_score=0.4, seed=0)
+    assert m["scene_rounds"] and m["scene_score"] == 0.4 and m["n"] == len(test_set.samples)
+    assert len(rec.calls) == len(rounds) and sum(len(c) for c in rec.calls) == len(test_set.samples)
+    for call in rec.calls:
+        assert {(s, ds != "", size, k) for _, s, ds, size, k in call} == {(0.4, True, call[0][3], call[0][4])}
+    assert "scene_rounds" not in score_backend(test_set, make_decider("always-ok"), scene_score=0.4)  # visual: alone
+
+
+def test_scene_fusion_moves_boxes_only_in_scene_rounds(test_set):
+    from refineany3d.refine.backends.fusion import FusionDecider
+    from refineany3d.refine.fusion import DatasetFusion, FusionModel
+    from refineany3d.refine.scene import GroundPrior
+
+    names = {o.dataset for o in test_set.objects}
+    model = FusionModel({n: DatasetFusion(GroundPrior(1.65, 0.1)) for n in names}, None, {})
+    decider = FusionDecider.__new__(FusionDecider)
+    decider.model = model
+    alone = score_backend(test_set, decider)  # no scene: no plan, never moves
+    assert alone["mean_calls"] == 1 and "scene_rounds" not in alone
+    scene = score_backend(test_set, decider, scene_score=0.5, seed=0)
+    assert scene["scene_rounds"] and scene["mean_calls"] > 1  # the ground plane moved some boxes
+    assert scene["DirAcc"] > alone["DirAcc"]  # the moves go the right way more often than not

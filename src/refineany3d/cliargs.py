@@ -51,6 +51,18 @@ def at_least(minimum: int):
 positive_int = at_least(1)
 non_negative_int = at_least(0)
 
+
+def unit_interval(text: str) -> float:
+    """An argparse `type`: a float in (0, 1) (a detector score), else argparse's usage error (exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1), got {value}")
+    return value
+
+
 PATH_ROLES: dict[tuple[str, ...], dict[str, str]] = {
     ("convert", "kitti"): {"root": "kitti", "out": "out:file"},
     ("convert", "kitti-results"): {"result_dir": "tree", "dataset": "file", "out": "out:file"},

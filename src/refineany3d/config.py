@@ -475,8 +475,14 @@ class Refine3DConfig:
     """Use at most this many annotations per split (a seeded subset; 0 = all); each gives 9 samples."""
     threads: int = 2
     """Intra-op threads of the onnx / torch backends."""
+    scene_score: float = 0.5
+    """Detector score given to every perturbed box when a scene-aware, non-visual backend (scene fusion,
+    the regressor, the gain head) is scored in scene rounds (experiments.refine3d): Refine3D has no
+    detector; 0.5 is a mid-confidence detection, fixed before any score was seen."""
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.scene_score < 1.0:
+            raise ValueError(f"refine3d.scene_score must lie in (0, 1), got {self.scene_score}")
         for name, entries in self.splits.items():
             if (
                 not isinstance(entries, list)

@@ -16,6 +16,16 @@ Scores of a backend (refineany3d.refine.backends):
 * DepthErr - after the refinement loop (T_max): mean |d - d*| / s_obj.
 plus the 7x7 action and 3x3 direction confusion matrices (rows = target, columns = predicted).
 
+Scene rounds. A backend that reads the scene and not the image (scene fusion, the scene regressor,
+the gain head: a `prepare_image` hook and needs_image False) would never move a lone perturbed box,
+so it is scored on whole images instead: in round r (one per slot) every eligible object of an
+image enters at once with its sample of slot (r + offset_k) mod 9 (offset_k seeded by (seed,
+ann_id)), so its neighbours are perturbed independently of it, each by one of its own draws, and
+every sample is scored exactly once. The backend fits its ground plane from these perturbed
+boxes (leave-one-out, as at inference), with `refine3d.scene_score` as every box's detector
+score. A visual backend (the CNN, also the scene-aware one, and the VLM) sees its crop alone, as
+the paper's benchmark defines.
+
     refineany3d bench refine3d --dataset F.json --image-root D --model PATH|BACKEND --out R.json [--seed S]
 
 The `evaluate` stage runs `evaluate_refine3d` for every backend on every configured split.
@@ -32,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..actions import SLOTS, Action
-from ..cliargs import non_negative_int, positive_int
+from ..cliargs import non_negative_int, positive_int, unit_interval
 from ..config import FilterConfig, PerturbConfig
 from ..errors import DataError
 
@@ -66,6 +76,7 @@ class TestObject:
     box2d: np.ndarray  # (4,) the 2D footprint the crop is built around (tight box when set)
     category: str
     image_size: tuple[int, int]
+    dataset: str = ""  # the sub-dataset's name (info.name), the key of per-dataset calibrations
 
 
 @dataclass
@@ -139,6 +150,7 @@ def build_objects(kept, rows: np.ndarray, perturb_cfg: PerturbConfig) -> tuple[l
                     crop_box(row),
                     row["category_name"],
                     (int(row["width"]), int(row["height"])),
+                    str(row.get("dataset") or ""),
                 )
             )
     return objects, rejects
@@ -254,24 +266,89 @@ def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCac
     return out
 
 
-def score_backend(
-    ts: TestSet, decider, t_max: int = 2, chunk: int = 512, progress: bool = False, keep_first: bool = False
-) -> dict:
-    """Run the loop on every sample, `chunk` samples (their crops) at a time: first-step metrics,
-    DepthErr, per-slot accuracy, timing; with keep_first, also every sample's first action
-    (`first_actions`, for paired comparisons)."""
+def scene_aware(decider) -> bool:
+    """A backend that reads the scene and not the image: scored in scene rounds (module docstring)."""
+    from ..refine.loop import needs_image
+
+    return hasattr(decider, "prepare_image") and not needs_image(decider)
+
+
+def scene_rounds(ts: TestSet, seed: int) -> list[list[int]]:
+    """Sample indices grouped into scenes: per image and round r, each object's sample of slot
+    (r + offset_k) mod 9 (offset_k seeded by (seed, ann_id)); an object whose slot of the round was
+    rejected sits that round out. Every sample lies in exactly one round."""
+    index = {(s.obj, s.slot): i for i, s in enumerate(ts.samples)}
+    by_image: dict[str, list[int]] = {}
+    for k in sorted({s.obj for s in ts.samples}):
+        by_image.setdefault(ts.objects[k].image_path, []).append(k)
+    rounds = []
+    for objs in by_image.values():
+        offset = {k: int(np.random.default_rng([seed, ts.objects[k].ann_id]).integers(len(SLOTS))) for k in objs}
+        for r in range(len(SLOTS)):
+            keys = [(k, (r + offset[k]) % len(SLOTS)) for k in objs]
+            picked = [index[key] for key in keys if key in index]
+            if picked:
+                rounds.append(picked)
+    return rounds
+
+
+def scene_object(ts: TestSet, s: TestSample, score: float):
+    """The RefineObject of a sample in a scene round: no crop, the detector score `score`."""
+    from ..refine.loop import RefineObject
+
+    o = ts.objects[s.obj]
+    return RefineObject(
+        s.box, o.K, None, o.transform, o.box2d, o.category, o.gt.depth, o.image_size, score=score, dataset=o.dataset
+    )
+
+
+def refine_in_scenes(ts: TestSet, decider, t_max: int, score: float, seed: int, progress: bool) -> list:
+    """The loop's results of every sample (in sample order), image round by image round, each
+    round's objects prepared together (the backend's plane fit) before the loop moves them."""
+    from tqdm import tqdm
+
+    from ..refine.loop import refine_images
+
+    rounds = scene_rounds(ts, seed)
+    images = ((None, [(i, scene_object(ts, ts.samples[i], score)) for i in idx]) for idx in rounds)
+    with tqdm(total=len(ts.samples), desc=f"refine3d {decider.name} (scene rounds)", disable=not progress) as bar:
+        return refine_images(images, decider, len(ts.samples), t_max=t_max, bar=bar)
+
+
+def refine_alone(ts: TestSet, decider, t_max: int, chunk: int, progress: bool) -> list:
+    """The loop's results of every sample (in sample order), `chunk` samples (their crops) at a time."""
     from tqdm import tqdm
 
     from ..refine.loop import refine_objects
 
-    results, gt_depths, cache = [], [], CropCache()
-    t0 = time.perf_counter()
+    results, cache = [], CropCache()
     for i in tqdm(
         range(0, len(ts.samples), chunk), desc=f"refine3d {decider.name}", unit="chunk", disable=not progress
     ):
-        objs = refine_objects_of(ts, ts.samples[i : i + chunk], cache)
-        results += refine_objects(objs, decider, t_max=t_max)
-        gt_depths += [o.gt_depth for o in objs]
+        results += refine_objects(refine_objects_of(ts, ts.samples[i : i + chunk], cache), decider, t_max=t_max)
+    return results
+
+
+def score_backend(
+    ts: TestSet,
+    decider,
+    t_max: int = 2,
+    chunk: int = 512,
+    progress: bool = False,
+    keep_first: bool = False,
+    scene_score: float | None = None,
+    seed: int = 0,
+) -> dict:
+    """Run the loop on every sample: first-step metrics, DepthErr, per-slot accuracy, timing; with
+    keep_first, also every sample's first action (`first_actions`, for paired comparisons). With a
+    `scene_score`, a scene-aware backend (`scene_aware`) is scored in scene rounds (seeded by `seed`)."""
+    t0 = time.perf_counter()
+    scenes = scene_score is not None and scene_aware(decider)
+    if scenes:
+        results = refine_in_scenes(ts, decider, t_max, scene_score, seed, progress)
+    else:
+        results = refine_alone(ts, decider, t_max, chunk, progress)
+    gt_depths = [ts.objects[s.obj].gt.depth for s in ts.samples]
     seconds = time.perf_counter() - t0
     first = [TOKEN_TO_ACTION[r.tokens[0]] for r in results]
     targets = [s.target for s in ts.samples]
@@ -287,6 +364,8 @@ def score_backend(
     m["per_class"] = per_class_accuracy(ts, first)
     m["mean_calls"] = round(float(np.mean([r.n_calls for r in results])), 3) if results else 0.0
     m["seconds"] = round(seconds, 2)
+    if scenes:
+        m["scene_rounds"], m["scene_score"] = True, scene_score
     if keep_first:
         m["first_actions"] = first
     return m
@@ -342,8 +421,10 @@ def run_refine3d(
     threads: int = 2,
     filter_cfg: FilterConfig | None = None,
     perturb_cfg: PerturbConfig | None = None,
+    scene_score: float = 0.5,
 ) -> dict:
-    """`refineany3d bench refine3d`: one backend on one dataset -> a JSON report."""
+    """`refineany3d bench refine3d`: one backend on one dataset -> a JSON report (a scene-aware
+    backend in scene rounds, every box with the detector score `scene_score`)."""
     from ..refine.backends import make_decider
 
     decider = make_decider(spec, threads=threads, seed=seed)
@@ -356,7 +437,7 @@ def run_refine3d(
     )
     if not ts.samples:
         raise DataError(dataset, None, f"no test samples: {ts.accounting}")
-    m = score_backend(ts, decider, t_max, progress=True)
+    m = score_backend(ts, decider, t_max, progress=True, scene_score=scene_score, seed=seed)
     report = {
         "benchmark": "refine3d",
         "backend": decider.name,
@@ -386,6 +467,13 @@ def add_bench(sub):
     b.add_argument("--max-objects", type=non_negative_int, default=0, help="at most this many annotations (0 = all)")
     b.add_argument("--threads", type=positive_int, default=2)
     b.add_argument("--params", type=Path, help="take the filter / perturb thresholds from this params.yaml")
+    b.add_argument(
+        "--scene-score",
+        type=unit_interval,
+        default=0.5,
+        help="a scene-aware, non-visual backend (fusion:, regressor:, gainhead:) is scored on whole images, every "
+        "box perturbed at once and given this detector score (default 0.5, refine3d.scene_score)",
+    )
     b.set_defaults(func=cli_refine3d)
     return bench
 
@@ -427,9 +515,11 @@ def cli_refine3d(args) -> str:
         args.threads,
         filter_cfg,
         perturb_cfg,
+        args.scene_score,
     )
+    rounds = " in scene rounds" if r.get("scene_rounds") else ""
     return (
-        f"bench refine3d [{r['backend']}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "
+        f"bench refine3d [{r['backend']}{rounds}]: DirAcc {r['DirAcc']:.1f}  FullAcc {r['FullAcc']:.1f}  "
         f"DepthErr {r['DepthErr']:.3f}  n {r['n']} ({r['accounting']['objects']} objects, "
         f"{r['accounting']['samples_rejected']} samples rejected) -> {args.out}"
     )
@@ -439,15 +529,15 @@ def cli_refine3d(args) -> str:
 
 
 def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
-    """(spec, decider) of cfg.backends; skipped (returned, with the reason): an optional spec whose model
-    is missing, and a spec that decides exactly as an earlier one (its decider's name repeats: e.g.
+    """(spec, decider) of cfg.backends; skipped (returned, each with its reason in brackets): an optional
+    spec whose model is missing, and a spec that decides exactly as an earlier one (its decider's name repeats: e.g.
     `vlm:FOLDER` of a model trained without the CoT, which is served without one)."""
     from ..refine.backends import make_decider, spec_model_path
 
     deciders, skipped, names = [], [], {}
     for spec in cfg.backends:
         if spec in optional and not spec_model_path(spec).exists():
-            skipped.append(spec)
+            skipped.append(f"{spec} (optional, absent)")
             continue
         dec = make_decider(spec, threads=cfg.threads, seed=cfg.seed)
         if dec.name in names:
@@ -493,7 +583,14 @@ def evaluate_refine3d(
         deciders, skipped = make_backends(cfg, cfg.optional)  # fresh per split: the random backend restarts its seed
         for spec, dec in deciders:
             cap = cfg.backend_max_objects.get(spec, 0)
-            m = score_backend(object_subset(ts, cap, cfg.seed), dec, cfg.t_max, progress=progress)
+            m = score_backend(
+                object_subset(ts, cap, cfg.seed),
+                dec,
+                cfg.t_max,
+                progress=progress,
+                scene_score=cfg.scene_score,
+                seed=cfg.seed,
+            )
             table.setdefault(dec.name, {})[split] = headline(m)
             detail.setdefault(dec.name, {})[split] = {
                 k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr", "per_class")
@@ -540,6 +637,11 @@ BACKEND_NOTES = {
     "vlm-tiny": "the RefineAny3D VLM path on a TINY RANDOM-INIT Qwen3-VL trained on CPU (not the paper's model; "
     "its accuracy says nothing about the paper's), scored on refine3d.backend_max_objects objects per split",
     "vlm": "the RefineAny3D VLM (a Qwen3-VL checkpoint), constrained decoding",
+    "scene-fusion": "non-visual: the box's depth fused with the ground plane fitted from the image's other boxes "
+    "(scored in scene rounds: every object of an image perturbed at once, refine3d.scene_score as their score)",
+    "scene-regressor": "non-visual: a linear correction from scene features (scene rounds, as scene-fusion)",
+    "gain-head": "non-visual: an MLP predicting each action's IoU gain from scene features (scene rounds, as "
+    "scene-fusion)",
 }
 
 

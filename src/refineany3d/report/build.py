@@ -697,7 +697,11 @@ def refine3d_section(r3: dict | None) -> str:
         "(first step, %) / DepthErr (after the loop, mean |d − d*| / s_obj) per split; n = scored samples "
         "(slow backends are scored on a seeded subset of objects, <code>refine3d.backend_max_objects</code>). "
         "The CNN rows are the STAND-IN for the VLM; a <code>vlm-tiny</code> row is the real VLM code path on a "
-        "tiny random-init Qwen3-VL trained on CPU, not the paper's model.</p>"
+        "tiny random-init Qwen3-VL trained on CPU, not the paper's model. The non-visual scene backends "
+        "(<code>scene-fusion</code>, <code>scene-regressor</code>, <code>gain-head</code>) are scored in scene rounds: "
+        "every object of an image perturbed at once, each by one of its own draws, every box given the detector "
+        "score <code>refine3d.scene_score</code>; they were calibrated on the detector's boxes (errors of about "
+        "7 %), not on shifts of 10-150 % of the object's size.</p>"
         + table(["backend"] + splits, rows)
         + per_class_table(r3)
     )

@@ -156,11 +156,12 @@ def refine3d_lines(r: dict | None, conf: dict | None = None) -> list[str]:
         caps = [d.get("max_objects") for d in detail.get(backend, {}).values() if d.get("max_objects")]
         ns = " / ".join(str(v["n"]) for v in scored.values())
         cap = f" (at most {max(caps)} objects a split: n {ns})" if caps else ""
-        out.append(f"  {backend}: " + "; ".join(cells) + cap + ".")
+        score = [d.get("scene_score") for d in detail.get(backend, {}).values() if d.get("scene_rounds")]
+        scene = f" (scene rounds: every object of an image perturbed at once, score {score[0]})" if score else ""
+        out.append(f"  {backend}: " + "; ".join(cells) + cap + scene + ".")
     skipped = (conf or {}).get("skipped_backends") or []
     if skipped:
-        why = [x if "(" in x else f"{x} (optional, absent)" for x in skipped]
-        out.append("  Not scored: " + "; ".join(why) + ".")
+        out.append("  Not scored: " + "; ".join(skipped) + ".")
     return out
 
 

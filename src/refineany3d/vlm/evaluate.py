@@ -13,6 +13,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from ..actions import Action, Direction
 from .cot_quality import cot_quality
 from .data import VLMExample, render_example
@@ -40,9 +42,14 @@ def evaluate_runtime(
     modes=(True, False),
     max_cot_tokens: int | None = None,
     batch_size: int = 16,
+    images: Sequence[np.ndarray] | None = None,
 ) -> dict:
-    """{"with_cot": {...}, "without_cot": {...}} with accuracies, valid-answer rate and ms/object."""
-    images = [render_example(ex.row, crops_dir) for ex in examples]
+    """{"with_cot": {...}, "without_cot": {...}} with accuracies, valid-answer rate and ms/object;
+    `images` = the examples' rendered samples when the caller has them already (else rendered here)."""
+    if images is None:
+        images = [render_example(ex.row, crops_dir) for ex in examples]
+    elif len(images) != len(examples):
+        raise ValueError(f"evaluate_runtime: {len(images)} images for {len(examples)} examples")
     targets = [ex.action for ex in examples]
     out = {"model": str(rt.folder), "label": rt.label, "scheme": rt.scheme.name, "n": len(examples)}
     for use_cot in modes:
