@@ -213,3 +213,22 @@ def test_scene_fusion_moves_boxes_only_in_scene_rounds(test_set):
     scene = score_backend(test_set, decider, scene_score=0.5, seed=0)
     assert scene["scene_rounds"] and scene["mean_calls"] > 1  # the ground plane moved some boxes
     assert scene["DirAcc"] > alone["DirAcc"]  # the moves go the right way more often than not
+
+
+def test_bench_cli_scores_a_fusion_file_in_scene_rounds(kitti, test_set, tmp_path, capsys):
+    from refineany3d.refine.fusion import DatasetFusion, FusionModel
+    from refineany3d.refine.scene import GroundPrior
+
+    names = {o.dataset for o in test_set.objects}
+    path = tmp_path / "fusion.json"
+    path.write_text(json.dumps(FusionModel({n: DatasetFusion(GroundPrior(1.65, 0.1)) for n in names}).to_json()))
+    e = kitti["entries"][0]
+    args = ["bench", "refine3d", "--dataset", e["dataset"], "--image-root", e["image_root"]]
+    args += ["--model", f"fusion:{path}", "--out", str(tmp_path / "f.json"), "--scene-score", "0.7"]
+    assert main(args) == 0
+    r = json.loads((tmp_path / "f.json").read_text())
+    assert r["backend"] == "scene-fusion" and r["scene_rounds"] and r["scene_score"] == 0.7
+    assert "in scene rounds" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:  # a score outside (0, 1): argparse's usage error
+        main(args[:-1] + ["1.5"])
+    assert exit_info.value.code == 2 and "must lie in (0, 1)" in capsys.readouterr().err
