@@ -107,6 +107,8 @@ def test_the_probe_line_shows_each_configurations_accuracy_beside_chance():
     (line,) = probe_lines({"runs": {"a": {**run, "dir_acc": 90.0}, "b": scored}})
     assert "large (chance 53.0), vision 4 x 128, 128 px, 1500 steps, seed 0: 90.0;" in line
     assert "seed 0: 70.0 (Refine3D DirAcc / FullAcc: standard 71.0 / 50.0)" in line
+    (line,) = probe_lines({"runs": {"c": {**run, "dir_acc": 75.0, "lr": 1e-4, "seed": 1}}})
+    assert "1500 steps, lr 0.0001, seed 1: 75.0" in line
     assert probe_lines(None) == [] and probe_lines({"runs": {}}) == []
 
 

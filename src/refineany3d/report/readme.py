@@ -278,13 +278,13 @@ def probe_lines(pr: dict | None) -> list[str]:
     def cell(name: str, r: dict) -> str:
         if "subset" not in r:  # a model folder trained elsewhere, scored on Refine3D only
             return f"{name} ({r['model']}, {r.get('steps')} steps, seed {r.get('seed')}){refine3d(r)}"
-        mix = ""
+        mix, lr = "", f", lr {r['lr']:g}" if r.get("lr") else ""
         if r.get("cot_share"):
             w = r.get("with_cot") or {}
             mix = f", CoT on {100 * r['cot_share']:.0f} % of the samples (decoded with it: {w.get('dir_acc')})"
         return (
             f"{r['subset']} (chance {r['chance_pct']}), vision {r['vision_depth']} x {r['vision_hidden']}, "
-            f"{r['side']} px, {r['steps']} steps{mix}, seed {r.get('seed', 0)}: {r['dir_acc']}{refine3d(r)}"
+            f"{r['side']} px, {r['steps']} steps{mix}{lr}, seed {r.get('seed', 0)}: {r['dir_acc']}{refine3d(r)}"
         )
 
     cells = [cell(name, r) for name, r in pr["runs"].items()]
