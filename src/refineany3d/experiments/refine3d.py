@@ -254,16 +254,22 @@ class CropCache:
 
 def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCache):
     """RefineObjects of some samples, each object's crop built once and shared by its samples."""
-    from ..refine.loop import RefineObject
-
     crops: dict[int, np.ndarray] = {}
     out = []
     for s in samples:
-        o = ts.objects[s.obj]
         if s.obj not in crops:
-            crops[s.obj] = cache.crop(o)
-        out.append(RefineObject(s.box, o.K, crops[s.obj], o.transform, o.box2d, o.category, o.gt.depth, o.image_size))
+            crops[s.obj] = cache.crop(ts.objects[s.obj])
+        out.append(sample_object(ts, s, crops[s.obj]))
     return out
+
+
+def sample_object(ts: TestSet, s: TestSample, crop: np.ndarray | None, **extra):
+    """The RefineObject of one sample: its perturbed box on its object's geometry (`extra`: score,
+    dataset, ... for a scene round)."""
+    from ..refine.loop import RefineObject
+
+    o = ts.objects[s.obj]
+    return RefineObject(s.box, o.K, crop, o.transform, o.box2d, o.category, o.gt.depth, o.image_size, **extra)
 
 
 def scene_aware(decider) -> bool:
@@ -292,16 +298,6 @@ def scene_rounds(ts: TestSet, seed: int) -> list[list[int]]:
     return rounds
 
 
-def scene_object(ts: TestSet, s: TestSample, score: float):
-    """The RefineObject of a sample in a scene round: no crop, the detector score `score`."""
-    from ..refine.loop import RefineObject
-
-    o = ts.objects[s.obj]
-    return RefineObject(
-        s.box, o.K, None, o.transform, o.box2d, o.category, o.gt.depth, o.image_size, score=score, dataset=o.dataset
-    )
-
-
 def refine_in_scenes(ts: TestSet, decider, t_max: int, score: float, seed: int, progress: bool) -> list:
     """The loop's results of every sample (in sample order), image round by image round, each
     round's objects prepared together (the backend's plane fit) before the loop moves them."""
@@ -310,7 +306,12 @@ def refine_in_scenes(ts: TestSet, decider, t_max: int, score: float, seed: int, 
     from ..refine.loop import refine_images
 
     rounds = scene_rounds(ts, seed)
-    images = ((None, [(i, scene_object(ts, ts.samples[i], score)) for i in idx]) for idx in rounds)
+
+    def scene(i: int):  # no crop: a scene backend never renders
+        s = ts.samples[i]
+        return sample_object(ts, s, None, score=score, dataset=ts.objects[s.obj].dataset)
+
+    images = ((None, [(i, scene(i)) for i in idx]) for idx in rounds)
     with tqdm(total=len(ts.samples), desc=f"refine3d {decider.name} (scene rounds)", disable=not progress) as bar:
         return refine_images(images, decider, len(ts.samples), t_max=t_max, bar=bar)
 
