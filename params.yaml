@@ -289,8 +289,8 @@ vlm:
       grad_clip: 0.0
       max_steps: 20
       skip: false
-    stage2:                        # lr 3e-4, vision tower trained (1e-3 / 2e-3 stay at chance from scratch)
-      lr: 0.0003
+    stage2:                        # lr 1e-4, vision tower trained: seed-robust (3e-4 spread the seeds by 12 points; docs/scaling.md)
+      lr: 0.0001
       warmup: 0.05
       epochs: 2.0                  # ~22 min on 2 cores at full size (17,304 samples)
       subsample: 1.0
@@ -308,6 +308,7 @@ vlm_ablation:
   stage1_steps: 20
   stage2_steps: 1200               # x batch 8 = 9,600 samples per row: above the onset (600 steps stayed at chance)
   eval_samples: 64                 # the same stratified val samples for every row
+  stage2_lr: 0.0003                # the short budget's lr (at 1,200 steps the recipe's 1e-4 left seed 1 below the onset)
 
 flows:
   # Prefect orchestration (flows/pipeline.py, docs/orchestration.md); no DVC stage reads this

@@ -81,7 +81,7 @@ def test_the_tiny_model_resolves_to_the_from_scratch_recipe_and_a_checkpoint_to_
 
     tiny = VLMConfig().resolved()
     assert tiny.recipe == "from_scratch"
-    assert (tiny.stage2.lr, tiny.stage2.unfreeze_vision, tiny.max_pixels) == (3e-4, True, 128 * 128)
+    assert (tiny.stage2.lr, tiny.stage2.unfreeze_vision, tiny.max_pixels) == (1e-4, True, 128 * 128)
     paper = VLMConfig(model="checkpoints/Qwen3-VL-8B-Instruct").resolved()
     assert paper.recipe == "paper"
     assert (paper.stage2.lr, paper.stage2.unfreeze_vision, paper.max_pixels) == (1e-5, False, 102400)

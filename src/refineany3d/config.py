@@ -628,7 +628,7 @@ def scratch_stage1() -> VLMStage1Config:
 
 
 def scratch_stage2() -> VLMStage2Config:
-    return VLMStage2Config(lr=3e-4, warmup=0.05, epochs=2.0, grad_clip=1.0, unfreeze_vision=True, cot_share=0.0)
+    return VLMStage2Config(lr=1e-4, warmup=0.05, epochs=2.0, grad_clip=1.0, unfreeze_vision=True, cot_share=0.0)
 
 
 @dataclass
@@ -644,8 +644,10 @@ class VLMRecipeConfig:
     stage1: VLMStage1Config = field(default_factory=scratch_stage1)
     """Stage 1: a short warm-up of the new token rows (a random model has no vocabulary to protect)."""
     stage2: VLMStage2Config = field(default_factory=scratch_stage2)
-    """Stage 2: lr 3e-4 with the vision tower trained (lr 1e-3 and 2e-3 stay at chance from scratch; the
-    paper's 1e-5 barely moves a random model)."""
+    """Stage 2: lr 1e-4 with the vision tower trained, 2 epochs. At 3e-4 the result hung on the seed
+    (Refine3D Standard DirAcc 80.55 seed 0 vs 68.10 seed 1); at 1e-4 both seeds land within a point
+    (80.22 / 81.06; docs/scaling.md). lr 1e-3 and 2e-3 stay at chance from scratch; the paper's 1e-5
+    barely moves a random model. Short budgets (the ablation, the "can it see" test) train at 3e-4."""
 
     def __post_init__(self) -> None:
         if self.max_pixels < 32 * 32:
@@ -821,6 +823,10 @@ class VLMAblationConfig:
     and 16 rows x seeds fit in about an hour on 2 cores."""
     eval_samples: int = 64
     """Stratified val samples every row is scored on (the same ones; 0 = all)."""
+    stage2_lr: float = 3e-4
+    """Stage 2 peak learning rate of every row (0 = the recipe's). The short budget needs more than the
+    full recipe's 1e-4: at 1,200 steps lr 1e-4 left seed 1 below the onset (val DirAcc 52.38 vs 73.02
+    for seed 0), while 3e-4 reached 63.49 / 69.84."""
 
     def __post_init__(self) -> None:
         bad = [r for r in self.rows if r not in ABLATION_ROWS]
@@ -828,6 +834,8 @@ class VLMAblationConfig:
             raise ValueError(f"vlm_ablation.rows: {bad or 'empty'} (known: {list(ABLATION_ROWS)})")
         if not self.seeds or self.stage1_steps < 0 or self.stage2_steps < 1 or self.eval_samples < 0:
             raise ValueError("vlm_ablation: need seeds, stage1_steps >= 0, stage2_steps >= 1, eval_samples >= 0")
+        if self.stage2_lr < 0:
+            raise ValueError(f"vlm_ablation.stage2_lr must be >= 0 (0 = the recipe's), got {self.stage2_lr}")
 
 
 @dataclass

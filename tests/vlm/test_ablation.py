@@ -46,6 +46,16 @@ def test_each_row_changes_one_choice_of_the_resolved_recipe_on_the_same_budget(r
     assert again == changed and again["stage2.max_steps"] == 2 and again["recipe"] == "from_scratch"
 
 
+def test_every_row_trains_at_the_budgets_lr_and_zero_keeps_the_recipes():
+    for row in ("default", "vision_frozen"):
+        assert row_config(VLMConfig(), row, 1, BUDGET).resolved().stage2.lr == BUDGET.stage2_lr == 3e-4
+    recipe_lr = VLMConfig().resolved().stage2.lr
+    assert recipe_lr == 1e-4  # the full recipe's lr: lower than the short budget's
+    assert row_config(VLMConfig(), "default", 0, replace(BUDGET, stage2_lr=0.0)).stage2.lr == recipe_lr
+    with pytest.raises(ValueError, match="stage2_lr"):
+        VLMAblationConfig(stage2_lr=-1e-4)
+
+
 def test_the_cot_rows_are_refused_where_they_would_repeat_default():
     with pytest.raises(ValueError, match="no_cot"):
         row_config(VLMConfig(), "no_cot", 0, BUDGET)  # the tiny recipe trains no CoT already

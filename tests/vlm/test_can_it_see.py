@@ -8,7 +8,8 @@ the images are blanked. A bug that keeps image tokens from the LM, shifts the la
 decodes with another prompt than it trained on fails here, before anyone spends GPU-days.
 
 The recipe is the pipeline's own from-scratch one (vlm.recipe auto on the tiny model:
-config.VLMRecipeConfig), only shortened to 400 steps of 8: vision tower trained, AdamW lr 3e-4
+config.VLMRecipeConfig), only shortened to 400 steps of 8 and so trained at the short budgets'
+lr 3e-4 (the ablation's too; the full recipe's 1e-4 is for its 2 epochs): vision tower trained
 (1e-3 and 2e-3 stayed at chance for 800 steps on this rule; the paper's 1e-5 is for a pretrained
 8B), 128 x 128 input. About 2 minutes."""
 
@@ -25,6 +26,7 @@ from refineany3d.vlm.fixtures import write_sight_fixture
 from refineany3d.vlm.tokens import get_scheme
 
 STEPS = 400
+SHORT_LR = 3e-4  # a 400-step budget needs more than the full recipe's lr
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +43,7 @@ def seeing(tmp_path_factory) -> dict:
     recipe = replace(
         recipe,
         stage1=replace(recipe.stage1, subsample=1.0, max_steps=1),
-        stage2=replace(recipe.stage2, epochs=100.0, max_steps=STEPS),
+        stage2=replace(recipe.stage2, epochs=100.0, max_steps=STEPS, lr=SHORT_LR),
     )
     cfg = VLMConfig(use_cot=False, infer_use_cot=False, batch_size=8, decode_batch_size=20, from_scratch=recipe)
     s1 = train_vlm_stage(1, cfg, train, counts, paths["crops"], root / "s1", corpus=[e.answer for e in train])
@@ -62,7 +64,7 @@ def test_the_rule_is_balanced_and_the_model_trained_as_asked(seeing):
     assert len(set(dirs)) == 2 and abs(np.mean([int(d) for d in dirs])) < 0.2  # two classes, half each
     s2 = seeing["s2"]
     assert s2["steps"] == STEPS and s2["image_side"] == 128
-    assert s2["recipe"] == "from_scratch" and s2["spec"]["unfreeze_vision"] and s2["spec"]["lr"] == 3e-4
+    assert s2["recipe"] == "from_scratch" and s2["spec"]["unfreeze_vision"] and s2["spec"]["lr"] == SHORT_LR
     assert set(s2["recipes"]) == {"paper", "from_scratch"}  # both recipes are written into the run folder
     assert s2["losses"][-1] < 0.25 * s2["losses"][0]
 

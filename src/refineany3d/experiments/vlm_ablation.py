@@ -3,7 +3,7 @@ scale: stage `evaluate_vlm_ablation` -> metrics/vlm_ablation.json, a table in th
 
 Each row changes one design choice of the tiny random-init Qwen3-VL's recipe (vlm, resolved:
 the from-scratch recipe for the tiny model) and trains stage 1 + stage 2 on the train split on
-one fixed budget (params vlm_ablation: steps, seeds), then scores DirAcc / FullAcc on the same
+one fixed budget (params vlm_ablation: steps, lr, seeds), then scores DirAcc / FullAcc on the same
 stratified VAL samples through the inference path (constrained decoding; with the CoT where the
 row trains on it). Rows:
 
@@ -66,7 +66,7 @@ def row_config(base: VLMConfig, row: str, seed: int, budget: VLMAblationConfig) 
     """The resolved recipe with this row's one change, this seed and the ablation's step budget."""
     cfg = base.resolved()
     s1 = replace(cfg.stage1, max_steps=budget.stage1_steps, epochs=100.0)
-    s2 = replace(cfg.stage2, max_steps=budget.stage2_steps, epochs=100.0)
+    s2 = replace(cfg.stage2, max_steps=budget.stage2_steps, epochs=100.0, lr=budget.stage2_lr or cfg.stage2.lr)
     cfg = replace(cfg, seed=seed, eval_max_samples=budget.eval_samples)
     change = {
         "default": {},
@@ -204,6 +204,7 @@ def run_ablation(base: VLMConfig, budget: VLMAblationConfig, samples, cot, crops
         "budget": {
             "stage1_steps": budget.stage1_steps,
             "stage2_steps": budget.stage2_steps,
+            "stage2_lr": budget.stage2_lr or base.resolved().stage2.lr,
             "batch_size": base.batch_size,
             "seeds": list(budget.seeds),
             "val_samples": len(val_ids),

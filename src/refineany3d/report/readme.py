@@ -258,7 +258,8 @@ def ablation_lines(ab: dict | None) -> list[str]:
         held = [o["claim"] for o in ab["orderings"] if o["holds_every_seed"]]
         dirs = [r["DirAcc"] for r in ab["rows"].values()]
         out.append(
-            f"* Ablation at tiny scale (`metrics/vlm_ablation.json`, {ab['budget']['stage2_steps']} steps x "
+            f"* Ablation at tiny scale (`metrics/vlm_ablation.json`, {ab['budget']['stage2_steps']} steps at lr "
+            f"{ab['budget'].get('stage2_lr', 'not recorded')} x "
             f"seeds {ab['budget']['seeds']}, n {ab['budget']['val_samples']} val samples): the rows' DirAcc "
             f"{min(dirs)}-{max(dirs)} (chance 33.3); {len(held)} of the paper's {len(ab['orderings'])} orderings "
             f"hold on every seed" + (f" ({'; '.join(held)})." if held else ".")

@@ -75,7 +75,8 @@ def ablation_table(ab: dict) -> str:
     return (
         f"<h3>The paper's ablation table at tiny scale</h3><p>Each row changes one choice of the "
         f"{esc(ab.get('recipe', ''))} recipe and trains stage 1 ({esc(b['stage1_steps'])} steps) + stage 2 "
-        f"({esc(b['stage2_steps'])} steps of {esc(b['batch_size'])}) per seed {esc(b['seeds'])}; DirAcc / FullAcc "
+        f"({esc(b['stage2_steps'])} steps of {esc(b['batch_size'])} at lr {esc(b.get('stage2_lr', 'not recorded'))}) "
+        f"per seed {esc(b['seeds'])}; DirAcc / FullAcc "
         f"(%, mean ± sd over seeds) on the same {esc(b['val_samples'])} val samples. The paper's numbers are its "
         "8B model's (Table 'Ablation studies across three design dimensions'; its default freezes the vision tower, "
         "which a random-init model has no reason to do). "
@@ -105,9 +106,10 @@ def vlm_section(s2: dict | None, ab: dict | None) -> str:
     recipe = s2.get("recipe") or "not recorded in this metrics file (see the run folder's run.json)"
     head = (
         f"<p>{esc(s2.get('label', ''))}. Recipe: <b>{esc(recipe)}</b> (vlm.recipe; the tiny model's "
-        "from-scratch recipe trains the vision tower at lr 3e-4 on 128 px crops, docs/scaling.md). Stage 2 "
+        "from-scratch recipe trains the vision tower on 128 px crops, docs/scaling.md). Stage 2 "
         f"trains {esc(answer_form(s2))}: "
-        f"{esc(s2.get('steps'))} steps, {num(round(s2.get('samples_per_s') or 0.0, 1))} samples/s, loss "
+        f"{esc(s2.get('steps'))} steps at lr {esc(s2.get('lr', 'not recorded'))} in "
+        f"{esc(s2.get('train_s', 'not recorded'))} s, {num(round(s2.get('samples_per_s') or 0.0, 1))} samples/s, loss "
         f"{num(round(s2.get('loss_first') or 0.0, 3))} → {num(round(s2.get('loss_last') or 0.0, 3))}. "
         "Val accuracy through the inference path, and whether the generated CoT is reasoning: the share "
         "of distinct sentences, of answers looping a 4-gram, of answers passing the CoT stage's validator "

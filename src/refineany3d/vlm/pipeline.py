@@ -77,6 +77,8 @@ def stage_metrics(info: dict) -> dict:
         "loss_first": losses[0] if losses else None,
         "loss_last": losses[-1] if losses else None,
         "samples_per_s": info.get("samples_per_s", 0.0),
+        "lr": info.get("spec", {}).get("lr"),
+        "train_s": round(info.get("wall_s", 0.0), 1),
         "world_size": info.get("world_size", 1),
         "skipped": info.get("skipped", ""),
     }
