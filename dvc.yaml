@@ -2443,6 +2443,9 @@ stages:
       - models/decision
       - models/decision.onnx
       - models/decision_cam.onnx
+      - models/decision_coupled.onnx
+      - models/decision.onnx.gate.json
+      - models/decision_coupled.onnx.gate.json
       - models/decision.int8.onnx
       - models/refiner
       - models/fusion.json
@@ -2454,7 +2457,15 @@ stages:
       - ../shared/data/real/kitti_reconstructed_from_mmdet3d
       - ../shared/data/real/kitti_tiny101
     params:
-      - refine3d
+      - refine3d.splits
+      - refine3d.backends
+      - refine3d.optional
+      - refine3d.backend_max_objects
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.max_objects
+      - refine3d.threads
+      - refine3d.scene_score
       - filter.min_footprint_px
       - filter.max_truncation
       - filter.min_visibility
@@ -2473,6 +2484,83 @@ stages:
       - metrics/refine3d.json:
           cache: false
       - metrics/refine3d_confusion.json:
+          cache: false
+  evaluate_refine3d_cot:
+    cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only refine3d_cot
+    deps:
+      - stages/evaluate.py
+      - src/refineany3d/refine
+      - src/refineany3d/experiments
+      - src/refineany3d/eval
+      - src/refineany3d/geometry
+      - src/refineany3d/io
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/autolabel/depth.py
+      - src/refineany3d/autolabel/lift.py
+      - src/refineany3d/autolabel/run.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/scene.py
+      - models/refiner_cot
+      - data/omni3d
+      - data/kitti
+      - ../shared/data/real/kitti_openpcdet_pr653/data/kitti
+      - ../shared/data/real/kitti_reconstructed_from_mmdet3d
+      - ../shared/data/real/kitti_tiny101
+    params:
+      - refine3d.splits
+      - refine3d.cot_backends
+      - refine3d.backend_max_objects
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.max_objects
+      - refine3d.threads
+      - refine3d.scene_score
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+    outs:
+      - plots/refine3d_cot
+    metrics:
+      - metrics/refine3d_cot.json:
+          cache: false
+      - metrics/refine3d_cot_confusion.json:
           cache: false
   evaluate_closed_set:
     cmd: python -m stages.evaluate --params params.yaml --metrics metrics --plots plots --only closed_set --detections data/detections --detector-model models/detector
@@ -2864,6 +2952,93 @@ stages:
     metrics:
       - metrics/vlm_export.json:
           cache: false
+  train_stage2_cot:
+    cmd: python -m stages.train_stage2 --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --init models/stage1 --out models/stage2_cot --metrics metrics/vlm_stage2_cot.json --variant cot
+    deps:
+      - stages/train_stage2.py
+      - src/refineany3d/vlm
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/render.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
+      - data/samples.parquet
+      - data/cot.parquet
+      - data/crops
+      - models/stage1
+    params:
+      - vlm.model
+      - vlm.recipe
+      - vlm.from_scratch
+      - vlm.token_scheme
+      - vlm.use_cot
+      - vlm.max_pixels
+      - vlm.batch_size
+      - vlm.grad_accum
+      - vlm.seed
+      - vlm.gradient_checkpointing
+      - vlm.dtype
+      - vlm.attn_implementation
+      - vlm.checkpoint_every
+      - vlm.cpu_threads
+      - vlm.data_workers
+      - vlm.stage2
+      - vlm.max_cot_tokens
+      - vlm.decode_batch_size
+      - vlm.eval_max_samples
+    outs:
+      - models/stage2_cot
+    metrics:
+      - metrics/vlm_stage2_cot.json:
+          cache: false
+  export_vlm_cot:
+    cmd: python -m stages.export_vlm --params params.yaml --model models/stage2_cot --out models/refiner_cot --metrics metrics/vlm_export_cot.json --variant cot
+    deps:
+      - stages/export_vlm.py
+      - src/refineany3d/vlm
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/geometry/box.py
+      - src/refineany3d/geometry/camera.py
+      - src/refineany3d/geometry/project.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/curation/cot/core.py
+      - src/refineany3d/curation/cot/nouns.py
+      - models/stage2_cot
+    params:
+      - vlm.export_dtype
+      - vlm.max_cot_tokens
+      - vlm.infer_use_cot
+      - vlm.cpu_threads
+      - refine.t_max
+    outs:
+      - models/refiner_cot
+    metrics:
+      - metrics/vlm_export_cot.json:
+          cache: false
   evaluate_vlm_ablation:
     cmd: python -m stages.evaluate_vlm_ablation --params params.yaml --samples data/samples.parquet --cot data/cot.parquet --crops data/crops --metrics metrics/vlm_ablation.json
     deps:
@@ -2968,6 +3143,10 @@ stages:
       - metrics/ceilings.json
       - metrics/autolabel_labels.json
       - metrics/refine3d.json
+      - metrics/refine3d_cot.json
+      - metrics/vlm_stage2_cot.json
+      - metrics/gain_head.json
+      - metrics/bench_refine.json
       - metrics/refine.json
       - metrics/vlm_stage2.json
       - metrics/vlm_ablation.json

@@ -202,6 +202,9 @@ refine3d:
     - models/decision.int8.onnx
     - models/decision
     - models/decision_cam.onnx     # camera-aware twin (stage train_camaware): + ray channels, angular size
+    - models/decision_coupled.onnx # the coupled-target twin (stage train_coupled); its row: decision-cnn-onnx:decision_coupled
+    - gated:models/decision.onnx   # the CNNs behind their val-calibrated gates (stage calibrate_gate)
+    - gated:models/decision_coupled.onnx
     - geometric
     - always-ok
     - random
@@ -209,11 +212,12 @@ refine3d:
     - regressor:models/scene_regressor.json   # scored in scene rounds: every object of an image perturbed at once
     - gainhead:models/gain_head/seed0.json
     - vlm-nocot:models/refiner     # the VLM path (tiny random-init Qwen3-VL on CPU), Action tokens without the CoT
-    - vlm:models/refiner           # the same model generating its CoT before the Action tokens
-  optional: [models/decision.int8.onnx, vlm-nocot:models/refiner, vlm:models/refiner]   # skipped (and reported) when absent
+  cot_backends:                    # stage evaluate_refine3d_cot -> metrics/refine3d_cot.json (not trained by `make demo`)
+    - vlm:models/refiner_cot       # the recipe's CoT twin (stages train_stage2_cot, export_vlm_cot): CoT, then the Action tokens
+  optional: [models/decision.int8.onnx, vlm-nocot:models/refiner]   # skipped (and reported) when absent
   backend_max_objects:             # slow backends: at most this many objects per split (seeded; all 9 slots each)
     vlm-nocot:models/refiner: 48
-    vlm:models/refiner: 24
+    vlm:models/refiner_cot: 24
   seed: 0                          # perturbation ratios (per annotation) and the random backend
   t_max: 2
   max_objects: 0                   # annotations per split at most (seeded subset); 0 = all

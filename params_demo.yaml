@@ -46,4 +46,3 @@ refine3d:
     - geometric
     - always-ok
     - vlm-nocot:models/refiner
-    - vlm:models/refiner

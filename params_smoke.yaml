@@ -30,7 +30,7 @@ refine3d:
   max_objects: 16
   backend_max_objects:
     vlm-nocot:models/refiner: 3
-    vlm:models/refiner: 2
+    vlm:models/refiner_cot: 2
 
 vlm:
   batch_size: 4

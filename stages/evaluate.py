@@ -12,6 +12,8 @@ Experiments:
   split in refine3d.splits (Standard, Novel Category, Novel Camera of the embedded synthetic data;
   the real KITTI frames, perturbed GT = sim-to-real) -> metrics/refine3d.json,
   metrics/refine3d_confusion.json, plots/refine3d/confusion_<backend>.png.
+* refine3d_cot - the same for refine3d.cot_backends (the tiny VLM's CoT twin, stage evaluate_refine3d_cot)
+  -> metrics/refine3d_cot.json, metrics/refine3d_cot_confusion.json, plots/refine3d_cot/.
 * closed_set - the detector's test predictions refined by every experiments.backends backend:
   Omni3D AP3D before / after, KITTI R40 of the street set, self-termination, the shift study
   -> metrics/closed_set.json, plots/experiments/*.csv, plots/gallery/.
@@ -115,8 +117,24 @@ def oracle_experiment(params: Params, args: argparse.Namespace) -> str:
     return "oracle: " + ", ".join(f"{k} {v['AP3D']}" for k, v in r["rows"].items()) + f" -> {args.metrics}/oracle.json"
 
 
+def refine3d_cot_experiment(params: Params, args: argparse.Namespace) -> str:
+    """Refine3D of refine3d.cot_backends (the tiny VLM's CoT twin) on the same splits."""
+    from dataclasses import replace
+
+    from refineany3d.experiments.refine3d import evaluate_refine3d
+
+    if not params.refine3d.cot_backends:
+        return "refine3d_cot: skipped (refine3d.cot_backends is empty)"
+    cfg = replace(params.refine3d, backends=list(params.refine3d.cot_backends), optional=[])
+    table = evaluate_refine3d(
+        cfg, params.filter, params.perturb, args.metrics, args.plots / "refine3d_cot", name="refine3d_cot"
+    )
+    return f"refine3d_cot: {', '.join(table)} x {len(cfg.splits)} splits -> {args.metrics}/refine3d_cot.json"
+
+
 EXPERIMENTS: list[tuple[str, Callable[[Params, argparse.Namespace], str]]] = [
     ("refine3d", refine3d_experiment),
+    ("refine3d_cot", refine3d_cot_experiment),
     ("closed_set", closed_set_experiment),
     ("autolabel", autolabel_experiment),
     ("convergence", convergence_experiment),
@@ -125,6 +143,7 @@ EXPERIMENTS: list[tuple[str, Callable[[Params, argparse.Namespace], str]]] = [
 # the inputs each experiment reads (dvc.yaml passes exactly these, and lists them as deps)
 NEEDS = {
     "refine3d": (),
+    "refine3d_cot": (),
     "closed_set": ("detections", "detector_model"),
     "autolabel": ("detections", "autolabels", "retrain", "refined"),
     "convergence": ("detections",),

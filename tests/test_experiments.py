@@ -460,6 +460,8 @@ def test_ceilings_bound_the_refiners(tiny, setup, fusion):
     assert set(rows) >= {"b_perfect_visual_judge", "c_shrunk_visual_judge", "d_scene_fusion_oracle_plane"}
     e = r["test"]["errors"]["SynthStreet"]
     assert e["yaw_err_median_mod90_deg"] <= e["yaw_err_median_mod180_deg"] <= e["yaw_err_median_deg"]
+    assert e["yaw_err_median_mod90_deg"] <= e["yaw_err_median_box_deg"]  # each box: the min of two readings or one
+    assert e["yaw_over_30deg_symmetric_pct"] + e["yaw_over_30deg_real_pct"] <= 100
     assert -1 <= e["corr_depth_err_size_err"] <= 1
     info = r["input_information"]
     assert info["fit_on"] == "val" and info["scored_on"] == "test"
@@ -938,3 +940,17 @@ def test_a_scene_seed_trains_the_scene_recipe(tiny, setup, fusion, tmp_path):
     (tmp_path / "ev.json").write_text(json.dumps({"closed_set_gated": None}))
     with pytest.raises(DataError, match="no gated row"):
         gate_seeds(params, tmp_path / "seeds.json", tmp_path / "ev.json", setup["det"], tmp_path / "g2", progress=False)
+
+
+def test_the_boxs_own_yaw_error_removes_only_the_cuboids_symmetries():
+    from refineany3d.experiments.ceilings import box_yaw_error
+
+    long_box, square = [1.0, 3.0], [1.0, 1.05]  # (w, l)
+    dy = np.radians([180.0, 90.0, 90.0, 90.0, 20.0, -160.0])
+    pred = np.array([long_box, long_box[::-1], long_box, square, long_box, long_box])
+    gt = np.array([long_box, long_box, long_box, square, long_box, long_box])
+    err, twin = box_yaw_error(dy, pred, gt)
+    # flipped: same box; turned 90 with w/l swapped: same box; turned 90 keeping the dims: a real 90;
+    # a near-square footprint turned 90: the same wireframe; 20 deg (and -160 = 20 + 180): real 20
+    np.testing.assert_allclose(err, [0.0, 0.0, 90.0, 0.0, 20.0, 20.0], atol=1e-9)
+    assert twin.tolist() == [False, True, False, True, False, False]

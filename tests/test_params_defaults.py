@@ -20,6 +20,7 @@ OVERRIDES = {
     "kitti.partitions": "the fixed train / test parts of kitti_tiny101; the library default is none",
     "refine3d.splits": "the embedded dataset's split files; the library default is none",
     "refine3d.backends": "adds the tiny VLM, which exists only after the VLM stages ran",
+    "refine3d.cot_backends": "the tiny VLM's CoT twin, which exists only after its stages ran",
     "refine3d.optional": "the tiny VLM is optional (skipped when absent)",
     "refine3d.backend_max_objects": "the tiny VLM is slow on CPU: a seeded subset",
     "perturb.workers": "2 processes on the 2-core default machine; the library default is 1",

@@ -157,8 +157,22 @@ def test_a_spec_that_decides_as_an_earlier_one_is_skipped_with_the_reason():
     from refineany3d.experiments.refine3d import make_backends
 
     built, skipped = make_backends(Refine3DConfig(backends=["always-ok", "random", "always-ok"]))
-    assert [spec for spec, _ in built] == ["always-ok", "random"]
+    assert [spec for spec, _, _ in built] == ["always-ok", "random"]
     assert skipped == ["always-ok (decides as always-ok, scored above)"]  # one table row per decider name
+
+
+def test_a_second_model_that_shares_a_decider_name_gets_a_row_of_its_own(monkeypatch):
+    import refineany3d.refine.backends as backends
+    from refineany3d.experiments.refine3d import make_backends
+
+    class Named:
+        name = "decision-cnn-onnx"  # the coupled model is a decision-cnn-onnx too
+
+    monkeypatch.setattr(backends, "make_decider", lambda spec, threads=2, seed=0: Named())
+    specs = ["models/decision.onnx", "models/decision_coupled.onnx", "models/decision.onnx"]
+    built, skipped = make_backends(Refine3DConfig(backends=specs))
+    assert [row for _, _, row in built] == ["decision-cnn-onnx", "decision-cnn-onnx:decision_coupled"]
+    assert skipped == ["models/decision.onnx (decides as models/decision.onnx, scored above)"]
 
 
 class SceneRecorder:

@@ -461,6 +461,10 @@ class Refine3DConfig:
         ]
     )
     """Backend specs (refineany3d.refine.backends.make_decider), in table order."""
+    cot_backends: list[str] = field(default_factory=list)
+    """Backends scored by their own stage, evaluate_refine3d_cot, into metrics/refine3d_cot.json (same splits,
+    seed and table): the tiny VLM's CoT twin (stages train_stage2_cot, export_vlm_cot), kept out of
+    evaluate_refine3d so that `make demo`, which targets that stage, does not train it."""
     optional: list[str] = field(default_factory=lambda: ["models/decision.int8.onnx"])
     """Specs of backends that may be absent (e.g. the int8 model when export.int8 is off): skipped and reported."""
     backend_max_objects: dict[str, int] = field(default_factory=dict)
@@ -496,7 +500,8 @@ class Refine3DConfig:
             raise ValueError("refine3d.backends must not be empty")
         if self.t_max < 1 or self.threads < 1 or self.max_objects < 0:
             raise ValueError("refine3d.t_max and refine3d.threads must be >= 1, max_objects >= 0")
-        bad = {k: v for k, v in self.backend_max_objects.items() if k not in self.backends or int(v) < 0}
+        known = set(self.backends) | set(self.cot_backends)
+        bad = {k: v for k, v in self.backend_max_objects.items() if k not in known or int(v) < 0}
         if bad:
             raise ValueError(f"refine3d.backend_max_objects: {bad} (keys must be refine3d.backends specs, values >= 0)")
 

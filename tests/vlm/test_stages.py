@@ -71,6 +71,7 @@ def test_stage_clis_with_a_two_process_stage2(vlm_data, tmp_path):
     assert run["world_size"] == 2 and run["steps"] == 3 and run["effective_batch"] == 8
     assert run["replica_max_abs_diff"] == 0.0  # both processes hold the same weights after 3 all-reduced steps
     s2 = json.loads((tmp_path / "s2.json").read_text())
+    assert s2["lr"] == 1e-3 and s2["train_s"] > 0  # the metrics say what trained and how long
     ev = s2["eval"]
     assert ev["split"] == "val" and ev["n"] == 9
     for mode in ("with_cot", "without_cot"):
@@ -91,3 +92,22 @@ def test_stage_clis_with_a_two_process_stage2(vlm_data, tmp_path):
     )
     ex = json.loads((tmp_path / "export.json").read_text())
     assert ex["contract"]["t_max"] == 2 and ex["self_check"]["action"]
+
+
+def test_the_cot_twin_is_the_recipe_trained_on_every_cot_and_decoded_with_it():
+    from refineany3d.config import VLMConfig
+    from refineany3d.vlm.pipeline import VARIANTS, cot_twin
+
+    base = VLMConfig()  # the tiny model's from-scratch recipe: trains on the bare Action line
+    twin = cot_twin(base)
+    b, r = base.resolved(), twin.resolved()
+    assert not base.trains_cot() and twin.trains_cot()
+    assert r.use_cot and r.infer_use_cot and r.stage2.cot_share == 1.0
+    assert (r.stage2.lr, r.stage2.epochs, r.stage2.unfreeze_vision, r.max_pixels, r.seed) == (
+        b.stage2.lr,
+        b.stage2.epochs,
+        b.stage2.unfreeze_vision,
+        b.max_pixels,
+        b.seed,
+    )
+    assert VARIANTS["recipe"](base) is base and r.resolved() == r

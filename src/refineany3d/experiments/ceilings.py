@@ -74,8 +74,49 @@ def best_w(preds: list[dict], gts, depths: np.ndarray) -> float:
     return float(np.cov(t, v)[0, 1] / np.var(v, ddof=1)) if len(idx) > 2 else 1.0
 
 
+SQUARE_TOL = 2 * np.log(1.1)  # both readings fit the dims alike (w and l within 10 % each way): a near-square footprint
+
+
+def fold_deg(x: np.ndarray, period: float) -> np.ndarray:
+    """|x| wrapped into [0, period / 2], in degrees."""
+    return np.degrees(np.abs((x + period / 2) % period - period / 2))
+
+
+def box_yaw_error(dy: np.ndarray, pred_wl: np.ndarray, gt_wl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The yaw error of the box itself (deg), with the cuboid's symmetries removed, and whether the
+    prediction reads as its 90-degree twin. A cuboid turned by 180 degrees is the same box, and one
+    turned by 90 degrees with w and l swapped is too: so the prediction is read both ways, and the
+    reading whose (w, l) match the GT's is kept; where both match within 10 % (a near-square
+    footprint) the smaller yaw error. pred_wl, gt_wl: (N, 2) = (w, l)."""
+    straight = np.abs(np.log(pred_wl / gt_wl)).sum(1)  # (N,) dims mismatch, read as given
+    swapped = np.abs(np.log(pred_wl[:, ::-1] / gt_wl)).sum(1)  # (N,) read as the 90-degree twin
+    e0, e90 = fold_deg(dy, np.pi), fold_deg(dy + np.pi / 2, np.pi)  # (N,) each
+    tie = np.abs(straight - swapped) < SQUARE_TOL
+    twin = np.where(tie, e90 < e0, swapped < straight)
+    return np.where(twin, e90, e0), twin
+
+
+def yaw_stats(dy: np.ndarray, pb, gb) -> dict:
+    """Raw yaw error and how much of it the box's own symmetry explains (issue 12): a heading off by
+    180 degrees, or by 90 with w and l swapped, draws the same wireframe, so no refiner sees it."""
+    wl = lambda boxes: np.array([[b.dims[0], b.dims[2]] for b in boxes])  # noqa: E731  (N, 2)
+    box_err, twin = box_yaw_error(dy, wl(pb), wl(gb))
+    raw = fold_deg(dy, 2 * np.pi)
+    return {
+        "yaw_err_median_deg": round(float(np.median(raw)), 2),
+        "yaw_err_median_mod180_deg": round(float(np.median(fold_deg(dy, np.pi))), 2),
+        "yaw_err_median_mod90_deg": round(float(np.median(fold_deg(dy, np.pi / 2))), 2),
+        "yaw_err_over_90deg_pct": round(100 * float(np.mean(raw > 90)), 1),
+        "yaw_err_median_box_deg": round(float(np.median(box_err)), 2),
+        "yaw_over_30deg_symmetric_pct": round(100 * float(np.mean((raw > 30) & (box_err <= 30))), 1),
+        "yaw_over_30deg_real_pct": round(100 * float(np.mean(box_err > 30)), 1),
+        "yaw_read_as_90deg_twin_pct": round(100 * float(np.mean(twin)), 1),
+    }
+
+
 def error_stats(test: TestSet, preds: list[dict], gts) -> dict:
-    """Per sub-dataset: corr(depth error, size error), yaw errors raw / mod 180 / mod 90 (deg)."""
+    """Per sub-dataset: corr(depth error, size error), yaw errors raw / mod 180 / mod 90 / with the
+    box's symmetries removed (deg)."""
     out = {}
     for name, idx in split_objects(test, preds, gts).items():
         m = [i for i in idx if gts[i] is not None]
@@ -85,16 +126,12 @@ def error_stats(test: TestSet, preds: list[dict], gts) -> dict:
         ed = np.log([p.depth / g.depth for p, g in zip(pb, gb)])
         es = np.array([np.mean(np.log(p.dims / g.dims)) for p, g in zip(pb, gb)])
         dy = np.array([yaw_of(p.R) - yaw_of(g.R) for p, g in zip(pb, gb)])
-        fold = lambda x, period: np.degrees(np.abs((x + period / 2) % period - period / 2))  # noqa: E731
         out[name] = {
             "n": len(m),
             "corr_depth_err_size_err": round(float(np.corrcoef(ed, es)[0, 1]), 3),
             "depth_log_err_rms": round(float(np.sqrt(np.mean(ed**2))), 4),
             "size_log_err_rms": round(float(np.sqrt(np.mean(es**2))), 4),
-            "yaw_err_median_deg": round(float(np.median(fold(dy, 2 * np.pi))), 2),
-            "yaw_err_median_mod180_deg": round(float(np.median(fold(dy, np.pi))), 2),
-            "yaw_err_median_mod90_deg": round(float(np.median(fold(dy, np.pi / 2))), 2),
-            "yaw_err_over_90deg_pct": round(100 * float(np.mean(fold(dy, 2 * np.pi) > 90)), 1),
+            **yaw_stats(dy, pb, gb),
         }
     return out
 

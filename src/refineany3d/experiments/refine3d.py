@@ -529,23 +529,27 @@ def cli_refine3d(args) -> str:
 # ---------------------------------------------------------------- the evaluate stage's experiment
 
 
-def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object]], list[str]]:
-    """(spec, decider) of cfg.backends; skipped (returned, each with its reason in brackets): an optional
-    spec whose model is missing, and a spec that decides exactly as an earlier one (its decider's name repeats: e.g.
-    `vlm:FOLDER` of a model trained without the CoT, which is served without one)."""
+def make_backends(cfg, optional: Sequence[str] = ()) -> tuple[list[tuple[str, object, str]], list[str]]:
+    """(spec, decider, table row name) of cfg.backends; skipped (returned, each with its reason in
+    brackets): an optional spec whose model is missing, and a spec that decides exactly as an earlier one
+    (same decider name, same model: e.g. `vlm:FOLDER` of a model trained without the CoT, which is served
+    without one). A decider whose name repeats with ANOTHER model (models/decision_coupled.onnx is a
+    decision-cnn-onnx too) gets its row named `<name>:<model stem>`."""
     from ..refine.backends import make_decider, spec_model_path
 
-    deciders, skipped, names = [], [], {}
+    deciders, skipped, seen = [], [], {}
     for spec in cfg.backends:
         if spec in optional and not spec_model_path(spec).exists():
             skipped.append(f"{spec} (optional, absent)")
             continue
         dec = make_decider(spec, threads=cfg.threads, seed=cfg.seed)
-        if dec.name in names:
-            skipped.append(f"{spec} (decides as {names[dec.name]}, scored above)")
+        model = spec_model_path(spec)
+        if dec.name in seen and seen[dec.name][1] == model:
+            skipped.append(f"{spec} (decides as {seen[dec.name][0]}, scored above)")
             continue
-        names[dec.name] = spec
-        deciders.append((spec, dec))
+        row = dec.name if dec.name not in seen else f"{dec.name}:{model.name.split('.')[0]}"
+        seen.setdefault(dec.name, (spec, model))
+        deciders.append((spec, dec, row))
     return deciders, skipped
 
 
@@ -567,10 +571,12 @@ def evaluate_refine3d(
     metrics_dir: str | Path = "metrics",
     plots_dir: str | Path = "plots",
     progress: bool = True,
+    name: str = "refine3d",
 ) -> dict:
-    """Every backend on every split -> metrics/refine3d.json ({backend: {split: headline}}),
-    metrics/refine3d_confusion.json (matrices, per-slot accuracy, accounting) and one confusion
-    PNG per backend in plots_dir (confusion_<backend>.png)."""
+    """Every backend on every split -> metrics/<name>.json ({backend: {split: headline}}),
+    metrics/<name>_confusion.json (matrices, per-slot accuracy, accounting) and one confusion
+    PNG per backend in plots_dir (confusion_<backend>.png). name: refine3d, or refine3d_cot for
+    the stage that scores refine3d.cot_backends."""
     table: dict[str, dict] = {}
     detail: dict[str, dict] = {}
     accounting, skipped = {}, []
@@ -582,7 +588,7 @@ def evaluate_refine3d(
                 ", ".join(e["dataset"] for e in entries), None, f"split {split}: no test samples {ts.accounting}"
             )
         deciders, skipped = make_backends(cfg, cfg.optional)  # fresh per split: the random backend restarts its seed
-        for spec, dec in deciders:
+        for spec, dec, row in deciders:
             cap = cfg.backend_max_objects.get(spec, 0)
             m = score_backend(
                 object_subset(ts, cap, cfg.seed),
@@ -592,21 +598,21 @@ def evaluate_refine3d(
                 scene_score=cfg.scene_score,
                 seed=cfg.seed,
             )
-            table.setdefault(dec.name, {})[split] = headline(m)
-            detail.setdefault(dec.name, {})[split] = {
+            table.setdefault(row, {})[split] = headline(m)
+            detail.setdefault(row, {})[split] = {
                 k: v for k, v in m.items() if k not in ("DirAcc", "FullAcc", "DepthErr", "per_class")
             }
-            detail[dec.name][split].update(spec=spec, max_objects=cap or None)
+            detail[row][split].update(spec=spec, max_objects=cap or None)
             if progress:
                 print(
-                    f"refine3d {split:>15} {dec.name:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
+                    f"refine3d {split:>15} {row:>24}: DirAcc {m['DirAcc']:5.1f}  FullAcc {m['FullAcc']:5.1f}  "
                     f"DepthErr {m['DepthErr']:.3f}  n {m['n']}"
                 )
         del ts
     metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
-    atomic_write_json(metrics_dir / "refine3d.json", table, indent=2)
+    atomic_write_json(metrics_dir / f"{name}.json", table, indent=2)
     atomic_write_json(
-        metrics_dir / "refine3d_confusion.json",
+        metrics_dir / f"{name}_confusion.json",
         {
             "note": BACKEND_NOTES,
             "action_labels": ACTION_LABELS,

@@ -23,8 +23,8 @@ from pathlib import Path
 from ..io.atomic import atomic_write_text
 from . import figures
 from .camaware import camaware_section
-from .html import esc, img, load, missing, num, ranked_closed_set, section, table
-from .readme import detbox_rows
+from .html import esc, img, load, load_refine3d, missing, num, ranked_closed_set, section, table
+from .readme import bench_lines, detbox_rows, seed_grid_lines
 from .real import real_training_section
 from .vlm import vlm_section
 
@@ -107,7 +107,22 @@ def kitti_cells(k: dict | None) -> list[str]:
     return out
 
 
-def closed_set_section(cs: dict | None) -> str:
+def protocol_notes(cs: dict | None, m: Path) -> list[str]:
+    """The protocol's lines beside the closed-set table: the gain head's seed grid (mean, sd, min), how
+    many configurations each tuned backend tried on val, and the CPU cost of the loop (benchmarks/refine.py)."""
+    tried = {
+        "scene fusion": (load(m, "fusion.json") or {}).get("selection", {}).get("configurations_tried"),
+        "scene regressor": (load(m, "scene_regressor.json") or {}).get("selection", {}).get("configurations_tried"),
+        "gain head (all seeds)": (load(m, "gain_head.json") or {}).get("configurations_tried"),
+    }
+    counts = "; ".join(f"{k} {v}" for k, v in tried.items() if v)
+    lines = seed_grid_lines(cs) + (
+        [f"* Configurations tried on val (each scored on test once): {counts}."] if counts else []
+    )
+    return lines + bench_lines(load(m, "bench_refine.json"), None)
+
+
+def closed_set_section(cs: dict | None, notes: list[str] = ()) -> str:
     if cs is None:
         return missing("metrics/closed_set.json")
     datasets = list(cs["before"]["per_dataset"])
@@ -132,11 +147,13 @@ def closed_set_section(cs: dict | None) -> str:
     skipped = "".join(
         f"<li><code>{esc(s['spec'])}</code>: {esc(s['reason'])}</li>" for s in cs.get("skipped_backends", [])
     )
+    notes_html = "".join(f"<li>{esc(n.lstrip('* '))}</li>" for n in notes)
     return (
         "<p>The detector's test predictions (all sub-datasets pooled, Omni3D AP3D protocol; "
         "refineany3d.eval.omni3d) before and after depth refinement with T<sub>max</sub> = "
         f"{cs['t_max']}. Only the depth moves, along each box's camera ray.</p>"
         + table(head, rows)
+        + (f"<ul class='note'>{notes_html}</ul>" if notes_html else "")
         + (ci_table(cs) if any("delta_ci" in b for b in cs["backends"].values()) else "")
         + "<h3>KITTI AP3D R40 (moderate) of the street set, via <code>convert to-kitti</code></h3>"
         "<p class='note'>strict = the official overlaps (Car 0.7, Pedestrian / Cyclist 0.5); loose = 0.5 / 0.25.</p>"
@@ -224,6 +241,9 @@ def ceilings_section(ce: dict | None, fu: dict | None) -> str:
             num(e["yaw_err_median_deg"]),
             num(e["yaw_err_median_mod180_deg"]),
             num(e["yaw_err_median_mod90_deg"]),
+            num(e.get("yaw_err_median_box_deg")),
+            num(e.get("yaw_over_30deg_symmetric_pct")),
+            num(e.get("yaw_over_30deg_real_pct")),
         ]
         for n, e in ce["test"]["errors"].items()
     ]
@@ -245,11 +265,17 @@ def ceilings_section(ce: dict | None, fu: dict | None) -> str:
                 "yaw err median",
                 "mod 180°",
                 "mod 90°",
+                "the box's own (symmetry removed)",
+                "% > 30° only by symmetry",
+                "% > 30° real",
             ],
             erows,
         )
-        + "<p class='note'>A yaw error that folds away mod 180° / 90° is the symmetric part (front / back, a square "
-        "footprint): it draws nearly the same wireframe.</p>" + information_table(ce.get("input_information"))
+        + "<p class='note'>A cuboid turned by 180°, or by 90° with w and l swapped, is the same box and draws the "
+        "same wireframe: no refiner can see that part of the yaw error. The box's own error reads each prediction "
+        "both ways and keeps the reading whose w and l match the GT's (on a near-square footprint, the smaller "
+        "error); mod 90° folds every box, square or not, and so understates the error.</p>"
+        + information_table(ce.get("input_information"))
     )
     if fu:
         crows = [
@@ -840,7 +866,8 @@ def build_report(
             closed_set_section(
                 ranked_closed_set(
                     cs, *detbox_rows(load(m, "detbox_eval.json")), *detbox_rows(load(m, "scenecnn_eval.json"))
-                )
+                ),
+                protocol_notes(cs, m),
             ),
         ),
         "shift": (
@@ -859,7 +886,7 @@ def build_report(
             refine_stage_section(load(m, "refine.json"), p / "refine_kitti"),
         ),
         "oracle": ("(d) Oracle study", oracle_section(orc)),
-        "refine3d": ("Refine3D benchmark", refine3d_section(load(m, "refine3d.json"))),
+        "refine3d": ("Refine3D benchmark", refine3d_section(load_refine3d(m)[0])),
         "camaware": (
             "Camera-aware inputs: the decision CNN with the camera",
             camaware_section(
@@ -882,7 +909,7 @@ def build_report(
         ),
         "vlm": (
             "The tiny VLM: recipe, CoT, ablations",
-            vlm_section(load(m, "vlm_stage2.json"), load(m, "vlm_ablation.json")),
+            vlm_section(load(m, "vlm_stage2.json"), load(m, "vlm_ablation.json"), load(m, "vlm_stage2_cot.json")),
         ),
         "gallery": ("Gallery: before / after", gallery_section(p)),
     }

@@ -13,6 +13,21 @@ def load(metrics_dir: Path, name: str) -> dict | None:
     return json.loads(p.read_text()) if p.is_file() else None
 
 
+def load_refine3d(metrics_dir: Path) -> tuple[dict | None, dict | None]:
+    """refine3d.json and refine3d_confusion.json with the rows of the CoT stage (evaluate_refine3d_cot:
+    refine3d_cot*.json, same splits and seed) appended: one Refine3D table."""
+    table, conf = load(metrics_dir, "refine3d.json"), load(metrics_dir, "refine3d_confusion.json")
+    cot, cot_conf = load(metrics_dir, "refine3d_cot.json"), load(metrics_dir, "refine3d_cot_confusion.json")
+    if table is None or cot is None:
+        return table, conf
+    conf = dict(conf or {})
+    conf["backends"] = {**conf.get("backends", {}), **(cot_conf or {}).get("backends", {})}
+    conf["skipped_backends"] = list(conf.get("skipped_backends") or []) + list(
+        (cot_conf or {}).get("skipped_backends") or []
+    )
+    return {**table, **cot}, conf
+
+
 def esc(x) -> str:
     return html.escape(str(x))
 

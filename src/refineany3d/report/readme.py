@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .html import ranked_closed_set
+from .html import load_refine3d, ranked_closed_set
 from .vlm import trained_cot_share
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
@@ -118,11 +118,31 @@ def ceilings_lines(c: dict | None) -> list[str]:
     }
     r = c["test"]["rows"]
     parts = [f"{names[k]} {r[k]['AP3D']}" for k in names if k in r]
+    return (
+        [
+            f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): "
+            + "; ".join(parts)
+            + "."
+        ]
+        + yaw_lines(c["test"].get("errors") or {})
+        + information_lines(c.get("input_information"))
+    )
+
+
+def yaw_lines(errors: dict) -> list[str]:
+    """The detector's yaw error, raw and with the cuboid's symmetries removed (issue 12)."""
+    rows = {n: e for n, e in errors.items() if "yaw_err_median_box_deg" in e}
+    if not rows:
+        return []
+    parts = [
+        f"{n} {e['yaw_err_median_deg']} -> {e['yaw_err_median_box_deg']} ({e['yaw_over_30deg_real_pct']} % of boxes "
+        f"off by > 30 degrees for real, {e['yaw_over_30deg_symmetric_pct']} % only by symmetry)"
+        for n, e in rows.items()
+    ]
     return [
-        f"* Ceilings (test AP3D, `metrics/ceilings.json`; the detector {r['detector']['AP3D']}): "
-        + "; ".join(parts)
-        + "."
-    ] + information_lines(c.get("input_information"))
+        "* The detector's yaw error (test, median degrees, raw -> the box's own: a 180-degree flip, or 90 with w and "
+        "l swapped, is the same box): " + "; ".join(parts) + "."
+    ]
 
 
 def information_lines(info: dict | None) -> list[str]:
@@ -147,7 +167,10 @@ def refine3d_lines(r: dict | None, conf: dict | None = None) -> list[str]:
     if r is None:
         return ["* Refine3D: metrics/refine3d.json is missing."]
     detail = (conf or {}).get("backends", {})
-    out = ["* Refine3D (perturbed GT, DirAcc / FullAcc / DepthErr, `metrics/refine3d.json`):"]
+    out = [
+        "* Refine3D (perturbed GT, DirAcc / FullAcc / DepthErr, `metrics/refine3d.json`; the CoT twin: "
+        "`refine3d_cot.json`):"
+    ]
     for backend, splits in r.items():
         if not isinstance(splits, dict) or "standard" not in splits:
             continue
@@ -228,27 +251,33 @@ def bench_lines(br: dict | None, bm: dict | None) -> list[str]:
     return out
 
 
-def vlm_lines(s2: dict | None, ab: dict | None) -> list[str]:
-    """The tiny VLM's recipe, val accuracy with the CoT and its quality; the ablation's orderings."""
+def vlm_lines(s2: dict | None, ab: dict | None, s2cot: dict | None = None) -> list[str]:
+    """The tiny VLM's recipe, val accuracy (with the CoT and its quality where it trains on one), the
+    same for its CoT twin (stage train_stage2_cot); the ablation's orderings."""
     if s2 is None:
         return ["* Tiny VLM: metrics/vlm_stage2.json is missing."]
+    twin = [model_line(s2cot, "Its CoT twin", "vlm_stage2_cot.json")] if s2cot else []
+    return [model_line(s2, "Tiny VLM", "vlm_stage2.json")] + twin + ablation_lines(ab)
+
+
+def model_line(s2: dict, what: str, name: str) -> str:
     recipe = s2.get("recipe") or "unrecorded"
-    head = f"* Tiny VLM ({recipe} recipe, {s2.get('steps')} stage-2 steps, `metrics/vlm_stage2.json`)"
+    lr = f" at lr {s2['lr']}" if s2.get("lr") else ""
+    head = f"* {what} ({recipe} recipe, {s2.get('steps')} stage-2 steps{lr}, `metrics/{name}`)"
     if trained_cot_share(s2) <= 0:
         ev = (s2.get("eval") or {}).get("without_cot") or {}
-        return [
+        return (
             f"{head}, trained on the bare Action line (no CoT): val DirAcc / FullAcc "
             f"{pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} (n {ev.get('n')})."
-        ] + ablation_lines(ab)
+        )
     ev = (s2.get("eval") or {}).get("with_cot") or {}
     q = ev.get("cot_quality") or {}
-    out = [
+    return (
         f"{head}: val DirAcc / FullAcc with CoT {pct(ev.get('dir_acc'))} / {pct(ev.get('full_acc'))} "
         f"(n {ev.get('n')}); its CoT: {pct(q.get('distinct_sentence_share'))} % distinct sentences, "
         f"{pct(q.get('repetitive_share'))} % looping, {pct(q.get('validator_pass_rate'))} % pass the validator, "
         f"{pct(q.get('agreement_rate'))} % agree with the Action."
-    ]
-    return out + ablation_lines(ab)
+    )
 
 
 def ablation_lines(ab: dict | None) -> list[str]:
@@ -491,7 +520,7 @@ def results_block(metrics: Path) -> str:
         + ceilings_lines(load(metrics, "ceilings.json"))
         + autolabel_lines(load(metrics, "autolabel.json"))
         + do_no_harm_lines(load(metrics, "refine.json"))
-        + refine3d_lines(load(metrics, "refine3d.json"), load(metrics, "refine3d_confusion.json"))
+        + refine3d_lines(*load_refine3d(metrics))
         + camaware_lines(load(metrics, "camaware.json"))
         + detbox_lines(
             load(metrics, "detbox.json"),
@@ -509,7 +538,9 @@ def results_block(metrics: Path) -> str:
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
         + heldout_lines(load(metrics, "heldout.json"))
-        + vlm_lines(load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"))
+        + vlm_lines(
+            load(metrics, "vlm_stage2.json"), load(metrics, "vlm_ablation.json"), load(metrics, "vlm_stage2_cot.json")
+        )
         + probe_lines(load(metrics, "vlm_probe.json"))
         + bench_lines(load(metrics, "bench_refine.json"), load(metrics, "bench_memory.json"))
     )

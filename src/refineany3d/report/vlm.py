@@ -100,7 +100,7 @@ def cot_quality_lines(ab: dict) -> str:
     return "".join(out)
 
 
-def vlm_section(s2: dict | None, ab: dict | None) -> str:
+def vlm_section(s2: dict | None, ab: dict | None, s2cot: dict | None = None) -> str:
     if s2 is None:
         return missing("metrics/vlm_stage2.json")
     recipe = s2.get("recipe") or "not recorded in this metrics file (see the run folder's run.json)"
@@ -116,7 +116,15 @@ def vlm_section(s2: dict | None, ab: dict | None) -> str:
         "rules, and of answers whose CoT states the Action line's direction (a model trained without the CoT "
         "is decoded with one too, to show what it then writes).</p>"
     )
-    return head + training_table(s2) + (ablation_table(ab) if ab else missing("metrics/vlm_ablation.json"))
+    twin = (
+        "<h3>Its CoT twin (stage train_stage2_cot: the same recipe, every sample trained on its CoT)</h3><p>"
+        f"{esc(s2cot.get('steps'))} steps at lr {esc(s2cot.get('lr', 'not recorded'))} in "
+        f"{esc(s2cot.get('train_s', 'not recorded'))} s, loss {num(round(s2cot.get('loss_first') or 0.0, 3))} → "
+        f"{num(round(s2cot.get('loss_last') or 0.0, 3))}.</p>" + training_table(s2cot)
+        if s2cot
+        else ""
+    )
+    return head + training_table(s2) + twin + (ablation_table(ab) if ab else missing("metrics/vlm_ablation.json"))
 
 
 __all__ = ["answer_form", "trained_cot_share", "vlm_section"]

@@ -12,6 +12,7 @@ evaluates and writes metrics.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from ..config import VLMConfig
@@ -63,6 +64,18 @@ def set_threads(cfg: VLMConfig) -> None:
 
     if cfg.cpu_threads and not torch.cuda.is_available():
         torch.set_num_threads(cfg.cpu_threads)
+
+
+def cot_twin(cfg: VLMConfig) -> VLMConfig:
+    """The recipe's CoT variant (issue 14; stages train_stage2_cot, export_vlm_cot): the same model, data,
+    lr and steps, but every Stage 2 sample is its CoT followed by the Action line (cot_share 1), and the
+    exported refiner generates the CoT before the action tokens."""
+    r = cfg.resolved()
+    twin = replace(r, use_cot=True, infer_use_cot=True)
+    return twin.with_stages(r.stage1, replace(r.stage2, cot_share=1.0))
+
+
+VARIANTS = {"recipe": lambda cfg: cfg, "cot": cot_twin}
 
 
 def stage_metrics(info: dict) -> dict:
