@@ -125,7 +125,9 @@ def refine3d_cot_experiment(params: Params, args: argparse.Namespace) -> str:
 
     if not params.refine3d.cot_backends:
         return "refine3d_cot: skipped (refine3d.cot_backends is empty)"
-    cfg = replace(params.refine3d, backends=list(params.refine3d.cot_backends), optional=[])
+    r = params.refine3d
+    caps = {k: v for k, v in r.backend_max_objects.items() if k in r.cot_backends}
+    cfg = replace(r, backends=list(r.cot_backends), optional=[], backend_max_objects=caps)
     table = evaluate_refine3d(
         cfg, params.filter, params.perturb, args.metrics, args.plots / "refine3d_cot", name="refine3d_cot"
     )

@@ -1,6 +1,7 @@
 """Refine3D metric definitions on hand-built cases, and the benchmark on the real KITTI frames."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -246,3 +247,31 @@ def test_bench_cli_scores_a_fusion_file_in_scene_rounds(kitti, test_set, tmp_pat
     with pytest.raises(SystemExit) as exit_info:  # a score outside (0, 1): argparse's usage error
         main(args[:-1] + ["1.5"])
     assert exit_info.value.code == 2 and "must lie in (0, 1)" in capsys.readouterr().err
+
+
+def test_the_cot_stage_scores_only_the_cot_backends_with_their_own_caps(monkeypatch, tmp_path):
+    import argparse
+
+    import refineany3d.experiments.refine3d as r3
+    from refineany3d.config import Params
+    from stages.evaluate import refine3d_cot_experiment
+
+    seen = {}
+
+    def fake_evaluate(cfg, filter_cfg, perturb_cfg, metrics, plots, name="refine3d"):
+        seen.update(cfg=cfg, name=name, plots=plots)
+        return {"vlm-tiny:refiner_cot:cot": {}}
+
+    monkeypatch.setattr(r3, "evaluate_refine3d", fake_evaluate)
+    args = argparse.Namespace(metrics=tmp_path / "m", plots=tmp_path / "p")
+    params = Params.from_yaml(Path(__file__).resolve().parents[1] / "params.yaml")
+    line = refine3d_cot_experiment(params, args)
+    cfg = seen["cfg"]
+    assert seen["name"] == "refine3d_cot" and seen["plots"] == tmp_path / "p" / "refine3d_cot"
+    assert cfg.backends == params.refine3d.cot_backends and cfg.optional == []
+    assert set(cfg.backend_max_objects) <= set(cfg.backends)  # the other backends' caps are not carried
+    assert "refine3d_cot.json" in line
+    from dataclasses import replace
+
+    empty = replace(params, refine3d=replace(params.refine3d, cot_backends=[], backend_max_objects={}))
+    assert "skipped" in refine3d_cot_experiment(empty, args)
