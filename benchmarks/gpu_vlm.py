@@ -1,18 +1,25 @@
-"""VLM on an accelerator: Stage-2 step time + MFU of a mid-size random Qwen3-VL in bf16, and batched
-constrained-decode latency per object with and without the CoT. One JSON line, also written to
-metrics/bench_gpu_vlm.json; finishes well inside 10 minutes on one H100/H200.
+"""VLM on an accelerator: Stage-2 step time + MFU of a random Qwen3-VL of the 8B's real shape (or a
+mid-size one), and batched constrained-decode latency per object with and without the CoT, against
+the paper's 320 ms per call. One JSON line, also written to metrics/bench_gpu_vlm.json; finishes
+well inside 10 minutes on one H100/H200.
 
 Without a CUDA device it prints {"benchmark": "gpu_vlm", "skipped": "..."} and exits 0.
 `--cpu-smoke` runs the same code with the tiny config on the CPU (to check the script, not a result).
 
-The mid-size model (~1.5 B parameters: LLM hidden 2048 x 16 layers, GQA 16/8 heads, the real
-151936-row vocabulary; vision 12 blocks x 1024) is random-init: the timing shows the code path's
-efficiency on the card, not the paper's accuracy. Stage 2 = vision frozen, LLM + embeddings train,
-AdamW over fp32 master weights, bf16 autocast, SDPA (FlashAttention-2 when flash-attn is installed),
+`--shape 8b` (the default) is Qwen3-VL-8B's shape (LLM hidden 4096 x 36 layers, GQA 32/8 heads, MLP
+12288, the real 151936-row vocabulary; vision 27 blocks x 1152, deepstack at 8 / 16 / 24; 8.7 B
+parameters); `--shape mid` a ~1.5 B one (hidden 2048 x 16, vision 12 x 1024). Both are random-init:
+the timing shows the code path's efficiency on the card, not the paper's accuracy. One card cannot
+hold the 8B's fp32 master weights, gradients and AdamW states (~130 GB for its 8.2 B trainable
+parameters; the paper shards them over 8 GPUs), so the 8B shape trains in pure bf16 (weights,
+gradients and AdamW states, ~67 GB) and the mid shape with fp32 master weights under bf16 autocast
+(`--precision`).
+Stage 2 = vision frozen, LLM + embeddings train, SDPA (FlashAttention-2 when flash-attn is installed),
 batch of real samples (336 render -> 320, ~250 tokens with CoT). FLOPs per step are counted with
 torch.utils.flop_counter on one step; MFU = FLOPs / (step time x the card's dense bf16 peak).
 
-    .venv/bin/python benchmarks/gpu_vlm.py [--batch 8] [--steps 10] [--decode-batch 16] [--cot-tokens 96]
+    .venv/bin/python benchmarks/gpu_vlm.py [--shape 8b|mid] [--precision auto|bf16|amp] [--batch 8] [--steps 10]
+        [--decode-batch 16] [--cot-tokens 96]
 """
 
 from __future__ import annotations
@@ -48,6 +55,25 @@ MID = SimpleNamespace(
     vision_num_heads=16,
     tie_embeddings=False,
 )
+QWEN3_VL_8B = SimpleNamespace(  # Qwen3-VL-8B-Instruct's config.json shape
+    vocab_size=2000,
+    reserved_rows=64,
+    pad_vocab_to=64,
+    hidden_size=4096,
+    intermediate_size=12288,
+    num_layers=36,
+    num_heads=32,
+    num_kv_heads=8,
+    vision_depth=27,
+    vision_hidden_size=1152,
+    vision_intermediate_size=4304,
+    vision_num_heads=16,
+    tie_embeddings=False,
+    deepstack_visual_indexes=[8, 16, 24],
+    num_position_embeddings=2304,
+)
+SHAPES = {"8b": QWEN3_VL_8B, "mid": MID}
+PAPER_MS_PER_CALL = 320.0  # the paper's 8B refinement call (one object, one step)
 REAL_VOCAB_ROWS = 151936
 
 
@@ -58,8 +84,8 @@ def peak_flops(name: str) -> float | None:
     return None
 
 
-def build_model(sizes, device: str, real_vocab: bool):
-    """A random Qwen3-VL on the device (initialised there), with the action tokens, + processor."""
+def build_model(sizes, device: str, real_vocab: bool, dtype: torch.dtype = torch.float32):
+    """A random Qwen3-VL on the device (initialised there, in `dtype`), with the action tokens, + processor."""
     from transformers.models.qwen3_vl import Qwen3VLForConditionalGeneration
 
     from refineany3d.vlm.builder import build_processor, tiny_config, train_tokenizer
@@ -71,9 +97,17 @@ def build_model(sizes, device: str, real_vocab: bool):
     config = tiny_config(tok, sizes)
     if real_vocab:
         config.text_config.vocab_size = REAL_VOCAB_ROWS
+    for key in ("deepstack_visual_indexes", "num_position_embeddings"):
+        if hasattr(sizes, key):
+            setattr(config.vision_config, key, getattr(sizes, key))
     config.text_config._attn_implementation = config._attn_implementation = attention(device)
-    with torch.device(device):
-        model = Qwen3VLForConditionalGeneration(config)
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(dtype)
+    try:
+        with torch.device(device):
+            model = Qwen3VLForConditionalGeneration(config)
+    finally:
+        torch.set_default_dtype(default)
     add_action_tokens(model, proc.tokenizer, get_scheme("factored"))
     return model, proc
 
@@ -180,6 +214,13 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--decode-batch", type=int, default=16)
     ap.add_argument("--cot-tokens", type=int, default=96, help="CoT budget (a random model uses all of it)")
+    ap.add_argument("--shape", choices=sorted(SHAPES), default="8b", help="the model's shape (random init)")
+    ap.add_argument(
+        "--precision",
+        choices=["auto", "bf16", "amp"],
+        default="auto",
+        help="bf16 = pure bf16 weights + AdamW states; amp = fp32 master weights, bf16 autocast; auto = bf16 for 8b",
+    )
     ap.add_argument("--cpu-smoke", action="store_true", help="run the code path with the tiny config on the CPU")
     ap.add_argument("--out", type=Path, default=Path("metrics/bench_gpu_vlm.json"))
     args = ap.parse_args()
@@ -192,8 +233,12 @@ def main() -> int:
     device = "cpu" if args.cpu_smoke else "cuda"
     from refineany3d.config import TinyVLMConfig
 
-    sizes = TinyVLMConfig() if args.cpu_smoke else MID
-    model, proc = build_model(sizes, device, real_vocab=not args.cpu_smoke)
+    sizes = TinyVLMConfig() if args.cpu_smoke else SHAPES[args.shape]
+    precision = (
+        args.precision if args.precision != "auto" else ("bf16" if args.shape == "8b" and not args.cpu_smoke else "amp")
+    )
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    model, proc = build_model(sizes, device, real_vocab=not args.cpu_smoke, dtype=dtype)
     n_params = sum(p.numel() for p in model.parameters())
     with tempfile.TemporaryDirectory() as tmp:
         batch, images, enc = make_batches(proc, max(args.batch, args.decode_batch), Path(tmp))
@@ -211,9 +256,15 @@ def main() -> int:
         "device": name,
         "cpu_smoke": args.cpu_smoke,
         "params": n_params,
-        "model": "mid-size random-init Qwen3-VL (not a trained model)" if not args.cpu_smoke else "tiny (smoke)",
+        "model": f"{args.shape} shape, random-init Qwen3-VL (not a trained model)"
+        if not args.cpu_smoke
+        else "tiny (smoke)",
         "attention": attention(device),
-        "dtype": "bf16 autocast, fp32 master" if device == "cuda" else "fp32",
+        "dtype": "pure bf16 (weights, grads, AdamW states)"
+        if precision == "bf16"
+        else ("bf16 autocast, fp32 master" if device == "cuda" else "fp32"),
+        "paper_ms_per_call": PAPER_MS_PER_CALL,
+        "with_cot_ms_vs_paper": dec["with_cot"]["ms_per_object"] / PAPER_MS_PER_CALL,
         "seq_len": int(train_batch["input_ids"].shape[1]),
         "batch": args.batch,
         "peak_bf16_flops": peak,
