@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import VLMAblationConfig, VLMConfig
+from ..vlm.pipeline import cot_twin
 
 PAPER = {  # (DirAcc, FullAcc) of the paper's Table "Ablation studies ..." (8B, pretrained)
     "default": (89.2, 76.7),
@@ -76,14 +77,14 @@ def row_config(base: VLMConfig, row: str, seed: int, budget: VLMAblationConfig) 
         "init_anchor": {"token_init": "anchor"},
         "no_stage1": {},
         "no_cot": {"use_cot": False, "infer_use_cot": False},
-        "with_cot": {"use_cot": True, "infer_use_cot": True},
+        "with_cot": {},
         "vision_frozen": {},
     }[row]
     check_cot_row(cfg, row)
     s1 = replace(s1, skip=True) if row == "no_stage1" else s1
     s2 = replace(s2, unfreeze_vision=False) if row == "vision_frozen" else s2
-    s2 = replace(s2, cot_share=1.0) if row == "with_cot" else s2
-    return replace(cfg, **change).with_stages(s1, s2)
+    cfg = replace(cfg, **change).with_stages(s1, s2)
+    return cot_twin(cfg) if row == "with_cot" else cfg  # the pipeline's CoT twin, on this budget
 
 
 def check_cot_row(cfg: VLMConfig, row: str) -> None:
