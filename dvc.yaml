@@ -552,6 +552,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/omni3d
       - data/crossfit
     params:
@@ -630,6 +631,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -704,6 +706,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/detections
       - data/omni3d
       - models/decision_det.onnx
@@ -780,6 +783,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - models/decision_det.onnx.gate.json
       - models/decision_det.onnx
       - data/detections
@@ -883,6 +887,7 @@ stages:
       - src/refineany3d/decision/scene.py
       - src/refineany3d/experiments/scenecnn.py
       - src/refineany3d/experiments/gate.py
+      - src/refineany3d/refine/visualhead.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -969,6 +974,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/refine/visualhead.py
       - data/omni3d
       - data/crossfit
       - data/detbox
@@ -1045,6 +1051,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/refine/visualhead.py
       - data/samples.parquet
       - data/crops
       - data/scenecnn
@@ -1122,6 +1129,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/refine/visualhead.py
       - data/detections
       - data/omni3d
       - models/decision_scene.onnx
@@ -1198,6 +1206,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/refine/visualhead.py
       - models/decision_scene.onnx.gate.json
       - models/decision_scene.onnx
       - data/detections
@@ -1301,6 +1310,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/experiments/gate.py
+      - src/refineany3d/refine/visualhead.py
       - data/samples.parquet
       - data/crops
       - data/detbox
@@ -1394,6 +1404,7 @@ stages:
       - src/refineany3d/vlm/runinfo.py
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
+      - src/refineany3d/refine/visualhead.py
       - models/decision_scene_seeds
       - metrics/scenecnn_seeds.json
       - metrics/scenecnn_eval.json
@@ -1521,6 +1532,7 @@ stages:
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/omni3d
       - models/real_training
     params:
@@ -1584,6 +1596,7 @@ stages:
       - src/refineany3d/io/convert.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - ../shared/data/real/mmdetection3d/demo/data/nuscenes
       - models/decision.onnx
       - models/real_training
@@ -1716,6 +1729,7 @@ stages:
       - src/refineany3d/vlm/runtime.py
       - src/refineany3d/vlm/tokens.py
       - src/refineany3d/plugins.py
+      - src/refineany3d/refine/visualhead.py
       - data/samples.parquet
       - data/crops
       - data/detections
@@ -1902,6 +1916,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/detections
       - data/omni3d
     params:
@@ -1974,6 +1989,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/autolabels
       - data/omni3d
     params:
@@ -2055,6 +2071,7 @@ stages:
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -2137,6 +2154,7 @@ stages:
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/crossfit
       - data/detections
       - data/omni3d
@@ -2218,6 +2236,7 @@ stages:
       - src/refineany3d/refine/backends/overlay.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - data/crossfit_seed1
       - data/detections
       - data/omni3d
@@ -2235,6 +2254,200 @@ stages:
       - models/gain_head_cf1
     metrics:
       - metrics/gain_head_cf1.json:
+          cache: false
+  train_visual_head:
+    cmd: python -m stages.train_visual_head --params params.yaml --crossfit data/crossfit --detections data/detections --fusion models/fusion.json --out models/visual_head --metrics metrics/visual_head.json
+    deps:
+      - stages/train_visual_head.py
+      - src/refineany3d/experiments/visual_head.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/gain_head.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/visualhead.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/crossfit
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+      - models/decision_cam.onnx
+    params:
+      - visual_head
+      - gain_head
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+      - scene.n_boot
+      - detector.train
+      - detector.val
+      - detector.image_root
+      - experiments.groups
+      - experiments.t_max
+      - experiments.chunk
+      - experiments.threads
+    outs:
+      - models/visual_head
+    metrics:
+      - metrics/visual_head.json:
+          cache: false
+  evaluate_visual_head:
+    cmd: python -m stages.evaluate_visual_head --params params.yaml --model-dir models/visual_head --detections data/detections --out data/visual_head_eval --metrics metrics/visual_head_eval.json
+    deps:
+      - stages/evaluate_visual_head.py
+      - src/refineany3d/experiments/visual_head.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/gain_head.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/visualhead.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/detections
+      - data/omni3d
+      - data/kitti
+      - models/visual_head
+      - models/decision_cam.onnx
+    params:
+      - experiments
+      - refine3d.splits
+      - refine3d.seed
+      - refine3d.t_max
+      - refine3d.max_objects
+      - refine3d.threads
+      - refine3d.scene_score
+      - visual_head.seeds
+      - scene.n_boot
+      - scene.seed
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+    outs:
+      - data/visual_head_eval
+    metrics:
+      - metrics/visual_head_eval.json:
           cache: false
   ceilings:
     cmd: python -m stages.ceilings --params params.yaml --detections data/detections --fusion models/fusion.json --metrics metrics/ceilings.json
@@ -2300,6 +2513,7 @@ stages:
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
       - src/refineany3d/experiments/error_inputs.py
+      - src/refineany3d/refine/visualhead.py
       - data/detections
       - data/omni3d
       - models/fusion.json
@@ -3131,6 +3345,7 @@ stages:
       - src/refineany3d/plugins.py
       - src/refineany3d/decision/context.py
       - src/refineany3d/decision/scene.py
+      - src/refineany3d/refine/visualhead.py
       - metrics/closed_set.json
       - metrics/autolabel.json
       - metrics/convergence.json

@@ -469,6 +469,17 @@ gain_head:
   min_train_objects: 50            # fewer matched train boxes in a sub-dataset: no head there (never moves)
   min_val_objects: 10              # fewer matched val boxes: likewise
 
+visual_head:
+  # The visual IoU-gain head (stage train_visual_head; refineany3d.refine.visualhead): gain_head's scene
+  # features + the decision CNN's action probabilities on the rendered crop, trained on the cross-fitted
+  # detector boxes AND the train split's perturbed-GT slot samples; MLP and closed-set margins as gain_head.
+  cnn: models/decision_cam.onnx    # whose probabilities on the crop are inputs (the stand-in for the VLM)
+  slot_max_objects: 1000           # annotations per train file whose 9 slot samples join the training states
+  val_slot_max_objects: 300        # annotations per val file: choose the margin of boxes without a detector score
+  slot_seed: 0                     # the slot samples' draw and subset (train / val files only)
+  margins_no_score: [0.0, 0.01, 0.02, 0.04, 0.06, 0.08]   # per dataset, on val slot DirAcc
+  seeds: [0, 1, 2]                 # one model per seed, each scored in the closed set
+
 coupled:
   # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also
   # takes one of the detector's val residuals (dims, yaw + tilt, projected position); target = the

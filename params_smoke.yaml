@@ -73,6 +73,11 @@ gain_head:
   epochs: 3
   margins: [0.0, 0.01]
 
+visual_head:
+  slot_max_objects: 20
+  val_slot_max_objects: 10
+  margins_no_score: [0.0, 0.02]
+
 vlm_ablation:
   seeds: [0]
   stage1_steps: 1

@@ -1413,6 +1413,37 @@ class GainHeadConfig:
 
 
 @dataclass
+class VisualHeadConfig:
+    """The visual IoU-gain head (stage train_visual_head; refineany3d.refine.visualhead): the gain
+    head's scene features plus a decision CNN's action probabilities on the rendered crop, trained
+    on the cross-fitted detector boxes AND the train split's perturbed-GT slot samples. The MLP and
+    the closed-set margin grid are gain_head's."""
+
+    cnn: str = "models/decision_cam.onnx"
+    """The decision model whose probabilities on the crop are inputs (the stand-in for the VLM)."""
+    slot_max_objects: int = 1000
+    """Annotations per train file whose 9 perturbed-GT slot samples join the training states."""
+    val_slot_max_objects: int = 300
+    """Annotations per val file whose slot samples choose the margin of boxes without a detector score."""
+    slot_seed: int = 0
+    """Seed of the slot samples' draw and subset (the perturb stage's draw, on train / val files only)."""
+    margins_no_score: list[float] = field(default_factory=lambda: [0.0, 0.01, 0.02, 0.04, 0.06, 0.08])
+    """Grid of the margin for boxes without a detector score (chosen per dataset on val slot DirAcc)."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    """One model per seed, each scored in the closed set."""
+
+    def __post_init__(self) -> None:
+        if not self.cnn:
+            raise ValueError("visual_head.cnn must name a decision model")
+        if self.slot_max_objects < 1 or self.val_slot_max_objects < 1:
+            raise ValueError("visual_head.slot_max_objects and val_slot_max_objects must be >= 1")
+        if not self.margins_no_score or any(m < 0 for m in self.margins_no_score):
+            raise ValueError(f"visual_head.margins_no_score must be non-empty values >= 0, got {self.margins_no_score}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"visual_head.seeds must be non-empty and distinct, got {self.seeds}")
+
+
+@dataclass
 class RealTrainingConfig:
     """Training on real annotations next to the synthetic data (stages `filter_real` ...
     `train_real`; refineany3d.experiments.real_training): any Omni3D-format JSONs (the KITTI
@@ -1511,6 +1542,7 @@ class Params:
     scenecnn: SceneCNNConfig = field(default_factory=SceneCNNConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
     gain_head: GainHeadConfig = field(default_factory=GainHeadConfig)
+    visual_head: VisualHeadConfig = field(default_factory=VisualHeadConfig)
     real_training: RealTrainingConfig = field(default_factory=RealTrainingConfig)
     heldout: HeldoutConfig = field(default_factory=HeldoutConfig)
     report: ReportConfig = field(default_factory=ReportConfig)

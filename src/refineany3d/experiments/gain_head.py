@@ -48,9 +48,10 @@ from .common import (
 
 
 def image_states(
-    test: TestSet, preds: list[dict], gts: list[dict | None], rows: list[int], cal, with_moves: bool
+    test: TestSet, preds: list[dict], gts: list[dict | None], rows: list[int], cal, with_moves: bool, states=None
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Features (F,) and gains (7,) of the matched boxes of ONE image (and their moved copies)."""
+    """Features (F,) and gains (7,) of the matched boxes of ONE image (and their moved copies);
+    `states`, a list, receives (prediction index, state box) in the same order."""
     from ..refine.predictions import prediction_box2d
 
     image_id = int(preds[rows[0]]["image_id"])
@@ -59,7 +60,7 @@ def image_states(
     boxes = [prediction_box(preds[i]) for i in rows]
     boxes2d = [prediction_box2d(preds[i], b, cam) for i, b in zip(rows, boxes)]
     hints = image_hints(cal, boxes, boxes2d, cam.K, size)
-    X, states, gt_boxes = [], [], []
+    X, boxes_now, gt_boxes = [], [], []
     for i, box, b2, hint in zip(rows, boxes, boxes2d, hints):
         if gts[i] is None or preds[i].get("score") is None:
             continue
@@ -67,9 +68,11 @@ def image_states(
             X.append(
                 features(s, b2, float(preds[i]["score"]), cam.K, size, hint, cal, preds[i].get("category_name", ""))
             )
-            states.append(s)
+            boxes_now.append(s)
             gt_boxes.append(annotation_box(gts[i]))
-    return X, list(action_gains(states, gt_boxes))
+            if states is not None:
+                states.append((i, s))
+    return X, list(action_gains(boxes_now, gt_boxes))
 
 
 def gain_table(
@@ -157,8 +160,10 @@ def head_quality(mlp: MLP, X: np.ndarray, G: np.ndarray) -> dict:
     }
 
 
-def refined_val(val: TestSet, vp: list[dict], model: GainHeadModel, t_max: int, chunk: int) -> list[dict]:
-    decider = GainHeadDecider(model)
+def refined_val(
+    val: TestSet, vp: list[dict], model: GainHeadModel, t_max: int, chunk: int, decider_of=GainHeadDecider
+) -> list[dict]:
+    decider = decider_of(model)
     return refined_predictions(vp, refine_all(val, vp, decider, t_max, None, chunk), decider.name)
 
 
@@ -172,22 +177,24 @@ def select_margins(
     chunk: int,
     n_boot: int,
     seed: int,
+    decider_of=GainHeadDecider,
 ) -> dict:
     """Per dataset the val-AP3D-best margin (ties: the larger), then "never" where the bootstrap
-    lower bound of the val gain is below 0. Sets the margins on the model; returns the record."""
+    lower bound of the val gain is below 0. Sets the margins on the model; returns the record.
+    `decider_of(model)`: the backend that refines with the model (the visual head's, say)."""
 
     base = ap3d(val, vp, groups)["per_dataset"]
     scores = {}
     for mg in margins:
         for head in model.datasets.values():
             head.margin = mg
-        scores[mg] = ap3d(val, refined_val(val, vp, model, t_max, chunk), groups)["per_dataset"]
+        scores[mg] = ap3d(val, refined_val(val, vp, model, t_max, chunk, decider_of), groups)["per_dataset"]
     chosen = {}
     for name, head in model.datasets.items():
         mg = max(scores, key=lambda k: ((scores[k][name]["AP3D"] or -1), k))
         head.margin = mg
         chosen[name] = {"margin": mg, "val_AP3D": scores[mg][name]["AP3D"], "val_AP3D_detector": base[name]["AP3D"]}
-    after = refined_val(val, vp, model, t_max, chunk)
+    after = refined_val(val, vp, model, t_max, chunk, decider_of)
     never_move_unless_val_gain(val, vp, after, chosen, model.datasets, n_boot, seed)
     return {
         "chosen": chosen,
@@ -260,4 +267,4 @@ def train_gain_heads(
     return models, record
 
 
-__all__ = ["action_gains", "fit_mlp", "gain_table", "select_margins", "train_gain_heads"]
+__all__ = ["action_gains", "fit_mlp", "gain_table", "image_states", "select_margins", "train_gain_heads"]

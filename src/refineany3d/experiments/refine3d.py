@@ -259,7 +259,7 @@ def refine_objects_of(ts: TestSet, samples: Sequence[TestSample], cache: CropCac
     for s in samples:
         if s.obj not in crops:
             crops[s.obj] = cache.crop(ts.objects[s.obj])
-        out.append(sample_object(ts, s, crops[s.obj]))
+        out.append(sample_object(ts, s, crops[s.obj], dataset=ts.objects[s.obj].dataset))
     return out
 
 

@@ -23,7 +23,19 @@ from pathlib import Path
 from ..io.atomic import atomic_write_text
 from . import figures
 from .camaware import camaware_section
-from .html import esc, img, load, load_refine3d, missing, num, ranked_closed_set, section, table
+from .html import (
+    best_val_backend,
+    esc,
+    img,
+    load,
+    load_refine3d,
+    missing,
+    num,
+    ranked_closed_set,
+    section,
+    table,
+    visual_head_rows,
+)
 from .readme import bench_lines, detbox_rows, seed_grid_lines
 from .real import real_training_section
 from .vlm import vlm_section
@@ -865,7 +877,11 @@ def build_report(
             "(a) Closed-set: refining the detector",
             closed_set_section(
                 ranked_closed_set(
-                    cs, *detbox_rows(load(m, "detbox_eval.json")), *detbox_rows(load(m, "scenecnn_eval.json"))
+                    cs,
+                    *detbox_rows(load(m, "detbox_eval.json")),
+                    *detbox_rows(load(m, "scenecnn_eval.json")),
+                    *visual_head_rows(load(m, "visual_head_eval.json")),
+                    lead=best_val_backend(m),
                 ),
                 protocol_notes(cs, m),
             ),

@@ -15,9 +15,13 @@ def load(metrics_dir: Path, name: str) -> dict | None:
 
 def load_refine3d(metrics_dir: Path) -> tuple[dict | None, dict | None]:
     """refine3d.json and refine3d_confusion.json with the rows of the CoT stage (evaluate_refine3d_cot:
-    refine3d_cot*.json, same splits and seed) appended: one Refine3D table."""
+    refine3d_cot*.json, same splits and seed) and of the visual gain head (evaluate_visual_head's
+    `refine3d`, same splits and seed) appended: one Refine3D table."""
     table, conf = load(metrics_dir, "refine3d.json"), load(metrics_dir, "refine3d_confusion.json")
     cot, cot_conf = load(metrics_dir, "refine3d_cot.json"), load(metrics_dir, "refine3d_cot_confusion.json")
+    vh = (load(metrics_dir, "visual_head_eval.json") or {}).get("refine3d")
+    if table is not None and vh:
+        table = {**table, vh["backend"]: vh["splits"]}
     if table is None or cot is None:
         return table, conf
     conf = dict(conf or {})
@@ -66,11 +70,32 @@ def missing(name: str) -> str:
 __all__ = ["esc", "img", "load", "missing", "num", "section", "table"]
 
 
-def ranked_closed_set(cs: dict | None, *extra: dict | None) -> dict | None:
+def ranked_closed_set(cs: dict | None, *extra: dict | None, lead: str | None = None) -> dict | None:
     """closed_set.json with the rows of other stages' closed-set runs (e.g. detbox_eval.json's
-    `closed_set`, same test files and bootstrap) added, every row ordered by ΔAP3D, best first."""
+    `closed_set`, same test files and bootstrap) added, every row ordered by test ΔAP3D, best first,
+    except the rows of the `lead` backend (the val-chosen one, `best_val_backend`), which come first."""
     if cs is None:
         return None
     rows = list(cs["backends"].items()) + [(f"extra:{i}", e) for i, e in enumerate(extra) if e]
-    rows.sort(key=lambda kv: -kv[1]["delta"]["AP3D"])
+    rows.sort(key=lambda kv: (str(kv[1].get("backend")).split(" (")[0] != lead, -kv[1]["delta"]["AP3D"]))
     return {**cs, "backends": dict(rows)}
+
+
+def visual_head_rows(ev: dict | None) -> list[dict]:
+    """evaluate_visual_head's closed-set rows, one per training seed."""
+    return list(((ev or {}).get("closed_set") or {}).values())
+
+
+def best_val_backend(metrics_dir: Path) -> str | None:
+    """The new backend with the best val AP3D (seed 0 of each trained head, the fusion's calibration):
+    the backend name that leads the closed-set tables. Test numbers play no part."""
+    cands = {}
+    gh, vh, fu = (load(metrics_dir, f) for f in ("gain_head.json", "visual_head.json", "fusion.json"))
+    if gh and gh.get("seeds"):
+        cands["gain-head"] = next(iter(gh["seeds"].values()))["val_AP3D_gain_head"]["AP3D"]
+    if vh and vh.get("seeds"):
+        cands["gain-head-visual"] = next(iter(vh["seeds"].values()))["val_AP3D_visual_head"]["AP3D"]
+    val_fusion = ((fu or {}).get("val_AP3D_fusion") or {}).get("AP3D")
+    if val_fusion is not None:
+        cands["scene-fusion"] = val_fusion
+    return max(cands, key=cands.get) if cands else None

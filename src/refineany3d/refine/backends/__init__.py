@@ -38,6 +38,7 @@ register_backend("gated", "refineany3d.refine.backends.gated:make_gated", inner_
 register_backend("fusion", "refineany3d.refine.backends.fusion:make_fusion")
 register_backend("regressor", "refineany3d.refine.backends.fusion:make_regressor")
 register_backend("gainhead", "refineany3d.refine.gainhead:make_gain_head")
+register_backend("vgainhead", "refineany3d.refine.visualhead:make_visual_gain_head")
 register_backend(
     "ground", "refineany3d.refine.backends.overlay:make_ground_overlay", inner_spec=lambda t: t.partition(",")[2]
 )

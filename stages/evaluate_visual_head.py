@@ -1,0 +1,40 @@
+"""DVC stage `evaluate_visual_head`: the visual IoU-gain heads (stage train_visual_head) scored with the
+closed-set protocol (every seed) and Refine3D (the first) (refineany3d.experiments.visual_head) ->
+data/visual_head_eval/ (the runs' records, gallery), metrics/visual_head_eval.json.
+
+    python -m stages.evaluate_visual_head [--params params.yaml] --model-dir models/visual_head \
+        --detections data/detections --out data/visual_head_eval --metrics metrics/visual_head_eval.json
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from refineany3d.config import Params
+from refineany3d.experiments.visual_head import evaluate_visual_heads
+from refineany3d.io.atomic import atomic_write_json
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--model-dir", type=Path, required=True, help="seed<s>.json of stage train_visual_head")
+    ap.add_argument("--detections", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--metrics", type=Path, required=True)
+    args = ap.parse_args()
+    p = Params.from_yaml(args.params)
+    models = [f"vgainhead:{args.model_dir / f'seed{s}.json'}" for s in p.visual_head.seeds]
+    r = evaluate_visual_heads(p, models, args.detections, args.out)
+    atomic_write_json(args.metrics, r, indent=1)
+    cells = "; ".join(f"{s.rsplit('/', 1)[-1]} {row['delta']['AP3D']:+.2f}" for s, row in r["closed_set"].items())
+    std = r["refine3d"]["splits"].get("standard", {})
+    print(
+        f"evaluate_visual_head: closed-set dAP3D {cells}; Refine3D standard DirAcc {std.get('DirAcc')} "
+        f"FullAcc {std.get('FullAcc')} -> {args.metrics}"
+    )
+
+
+if __name__ == "__main__":
+    main()
