@@ -2352,8 +2352,105 @@ stages:
     metrics:
       - metrics/visual_head.json:
           cache: false
+  train_visual_head_cf1:
+    cmd: python -m stages.train_visual_head --params params.yaml --crossfit data/crossfit_seed1 --detections data/detections --fusion models/fusion.json --out models/visual_head_cf1 --metrics metrics/visual_head_cf1.json
+    deps:
+      - stages/train_visual_head.py
+      - src/refineany3d/experiments/visual_head.py
+      - src/refineany3d/actions.py
+      - src/refineany3d/categories.py
+      - src/refineany3d/cliargs.py
+      - src/refineany3d/config.py
+      - src/refineany3d/curation/filter.py
+      - src/refineany3d/curation/perturb.py
+      - src/refineany3d/decision/codec.py
+      - src/refineany3d/decision/context.py
+      - src/refineany3d/decision/model.py
+      - src/refineany3d/decision/scene.py
+      - src/refineany3d/detector/data.py
+      - src/refineany3d/detector/encoding.py
+      - src/refineany3d/detector/model.py
+      - src/refineany3d/detector/train.py
+      - src/refineany3d/errors.py
+      - src/refineany3d/eval/bootstrap.py
+      - src/refineany3d/eval/coco.py
+      - src/refineany3d/eval/decisions.py
+      - src/refineany3d/eval/kitti.py
+      - src/refineany3d/eval/omni3d.py
+      - src/refineany3d/eval/omni3d_rules.py
+      - src/refineany3d/experiments/closed_set.py
+      - src/refineany3d/experiments/common.py
+      - src/refineany3d/experiments/detbox_eval.py
+      - src/refineany3d/experiments/gain_head.py
+      - src/refineany3d/experiments/refine3d.py
+      - src/refineany3d/experiments/scene_fusion.py
+      - src/refineany3d/geometry
+      - src/refineany3d/imagefile.py
+      - src/refineany3d/io/atomic.py
+      - src/refineany3d/io/convert.py
+      - src/refineany3d/io/export_kitti.py
+      - src/refineany3d/io/kitti.py
+      - src/refineany3d/io/omni3d.py
+      - src/refineany3d/io/tables.py
+      - src/refineany3d/plugins.py
+      - src/refineany3d/provenance.py
+      - src/refineany3d/refine/backends
+      - src/refineany3d/refine/base.py
+      - src/refineany3d/refine/fusion.py
+      - src/refineany3d/refine/gainhead.py
+      - src/refineany3d/refine/loop.py
+      - src/refineany3d/refine/predictions.py
+      - src/refineany3d/refine/regressor.py
+      - src/refineany3d/refine/scene.py
+      - src/refineany3d/refine/visualhead.py
+      - src/refineany3d/render.py
+      - src/refineany3d/synth/presets.py
+      - src/refineany3d/viz.py
+      - src/refineany3d/vlm/__init__.py
+      - src/refineany3d/vlm/backend.py
+      - src/refineany3d/vlm/builder.py
+      - src/refineany3d/vlm/corpus.py
+      - src/refineany3d/vlm/data.py
+      - src/refineany3d/vlm/decode.py
+      - src/refineany3d/vlm/prompt.py
+      - src/refineany3d/vlm/runinfo.py
+      - src/refineany3d/vlm/runtime.py
+      - src/refineany3d/vlm/tokens.py
+      - data/crossfit_seed1
+      - data/detections
+      - data/omni3d
+      - models/fusion.json
+      - models/decision_cam.onnx
+    params:
+      - visual_head
+      - gain_head
+      - filter.min_footprint_px
+      - filter.max_truncation
+      - filter.min_visibility
+      - filter.min_visibility_nuscenes
+      - filter.nuscenes_names
+      - filter.min_iou_tight_proj
+      - filter.max_geom_truncation
+      - filter.unknown_passes
+      - perturb.crop_size
+      - perturb.crop_margin
+      - perturb.min_wireframe_px
+      - perturb.max_attempts
+      - scene.n_boot
+      - detector.train
+      - detector.val
+      - detector.image_root
+      - experiments.groups
+      - experiments.t_max
+      - experiments.chunk
+      - experiments.threads
+    outs:
+      - models/visual_head_cf1
+    metrics:
+      - metrics/visual_head_cf1.json:
+          cache: false
   evaluate_visual_head:
-    cmd: python -m stages.evaluate_visual_head --params params.yaml --model-dir models/visual_head --detections data/detections --out data/visual_head_eval --metrics metrics/visual_head_eval.json
+    cmd: python -m stages.evaluate_visual_head --params params.yaml --model-dir models/visual_head models/visual_head_cf1 --detections data/detections --out data/visual_head_eval --metrics metrics/visual_head_eval.json
     deps:
       - stages/evaluate_visual_head.py
       - src/refineany3d/experiments/visual_head.py
@@ -2420,6 +2517,7 @@ stages:
       - data/omni3d
       - data/kitti
       - models/visual_head
+      - models/visual_head_cf1
       - models/decision_cam.onnx
     params:
       - experiments
@@ -3362,6 +3460,9 @@ stages:
       - metrics/vlm_stage2_cot.json
       - metrics/gain_head.json
       - metrics/bench_refine.json
+      - metrics/visual_head.json
+      - metrics/visual_head_cf1.json
+      - metrics/visual_head_eval.json
       - metrics/refine.json
       - metrics/vlm_stage2.json
       - metrics/vlm_ablation.json

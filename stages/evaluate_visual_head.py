@@ -1,8 +1,9 @@
-"""DVC stage `evaluate_visual_head`: the visual IoU-gain heads (stage train_visual_head) scored with the
-closed-set protocol (every seed) and Refine3D (the first) (refineany3d.experiments.visual_head) ->
+"""DVC stage `evaluate_visual_head`: the visual IoU-gain heads (stages train_visual_head, _cf1: two
+cross-fittings x the model seeds) scored with the closed-set protocol (every model, one run) and
+Refine3D (the first) (refineany3d.experiments.visual_head) ->
 data/visual_head_eval/ (the runs' records, gallery), metrics/visual_head_eval.json.
 
-    python -m stages.evaluate_visual_head [--params params.yaml] --model-dir models/visual_head \
+    python -m stages.evaluate_visual_head [--params params.yaml] --model-dir models/visual_head models/visual_head_cf1 \
         --detections data/detections --out data/visual_head_eval --metrics metrics/visual_head_eval.json
 """
 
@@ -19,13 +20,19 @@ from refineany3d.io.atomic import atomic_write_json
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--model-dir", type=Path, required=True, help="seed<s>.json of stage train_visual_head")
+    ap.add_argument(
+        "--model-dir",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="folders of seed<s>.json (stage train_visual_head[_cf1])",
+    )
     ap.add_argument("--detections", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--metrics", type=Path, required=True)
     args = ap.parse_args()
     p = Params.from_yaml(args.params)
-    models = [f"vgainhead:{args.model_dir / f'seed{s}.json'}" for s in p.visual_head.seeds]
+    models = [f"vgainhead:{d / f'seed{s}.json'}" for d in args.model_dir for s in p.visual_head.seeds]
     r = evaluate_visual_heads(p, models, args.detections, args.out)
     atomic_write_json(args.metrics, r, indent=1)
     cells = "; ".join(f"{s.rsplit('/', 1)[-1]} {row['delta']['AP3D']:+.2f}" for s, row in r["closed_set"].items())

@@ -502,32 +502,50 @@ def scenecnn_lines(
     ]
 
 
-def visual_head_lines(vh: dict | None, ev: dict | None, bench: dict | None = None) -> list[str]:
-    """The gain head that also reads the CNN's view of the crop: every seed's closed set, val, Refine3D, cost."""
+VISUAL_HEAD_SPEC = re.compile(r"visual_head(?:_cf(\d+))?/seed(\d+)\.json$")
+
+
+def visual_head_label(spec: str) -> str:
+    """'cf<c>/s<m>' of a visual gain head's spec (cross-fitting c; models/visual_head = cf0)."""
+    m = VISUAL_HEAD_SPEC.search(spec)
+    return f"cf{m.group(1) or 0}/s{m.group(2)}" if m else spec
+
+
+def visual_head_lines(
+    vh: dict | None, ev: dict | None, bench: dict | None = None, vh_cf1: dict | None = None
+) -> list[str]:
+    """The gain head that also reads the CNN's view of the crop: every (cross-fitting, seed) model's
+    closed set, val, Refine3D, cost."""
     if vh is None or ev is None:
         return ["* The visual gain head: metrics/visual_head.json or visual_head_eval.json is missing."]
     rows = list(ev["closed_set"].values())
     deltas = np.array([r["delta"]["AP3D"] for r in rows])
     sd = float(deltas.std(ddof=1)) if len(deltas) > 1 else 0.0
     cells = ", ".join(
-        f"seed {s} {signed(r['delta']['AP3D'])}{ci_text((r.get('delta_ci') or {}).get('overall'))}"
-        for s, r in zip(vh["seeds"], rows)
+        f"{visual_head_label(spec)} {signed(r['delta']['AP3D'])}{ci_text((r.get('delta_ci') or {}).get('overall'))}"
+        for spec, r in ev["closed_set"].items()
     )
     per = {d: [r["delta"]["per_dataset"][d] for r in rows] for d in rows[0]["delta"]["per_dataset"]}
     counts = "; ".join(
         f"{d} {sum(v > 0 for v in vs)} up / {sum(v == 0 for v in vs)} never moved / {sum(v < 0 for v in vs)} down"
         for d, vs in per.items()
     )
-    val = " / ".join(str(r["val_AP3D_visual_head"]["AP3D"]) for r in vh["seeds"].values())
+    val = "; ".join(
+        f"cf{c} " + " / ".join(str(r["val_AP3D_visual_head"]["AP3D"]) for r in v["seeds"].values())
+        for c, v in enumerate([vh, vh_cf1])
+        if v
+    )
     cost = ((bench or {}).get("backends") or {}).get("gain-head-visual")
     cost_s = f"; loop {cost['loop_ms']} ms per object ({cost['loop_cpu_ms']} ms CPU)" if cost else ""
     return [
         f"* The gain head with the crop too (`vgainhead:models/visual_head/seed<s>.json`, stages train_visual_head / "
         f"evaluate_visual_head: the scene features, has_score and the CNN `{vh['cnn']}`'s 6 action probabilities; "
         f"trained on the cross-fitted detector boxes and the train split's perturbed-GT slot samples; "
-        f"{vh['configurations_tried']} margin configurations over {len(vh['seeds'])} seeds, on val): closed-set "
+        f"{vh['configurations_tried'] + (vh_cf1 or {}).get('configurations_tried', 0)} margin configurations over "
+        f"{len(rows)} models, on val): closed-set "
         f"ΔAP3D {cells}; mean {signed(float(deltas.mean()))}, sd {sd:.2f}; "
-        f"per sub-dataset: {counts}; val AP3D {val} (detector {vh['val_AP3D_detector']['AP3D']}); Refine3D "
+        f"per sub-dataset: {counts}; val AP3D (seeds in order) {val} "
+        f"(detector {vh['val_AP3D_detector']['AP3D']}); Refine3D "
         f"(seed 0, boxes without a detector score) {refine3d_text(ev['refine3d']['splits'])}{cost_s}."
     ]
 
@@ -571,6 +589,7 @@ def results_block(metrics: Path) -> str:
             load(metrics, "visual_head.json"),
             load(metrics, "visual_head_eval.json"),
             load(metrics, "bench_refine.json"),
+            load(metrics, "visual_head_cf1.json"),
         )
         + real_training_lines(load(metrics, "real_training.json"))
         + twin_splits_lines(load(metrics, "real_training_synthetic.json"))
