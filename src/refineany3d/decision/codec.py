@@ -103,6 +103,12 @@ def stackable(images: Sequence[np.ndarray], size: int) -> bool:
     return ratio >= 1.0 and float(ratio * 2**16).is_integer()
 
 
+def softmax(logits: np.ndarray) -> np.ndarray:
+    """(B, K) row-wise probabilities of (B, K) logits (a head's raw output)."""
+    e = np.exp(logits - logits.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
 def decode(dir_logits: np.ndarray, mag_logits: np.ndarray) -> list[Action]:
     """Head logits (B, 3), (B, 3) -> actions: argmax direction; argmax magnitude unless ok."""
     actions = []
@@ -112,4 +118,4 @@ def decode(dir_logits: np.ndarray, mag_logits: np.ndarray) -> list[Action]:
     return actions
 
 
-__all__ = ["DIRECTIONS", "MAGNITUDES", "decode", "downscale", "preprocess"]
+__all__ = ["DIRECTIONS", "MAGNITUDES", "decode", "downscale", "preprocess", "softmax"]

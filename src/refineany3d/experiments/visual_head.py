@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..refine.fusion import FusionModel
-from ..refine.gainhead import MOVES, OK, action_gains
+from ..refine.gainhead import action_gains
 from ..refine.regressor import FEATURES, features
 from ..refine.visualhead import ALL_FEATURES, VisualDatasetHead, VisualGainHeadDecider, VisualGainHeadModel, cnn_probs
 from .common import TestSet, ap3d, evaluated_only, matched_gt
@@ -116,10 +116,9 @@ def slot_table(files: Sequence[Path], image_root, params, fusion, cnn, max_objec
 
 
 def dir_acc_at(head: VisualDatasetHead, X: np.ndarray, targets: np.ndarray, margin: float) -> float:
-    """% of slot samples whose first-call direction at this margin equals the target's."""
-    g = head.mlp(X)  # (N, 6)
-    k = np.argmax(g, axis=1)
-    dirs = np.array([int((MOVES[j] if g[n, j] > margin else OK).direction) for n, j in enumerate(k)])
+    """% of slot samples (no detector score) whose first-call direction at this margin equals the target's."""
+    trial = VisualDatasetHead(head.mlp, head.margin, margin)
+    dirs = np.array([int(a.direction) for a in trial.decide(X, [None] * len(X))])
     return round(100 * float(np.mean(dirs == targets)), 2)
 
 

@@ -186,8 +186,10 @@ class GainHeadDecider:
 
 
 def query_features(q: Query, cal) -> np.ndarray:
-    """(F,) features of one query's current box with the hint its image's prepare_image fitted."""
-    return features(q.box, np.asarray(q.box2d), q.score, np.asarray(q.K), q.image_size, q.scene.hint, cal, q.category)
+    """(F,) features of one query's current box with the hint its image's prepare_image fitted
+    (none when no prepare_image ran, e.g. a crop judged alone)."""
+    hint = getattr(q.scene, "hint", None)
+    return features(q.box, np.asarray(q.box2d), q.score, np.asarray(q.K), q.image_size, hint, cal, q.category)
 
 
 def make_gain_head(spec: str, threads: int = 2, **_) -> GainHeadDecider:

@@ -35,8 +35,8 @@ from ..actions import Action
 from ..errors import DataError
 from .base import Query
 from .fusion import NEVER, FusionModel, read_model_json
-from .gainhead import MLP, MOVES, OK, GainHeadDecider
-from .regressor import FEATURES, features
+from .gainhead import MLP, MOVES, OK, GainHeadDecider, query_features
+from .regressor import FEATURES
 
 VISUAL_FEATURES = ("p_closer", "p_ok", "p_farther", "p_small", "p_medium", "p_large")
 # has_score: 1 when the box comes with a detector score. The scene features alone cannot say so
@@ -45,13 +45,10 @@ VISUAL_FEATURES = ("p_closer", "p_ok", "p_farther", "p_small", "p_medium", "p_la
 ALL_FEATURES = (*FEATURES, "has_score", *VISUAL_FEATURES)
 
 
-def softmax(z: np.ndarray) -> np.ndarray:
-    e = np.exp(z - z.max(axis=1, keepdims=True))
-    return e / e.sum(axis=1, keepdims=True)
-
-
 def cnn_probs(cnn, queries: Sequence[Query]) -> np.ndarray:
     """(N, 6) the CNN's direction and magnitude probabilities on the queries' rendered crops."""
+    from ..decision.codec import softmax
+
     out = []
     for i in range(0, len(queries), cnn.batch_size):
         d, m = cnn.logits(*cnn.inputs(queries[i : i + cnn.batch_size]))  # (B, 3), (B, 3)
@@ -62,9 +59,7 @@ def cnn_probs(cnn, queries: Sequence[Query]) -> np.ndarray:
 def scene_features(q: Query, cal) -> np.ndarray:
     """(F + 1,) FEATURES of one query's box (with its image's ground hint when prepare_image fitted
     one) and has_score."""
-    hint = getattr(q.scene, "hint", None)
-    f = features(q.box, np.asarray(q.box2d), q.score, np.asarray(q.K), q.image_size, hint, cal, q.category)
-    return np.append(f, float(q.score is not None))
+    return np.append(query_features(q, cal), float(q.score is not None))
 
 
 @dataclass

@@ -16,8 +16,6 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from ...actions import Action, Direction
 from ...errors import DataError
 from ...render import crop_of
@@ -45,14 +43,13 @@ class GatedDecider:
         return self.by_dataset.get(q.dataset, self.tau)
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        from ...decision.codec import decode
+        from ...decision.codec import decode, softmax
 
         out = []
         for i in range(0, len(queries), self.inner.batch_size):
             chunk = queries[i : i + self.inner.batch_size]
             d, m = self.inner.logits(*self.inner.inputs(chunk))  # (B, 3), (B, 3)
-            p = np.exp(d - d.max(axis=1, keepdims=True))
-            p /= p.sum(axis=1, keepdims=True)  # (B, 3) closer / ok / farther
+            p = softmax(d)  # (B, 3) closer / ok / farther
             for q, a, pr in zip(chunk, decode(d, m), p):
                 keep = a.direction is Direction.OK or pr[int(a.direction) + 1] >= self.tau_of(q)
                 out.append(Decision(a if keep else Action(Direction.OK)))
