@@ -32,6 +32,7 @@ gain_head:
 
 experiments:
   gallery: 8                       # before / after pictures of the closed set
+  gate_models: [models/decision.onnx]   # the gate of the demo's model only (the full run adds the coupled one's)
   backends:                        # the refiners the demo shows (the full run adds seeds, the coupled model, the VLM)
     - gainhead:models/gain_head/seed0.json
     - fusion:models/fusion.json
@@ -46,3 +47,21 @@ refine3d:
     - geometric
     - always-ok
     - vlm-nocot:models/refiner
+
+# Not params: the deps / outs of stages that the params above never make them read or write (flows.smoke
+# drops them from the scratch's dvc.yaml), so `make demo` does not train the comparison models it does
+# not show: the coupled and camera-aware CNNs, the scene regressor, the second cross-fitting and its
+# gain head (about 75 s of the demo's pipeline).
+unused:
+  calibrate_gate: [models/decision_coupled.onnx, models/decision_coupled.onnx.gate.json]
+  evaluate_closed_set:
+    - models/decision_cam.onnx
+    - models/decision_coupled.onnx
+    - models/decision_coupled.onnx.gate.json
+    - models/scene_regressor.json
+    - models/gain_head_cf1
+  evaluate_refine3d:
+    - models/decision_cam.onnx
+    - models/decision_coupled.onnx
+    - models/decision_coupled.onnx.gate.json
+    - models/scene_regressor.json

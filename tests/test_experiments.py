@@ -565,10 +565,11 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     from refineany3d.config import GainHeadConfig
     from refineany3d.experiments.closed_set import load_predictions
     from refineany3d.experiments.common import TestSet, refine_all, refined_predictions
-    from refineany3d.experiments.gain_head import train_gain_heads
+    from refineany3d.experiments.gain_head import gain_table, train_gain_heads
     from refineany3d.io.atomic import atomic_write_json
     from refineany3d.io.omni3d import prediction_box
     from refineany3d.refine.backends import make_decider
+    from refineany3d.refine.fusion import FusionModel
 
     cf = tmp_path / "cf"
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
@@ -583,6 +584,13 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     )
     assert set(models) == {0, 1} and set(rec["seeds"]) == {0, 1}
     assert rec["configurations_tried"] == 2 * 2
+    for split in ("train", "val"):  # every prediction is used or counted under one reason
+        acc = rec[f"{split}_accounting"]
+        assert acc["predictions"] == sum(v for k, v in acc.items() if k != "predictions") and acc["used"] > 0
+    assert rec["train_accounting"]["predictions"] == rec["train_predictions"]
+    train_ts = TestSet.load(train, tiny)
+    tables = gain_table(train_ts, load_predictions(train_ts, cf), FusionModel.load(fusion["path"]), with_moves=True)
+    assert sum(len(x) for x, _ in tables.values()) == 7 * rec["train_accounting"]["used"]  # the box + 6 moves
     for s in rec["seeds"].values():
         for _name, q in s["val_head_quality"].items():
             assert "skipped" in q or (q["train_states"] % 7 == 0 and 0 <= q["best_action_agreement_pct"] <= 100)

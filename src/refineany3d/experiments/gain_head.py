@@ -75,6 +75,29 @@ def image_states(
     return X, list(action_gains(boxes_now, gt_boxes))
 
 
+def prediction_accounting(test: TestSet, preds: list[dict], fusion: FusionModel) -> dict[str, int]:
+    """Where every detector prediction went when the state tables were built (gain_table,
+    visual_head.detector_table): `used` ones gave states, each other one is counted under the first
+    reason that dropped it, so predictions = used + the reasons."""
+    from ..categories import OMNI3D_50_NAMES
+
+    names, gts = set(OMNI3D_50_NAMES), matched_gt(test, preds)
+    out = dict.fromkeys(["predictions", "used", "no_calibration", "no_score", "no_gt_match", "not_evaluated_class"], 0)
+    for p, g in zip(preds, gts):
+        out["predictions"] += 1
+        if fusion.for_dataset(test.name_of(test.owner[int(p["image_id"])])) is None:
+            out["no_calibration"] += 1
+        elif p.get("score") is None:
+            out["no_score"] += 1
+        elif g is None:
+            out["no_gt_match"] += 1
+        elif p.get("category_name") not in names:
+            out["not_evaluated_class"] += 1
+        else:
+            out["used"] += 1
+    return out
+
+
 def gain_table(
     test: TestSet, preds: list[dict], fusion: FusionModel, with_moves: bool, progress: str = ""
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -260,6 +283,8 @@ def train_gain_heads(
         "seeds": seeds,
         "configurations_tried": sum(s["selection"]["configurations_tried"] for s in seeds.values()),
         "train_predictions": len(tp),
+        "train_accounting": prediction_accounting(train, tp, fusion),
+        "val_accounting": prediction_accounting(val, vp, fusion),
         "hidden": list(cfg.hidden),
         "epochs": cfg.epochs,
         "seconds": round(time.perf_counter() - t0, 1),
@@ -267,4 +292,12 @@ def train_gain_heads(
     return models, record
 
 
-__all__ = ["action_gains", "fit_mlp", "gain_table", "image_states", "select_margins", "train_gain_heads"]
+__all__ = [
+    "action_gains",
+    "fit_mlp",
+    "gain_table",
+    "image_states",
+    "prediction_accounting",
+    "select_margins",
+    "train_gain_heads",
+]

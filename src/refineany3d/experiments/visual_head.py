@@ -28,7 +28,7 @@ from ..refine.gainhead import action_gains
 from ..refine.regressor import FEATURES, features
 from ..refine.visualhead import ALL_FEATURES, VisualDatasetHead, VisualGainHeadDecider, VisualGainHeadModel, cnn_probs
 from .common import TestSet, ap3d, evaluated_only, matched_gt
-from .gain_head import fit_mlp, head_quality, image_states, refined_val, select_margins
+from .gain_head import fit_mlp, head_quality, image_states, prediction_accounting, refined_val, select_margins
 
 Table = dict[str, tuple[np.ndarray, np.ndarray]]
 
@@ -79,10 +79,13 @@ def detector_table(
     return {k: (np.concatenate(x), np.concatenate(g)) for k, (x, g) in tables.items()}
 
 
-def slot_table(files: Sequence[Path], image_root, params, fusion, cnn, max_objects: int, progress: str):
+def slot_table(
+    files: Sequence[Path], image_root, params, fusion, cnn, max_objects: int, progress: str, accounting=None
+):
     """Per dataset: (M, F + 7) features, (M, 7) gains and the (M,) target directions of the
     perturbed-GT slot samples of these files (no detector score, no scene: what Refine3D feeds a
-    visual backend)."""
+    visual backend); `accounting`, a dict, receives each file's annotation / sample accounting
+    (filtered out, not sampled, rejected with reasons: experiments.refine3d.build_test_set)."""
     from tqdm import tqdm
 
     from ..refine.loop import make_query
@@ -97,6 +100,8 @@ def slot_table(files: Sequence[Path], image_root, params, fusion, cnn, max_objec
             params.visual_head.slot_seed,
             max_objects,
         )
+        if accounting is not None:
+            accounting[str(f)] = ts.accounting
         cache = CropCache()
         for i in tqdm(range(0, len(ts.samples), 256), desc=f"slot states {progress} {f.stem}", disable=not progress):
             chunk = ts.samples[i : i + 256]
@@ -158,10 +163,16 @@ def train_visual_heads(params, train_files, val_files, crossfit_dir, det_dir, fu
     cnn = make_decider(cfg.cnn, threads=params.experiments.threads)
     train, val = TestSet.load(train_files, root), TestSet.load(val_files, root)
     tp, vp = load_predictions(train, Path(crossfit_dir)), load_predictions(val, Path(det_dir))
+    acc = {"train": {"detector": prediction_accounting(train, tp, fusion), "slots": {}}}
+    acc["val"] = {"detector": prediction_accounting(val, vp, fusion), "slots": {}}
     det = detector_table(train, tp, fusion, cnn, True, "train" if progress else "")
-    slots = slot_table(train_files, root, params, fusion, cnn, cfg.slot_max_objects, "train" if progress else "")
+    slots = slot_table(
+        train_files, root, params, fusion, cnn, cfg.slot_max_objects, "train" if progress else "", acc["train"]["slots"]
+    )
     vdet = detector_table(val, vp, fusion, cnn, False, "val" if progress else "")
-    vslots = slot_table(val_files, root, params, fusion, cnn, cfg.val_slot_max_objects, "val" if progress else "")
+    vslots = slot_table(
+        val_files, root, params, fusion, cnn, cfg.val_slot_max_objects, "val" if progress else "", acc["val"]["slots"]
+    )
     tables = merged(det, slots)
     models, seeds = {}, {}
     for seed in cfg.seeds:
@@ -225,6 +236,7 @@ def train_visual_heads(params, train_files, val_files, crossfit_dir, det_dir, fu
         "configurations_tried": sum(s["configurations_tried"] for s in seeds.values()),
         "train_predictions": len(tp),
         "train_states": {n: int(len(x)) for n, (x, _) in tables.items()},
+        "accounting": acc,
         "seconds": round(time.perf_counter() - t0, 1),
     }
     return models, record
