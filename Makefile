@@ -25,10 +25,10 @@ $(VENV)/.installed: pyproject.toml
 # refiners -> evaluate: the stages that the Refine3D table and the closed set need; auto-labels,
 # retrain and the other experiments are left to `make smoke` / `make repro`) at the demo size of
 # params_demo.yaml (the smoke profile with 640 x 480 images and a decision model trained long
-# enough to work; target about 10 min on 2 cores), in a scratch copy under $(DEMO)/pipeline (your
+# enough to work; 370 s on a fresh clone on 2 cores, venv included; target under 10 min), in a scratch copy under $(DEMO)/pipeline (your
 # checkout's data/ and dvc.lock stay untouched); then the real KITTI frames' LiDAR boxes refined by the demo's decision model, with
 # before / after pictures; then a short summary (Refine3D, closed set, the pictures to open).
-# The full-size default is `make repro` in the checkout (params.yaml; 1.5-2 hours on 2 CPU cores).
+# The full-size default is `make repro` in the checkout (params.yaml; over 4 hours on 2 CPU cores from nothing).
 DEMO_REPO = $(DEMO)/pipeline/repo
 demo: venv
 	$(PY) -m flows.smoke --profile params_demo.yaml --dir $(DEMO)/pipeline --targets evaluate_refine3d evaluate_closed_set
