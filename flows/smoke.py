@@ -95,25 +95,33 @@ def apply_overlay(base: dict, overlay: dict, cls: type = Params, where: str = "p
     return out
 
 
-def profile_overlays(profile: Path) -> list[dict]:
-    """The overlays of a profile in the order they apply: a profile may start from another one
+def profile_chain(profile: Path) -> list[dict]:
+    """The raw overlays of a profile in the order they apply: a profile may start from another one
     (`extends: params_smoke.yaml`, a path relative to it), whose overlays apply first."""
     overlay = yaml.safe_load(profile.read_text()) or {}
     parent = overlay.get("extends")
-    own = {k: v for k, v in overlay.items() if k not in NOT_PARAMS}
-    return ([] if parent is None else profile_overlays(profile.parent / parent)) + [own]
+    return ([] if parent is None else profile_chain(profile.parent / parent)) + [overlay]
+
+
+def profile_overlays(profile: Path) -> list[dict]:
+    """The params overlays of a profile in the order they apply (without its NOT_PARAMS keys)."""
+    return [{k: v for k, v in o.items() if k not in NOT_PARAMS} for o in profile_chain(profile)]
 
 
 def profile_unused(profile: Path) -> dict[str, list[str]]:
     """The profile's `unused` deps / outs per stage, its parents' first (lists of one stage add up)."""
-    overlay = yaml.safe_load(profile.read_text()) or {}
-    parent = overlay.get("extends")
-    out = {} if parent is None else profile_unused(profile.parent / parent)
-    for stage, paths in (overlay.get("unused") or {}).items():
-        if not isinstance(paths, list):
-            raise ValueError(f"{profile}: unused.{stage} must be a list of paths")
-        out[stage] = out.get(stage, []) + [str(x) for x in paths]
+    out: dict[str, list[str]] = {}
+    for overlay in profile_chain(profile):
+        for stage, paths in (overlay.get("unused") or {}).items():
+            if not isinstance(paths, list):
+                raise ValueError(f"{profile}: unused.{stage} must be a list of paths")
+            out[stage] = out.get(stage, []) + [str(x) for x in paths]
     return out
+
+
+def out_path(entry) -> str:
+    """The path of a dvc.yaml outs / metrics entry (a plain path, or {path: options})."""
+    return next(iter(entry)) if isinstance(entry, dict) else entry
 
 
 def pruned_stages(stages: dict, unused: dict[str, list[str]], where: str) -> dict:
@@ -123,13 +131,13 @@ def pruned_stages(stages: dict, unused: dict[str, list[str]], where: str) -> dic
         if name not in stages:
             raise ValueError(f"{where}: unused.{name}: no such stage in dvc.yaml")
         stage = dict(stages[name])
-        outs = [next(iter(o)) if isinstance(o, dict) else o for o in stage.get("outs", [])]
+        outs = [out_path(o) for o in stage.get("outs", [])]
         missing = [x for x in paths if x not in stage.get("deps", []) and x not in outs]
         if missing:
             raise ValueError(f"{where}: unused.{name}: {missing} are neither deps nor outs of that stage")
         stage["deps"] = [d for d in stage.get("deps", []) if d not in paths]
         if "outs" in stage:
-            stage["outs"] = [o for o in stage["outs"] if (next(iter(o)) if isinstance(o, dict) else o) not in paths]
+            stage["outs"] = [o for o in stage["outs"] if out_path(o) not in paths]
         out[name] = stage
     return out
 

@@ -79,11 +79,9 @@ def prediction_accounting(test: TestSet, preds: list[dict], fusion: FusionModel)
     """Where every detector prediction went when the state tables were built (gain_table,
     visual_head.detector_table): `used` ones gave states, each other one is counted under the first
     reason that dropped it, so predictions = used + the reasons."""
-    from ..categories import OMNI3D_50_NAMES
-
-    names, gts = set(OMNI3D_50_NAMES), matched_gt(test, preds)
+    gts = matched_gt(test, preds)
     out = dict.fromkeys(["predictions", "used", "no_calibration", "no_score", "no_gt_match", "not_evaluated_class"], 0)
-    for p, g in zip(preds, gts):
+    for p, g, g_eval in zip(preds, gts, evaluated_only(preds, gts)):
         out["predictions"] += 1
         if fusion.for_dataset(test.name_of(test.owner[int(p["image_id"])])) is None:
             out["no_calibration"] += 1
@@ -91,7 +89,7 @@ def prediction_accounting(test: TestSet, preds: list[dict], fusion: FusionModel)
             out["no_score"] += 1
         elif g is None:
             out["no_gt_match"] += 1
-        elif p.get("category_name") not in names:
+        elif g_eval is None:
             out["not_evaluated_class"] += 1
         else:
             out["used"] += 1
