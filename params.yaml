@@ -162,7 +162,7 @@ export:
 refine:
   # Stage refine (refineany3d.refine.files) -> data/refined/{detections,autolabels,kitti}/, metrics/refine.json;
   # the auto-labels are refined with autolabel.refine_backend.
-  model: gainhead:models/gain_head/seed0.json   # the detector's test predictions: the best-val closed-set refiner
+  model: gainhead:models/gain_head/plans_seed0.json   # the detector's test predictions: the best-val closed-set refiner
   kitti_backends:                  # real KITTI LiDAR boxes (already accurate): share of first-call <depth_ok> = do no harm
     - gainhead:models/gain_head/seed0.json
     - models/decision.onnx
@@ -409,8 +409,14 @@ experiments:
   test: [data/omni3d/Omni3D/*_test.json]   # GT test files, one per sub-dataset (Omni3D AP3D pooled over them)
   image_root: data/omni3d
   backends:                        # closed-set refiners, in table order
-    - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual; 3 seeds
-    - gainhead:models/gain_head/seed1.json    #   (first: the best val AP3D of all refiners, metrics/gain_head.json)
+    - gainhead:models/gain_head/plans_seed0.json   # the gain head that also scores the scene plans (gain_head.plans); 3 seeds
+    - gainhead:models/gain_head/plans_seed1.json   #   (first: the best val AP3D of all refiners, metrics/gain_head.json)
+    - gainhead:models/gain_head/plans_seed2.json
+    - gainhead:models/gain_head_cf1/plans_seed0.json   # ... on the 2nd cross-fitting
+    - gainhead:models/gain_head_cf1/plans_seed1.json
+    - gainhead:models/gain_head_cf1/plans_seed2.json
+    - gainhead:models/gain_head/seed0.json    # per-action IoU-gain head (stage train_gain_head), non-visual, the paper's steps; 3 seeds
+    - gainhead:models/gain_head/seed1.json
     - gainhead:models/gain_head/seed2.json
     - gainhead:models/gain_head_cf1/seed0.json   # the 3 seeds on the 2nd cross-fitting (crossfit_seed1)
     - gainhead:models/gain_head_cf1/seed1.json
@@ -468,6 +474,8 @@ gain_head:
   seeds: [0, 1, 2]                 # one model per seed, each scored in the closed set
   min_train_objects: 50            # fewer matched train boxes in a sub-dataset: no head there (never moves)
   min_val_objects: 10              # fewer matched val boxes: likewise
+  plans: [fused, row, center]      # also train plans_seed<s>.json: the head that scores these scene plans beside the 6
+                                   #   moves (val AP3D 45.03 vs 44.51 over 2 x 3 models; docs/refinement.md); [] = steps only
 
 visual_head:
   # The visual IoU-gain head (stage train_visual_head; refineany3d.refine.visualhead): gain_head's scene

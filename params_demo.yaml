@@ -29,6 +29,10 @@ camaware:
 
 gain_head:
   seeds: [0]                       # one seed (the full run scores three)
+  plans: []                        # the paper-step head only (the full run also trains the one that scores scene plans)
+
+refine:
+  model: gainhead:models/gain_head/seed0.json   # the demo's gain head (it trains no plan head)
 
 experiments:
   gallery: 8                       # before / after pictures of the closed set

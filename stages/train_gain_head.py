@@ -1,8 +1,9 @@
 """DVC stage `train_gain_head`: the per-action IoU-gain head (refineany3d.experiments.gain_head),
 trained on the cross-fitted detector boxes of the train split (stage crossfit) and their
 action-moved copies, margins chosen on the detector's VAL predictions; one model per seed ->
-models/gain_head/seed<s>.json, metrics/gain_head.json. The backend
-"gainhead:models/gain_head/seed0.json" uses one.
+models/gain_head/seed<s>.json (and, with gain_head.plans, plans_seed<s>.json: the head that also
+scores the scene plans), metrics/gain_head.json. The backend "gainhead:models/gain_head/seed0.json"
+uses one.
 
     python -m stages.train_gain_head [--params params.yaml] --crossfit data/crossfit --detections data/detections \
         --fusion models/fusion.json --out models/gain_head --metrics metrics/gain_head.json
@@ -42,10 +43,13 @@ def main() -> None:
         p.experiments.chunk,
         p.scene.n_boot,
     )
-    for seed, model in models.items():
-        atomic_write_json(args.out / f"seed{seed}.json", model.to_json(), indent=1)
+    for stem, model in models.items():
+        atomic_write_json(args.out / f"{stem}.json", model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
-    per_seed = "; ".join(f"seed {s}: {r['val_AP3D_gain_head']['AP3D']}" for s, r in record["seeds"].items())
+    runs = [("seed", r) for r in record["seeds"].items()] + [
+        ("plans seed", r) for r in record.get("plans_seeds", {}).items()
+    ]
+    per_seed = "; ".join(f"{kind} {s}: {r['val_AP3D_gain_head']['AP3D']}" for kind, (s, r) in runs)
     print(
         f"train_gain_head: val AP3D {record['val_AP3D_detector']['AP3D']} -> {per_seed} "
         f"({record['configurations_tried']} configurations) -> {args.out}"

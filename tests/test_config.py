@@ -101,3 +101,14 @@ def test_an_unknown_vlm_recipe_is_an_error():
 
     with pytest.raises(ValueError, match="vlm.recipe"):
         VLMConfig(recipe="scratch")
+
+
+def test_gain_head_plans_are_the_refiners_own_and_checked():
+    from refineany3d.config import GAIN_HEAD_PLANS, GainHeadConfig
+    from refineany3d.refine.gainhead import PLANS
+
+    assert GAIN_HEAD_PLANS == PLANS
+    assert GainHeadConfig(plans=["fused", "row"]).plans == ["fused", "row"]
+    for bad in (["lidar"], ["fused", "fused"]):
+        with pytest.raises(ValueError, match="gain_head.plans"):
+            GainHeadConfig(plans=bad)

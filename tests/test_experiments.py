@@ -532,11 +532,7 @@ def test_crossfit_gives_every_train_image_a_box_from_a_detector_that_never_saw_i
 
 
 def test_the_scene_regressor_trains_on_train_boxes_and_is_selected_on_val(tiny, setup, fusion, tmp_path):
-    from refineany3d.experiments.closed_set import load_predictions
-    from refineany3d.experiments.common import TestSet, refine_all
     from refineany3d.experiments.scene_regressor import train_regressor
-    from refineany3d.io.atomic import atomic_write_json
-    from refineany3d.refine.backends import make_decider
 
     cf = tmp_path / "cf"
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
@@ -549,13 +545,23 @@ def test_the_scene_regressor_trains_on_train_boxes_and_is_selected_on_val(tiny, 
     assert rec["selection"]["configurations_tried"] == 2 * len(model.datasets) + 2
     for _name, st in rec["datasets"].items():
         assert "skipped" in st or (st["train_objects"] >= 50 and len(st["weights"]) == 14)
-    path = tmp_path / "reg.json"
-    atomic_write_json(path, model.to_json())
-    dec = make_decider(f"regressor:{path}")
-    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
-    preds = load_predictions(test, setup["det"])
-    res = refine_all(test, preds, dec, 2)
+    dec, preds, res = refine_test_split("regressor", model, tmp_path / "reg.json", tiny, setup["det"])
     assert all(r.n_calls <= 2 for r in res) and dec.name == "scene-regressor"
+
+
+def refine_test_split(spec_kind: str, model, path: Path, tiny: Path, det: Path):
+    """Save a scene model, load it as the `spec_kind:` backend and refine the tiny test split's
+    detections with it (T_max 2): (decider, predictions, results)."""
+    from refineany3d.experiments.closed_set import load_predictions
+    from refineany3d.experiments.common import TestSet, refine_all
+    from refineany3d.io.atomic import atomic_write_json
+    from refineany3d.refine.backends import make_decider
+
+    atomic_write_json(path, model.to_json())
+    dec = make_decider(f"{spec_kind}:{path}")
+    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
+    preds = load_predictions(test, det)
+    return dec, preds, refine_all(test, preds, dec, 2)
 
 
 def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_depth(tiny, setup, fusion, tmp_path):
@@ -564,11 +570,9 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     from refineany3d.actions import ALL_ACTIONS
     from refineany3d.config import GainHeadConfig
     from refineany3d.experiments.closed_set import load_predictions
-    from refineany3d.experiments.common import TestSet, refine_all, refined_predictions
+    from refineany3d.experiments.common import TestSet, refined_predictions
     from refineany3d.experiments.gain_head import gain_table, train_gain_heads
-    from refineany3d.io.atomic import atomic_write_json
     from refineany3d.io.omni3d import prediction_box
-    from refineany3d.refine.backends import make_decider
     from refineany3d.refine.fusion import FusionModel
 
     cf = tmp_path / "cf"
@@ -582,7 +586,7 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     models, rec = train_gain_heads(
         train, val, tiny, cf, setup["det"], fusion["path"], cfg, GROUPS, 2, 16, 20, progress=False
     )
-    assert set(models) == {0, 1} and set(rec["seeds"]) == {0, 1}
+    assert set(models) == {"seed0", "seed1"} and set(rec["seeds"]) == {0, 1} and "plans_seeds" not in rec
     assert rec["configurations_tried"] == 2 * 2
     for split in ("train", "val"):  # every prediction is used or counted under one reason
         acc = rec[f"{split}_accounting"]
@@ -590,21 +594,16 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
     assert rec["train_accounting"]["predictions"] == rec["train_predictions"]
     train_ts = TestSet.load(train, tiny)
     tables = gain_table(train_ts, load_predictions(train_ts, cf), FusionModel.load(fusion["path"]), with_moves=True)
-    assert sum(len(x) for x, _ in tables.values()) == 7 * rec["train_accounting"]["used"]  # the box + 6 moves
+    assert sum(len(x) for x, *_ in tables.values()) == 7 * rec["train_accounting"]["used"]  # the box + 6 moves
     for s in rec["seeds"].values():
         for _name, q in s["val_head_quality"].items():
             assert "skipped" in q or (q["train_states"] % 7 == 0 and 0 <= q["best_action_agreement_pct"] <= 100)
-    model = models[0]
+    model = models["seed0"]
     assert model.datasets, rec["seeds"][0]["val_head_quality"]
     for head in model.datasets.values():  # force moves, to exercise them
         head.margin = -1.0
-    path = tmp_path / "gain.json"
-    atomic_write_json(path, model.to_json())
-    dec = make_decider(f"gainhead:{path}")
+    dec, preds, res = refine_test_split("gainhead", model, tmp_path / "gain.json", tiny, setup["det"])
     assert dec.name == "gain-head" and dec.needs_image is False
-    test = TestSet.load(sorted((tiny / "Omni3D").glob("*_test.json")), tiny)
-    preds = load_predictions(test, setup["det"])
-    res = refine_all(test, preds, dec, 2)
     tokens = {a.tokens: a for a in ALL_ACTIONS}
     assert any(r.box.depth != r.depths[0] for r in res)
     for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):
@@ -613,6 +612,48 @@ def test_the_gain_head_trains_per_seed_keeps_the_step_contract_and_moves_only_de
         s_obj = prediction_box(p).s_obj
         for t, d0, d1 in zip(r.tokens, r.depths, r.depths[1:]):
             assert d1 == pytest.approx(max(d0 + tokens[t].depth_delta(s_obj), 0.1))
+
+
+def test_a_gain_head_with_scene_plans_trains_beside_the_steps_only_one(tiny, setup, fusion, tmp_path):
+    """With gain_head.plans the stage trains both heads on one table: the steps-only head is the one
+    trained without plans (same weights), and the plan head's every move is a fixed step or a move
+    to a plan's depth whose token describes it; scores / dims / yaw never change."""
+    from refineany3d.actions import ALL_ACTIONS, target_action
+    from refineany3d.config import GainHeadConfig
+    from refineany3d.experiments.common import refined_predictions
+    from refineany3d.experiments.gain_head import train_gain_heads
+    from refineany3d.io.omni3d import prediction_box
+
+    cf = tmp_path / "cf"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:
+        save_results(noisy_predictions(f, 5), cf / f.name)
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    kw = dict(hidden=[16], epochs=3, margins=[0.0, 0.01], seeds=[0], min_train_objects=20, min_val_objects=3)
+    run = (train, val, tiny, cf, setup["det"], fusion["path"])
+    rest = (GROUPS, 2, 16, 20)
+    plain, _ = train_gain_heads(*run, GainHeadConfig(**kw), *rest, progress=False)
+    models, rec = train_gain_heads(*run, GainHeadConfig(**kw, plans=["fused", "row"]), *rest, progress=False)
+    assert set(models) == {"seed0", "plans_seed0"} and rec["plans"] == ["fused", "row"]
+    assert models["seed0"].to_json()["datasets"] == plain["seed0"].to_json()["datasets"]
+    assert rec["configurations_tried"] == 2 * 2 and set(rec["plans_seeds"]) == {0}
+    model = models["plans_seed0"]
+    assert model.plans == ("fused", "row") and model.datasets
+    for name, head in model.datasets.items():
+        assert head.mlp.layers[-1][1].shape == (8,), name  # 6 moves + 2 plans
+        head.margin = -1.0  # force moves, to exercise them
+    dec, preds, res = refine_test_split("gainhead", model, tmp_path / "plans.json", tiny, setup["det"])
+    tokens = {a.tokens: a for a in ALL_ACTIONS}
+    kinds = []
+    for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):
+        assert r.n_calls <= 2 and q["score"] == p["score"] and q["dimensions"] == p["dimensions"]
+        assert np.allclose(q["pose"], p["pose"])
+        s_obj = prediction_box(p).s_obj
+        for t, d0, d1 in zip(r.tokens, r.depths, r.depths[1:]):
+            step = d1 == pytest.approx(max(d0 + tokens[t].depth_delta(s_obj), 0.1))
+            assert step or target_action((d0 - d1) / s_obj) == tokens[t]
+            kinds.append("step" if step else "plan")
+    assert {"step", "plan"} <= set(kinds), kinds  # both kinds of move were made
 
 
 def test_display_names_tell_two_trainings_seeds_apart():

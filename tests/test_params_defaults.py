@@ -23,6 +23,9 @@ OVERRIDES = {
     "refine3d.cot_backends": "the tiny VLM's CoT twin, which exists only after its stages ran",
     "refine3d.optional": "the tiny VLM is optional (skipped when absent)",
     "refine3d.backend_max_objects": "the tiny VLM is slow on CPU: a seeded subset",
+    "gain_head.plans": "the full run also trains the plan head (the val choice); the library default: steps only",
+    "experiments.backends": "adds the plan heads' rows (only gain_head.plans makes them), first as the best val AP3D",
+    "refine.model": "the plan head, the best val AP3D; the library default: the steps-only head every profile trains",
     "perturb.workers": "2 processes on the 2-core default machine; the library default is 1",
     "vlm.cpu_threads": "2 torch threads (the machine's 2 cores), explicitly; the library default 0 = torch's choice",
 }

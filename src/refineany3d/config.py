@@ -1374,6 +1374,9 @@ class SceneConfig:
                 raise ValueError(f"scene.priors.{name} needs a positive height, got {p}")
 
 
+GAIN_HEAD_PLANS = ("fused", "row", "center")  # refine.gainhead.PLANS (config sits below refine; a test ties them)
+
+
 @dataclass
 class GainHeadConfig:
     """The per-action IoU-gain head (stage train_gain_head; refineany3d.refine.gainhead): per
@@ -1398,10 +1401,15 @@ class GainHeadConfig:
     """A sub-dataset with fewer matched train boxes gets no head (it never moves)."""
     min_val_objects: int = 10
     """... and likewise with fewer matched val boxes to choose its margin on."""
+    plans: list[str] = field(default_factory=list)
+    """Scene plans the head also scores beside the 6 fixed moves (refine.gainhead.PLANS: `fused`, `row`,
+    `center`); a chosen plan moves the box to its depth with the token of that move. [] = the paper's steps only."""
 
     def __post_init__(self) -> None:
         if self.min_train_objects < 1 or self.min_val_objects < 1:
             raise ValueError("gain_head.min_train_objects and min_val_objects must be >= 1")
+        if any(p not in GAIN_HEAD_PLANS for p in self.plans) or len(set(self.plans)) != len(self.plans):
+            raise ValueError(f"gain_head.plans must be distinct names of {list(GAIN_HEAD_PLANS)}, got {self.plans}")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"gain_head.hidden must be non-empty positive widths, got {self.hidden}")
         if self.epochs < 1 or self.batch < 1 or self.lr <= 0 or self.weight_decay < 0:

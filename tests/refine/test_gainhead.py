@@ -12,19 +12,25 @@ from refineany3d.errors import DataError
 from refineany3d.geometry import Box3D
 from refineany3d.geometry.box import rotation_y
 from refineany3d.refine.base import Decision
-from refineany3d.refine.fusion import NEVER, FusionModel
+from refineany3d.refine.fusion import NEVER, DatasetFusion, FusionModel
 from refineany3d.refine.gainhead import (
     MLP,
     MOVES,
     OK,
+    PLANS,
     DatasetGainHead,
     GainHeadModel,
     action_gains,
     best_actions,
+    best_candidates,
+    candidate_gains,
     moved,
+    plan_depth,
+    plan_depths,
 )
 from refineany3d.refine.loop import next_depth
 from refineany3d.refine.regressor import FEATURES
+from refineany3d.refine.scene import GroundHint, GroundPrior
 
 GT = Box3D(np.array([1.0, 1.2, 15.0]), np.array([1.8, 1.5, 4.2]), rotation_y(0.3))
 
@@ -96,3 +102,65 @@ def test_an_input_unlike_any_training_box_is_not_extrapolated():
     mlp = one_layer_head(W, np.zeros(6))
     far = np.full(len(FEATURES), 1e12)
     assert np.all(mlp(far) == 1.0) and np.all(mlp(-far) == -1.0)  # inputs clipped at Z_CLIP sd, gains to [-1, 1]
+
+
+CAL = DatasetFusion(GroundPrior(1.6, 0.1), row_bias=0.1, center_bias=-0.05, shrink=0.5)
+HINT = GroundHint(row=17.0, row_sd=0.05, center=16.0, center_sd=0.05, n_boxes=4, chi2_dof=1.0)
+
+
+def test_scene_plans_are_the_fusions_move_and_the_bias_corrected_ground_opinions():
+    fused = plan_depth("fused", GT, 0.7, HINT, CAL)
+    assert fused == pytest.approx(GT.depth * np.exp(CAL.fused_log_move(GT.depth, 0.7, HINT)))
+    assert plan_depth("row", GT, 0.7, HINT, CAL) == pytest.approx(17.0 * np.exp(-0.1))
+    assert plan_depth("center", GT, 0.7, HINT, CAL) == pytest.approx(16.0 * np.exp(0.05))
+    near = GroundHint(row=GT.depth + 0.05 * GT.s_obj, row_sd=0.05, center=None, center_sd=None, n_boxes=4, chi2_dof=1)
+    no_bias = DatasetFusion(GroundPrior(1.6, 0.1))
+    assert np.isnan(plan_depth("row", GT, 0.7, near, no_bias))  # inside the ok band: no plan
+    assert np.isnan(plan_depth("center", GT, 0.7, near, no_bias))  # no opinion: no plan
+    assert np.isnan(plan_depth("fused", GT, 0.7, None, CAL))
+    with pytest.raises(ValueError, match="unknown scene plan"):
+        plan_depth("lidar", GT, 0.7, HINT, CAL)
+    P = plan_depths(PLANS, [GT, GT], [0.7, 0.7], [HINT, None], CAL, ["", ""])
+    assert P.shape == (2, 3) and np.all(np.isfinite(P[0])) and np.all(np.isnan(P[1]))
+
+
+def test_a_plans_gain_is_the_iou_change_of_moving_to_its_depth():
+    too_far = GT.with_depth(GT.depth + 0.5)
+    plans = np.array([[GT.depth, np.nan], [GT.depth + 0.25, GT.depth - 9.0]])  # (2, P)
+    g = action_gains([too_far, too_far], [GT, GT], plans)  # (2, 7 + 2)
+    assert g.shape == (2, 9) and np.allclose(g[:, :7], action_gains([too_far, too_far], [GT, GT]))
+    assert g[0, 7] > 0.2 and np.isnan(g[0, 8])  # back to GT: IoU 1
+    assert 0 < g[1, 7] < g[0, 7] and g[1, 8] < 0
+    C = candidate_gains(g)  # (2, 6 + 2)
+    assert C.shape == (2, 8) and best_candidates(C)[0] == 6  # straight back to GT beats every fixed step
+    assert list(best_candidates(np.full((1, 8), -0.1))) == [-1]  # nothing gains: ok
+
+
+def test_a_chosen_plan_carries_its_depth_and_the_token_of_its_move():
+    W = np.zeros((len(FEATURES), 7))
+    b = np.array([0.01, 0, 0, 0, 0, 0, 0.05])  # the plan beats every move; closer-small next
+    head = DatasetGainHead(one_layer_head(W, b), margin=0.02)
+    X = np.zeros((2, len(FEATURES)))
+    plans = np.array([[GT.depth - 0.5 * GT.s_obj], [np.nan]])
+    decs = head.decide_plans(X, [GT, GT], plans)
+    assert decs[0].depth == pytest.approx(GT.depth - 0.5 * GT.s_obj)
+    assert decs[0].action.direction is Direction.CLOSER and decs[0].action.magnitude is Magnitude.MEDIUM
+    assert decs[1] == Decision(OK)  # no plan, and the best move (0.01) is under the margin
+    assert next_depth(GT, decs[0]) == pytest.approx(decs[0].depth)
+
+
+def test_a_model_with_plans_round_trips_and_its_width_is_checked(tmp_path):
+    W = np.zeros((len(FEATURES), 7))
+    model = GainHeadModel(FusionModel(), {"A": DatasetGainHead(one_layer_head(W, np.ones(7)), 0.01)}, plans=("fused",))
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps(model.to_json()))
+    assert GainHeadModel.load(path).plans == ("fused",)
+    raw = model.to_json()
+    raw["plans"] = ["fused", "row"]
+    path.write_text(json.dumps(raw))
+    with pytest.raises(DataError, match="datasets.A.*plans"):
+        GainHeadModel.load(path)
+    raw["plans"] = ["sonar"]
+    path.write_text(json.dumps(raw))
+    with pytest.raises(DataError, match="unknown scene plans"):
+        GainHeadModel.load(path)

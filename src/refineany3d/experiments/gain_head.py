@@ -32,8 +32,10 @@ from ..refine.gainhead import (
     GainHeadDecider,
     GainHeadModel,
     action_gains,
-    best_actions,
+    best_candidates,
+    candidate_gains,
     moved,
+    plan_depths,
 )
 from ..refine.regressor import FEATURES, features
 from .common import (
@@ -48,10 +50,19 @@ from .common import (
 
 
 def image_states(
-    test: TestSet, preds: list[dict], gts: list[dict | None], rows: list[int], cal, with_moves: bool, states=None
+    test: TestSet,
+    preds: list[dict],
+    gts: list[dict | None],
+    rows: list[int],
+    cal,
+    with_moves: bool,
+    states=None,
+    plans: Sequence[str] = (),
+    plan_copies=None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Features (F,) and gains (7,) of the matched boxes of ONE image (and their moved copies);
-    `states`, a list, receives (prediction index, state box) in the same order."""
+    """Features (F,) and gains (7 + P,) of the matched boxes of ONE image (and their copies moved by
+    each action and each scene plan); `states`, a list, receives (prediction index, state box) in
+    the same order, and `plan_copies` a flag per state (True: a copy moved by a plan)."""
     from ..refine.predictions import prediction_box2d
 
     image_id = int(preds[rows[0]]["image_id"])
@@ -60,19 +71,25 @@ def image_states(
     boxes = [prediction_box(preds[i]) for i in rows]
     boxes2d = [prediction_box2d(preds[i], b, cam) for i, b in zip(rows, boxes)]
     hints = image_hints(cal, boxes, boxes2d, cam.K, size)
-    X, boxes_now, gt_boxes = [], [], []
+    X, boxes_now, gt_boxes, P = [], [], [], []
     for i, box, b2, hint in zip(rows, boxes, boxes2d, hints):
         if gts[i] is None or preds[i].get("score") is None:
             continue
-        for s in [box] + ([moved(box, a) for a in MOVES] if with_moves else []):
-            X.append(
-                features(s, b2, float(preds[i]["score"]), cam.K, size, hint, cal, preds[i].get("category_name", ""))
-            )
+        score, cat = float(preds[i]["score"]), preds[i].get("category_name", "")
+        here = plan_depths(plans, [box], [score], [hint], cal, [cat])[0]  # (P,)
+        moves = [moved(box, a) for a in MOVES] if with_moves else []
+        plan_moves = [box.with_depth(d) for d in here if np.isfinite(d)] if with_moves else []
+        if plan_copies is not None:
+            plan_copies += [False] * (1 + len(moves)) + [True] * len(plan_moves)
+        for s in [box] + moves + plan_moves:
+            X.append(features(s, b2, score, cam.K, size, hint, cal, cat))
+            P.append(plan_depths(plans, [s], [score], [hint], cal, [cat])[0])
             boxes_now.append(s)
             gt_boxes.append(annotation_box(gts[i]))
             if states is not None:
                 states.append((i, s))
-    return X, list(action_gains(boxes_now, gt_boxes))
+    plan_table = np.array(P).reshape(len(boxes_now), len(plans)) if plans else None  # (M, P)
+    return X, list(action_gains(boxes_now, gt_boxes, plan_table))
 
 
 def prediction_accounting(test: TestSet, preds: list[dict], fusion: FusionModel) -> dict[str, int]:
@@ -97,15 +114,21 @@ def prediction_accounting(test: TestSet, preds: list[dict], fusion: FusionModel)
 
 
 def gain_table(
-    test: TestSet, preds: list[dict], fusion: FusionModel, with_moves: bool, progress: str = ""
+    test: TestSet,
+    preds: list[dict],
+    fusion: FusionModel,
+    with_moves: bool,
+    progress: str = "",
+    plans: Sequence[str] = (),
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per dataset: (M, F) features and (M, 7) gains of every matched box (and its moved copies)."""
+    """Per dataset: (M, F) features, (M, 7 + P) gains and (M,) plan-copy flags of every matched box
+    and its moved copies (a table without the flagged rows and columns 7.. is the one without plans)."""
     from tqdm import tqdm
 
     from .scene_fusion import by_image
 
     gts = evaluated_only(preds, matched_gt(test, preds))
-    tables: dict[str, tuple[list, list]] = {}
+    tables: dict[str, tuple[list, list, list]] = {}
     groups = by_image(list(range(len(preds))), preds)
     for image_id, rows in tqdm(
         groups.items(), desc=f"gain table {progress}", unit="img", disable=not progress, leave=False
@@ -114,11 +137,21 @@ def gain_table(
         cal = fusion.for_dataset(name)
         if cal is None:
             continue
-        X, G = image_states(test, preds, gts, rows, cal, with_moves)
-        tx, tg = tables.setdefault(name, ([], []))
+        tx, tg, tc = tables.setdefault(name, ([], [], []))
+        X, G = image_states(test, preds, gts, rows, cal, with_moves, plans=plans, plan_copies=tc)
         tx += X
         tg += G
-    return {k: (np.array(x).reshape(-1, len(FEATURES)), np.array(g).reshape(-1, 7)) for k, (x, g) in tables.items()}
+    width = 7 + len(plans)
+    return {
+        k: (np.array(x).reshape(-1, len(FEATURES)), np.array(g).reshape(-1, width), np.array(c, dtype=bool))
+        for k, (x, g, c) in tables.items()
+    }
+
+
+def without_plans(table: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The steps-only table inside a gain_table entry: no plan copies, no plan columns."""
+    X, G, copy = table
+    return X[~copy], G[~copy, :7], copy[~copy]
 
 
 def fit_mlp(
@@ -131,14 +164,17 @@ def fit_mlp(
     batch: int,
     seed: int,
 ) -> MLP:
-    """An MLP from (M, F) features to the (M, 6) gains of the moving actions, fitted in IoU points."""
+    """An MLP from (M, F) features to the (M, 6 + P) gains of the moving actions and the scene plans
+    of (M, 7 + P) action_gains, fitted in IoU points (a plan's nan gain, no plan, is left out of the loss)."""
     import torch
 
     torch.manual_seed(seed)
     mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-6
     Z = torch.tensor(np.clip((X - mu) / sd, -Z_CLIP, Z_CLIP), dtype=torch.float32)  # (M, F), as at inference
-    T = torch.tensor(100.0 * G[:, :6], dtype=torch.float32)  # (M, 6) IoU points
-    sizes = [X.shape[1], *hidden, 6]
+    C = candidate_gains(G)  # (M, 6 + P)
+    mask = torch.tensor(np.isfinite(C), dtype=torch.float32) if not np.isfinite(C).all() else None
+    T = torch.tensor(100.0 * np.nan_to_num(C), dtype=torch.float32)  # (M, 6 + P) IoU points
+    sizes = [X.shape[1], *hidden, C.shape[1]]
     net = torch.nn.Sequential(
         *[
             m
@@ -152,7 +188,10 @@ def fit_mlp(
     gen = torch.Generator().manual_seed(seed)
     for _ in range(epochs):
         for idx in torch.randperm(len(Z), generator=gen).split(batch):
-            loss = torch.nn.functional.mse_loss(net(Z[idx]), T[idx])
+            if mask is None:
+                loss = torch.nn.functional.mse_loss(net(Z[idx]), T[idx])
+            else:
+                loss = (((net(Z[idx]) - T[idx]) ** 2) * mask[idx]).sum() / mask[idx].sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -167,17 +206,18 @@ def fit_mlp(
 def head_quality(mlp: MLP, X: np.ndarray, G: np.ndarray) -> dict:
     """Val diagnostics on the detector's own boxes: MSE vs no-gain, best-action agreement, and the
     IoU a margin-0 argmax realises against the best action's."""
-    P = mlp(X)  # (M, 6)
-    true_best = best_actions(G)
-    pred_best = best_actions(np.concatenate([P, np.zeros((len(P), 1))], axis=1))
-    chosen = G[np.arange(len(G)), [a.index for a in pred_best]]
+    C = candidate_gains(G)  # (M, 6 + P), nan where a plan has none
+    P = mlp(X)  # (M, 6 + P)
+    true_best = best_candidates(C)
+    pred_best = best_candidates(np.where(np.isfinite(C), P, np.nan))
+    chosen = np.where(pred_best >= 0, C[np.arange(len(C)), pred_best], 0.0)
     return {
         "objects": int(len(G)),
-        "mse_iou_pts": round(float(np.mean((100 * (P - G[:, :6])) ** 2)), 3),
-        "mse_iou_pts_zero": round(float(np.mean((100 * G[:, :6]) ** 2)), 3),
-        "best_action_agreement_pct": round(100 * float(np.mean([a == b for a, b in zip(true_best, pred_best)])), 1),
+        "mse_iou_pts": round(float(np.nanmean((100 * (P - C)) ** 2)), 3),
+        "mse_iou_pts_zero": round(float(np.nanmean((100 * C) ** 2)), 3),
+        "best_action_agreement_pct": round(100 * float(np.mean(true_best == pred_best)), 1),
         "mean_gain_margin0_iou_pts": round(100 * float(np.mean(chosen)), 3),
-        "mean_gain_best_iou_pts": round(100 * float(np.mean(G.max(axis=1))), 3),
+        "mean_gain_best_iou_pts": round(100 * float(np.mean(np.maximum(np.nanmax(C, axis=1), 0.0))), 3),
     }
 
 
@@ -224,6 +264,39 @@ def select_margins(
     }
 
 
+def train_one(
+    tables, vtables, plans, val, vp, fusion, cfg, groups, t_max, chunk, n_boot, seed, crossfit_dir, val_files
+):
+    """One seed's model on one gain table (per dataset an MLP, margins chosen on val) and its record."""
+    model = GainHeadModel(fusion, {}, {}, tuple(plans))
+    quality = {}
+    for name, (X, G, copy) in sorted(tables.items()):
+        n_val = len(vtables.get(name, ([],))[0])
+        if (~copy).sum() < cfg.min_train_objects * 7 or n_val < cfg.min_val_objects:
+            quality[name] = {"skipped": f"{len(X)} train states / {n_val} val objects"}
+            continue
+        mlp = fit_mlp(X, G, cfg.hidden, cfg.epochs, cfg.lr, cfg.weight_decay, cfg.batch, seed)
+        model.datasets[name] = DatasetGainHead(mlp)
+        quality[name] = {"train_states": int(len(X)), **head_quality(mlp, *vtables[name][:2])}
+    selection = select_margins(val, vp, model, cfg.margins, groups, t_max, chunk, n_boot, seed)
+    model.info = {
+        "trained_on": "cross-fitted detector boxes of the train split and their action-moved copies"
+        + (f" (and plan-moved copies: {list(plans)})" if plans else ""),
+        "crossfit_dir": str(crossfit_dir),
+        "selected_on": [str(f) for f in val_files],
+        "seed": seed,
+        "configurations_tried": selection["configurations_tried"],
+        "note": "non-visual learned refiner (refineany3d.refine.gainhead)",
+    }
+    final = refined_val(val, vp, model, t_max, chunk)
+    rec = {
+        "val_AP3D_gain_head": ap3d(val, final, groups)["overall"],
+        "selection": selection,
+        "val_head_quality": quality,
+    }
+    return model, rec
+
+
 def train_gain_heads(
     train_files: Sequence[Path],
     val_files: Sequence[Path],
@@ -237,49 +310,35 @@ def train_gain_heads(
     chunk: int,
     n_boot: int,
     progress: bool = True,
-) -> tuple[dict[int, GainHeadModel], dict]:
-    """One gain-head model per seed of cfg.seeds (a GainHeadConfig) and the training record."""
+) -> tuple[dict[str, GainHeadModel], dict]:
+    """One gain-head model per seed of cfg.seeds (a GainHeadConfig), keyed by its file stem
+    (`seed<s>`; with cfg.plans also `plans_seed<s>`, the head that scores the scene plans too,
+    trained on the same table with the plan copies), and the training record."""
     from .closed_set import load_predictions
 
     t0 = time.perf_counter()
     fusion = FusionModel.load(fusion_path)
     train = TestSet.load(train_files, image_root)
     tp = load_predictions(train, Path(crossfit_dir))
-    tables = gain_table(train, tp, fusion, with_moves=True, progress="train" if progress else "")
+    plans = tuple(getattr(cfg, "plans", ()))
+    tables = gain_table(train, tp, fusion, with_moves=True, progress="train" if progress else "", plans=plans)
     val = TestSet.load(val_files, image_root)
     vp = load_predictions(val, Path(det_dir))
-    vtables = gain_table(val, vp, fusion, with_moves=False, progress="val" if progress else "")
-    models, seeds = {}, {}
+    vtables = gain_table(val, vp, fusion, with_moves=False, progress="val" if progress else "", plans=plans)
+    models, seeds, plan_seeds = {}, {}, {}
+    steps, vsteps = ({k: without_plans(t) for k, t in tb.items()} for tb in (tables, vtables))
     for seed in cfg.seeds:
-        model = GainHeadModel(fusion, {}, {})
-        quality = {}
-        for name, (X, G) in sorted(tables.items()):
-            if len(X) < cfg.min_train_objects * 7 or len(vtables.get(name, ([],))[0]) < cfg.min_val_objects:
-                quality[name] = {"skipped": f"{len(X)} train states / {len(vtables.get(name, ([],))[0])} val objects"}
-                continue
-            mlp = fit_mlp(X, G, cfg.hidden, cfg.epochs, cfg.lr, cfg.weight_decay, cfg.batch, seed)
-            model.datasets[name] = DatasetGainHead(mlp)
-            quality[name] = {"train_states": int(len(X)), **head_quality(mlp, *vtables[name])}
-        selection = select_margins(val, vp, model, cfg.margins, groups, t_max, chunk, n_boot, seed)
-        model.info = {
-            "trained_on": "cross-fitted detector boxes of the train split and their action-moved copies",
-            "crossfit_dir": str(crossfit_dir),
-            "selected_on": [str(f) for f in val_files],
-            "seed": seed,
-            "configurations_tried": selection["configurations_tried"],
-            "note": "non-visual learned refiner (refineany3d.refine.gainhead)",
-        }
-        final = refined_val(val, vp, model, t_max, chunk)
-        seeds[seed] = {
-            "val_AP3D_gain_head": ap3d(val, final, groups)["overall"],
-            "selection": selection,
-            "val_head_quality": quality,
-        }
-        models[seed] = model
+        args = (val, vp, fusion, cfg, groups, t_max, chunk, n_boot, seed, crossfit_dir, val_files)
+        models[f"seed{seed}"], seeds[seed] = train_one(steps, vsteps, (), *args)
+        if plans:
+            models[f"plans_seed{seed}"], plan_seeds[seed] = train_one(tables, vtables, plans, *args)
     record = {
         "val_AP3D_detector": ap3d(val, vp, groups)["overall"],
         "seeds": seeds,
-        "configurations_tried": sum(s["selection"]["configurations_tried"] for s in seeds.values()),
+        **({"plans": list(plans), "plans_seeds": plan_seeds} if plans else {}),
+        "configurations_tried": sum(
+            s["selection"]["configurations_tried"] for r in (seeds, plan_seeds) for s in r.values()
+        ),
         "train_predictions": len(tp),
         "train_accounting": prediction_accounting(train, tp, fusion),
         "val_accounting": prediction_accounting(val, vp, fusion),
@@ -298,4 +357,6 @@ __all__ = [
     "prediction_accounting",
     "select_margins",
     "train_gain_heads",
+    "train_one",
+    "without_plans",
 ]

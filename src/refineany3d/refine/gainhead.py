@@ -10,13 +10,20 @@ the change of 3D IoU with the GT box that each of the 6 moving actions would mak
 `<depth_ok>` unless its predicted gain clears the dataset's margin (chosen on val; "never" when
 the val gain's bootstrap lower bound is below 0), so abstention is per object.
 
+With `plans` (params gain_head.plans; a second model, `plans_seed<s>.json`, beside the steps-only
+one) the head also scores scene plans: the depth the scene fusion would move the box to (`fused`)
+and the two bias-corrected ground opinions (`row`, `center`). A chosen plan moves the box to its
+depth with the token of that move (like geometric fitting and the fusion backend), so this variant
+changes the step contract; a plan inside the ok band (< 0.10 s_obj away) is not offered.
+
 It is trained (stage train_gain_head; refineany3d.experiments.gain_head) on the CROSS-FITTED
 detector boxes of the train split and on copies of them moved by each action (the states a
 second call meets). Inference reads the detector's boxes, 2D boxes, scores, K and the image
 size, never a GT field; it changes depth only (the loop's contract).
 
     {"kind": "gain-head", "features": [...], "actions": [...], "fusion": <scene-fusion calibration>,
-     "datasets": {name: {"mu": [...], "sd": [...], "layers": [[W, b], ...], "margin": m | null}}}
+     "datasets": {name: {"mu": [...], "sd": [...], "layers": [[W, b], ...], "margin": m | null}},
+     "plans": [...] (only when it scores plans; its outputs are then 6 moves + the plans)}
 """
 
 from __future__ import annotations
@@ -27,17 +34,39 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actions import ALL_ACTIONS, Action
+from ..actions import ALL_ACTIONS, Action, target_action
 from ..errors import DataError
 from ..geometry.box import Box3D
 from .base import Decision, Query
-from .fusion import NEVER, FusionModel, object_hints, read_model_json
+from .fusion import NEVER, OK_BAND, DatasetFusion, FusionModel, object_hints, read_model_json
 from .loop import MIN_DEPTH
 from .regressor import FEATURES, features
 
 Z_CLIP = 6.0  # standardised inputs are clipped to +-Z_CLIP sd: a box unlike any training box is not extrapolated
 MOVES = ALL_ACTIONS[:6]  # the moving actions, in Action.index order; <depth_ok> is index 6
 OK = ALL_ACTIONS[6]
+PLANS = ("fused", "row", "center")  # scene plans a head may also score (GainHeadModel.plans)
+
+
+def plan_depth(name: str, box: Box3D, score: float | None, hint, cal: DatasetFusion, category: str = "") -> float:
+    """The depth a scene plan moves the box to, or nan when it has none or stays inside the ok band
+    (so the token emitted with it always describes the move):
+    `fused` the scene fusion's calibrated move, `row` / `center` the bias-corrected ground opinion."""
+    if hint is None:
+        return float("nan")
+    d = box.depth
+    if name == "fused":
+        target = d * float(np.exp(cal.fused_log_move(d, score, hint, category)))
+    elif name == "row":
+        use = hint.row is not None and cal.use_row
+        target = hint.row * np.exp(-cal.row_bias_by_category.get(category, cal.row_bias)) if use else np.nan
+    elif name == "center":
+        use = hint.center is not None and cal.use_center
+        target = hint.center * np.exp(-cal.center_bias_by_category.get(category, cal.center_bias)) if use else np.nan
+    else:
+        raise ValueError(f"unknown scene plan {name!r}; known: {list(PLANS)}")
+    ok = np.isfinite(target) and target >= MIN_DEPTH and abs(target - d) >= OK_BAND * box.s_obj
+    return float(target) if ok else float("nan")
 
 
 def moved(box: Box3D, action: Action) -> Box3D:
@@ -45,17 +74,29 @@ def moved(box: Box3D, action: Action) -> Box3D:
     return box.with_depth(max(box.depth + action.depth_delta(box.s_obj), MIN_DEPTH))
 
 
-def action_gains(boxes: Sequence[Box3D], gts: Sequence[Box3D]) -> np.ndarray:
-    """(N, 7) 3D IoU with the GT after each action minus the IoU now (column 6, ok, is 0)."""
+def plan_depths(plans: Sequence[str], boxes, scores, hints, cal: DatasetFusion, categories) -> np.ndarray:
+    """(N, P) each plan's depth for N boxes of one dataset (nan = none)."""
+    rows = [[plan_depth(p, b, s, h, cal, c) for p in plans] for b, s, h, c in zip(boxes, scores, hints, categories)]
+    return np.array(rows, dtype=np.float64).reshape(len(boxes), len(plans))
+
+
+def action_gains(boxes: Sequence[Box3D], gts: Sequence[Box3D], plans: np.ndarray | None = None) -> np.ndarray:
+    """(N, 7 + P) 3D IoU with the GT after each action minus the IoU now (column 6, ok, is 0);
+    columns 7.. the same for each scene plan's depth in (N, P) `plans` (nan where it has none)."""
     from ..geometry.iou import box3d_iou_paired
 
+    n_plans = 0 if plans is None else plans.shape[1]
     if not boxes:
-        return np.zeros((0, 7))
+        return np.zeros((0, 7 + n_plans))
     gt = np.stack([g.corners() for g in gts])  # (N, 8, 3)
     now = box3d_iou_paired(np.stack([b.corners() for b in boxes]), gt)  # (N,)
-    out = np.zeros((len(boxes), 7))
+    out = np.zeros((len(boxes), 7 + n_plans))
     for a in MOVES:
         out[:, a.index] = box3d_iou_paired(np.stack([moved(b, a).corners() for b in boxes]), gt) - now
+    for k in range(n_plans):
+        to = [b.with_depth(d) if np.isfinite(d) else b for b, d in zip(boxes, plans[:, k])]
+        iou = box3d_iou_paired(np.stack([b.corners() for b in to]), gt)
+        out[:, 7 + k] = np.where(np.isfinite(plans[:, k]), iou - now, np.nan)
     return out
 
 
@@ -66,6 +107,19 @@ def best_actions(gains: np.ndarray, eps: float = 1e-9) -> list[Action]:
         k = int(np.argmax(g[:6]))
         out.append(MOVES[k] if g[k] > eps else OK)
     return out
+
+
+def candidate_gains(gains: np.ndarray) -> np.ndarray:
+    """(N, 6 + P) the gains of the moves and plans of (N, 7 + P) action_gains (the ok column dropped)."""
+    return np.concatenate([gains[:, :6], gains[:, 7:]], axis=1)
+
+
+def best_candidates(gains: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    """(N,) index into the (N, 6 + P) candidates of the largest gain, -1 (ok) unless one gains > eps;
+    a nan (no plan) never wins."""
+    g = np.where(np.isfinite(gains), gains, -np.inf)
+    k = np.argmax(g, axis=1)
+    return np.where(g[np.arange(len(g)), k] > eps, k, -1)
 
 
 @dataclass
@@ -103,10 +157,27 @@ class DatasetGainHead:
     margin: float = 0.0  # minimum predicted gain (IoU) of the best move; inf = never move
 
     def decide(self, x: np.ndarray) -> list[Action]:
-        """The action per row of (N, F) features."""
+        """The action per row of (N, F) features (a head without plans)."""
         g = self.mlp(x)  # (N, 6)
         k = np.argmax(g, axis=1)
         return [MOVES[int(j)] if g[i, j] > self.margin else OK for i, j in enumerate(k)]
+
+    def decide_plans(self, x: np.ndarray, boxes: Sequence[Box3D], plans: np.ndarray) -> list[Decision]:
+        """The decision per row of (N, F) features: the best of the 6 moves and the (N, P) plan
+        depths (nan = none) if its predicted gain clears the margin; a plan carries its depth and
+        the token of its move."""
+        g = self.mlp(x)  # (N, 6 + P)
+        g[:, 6:] = np.where(np.isfinite(plans), g[:, 6:], -np.inf)
+        out = []
+        for i, j in enumerate(np.argmax(g, axis=1)):
+            if g[i, j] <= self.margin:
+                out.append(Decision(OK))
+            elif j < 6:
+                out.append(Decision(MOVES[j]))
+            else:
+                d = float(plans[i, j - 6])
+                out.append(Decision(target_action((boxes[i].depth - d) / boxes[i].s_obj), depth=d))
+        return out
 
 
 @dataclass
@@ -114,6 +185,7 @@ class GainHeadModel:
     fusion: FusionModel
     datasets: dict[str, DatasetGainHead] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    plans: tuple[str, ...] = ()  # scene plans scored beside the 6 moves (PLANS); () = the paper's steps only
 
     def to_json(self) -> dict:
         ds = {
@@ -126,6 +198,7 @@ class GainHeadModel:
             "fusion": self.fusion.to_json(),
             "datasets": ds,
             "info": self.info,
+            **({"plans": list(self.plans)} if self.plans else {}),
         }
 
     @classmethod
@@ -134,6 +207,9 @@ class GainHeadModel:
         raw = read_model_json(path, "gain-head model", "train_gain_head")
         if not isinstance(raw, dict) or raw.get("kind") != "gain-head" or raw.get("features") != list(FEATURES):
             raise DataError(path, None, f"not a gain-head model with features {list(FEATURES)}")
+        plans = tuple(raw.get("plans", []))
+        if any(p not in PLANS for p in plans):
+            raise DataError(path, "plans", f"unknown scene plans {list(plans)}; known: {list(PLANS)}")
         out = {}
         for name, d in raw["datasets"].items():
             try:
@@ -141,7 +217,9 @@ class GainHeadModel:
                 out[name] = DatasetGainHead(MLP.from_json(d), NEVER if m is None else float(m))
             except (TypeError, ValueError, KeyError) as e:
                 raise DataError(path, f"datasets.{name}", f"invalid gain head: {e}") from None
-        return cls(FusionModel.from_json(raw["fusion"], path), out, raw.get("info", {}))
+            if out[name].mlp.layers[-1][1].shape != (6 + len(plans),):
+                raise DataError(path, f"datasets.{name}", f"the head's outputs are not 6 moves + plans {list(plans)}")
+        return cls(FusionModel.from_json(raw["fusion"], path), out, raw.get("info", {}), plans)
 
 
 @dataclass(frozen=True)
@@ -168,10 +246,13 @@ class GainHeadDecider:
             o.scene = SceneContext(h)
 
     def decide(self, queries: Sequence[Query]) -> list[Decision]:
-        return [Decision(a) for a in self.actions(queries)]
+        return self.decisions(queries)
 
     def actions(self, queries: Sequence[Query]) -> list[Action]:
-        out = [OK] * len(queries)
+        return [d.action for d in self.decisions(queries)]
+
+    def decisions(self, queries: Sequence[Query]) -> list[Decision]:
+        out = [Decision(OK)] * len(queries)
         by_ds: dict[str, list[int]] = {}
         for i, q in enumerate(queries):
             head = self.model.datasets.get(q.dataset)
@@ -179,9 +260,18 @@ class GainHeadDecider:
                 by_ds.setdefault(q.dataset, []).append(i)
         for name, rows in by_ds.items():
             cal = self.model.fusion.for_dataset(name)
-            X = np.stack([query_features(queries[i], cal) for i in rows])  # (n, F)
-            for i, a in zip(rows, self.model.datasets[name].decide(X)):
-                out[i] = a
+            qs = [queries[i] for i in rows]
+            X = np.stack([query_features(q, cal) for q in qs])  # (n, F)
+            head = self.model.datasets[name]
+            if self.model.plans:
+                hints = [getattr(q.scene, "hint", None) for q in qs]
+                boxes = [q.box for q in qs]
+                P = plan_depths(self.model.plans, boxes, [q.score for q in qs], hints, cal, [q.category for q in qs])
+                decs = head.decide_plans(X, boxes, P)  # P: (n, plans)
+            else:
+                decs = [Decision(a) for a in head.decide(X)]
+            for i, dec in zip(rows, decs):
+                out[i] = dec
         return out
 
 
@@ -202,8 +292,13 @@ __all__ = [
     "DatasetGainHead",
     "GainHeadDecider",
     "GainHeadModel",
+    "PLANS",
     "action_gains",
     "best_actions",
+    "best_candidates",
+    "candidate_gains",
+    "plan_depth",
+    "plan_depths",
     "SceneContext",
     "make_gain_head",
     "moved",

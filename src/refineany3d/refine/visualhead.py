@@ -33,7 +33,7 @@ import numpy as np
 
 from ..actions import Action
 from ..errors import DataError
-from .base import Query
+from .base import Decision, Query
 from .fusion import NEVER, FusionModel, read_model_json
 from .gainhead import MLP, MOVES, OK, GainHeadDecider, query_features
 from .regressor import FEATURES
@@ -146,6 +146,9 @@ class VisualGainHeadDecider(GainHeadDecider):
         if not hasattr(self.cnn, "logits"):
             raise ValueError(f"{self.model.cnn}: the visual gain head needs a CNN decision model (one with logits)")
         self.crop = getattr(self.cnn, "crop", None)  # the crops the CNN was trained on
+
+    def decisions(self, queries: Sequence[Query]) -> list[Decision]:
+        return [Decision(a) for a in self.actions(queries)]
 
     def actions(self, queries: Sequence[Query]) -> list[Action]:
         out = [OK] * len(queries)
