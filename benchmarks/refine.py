@@ -119,6 +119,16 @@ def bench_backend(decider, objs: list[RefineObject], batch: int, repeats: int) -
     }
 
 
+def row_name(name: str, spec: str, taken: dict) -> str:
+    """The backend's name, or (when another row has it) the name with the model file and its folder,
+    or the spec itself: two seeds or two trainings of one backend never share a row."""
+    path = Path(spec.split(":", 1)[-1])
+    for candidate in (name, f"{name} ({path.name})", f"{name} ({path.parent.name}/{path.name})"):
+        if candidate not in taken:
+            return candidate
+    return spec
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--objects", type=int, default=256)
@@ -145,7 +155,7 @@ def main() -> None:
             skipped.append(spec)
             continue
         decider = make_decider(spec, threads=args.threads)
-        name = decider.name if decider.name not in per_backend else f"{decider.name} ({Path(spec).name})"
+        name = row_name(decider.name, spec, per_backend)
         per_backend[name] = {"spec": spec, **bench_backend(decider, objs, args.batch, args.repeats), "run": run_id}
     result = {
         "benchmark": "refine",
