@@ -2326,7 +2326,14 @@ stages:
       - models/decision_cam.onnx
     params:
       - visual_head
-      - gain_head
+      - gain_head.hidden
+      - gain_head.epochs
+      - gain_head.lr
+      - gain_head.weight_decay
+      - gain_head.batch
+      - gain_head.margins
+      - gain_head.min_train_objects
+      - gain_head.min_val_objects
       - filter.min_footprint_px
       - filter.max_truncation
       - filter.min_visibility
@@ -2423,7 +2430,14 @@ stages:
       - models/decision_cam.onnx
     params:
       - visual_head
-      - gain_head
+      - gain_head.hidden
+      - gain_head.epochs
+      - gain_head.lr
+      - gain_head.weight_decay
+      - gain_head.batch
+      - gain_head.margins
+      - gain_head.min_train_objects
+      - gain_head.min_val_objects
       - filter.min_footprint_px
       - filter.max_truncation
       - filter.min_visibility
