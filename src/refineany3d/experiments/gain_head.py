@@ -81,9 +81,12 @@ def image_states(
         plan_moves = [box.with_depth(d) for d in here if np.isfinite(d)] if with_moves else []
         if plan_copies is not None:
             plan_copies += [False] * (1 + len(moves)) + [True] * len(plan_moves)
-        for s in [box] + moves + plan_moves:
+        copies = moves + plan_moves
+        P += [here] + list(
+            plan_depths(plans, copies, [score] * len(copies), [hint] * len(copies), cal, [cat] * len(copies))
+        )
+        for s in [box] + copies:
             X.append(features(s, b2, score, cam.K, size, hint, cal, cat))
-            P.append(plan_depths(plans, [s], [score], [hint], cal, [cat])[0])
             boxes_now.append(s)
             gt_boxes.append(annotation_box(gts[i]))
             if states is not None:
@@ -320,7 +323,7 @@ def train_gain_heads(
     fusion = FusionModel.load(fusion_path)
     train = TestSet.load(train_files, image_root)
     tp = load_predictions(train, Path(crossfit_dir))
-    plans = tuple(getattr(cfg, "plans", ()))
+    plans = tuple(cfg.plans)
     tables = gain_table(train, tp, fusion, with_moves=True, progress="train" if progress else "", plans=plans)
     val = TestSet.load(val_files, image_root)
     vp = load_predictions(val, Path(det_dir))

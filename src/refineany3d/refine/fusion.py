@@ -62,16 +62,23 @@ class DatasetFusion:
         b = -np.log(min(score, 1.0 - 1e-9))
         return float(np.hypot(self.det_scale * np.sqrt(2.0) * b, self.det_floor))
 
-    def opinions(self, hint: GroundHint | None, category: str = "") -> list[tuple[float, float]]:
-        """(log depth, sd) of each ground opinion, bias-corrected (per category where calibrated)."""
-        out = []
+    def ground_log_depths(self, hint: GroundHint | None, category: str = "") -> dict[str, float]:
+        """The bias-corrected log depth of each ground opinion this calibration uses (`row`, then
+        `center`; per category where calibrated)."""
+        out = {}
         if hint is not None and self.use_row and hint.row is not None:
-            bias = self.row_bias_by_category.get(category, self.row_bias)
-            out.append((np.log(hint.row) - bias, float(np.hypot(hint.row_sd, self.row_floor))))
+            out["row"] = np.log(hint.row) - self.row_bias_by_category.get(category, self.row_bias)
         if hint is not None and self.use_center and hint.center is not None:
-            bias = self.center_bias_by_category.get(category, self.center_bias)
-            out.append((np.log(hint.center) - bias, float(np.hypot(hint.center_sd, self.center_floor))))
+            out["center"] = np.log(hint.center) - self.center_bias_by_category.get(category, self.center_bias)
         return out
+
+    def opinions(self, hint: GroundHint | None, category: str = "") -> list[tuple[float, float]]:
+        """(log depth, sd) of each ground opinion, bias-corrected (per category where calibrated);
+        sd = hypot(the fit's propagated sd, the opinion's floor)."""
+        return [
+            (m, float(np.hypot(getattr(hint, f"{k}_sd"), getattr(self, f"{k}_floor"))))
+            for k, m in self.ground_log_depths(hint, category).items()
+        ]
 
     def fused_log_move(self, depth: float, score: float | None, hint: GroundHint | None, category: str = "") -> float:
         """shrink x log(d_f / d), d_f the inverse-variance mean of the detector and the ground (0 without one)."""

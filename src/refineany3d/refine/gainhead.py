@@ -52,19 +52,15 @@ def plan_depth(name: str, box: Box3D, score: float | None, hint, cal: DatasetFus
     """The depth a scene plan moves the box to, or nan when it has none or stays inside the ok band
     (so the token emitted with it always describes the move):
     `fused` the scene fusion's calibrated move, `row` / `center` the bias-corrected ground opinion."""
+    if name not in PLANS:
+        raise ValueError(f"unknown scene plan {name!r}; known: {list(PLANS)}")
     if hint is None:
         return float("nan")
     d = box.depth
     if name == "fused":
         target = d * float(np.exp(cal.fused_log_move(d, score, hint, category)))
-    elif name == "row":
-        use = hint.row is not None and cal.use_row
-        target = hint.row * np.exp(-cal.row_bias_by_category.get(category, cal.row_bias)) if use else np.nan
-    elif name == "center":
-        use = hint.center is not None and cal.use_center
-        target = hint.center * np.exp(-cal.center_bias_by_category.get(category, cal.center_bias)) if use else np.nan
     else:
-        raise ValueError(f"unknown scene plan {name!r}; known: {list(PLANS)}")
+        target = float(np.exp(cal.ground_log_depths(hint, category).get(name, np.nan)))
     ok = np.isfinite(target) and target >= MIN_DEPTH and abs(target - d) >= OK_BAND * box.s_obj
     return float(target) if ok else float("nan")
 
@@ -102,11 +98,7 @@ def action_gains(boxes: Sequence[Box3D], gts: Sequence[Box3D], plans: np.ndarray
 
 def best_actions(gains: np.ndarray, eps: float = 1e-9) -> list[Action]:
     """The action of largest gain per row of (N, 7) gains; `<depth_ok>` unless a move gains > eps."""
-    out = []
-    for g in np.asarray(gains):
-        k = int(np.argmax(g[:6]))
-        out.append(MOVES[k] if g[k] > eps else OK)
-    return out
+    return [MOVES[k] if k >= 0 else OK for k in best_candidates(np.asarray(gains)[:, :6], eps)]
 
 
 def candidate_gains(gains: np.ndarray) -> np.ndarray:
@@ -158,14 +150,12 @@ class DatasetGainHead:
 
     def decide(self, x: np.ndarray) -> list[Action]:
         """The action per row of (N, F) features (a head without plans)."""
-        g = self.mlp(x)  # (N, 6)
-        k = np.argmax(g, axis=1)
-        return [MOVES[int(j)] if g[i, j] > self.margin else OK for i, j in enumerate(k)]
+        return [d.action for d in self.decide_plans(x, [], np.zeros((len(np.atleast_2d(x)), 0)))]
 
     def decide_plans(self, x: np.ndarray, boxes: Sequence[Box3D], plans: np.ndarray) -> list[Decision]:
         """The decision per row of (N, F) features: the best of the 6 moves and the (N, P) plan
-        depths (nan = none) if its predicted gain clears the margin; a plan carries its depth and
-        the token of its move."""
+        depths (nan = none; P may be 0) if its predicted gain clears the margin; a plan carries its
+        depth and the token of its move."""
         g = self.mlp(x)  # (N, 6 + P)
         g[:, 6:] = np.where(np.isfinite(plans), g[:, 6:], -np.inf)
         out = []
@@ -262,15 +252,9 @@ class GainHeadDecider:
             cal = self.model.fusion.for_dataset(name)
             qs = [queries[i] for i in rows]
             X = np.stack([query_features(q, cal) for q in qs])  # (n, F)
-            head = self.model.datasets[name]
-            if self.model.plans:
-                hints = [getattr(q.scene, "hint", None) for q in qs]
-                boxes = [q.box for q in qs]
-                P = plan_depths(self.model.plans, boxes, [q.score for q in qs], hints, cal, [q.category for q in qs])
-                decs = head.decide_plans(X, boxes, P)  # P: (n, plans)
-            else:
-                decs = [Decision(a) for a in head.decide(X)]
-            for i, dec in zip(rows, decs):
+            boxes, hints = [q.box for q in qs], [getattr(q.scene, "hint", None) for q in qs]
+            P = plan_depths(self.model.plans, boxes, [q.score for q in qs], hints, cal, [q.category for q in qs])
+            for i, dec in zip(rows, self.model.datasets[name].decide_plans(X, boxes, P)):  # P: (n, plans)
                 out[i] = dec
         return out
 
