@@ -164,6 +164,7 @@ refine:
   # the auto-labels are refined with autolabel.refine_backend.
   model: gainhead:models/gain_head/plans_seed0.json   # the detector's test predictions: the best-val closed-set refiner
   kitti_backends:                  # real KITTI LiDAR boxes (already accurate): share of first-call <depth_ok> = do no harm
+    - gainhead:models/gain_head/plans_seed0.json   # refine.model
     - gainhead:models/gain_head/seed0.json
     - models/decision.onnx
     - models/decision_cam.onnx
@@ -211,6 +212,7 @@ refine3d:
     - fusion:models/fusion.json    # the non-visual scene backends (stages calibrate_fusion, train_regressor, train_gain_head),
     - regressor:models/scene_regressor.json   # scored in scene rounds: every object of an image perturbed at once
     - gainhead:models/gain_head/seed0.json
+    - gainhead:models/gain_head/plans_seed0.json   # the plan head (gain_head.plans), row gain-head-plans
     - vlm-nocot:models/refiner     # the VLM path (tiny random-init Qwen3-VL on CPU), Action tokens without the CoT
   cot_backends:                    # stage evaluate_refine3d_cot -> metrics/refine3d_cot.json (not trained by `make demo`)
     - vlm:models/refiner_cot       # the recipe's CoT twin (stages train_stage2_cot, export_vlm_cot): CoT, then the Action tokens

@@ -643,6 +643,7 @@ def test_a_gain_head_with_scene_plans_trains_beside_the_steps_only_one(tiny, set
         assert head.mlp.layers[-1][1].shape == (8,), name  # 6 moves + 2 plans
         head.margin = -1.0  # force moves, to exercise them
     dec, preds, res = refine_test_split("gainhead", model, tmp_path / "plans.json", tiny, setup["det"])
+    assert dec.name == "gain-head-plans"  # a row of its own wherever a backend has one
     tokens = {a.tokens: a for a in ALL_ACTIONS}
     kinds = []
     for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):

@@ -60,10 +60,17 @@ def test_the_seed_grid_line_counts_every_cross_fitting_and_model_seed():
             "gainhead:models/gain_head/seed1.json": row(2.0, 1.0, 0.0),
             "gainhead:models/gain_head_cf1/seed0.json": row(1.0, -0.5, 0.0),
             "fusion:models/fusion.json": row(9.0, 9.0, 9.0),  # not a gain-head seed
+            "gainhead:models/gain_head/plans_seed0.json": row(5.0, 4.0, 0.0),  # the other head: its own line
+            "gainhead:models/gain_head_cf1/plans_seed0.json": row(4.0, 3.0, 1.0),
         }
     }
     assert sorted(seed_grid(cs)) == [(0, 0), (0, 1), (1, 0)]
-    line = seed_grid_lines(cs)[0]
+    assert sorted(seed_grid(cs, plans=True)) == [(0, 0), (1, 0)]
+    steps, plans = seed_grid_lines(cs)
+    assert (
+        plans.startswith("* Gain head with scene plans over 2 cross-fitting x 1 model seeds") and "mean +4.50" in plans
+    )
+    line = steps
     assert "2 cross-fitting x 2 model seeds" in line and "mean +2.00" in line and "min +1.00" in line
     assert "cf1/s0 +1.00" in line and "SynthRoom 2 up / 0 never moved / 1 down" in line
     assert "SynthTabletop 0 up / 3 never moved / 0 down" in line
@@ -133,3 +140,47 @@ def test_the_refine3d_lines_say_a_cap_and_a_skipped_spec():
     )
     bare = refine3d_lines(r)  # without the confusion file: no cap, no skip line
     assert len(bare) == 3 and bare[2] == "  vlm: standard 80.0 / 50.0 / 0.2; kitti_real 80.0 / 50.0 / 0.2."
+
+
+def test_the_val_chosen_backend_can_be_the_plan_head(tmp_path):
+    from refineany3d.report.html import best_val_backend, ranked_closed_set
+
+    def rec(ap):
+        return {"val_AP3D_gain_head": {"AP3D": ap}}
+
+    gh = {"seeds": {"0": rec(45.0)}, "plans_seeds": {"0": rec(45.2)}}
+    (tmp_path / "gain_head.json").write_text(json.dumps(gh))
+    (tmp_path / "fusion.json").write_text(json.dumps({"val_AP3D_fusion": {"AP3D": 44.4}}))
+    assert best_val_backend(tmp_path) == "gain-head-plans"
+    rows = {
+        "gainhead:models/gain_head/seed0.json": {"backend": "gain-head (gain_head/seed0.json)", "delta": {"AP3D": 4.0}},
+        "fusion:models/fusion.json": {"backend": "scene-fusion (fusion.json)", "delta": {"AP3D": 5.0}},
+        "gainhead:models/gain_head/plans_seed0.json": {
+            "backend": "gain-head-plans (gain_head/plans_seed0.json)",
+            "delta": {"AP3D": 3.0},
+        },
+    }
+    order = list(ranked_closed_set({"backends": rows}, lead="gain-head-plans")["backends"])
+    assert order == ["gainhead:models/gain_head/plans_seed0.json", "fusion:models/fusion.json", rows and order[2]]
+    assert order[2] == "gainhead:models/gain_head/seed0.json"
+
+
+def test_a_row_scored_against_another_detector_is_marked():
+    from refineany3d.report.readme import closed_set_lines, stale_mark
+
+    def row(name, after, delta):
+        return {
+            "backend": name,
+            "after": {"overall": {"AP3D": after}},
+            "delta": {"AP3D": delta, "per_dataset": {"SynthRoom": delta}},
+            "depth_after": {"rel_err_median": 0.06},
+        }
+
+    cs = {
+        "before": {"overall": {"AP3D": 36.12}, "per_dataset": {"SynthRoom": {}}},
+        "depth_before": {"rel_err_median": 0.07},
+        "backends": {"a": row("fresh", 40.0, 3.88), "b": row("older", 39.0, 3.22)},  # 35.78 + 3.22
+    }
+    assert stale_mark(cs["backends"]["a"], 36.12) == "" and stale_mark(cs["backends"]["b"], 36.12) == " (†)"
+    text = "\n".join(closed_set_lines(cs))
+    assert "| fresh |" in text and "| older (†) |" in text and "35.78, not 36.12" in text

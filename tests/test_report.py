@@ -431,6 +431,7 @@ def test_the_closed_set_rows_are_ranked_best_first_with_other_stages_rows_merged
         b["delta"]["per_dataset"] = {d: 0.5 for d in cs["before"]["per_dataset"]}
     det = json.loads(json.dumps(next(iter(cs["backends"].values()))))
     det["backend"], det["delta"]["AP3D"] = "decision-cnn-onnx-camaware (decision_det.onnx)", 99.0
+    det["after"]["overall"]["AP3D"] = cs["before"]["overall"]["AP3D"] + 99.0  # scored against the same detector
     ranked = ranked_closed_set(cs, det, None)
     deltas = [b["delta"]["AP3D"] for b in ranked["backends"].values()]
     assert deltas == sorted(deltas, reverse=True) and deltas[0] == 99.0

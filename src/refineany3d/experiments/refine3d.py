@@ -649,6 +649,8 @@ BACKEND_NOTES = {
     "scene-regressor": "non-visual: a linear correction from scene features (scene rounds, as scene-fusion)",
     "gain-head": "non-visual: an MLP predicting each action's IoU gain from scene features (scene rounds, as "
     "scene-fusion)",
+    "gain-head-plans": "non-visual: the gain head that also scores scene plans (the fusion's depth, either ground "
+    "opinion) and may move a box to one (scene rounds, as scene-fusion)",
 }
 
 

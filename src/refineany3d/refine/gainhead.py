@@ -14,7 +14,8 @@ With `plans` (params gain_head.plans; a second model, `plans_seed<s>.json`, besi
 one) the head also scores scene plans: the depth the scene fusion would move the box to (`fused`)
 and the two bias-corrected ground opinions (`row`, `center`). A chosen plan moves the box to its
 depth with the token of that move (like geometric fitting and the fusion backend), so this variant
-changes the step contract; a plan inside the ok band (< 0.10 s_obj away) is not offered.
+changes the step contract; a plan inside the ok band (< 0.10 s_obj away) is not offered. Its
+backend name is `gain-head-plans`, so its rows never share a name with the steps-only head's.
 
 It is trained (stage train_gain_head; refineany3d.experiments.gain_head) on the CROSS-FITTED
 detector boxes of the train split and on copies of them moved by each action (the states a
@@ -227,6 +228,8 @@ class GainHeadDecider:
 
     def __init__(self, model: str | Path | GainHeadModel):
         self.model = model if isinstance(model, GainHeadModel) else GainHeadModel.load(model)
+        if self.model.plans:  # its own row everywhere: it changes the step contract
+            self.name = "gain-head-plans"
 
     def prepare_image(self, objects: Sequence) -> None:
         """Fit the image's ground plane (leave-one-out) once; each object keeps its hint in .scene."""

@@ -52,41 +52,80 @@ def closed_set_lines(cs: dict | None) -> list[str]:
         + " | ".join("" for _ in cs["before"]["per_dataset"])
         + f" | {cs['depth_before']['rel_err_median']} | |",
     ]
+    others = set()
     for b in cs["backends"].values():
         ci = b.get("delta_ci", {})
         per = [f"{signed(v)}{ci_text(ci.get(d))}" for d, v in b["delta"]["per_dataset"].items()]
         iou = b.get("iou_change", {})
+        mark = stale_mark(b, before)
+        if mark:
+            others.add(own_detector(b))
         rows.append(
-            f"| {b['backend']} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
+            f"| {b['backend']}{mark} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
             f"{ci_text(ci.get('overall'))} | "
             + " | ".join(per)
             + f" | {b['depth_after']['rel_err_median']}"
             + f" | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |"
         )
-    return [
-        f"Refining the project's detector (closed set, `metrics/closed_set.json` and stage evaluate_detbox's row; "
-        "best first; paired image-bootstrap "
-        f"95 % CIs, {next(iter(cs['backends'].values())).get('delta_ci', {}).get('n_boot', '?')} resamples):",
-        "",
-    ] + rows
+    note = (
+        [
+            "",
+            "(†) scored by a stage not re-run since the detector was (its detector's test AP3D: "
+            + ", ".join(str(x) for x in sorted(others))
+            + f", not {before}): its Δ is against that detector, its AP3D not comparable with the rows above it.",
+        ]
+        if others
+        else []
+    )
+    return (
+        [
+            f"Refining the project's detector (closed set, `metrics/closed_set.json` and stage evaluate_detbox's row; "
+            "best first; paired image-bootstrap "
+            f"95 % CIs, {next(iter(cs['backends'].values())).get('delta_ci', {}).get('n_boot', '?')} resamples):",
+            "",
+        ]
+        + rows
+        + note
+    )
 
 
-GAIN_HEAD_SPEC = re.compile(r"^gainhead:models/gain_head(?:_cf(\d+))?/seed(\d+)\.json$")
+def stale_mark(row: dict, before: float) -> str:
+    """' (†)' when a closed-set row was scored against another detector than the table's (a stage
+    not re-run since the detector was), else ''."""
+    own = own_detector(row)
+    return " (†)" if own is not None and abs(own - before) > 0.01 else ""
 
 
-def seed_grid(cs: dict | None) -> dict[tuple[int, int], dict]:
-    """(cross-fitting seed, model seed) -> the gain head's closed-set row (crossfit seed 0 = models/gain_head)."""
+def own_detector(row: dict) -> float | None:
+    """The test AP3D of the detector a closed-set row was scored against (after - delta)."""
+    try:
+        return round(float(row["after"]["overall"]["AP3D"]) - float(row["delta"]["AP3D"]), 2)
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+GAIN_HEAD_SPEC = re.compile(r"^gainhead:models/gain_head(?:_cf(\d+))?/(plans_)?seed(\d+)\.json$")
+GAIN_HEADS = {False: "Gain head", True: "Gain head with scene plans"}  # the two heads of train_gain_head
+
+
+def seed_grid(cs: dict | None, plans: bool = False) -> dict[tuple[int, int], dict]:
+    """(cross-fitting seed, model seed) -> the gain head's closed-set row (crossfit seed 0 = models/gain_head);
+    `plans`: the head that scores scene plans (plans_seed<s>.json) instead of the steps-only one."""
     out = {}
     for spec, b in (cs or {}).get("backends", {}).items():
         m = GAIN_HEAD_SPEC.match(spec)
-        if m:
-            out[(int(m.group(1) or 0), int(m.group(2)))] = b
+        if m and bool(m.group(2)) == plans:
+            out[(int(m.group(1) or 0), int(m.group(3)))] = b
     return out
 
 
 def seed_grid_lines(cs: dict | None) -> list[str]:
-    """The protocol's seed rule: a gain counts only if every (cross-fitting, model) seed gains on every sub-dataset."""
-    grid = seed_grid(cs)
+    """The protocol's seed rule, per head: a gain counts only if every (cross-fitting, model) seed
+    gains on every sub-dataset."""
+    return [line for plans in GAIN_HEADS for line in head_grid_lines(seed_grid(cs, plans), GAIN_HEADS[plans])]
+
+
+def head_grid_lines(grid: dict[tuple[int, int], dict], what: str) -> list[str]:
     if len(grid) < 2:
         return []
     overall = np.array([b["delta"]["AP3D"] for b in grid.values()])
@@ -100,7 +139,7 @@ def seed_grid_lines(cs: dict | None) -> list[str]:
     )
     cells = ", ".join(f"cf{c}/s{m} {signed(grid[(c, m)]['delta']['AP3D'])}" for c, m in sorted(grid))
     return [
-        f"* Gain head over {len({c for c, _ in grid})} cross-fitting x {len({m for _, m in grid})} model seeds "
+        f"* {what} over {len({c for c, _ in grid})} cross-fitting x {len({m for _, m in grid})} model seeds "
         f"(closed set): ΔAP3D mean {signed(float(overall.mean()))}, sd {overall.std(ddof=1):.2f}, min "
         f"{signed(float(overall.min()))} ({cells}); per sub-dataset: {counts}."
     ]
