@@ -224,12 +224,13 @@ class GainHeadDecider:
     """Per call: the features of the current box (ground hint fixed per image) -> best action or ok."""
 
     name = "gain-head"
+    plans_name = "gain-head-plans"  # the backend name of a head that scores scene plans
     needs_image = False  # non-visual: the loop renders nothing for it
 
     def __init__(self, model: str | Path | GainHeadModel):
         self.model = model if isinstance(model, GainHeadModel) else GainHeadModel.load(model)
         if self.model.plans:  # its own row everywhere: it changes the step contract
-            self.name = "gain-head-plans"
+            self.name = self.plans_name
 
     def prepare_image(self, objects: Sequence) -> None:
         """Fit the image's ground plane (leave-one-out) once; each object keeps its hint in .scene."""

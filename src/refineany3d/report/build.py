@@ -36,7 +36,7 @@ from .html import (
     table,
     visual_head_rows,
 )
-from .readme import bench_lines, detbox_rows, seed_grid_lines, stale_mark
+from .readme import bench_lines, detbox_rows, seed_grid_lines, stale_mark, stale_note
 from .real import real_training_section
 from .vlm import vlm_section
 
@@ -141,14 +141,11 @@ def closed_set_section(cs: dict | None, notes: list[str] = ()) -> str:
     head = ["predictions", "AP3D", "Δ", "@15", "@25", "@50", "near", "medium", "far"] + datasets
     rows = [ap_row(f"detector ({cs['detector']['predictions']} boxes, GT 2D boxes)", cs["before"], datasets)]
     before = cs["before"]["overall"]["AP3D"]
-    marks = {k: stale_mark(b, before) for k, b in cs["backends"].items()}
-    rows += [ap_row(backend_label(b) + marks[k], b["after"], datasets, cs["before"]) for k, b in cs["backends"].items()]
-    if any(marks.values()):
-        notes = [
-            *notes,
-            f"(†) scored by a stage not re-run since the detector was: its Δ is against that run's detector, "
-            f"its AP3D not comparable with the detector's {before} here.",
-        ]
+    rows += [
+        ap_row(backend_label(b) + stale_mark(b, before), b["after"], datasets, cs["before"])
+        for b in cs["backends"].values()
+    ]
+    notes = [*notes, *filter(None, [stale_note(cs)])]
     krows = [["detector"] + kitti_cells(cs.get("kitti_before"))]
     krows += [[backend_label(b)] + kitti_cells(b.get("kitti_after")) for b in cs["backends"].values()]
     trows = [

@@ -90,11 +90,13 @@ def best_val_backend(metrics_dir: Path) -> str | None:
     """The new backend with the best val AP3D (seed 0 of each trained head, the fusion's calibration):
     the backend name that leads the closed-set tables. Test numbers play no part."""
     cands = {}
+    from ..refine.gainhead import GainHeadDecider
+
     gh, vh, fu = (load(metrics_dir, f) for f in ("gain_head.json", "visual_head.json", "fusion.json"))
     if gh and gh.get("seeds"):
         cands["gain-head"] = next(iter(gh["seeds"].values()))["val_AP3D_gain_head"]["AP3D"]
     if gh and gh.get("plans_seeds"):
-        cands["gain-head-plans"] = next(iter(gh["plans_seeds"].values()))["val_AP3D_gain_head"]["AP3D"]
+        cands[GainHeadDecider.plans_name] = next(iter(gh["plans_seeds"].values()))["val_AP3D_gain_head"]["AP3D"]
     if vh and vh.get("seeds"):
         cands["gain-head-visual"] = next(iter(vh["seeds"].values()))["val_AP3D_visual_head"]["AP3D"]
     val_fusion = ((fu or {}).get("val_AP3D_fusion") or {}).get("AP3D")

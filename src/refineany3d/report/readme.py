@@ -52,31 +52,18 @@ def closed_set_lines(cs: dict | None) -> list[str]:
         + " | ".join("" for _ in cs["before"]["per_dataset"])
         + f" | {cs['depth_before']['rel_err_median']} | |",
     ]
-    others = set()
     for b in cs["backends"].values():
         ci = b.get("delta_ci", {})
         per = [f"{signed(v)}{ci_text(ci.get(d))}" for d, v in b["delta"]["per_dataset"].items()]
         iou = b.get("iou_change", {})
-        mark = stale_mark(b, before)
-        if mark:
-            others.add(own_detector(b))
         rows.append(
-            f"| {b['backend']}{mark} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
+            f"| {b['backend']}{stale_mark(b, before)} | {b['after']['overall']['AP3D']} | {signed(b['delta']['AP3D'])}"
             f"{ci_text(ci.get('overall'))} | "
             + " | ".join(per)
             + f" | {b['depth_after']['rel_err_median']}"
             + f" | {iou.get('improved_pct', 'n/a')} / {iou.get('worsened_pct', 'n/a')} |"
         )
-    note = (
-        [
-            "",
-            "(†) scored by a stage not re-run since the detector was (its detector's test AP3D: "
-            + ", ".join(str(x) for x in sorted(others))
-            + f", not {before}): its Δ is against that detector, its AP3D not comparable with the rows above it.",
-        ]
-        if others
-        else []
-    )
+    note = stale_note(cs)
     return (
         [
             f"Refining the project's detector (closed set, `metrics/closed_set.json` and stage evaluate_detbox's row; "
@@ -85,7 +72,20 @@ def closed_set_lines(cs: dict | None) -> list[str]:
             "",
         ]
         + rows
-        + note
+        + (["", note] if note else [])
+    )
+
+
+def stale_note(cs: dict) -> str:
+    """The footnote of the rows stale_mark marks ('' when none): which detectors they were scored against."""
+    before = cs["before"]["overall"]["AP3D"]
+    others = sorted({own_detector(b) for b in cs["backends"].values() if stale_mark(b, before)})
+    if not others:
+        return ""
+    return (
+        "(†) scored by a stage not re-run since the detector was (its detector's test AP3D: "
+        + ", ".join(str(x) for x in others)
+        + f", not {before}): its Δ is against that detector, its AP3D not comparable with the rows above it."
     )
 
 
