@@ -18,6 +18,7 @@ from refineany3d.refine.gainhead import (
     MOVES,
     OK,
     PLANS,
+    Z_CLIP,
     DatasetGainHead,
     GainHeadModel,
     action_gains,
@@ -147,6 +148,21 @@ def test_a_chosen_plan_carries_its_depth_and_the_token_of_its_move():
     assert decs[0].action.direction is Direction.CLOSER and decs[0].action.magnitude is Magnitude.MEDIUM
     assert decs[1] == Decision(OK)  # no plan, and the best move (0.01) is under the margin
     assert next_depth(GT, decs[0]) == pytest.approx(decs[0].depth)
+
+
+def test_a_plan_is_offered_only_to_a_box_inside_the_training_range():
+    W = np.zeros((len(FEATURES), 7))
+    b = np.array([0.03, 0, 0, 0, 0, 0, 0.05])  # the plan beats every move; closer-small next
+    head = DatasetGainHead(one_layer_head(W, b), margin=0.02)
+    X = np.zeros((2, len(FEATURES)))
+    X[1, FEATURES.index("row_log_diff")] = Z_CLIP + 0.5  # a ground opinion unlike any training box's
+    plans = np.full((2, 1), GT.depth - 0.5 * GT.s_obj)
+    assert list(head.mlp.inside(X)) == [True, False]
+    decs = head.decide_plans(X, [GT, GT], plans)
+    assert decs[0].depth == pytest.approx(plans[0, 0])
+    assert decs[1].depth is None and decs[1].action is MOVES[0]  # the box outside keeps the fixed steps
+    X[1] = -Z_CLIP  # on the edge is inside
+    assert head.mlp.inside(X).all()
 
 
 def test_a_model_with_plans_round_trips_and_its_width_is_checked(tmp_path):

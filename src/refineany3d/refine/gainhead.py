@@ -14,7 +14,9 @@ With `plans` (params gain_head.plans; a second model, `plans_seed<s>.json`, besi
 one) the head also scores scene plans: the depth the scene fusion would move the box to (`fused`)
 and the two bias-corrected ground opinions (`row`, `center`). A chosen plan moves the box to its
 depth with the token of that move (like geometric fitting and the fusion backend), so this variant
-changes the step contract; a plan inside the ok band (< 0.10 s_obj away) is not offered. Its
+changes the step contract; a plan inside the ok band (< 0.10 s_obj away) is not offered, nor to a
+box with an input beyond Z_CLIP sd of the training mean (a plan's move has no bound, and there the
+head extrapolates; such a box keeps the fixed steps). Its
 backend name is `gain-head-plans`, so its rows never share a name with the steps-only head's.
 
 It is trained (stage train_gain_head; refineany3d.experiments.gain_head) on the CROSS-FITTED
@@ -131,6 +133,11 @@ class MLP:
                 h = np.maximum(h, 0.0)
         return np.clip(h, -1.0, 1.0)  # (N, 6)
 
+    def inside(self, x: np.ndarray) -> np.ndarray:
+        """(N,) whether every standardised input lies within Z_CLIP sd of the training mean, i.e.
+        the head is not extrapolating (beyond that its inputs are clipped)."""
+        return (np.abs((np.atleast_2d(x) - self.mu) / self.sd) <= Z_CLIP).all(axis=1)
+
     def to_json(self) -> dict:
         return {
             "mu": self.mu.tolist(),
@@ -156,9 +163,11 @@ class DatasetGainHead:
     def decide_plans(self, x: np.ndarray, boxes: Sequence[Box3D], plans: np.ndarray) -> list[Decision]:
         """The decision per row of (N, F) features: the best of the 6 moves and the (N, P) plan
         depths (nan = none; P may be 0) if its predicted gain clears the margin; a plan carries its
-        depth and the token of its move."""
+        depth and the token of its move. A plan, whose move has no bound, is offered only to a box
+        inside the head's training range (MLP.inside): a box outside it keeps the fixed steps."""
         g = self.mlp(x)  # (N, 6 + P)
-        g[:, 6:] = np.where(np.isfinite(plans), g[:, 6:], -np.inf)
+        offered = np.isfinite(plans) & self.mlp.inside(x)[:, None]  # (N, P)
+        g[:, 6:] = np.where(offered, g[:, 6:], -np.inf)
         out = []
         for i, j in enumerate(np.argmax(g, axis=1)):
             if g[i, j] <= self.margin:
