@@ -505,3 +505,16 @@ def test_gate_taus_read_from_a_record_or_a_one_model_metrics_file():
     rec = {"tau_by_dataset": {"SynthRoom": 0.5, "SynthStreet": 1.01}}
     assert tau_text(rec) == tau_text({"models/m.onnx": rec}) == "SynthRoom 0.50, SynthStreet 1.01"
     assert tau_text(None) == "" == tau_text({"a": rec, "b": rec})
+
+
+def test_a_seeds_file_whose_seed_0_is_not_its_stages_row_is_marked_stale():
+    from refineany3d.report.readme import seeds_text
+
+    cell = {"delta": {"AP3D": -7.94}}
+    sd = {
+        "closed_set": {"0": cell, "1": {"delta": {"AP3D": -7.72}}},
+        "summary": {"seeds": [0, 1], "mean": -7.83, "sd": 0.16, "per_dataset": {}},
+    }
+    assert "(†)" not in seeds_text(sd, seed0=-7.94) and "(†)" not in seeds_text(sd)
+    text = seeds_text(sd, seed0=-6.88)
+    assert "(†) Not re-run" in text and "(-7.94)" in text and "(-6.88)" in text

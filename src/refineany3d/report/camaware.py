@@ -8,7 +8,7 @@ metrics/detbox.json, detbox_eval.json), scored by its own stage on the same prot
 from __future__ import annotations
 
 from .html import esc, missing, num, table
-from .readme import seeds_text
+from .readme import eval_delta, seeds_text
 
 TWIN = ("models/decision.onnx", "decision-cnn-onnx")  # (closed-set spec, Refine3D backend name)
 CAMAWARE = ("models/decision_cam.onnx", "decision-cnn-onnx-camaware")
@@ -64,7 +64,9 @@ def closed_set_rows(cs: dict | None, det_eval: dict | None = None, scene_eval: d
     return rows
 
 
-def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None, gated: dict | None = None) -> str:
+def scene_intro(
+    sc: dict | None, samples: dict | None, seeds: dict | None = None, gated: dict | None = None, ev: dict | None = None
+) -> str:
     """What the fourth row is: the scene inputs, how often they point the label's way."""
     if sc is None:
         return ""
@@ -78,8 +80,9 @@ def scene_intro(sc: dict | None, samples: dict | None, seeds: dict | None = None
            "the moving labels. " if agree is not None else "")
         + f"Val DirAcc / FullAcc {pair(sc['train']['best'])} (the twins' validation objects have no scene). "
         "Stage <code>evaluate_scenecnn</code>, same protocol."
-        + (esc(seeds_text(seeds, "scenecnn_seeds.json")) if seeds else "")
-        + (" Each seed behind its own val gate:" + esc(seeds_text(gated, "scenecnn_seed_gates.json")) if gated else "")
+        + (esc(seeds_text(seeds, "scenecnn_seeds.json", eval_delta(ev))) if seeds else "")
+        + (" Each seed behind its own val gate:"
+           + esc(seeds_text(gated, "scenecnn_seed_gates.json", eval_delta(ev, "closed_set_gated"))) if gated else "")
         + "</p>"
     )  # fmt: skip
 
@@ -137,8 +140,9 @@ def camaware_section(
         ],
         closed_set_rows(cs, det_eval, scene_eval),
     )
-    seeds = f"<p>{esc(seeds_text(det_seeds).strip())}</p>" if det_seeds else ""
-    head = intro + detbox_intro(det) + seeds + scene_intro(scene, scene_samples, scene_seeds, scene_seed_gates) + val
+    seeds = f"<p>{esc(seeds_text(det_seeds, seed0=eval_delta(det_eval)).strip())}</p>" if det_seeds else ""
+    scene_p = scene_intro(scene, scene_samples, scene_seeds, scene_seed_gates, scene_eval)
+    head = intro + detbox_intro(det) + seeds + scene_p + val
     return head + "<h3>Refine3D</h3>" + r3 + "<h3>Refining the detector's boxes</h3>" + closed
 
 

@@ -465,8 +465,10 @@ def gated_text(g: dict | None, gate: dict | None) -> str:
     )
 
 
-def seeds_text(sd: dict | None, source: str = "detbox_seeds.json") -> str:
-    """A model's seeds (metrics/detbox_seeds.json, scenecnn_seeds.json): each seed's ΔAP3D, mean, sd, signs."""
+def seeds_text(sd: dict | None, source: str = "detbox_seeds.json", seed0: float | None = None) -> str:
+    """A model's seeds (metrics/detbox_seeds.json, scenecnn_seeds.json): each seed's ΔAP3D, mean, sd, signs.
+    `seed0`: the ΔAP3D of seed 0's own stage (its evaluate row), which the seeds file copies; when the
+    two differ the seeds stage was not re-run since, and the text says so (†)."""
     if not sd:
         return ""
     s = sd["summary"]
@@ -476,8 +478,27 @@ def seeds_text(sd: dict | None, source: str = "detbox_seeds.json") -> str:
     )
     return (
         f" Over {len(s['seeds'])} decision-model seeds (`metrics/{source}`, closed set): {cells}; mean "
-        f"{signed(s['mean'])}, sd {s['sd']}; per sub-dataset: {per}."
+        f"{signed(s['mean'])}, sd {s['sd']}; per sub-dataset: {per}.{stale_seeds_text(sd, seed0)}"
     )
+
+
+def stale_seeds_text(sd: dict, seed0: float | None) -> str:
+    """' (†) ...' when a seeds file's seed 0 is not its own stage's row any more, else ''."""
+    own = (sd["closed_set"].get("0") or {}).get("delta", {}).get("AP3D")
+    if seed0 is None or own is None or abs(float(own) - float(seed0)) <= 0.005:
+        return ""
+    return (
+        f" (†) Not re-run since seed 0's stage was: its seed 0 ({signed(own)}) is not that stage's row "
+        f"({signed(seed0)}), so these seeds were scored against an earlier detector or model."
+    )
+
+
+def eval_delta(ev: dict | None, key: str = "closed_set") -> float | None:
+    """The overall ΔAP3D of an evaluate stage's closed-set row (`closed_set` or `closed_set_gated`)."""
+    try:
+        return float(ev[key]["delta"]["AP3D"])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 def refine3d_text(splits: dict) -> str:
@@ -501,7 +522,7 @@ def detbox_lines(det: dict | None, ev: dict | None, gate: dict | None = None, se
         f"{gated_text(ev.get('closed_set_gated'), gate)}, "
         f"DirAcc / FullAcc on detector boxes {sh.get('DirAcc', '–')} / {sh.get('FullAcc', '–')} (best-action labels "
         f"{ba.get('DirAcc', '–')} / {ba.get('FullAcc', '–')}); Refine3D "
-        f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}.{seeds_text(seeds)}"
+        f"DirAcc / FullAcc {r3}; val {b['DirAcc']} / {b['FullAcc']}.{seeds_text(seeds, seed0=eval_delta(ev))}"
     ]
 
 
@@ -532,9 +553,10 @@ def scenecnn_lines(
         f"`metrics/scenecnn.json`, `scenecnn_eval.json`, seed 0, test scored once): closed-set ΔAP3D "
         f"{signed(cs['delta']['AP3D'])}{ci_s} ({per}){gated}; Refine3D DirAcc / FullAcc {r3}; "
         f"val {sc['train']['best']['DirAcc']} / {sc['train']['best']['FullAcc']}."
-        + seeds_text(seeds, "scenecnn_seeds.json")
+        + seeds_text(seeds, "scenecnn_seeds.json", eval_delta(ev))
         + (
-            " Each seed behind its own val gate:" + seeds_text(seed_gates, "scenecnn_seed_gates.json")
+            " Each seed behind its own val gate:"
+            + seeds_text(seed_gates, "scenecnn_seed_gates.json", eval_delta(ev, "closed_set_gated"))
             if seed_gates
             else ""
         )
