@@ -4,11 +4,11 @@ Refine3D-style probe built from the val JSONs (every category, novel ones includ
 scene rounds), how many samples end more than 2x too far / under 0.5x too near, the worst ratio of
 final to GT depth and the mean relative depth error. One JSON line per (model, guard).
 
-    .venv/bin/python benchmarks/plan_guard.py [--params params.yaml] [--guards none 6 4] \
-        [MODEL.json ...]   (default: models/gain_head*/plans_seed*.json)
+    .venv/bin/python benchmarks/plan_guard.py [MODEL.json ...] [--params params.yaml] [--guards none 6 4]
+        (default models: models/gain_head*/plans_seed*.json)
 
 Guard `none` offers every plan; a number z offers a plan only to a box whose every standardised
-input lies within z sd of the head's training mean (the committed rule is z = Z_CLIP = 6). Reads
+input lies within z sd of the head's training mean (DatasetGainHead.plan_range; committed: Z_CLIP = 6). Reads
 the detector's val predictions (stage detect) and the val JSONs (stage data); never the test split.
 """
 
@@ -25,17 +25,13 @@ from refineany3d.detector.train import expand_globs
 from refineany3d.experiments.closed_set import load_predictions
 from refineany3d.experiments.common import TestSet, ap3d, refine_all, refined_predictions
 from refineany3d.experiments.refine3d import build_test_set, refine_in_scenes
-from refineany3d.refine import gainhead
 from refineany3d.refine.backends import make_decider
 
 
-def set_guard(guard: str) -> None:
-    """Make MLP.inside the guard's rule (`none`: every box is inside)."""
-    if guard == "none":
-        gainhead.MLP.inside = lambda self, x: np.ones(len(np.atleast_2d(x)), dtype=bool)
-    else:
-        z = float(guard)
-        gainhead.MLP.inside = lambda self, x: (np.abs((np.atleast_2d(x) - self.mu) / self.sd) <= z).all(axis=1)
+def set_guard(decider, guard: str) -> None:
+    """Set every sub-dataset head's plan range to the guard's (`none`: plans offered to every box)."""
+    for head in decider.model.datasets.values():
+        head.plan_range = np.inf if guard == "none" else float(guard)
 
 
 def probe_errors(probe, decider, p: Params) -> dict:
@@ -68,8 +64,8 @@ def main(argv=None) -> None:
     probe = build_test_set(splits, p.filter, p.perturb, p.refine3d.seed, 0)
     for model in models:
         for guard in a.guards:
-            set_guard(guard)
             dec = make_decider(f"gainhead:{model}")
+            set_guard(dec, guard)
             res = refine_all(val, preds, dec, cfg.t_max, None, cfg.chunk, False)
             val_ap = ap3d(val, refined_predictions(preds, res, dec.name), cfg.groups)["overall"]["AP3D"]
             row = {"benchmark": "plan_guard", "model": model, "guard": guard, "val_AP3D": val_ap}

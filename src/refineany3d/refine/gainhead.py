@@ -117,6 +117,11 @@ def best_candidates(gains: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     return np.where(g[np.arange(len(g)), k] > eps, k, -1)
 
 
+def within(z: np.ndarray, z_max: float) -> np.ndarray:
+    """(N,) whether every standardised input of (N, F) z lies within +-z_max."""
+    return (np.abs(z) <= z_max).all(axis=1)
+
+
 @dataclass
 class MLP:
     """Standardised, clipped input -> ReLU hidden layers -> (6,) predicted IoU gains, clipped to [-1, 1]."""
@@ -126,17 +131,25 @@ class MLP:
     layers: list[tuple[np.ndarray, np.ndarray]]  # [(W (in, out), b (out,)), ...]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        h = np.clip((np.atleast_2d(x) - self.mu) / self.sd, -Z_CLIP, Z_CLIP)  # (N, F)
+        return self.forward(self.standardise(x))
+
+    def standardise(self, x: np.ndarray) -> np.ndarray:
+        """(N, F) inputs in training sd from the training mean (not clipped)."""
+        return (np.atleast_2d(x) - self.mu) / self.sd
+
+    def forward(self, z: np.ndarray) -> np.ndarray:
+        """(N, F) standardised inputs -> (N, 6 + P) gains; inputs beyond Z_CLIP sd are clipped."""
+        h = np.clip(z, -Z_CLIP, Z_CLIP)  # (N, F)
         for k, (W, b) in enumerate(self.layers):
             h = h @ W + b
             if k < len(self.layers) - 1:
                 h = np.maximum(h, 0.0)
         return np.clip(h, -1.0, 1.0)  # (N, 6)
 
-    def inside(self, x: np.ndarray) -> np.ndarray:
-        """(N,) whether every standardised input lies within Z_CLIP sd of the training mean, i.e.
-        the head is not extrapolating (beyond that its inputs are clipped)."""
-        return (np.abs((np.atleast_2d(x) - self.mu) / self.sd) <= Z_CLIP).all(axis=1)
+    def inside(self, x: np.ndarray, z_max: float = Z_CLIP) -> np.ndarray:
+        """(N,) whether every input lies within z_max training sd of the training mean, i.e. (at
+        Z_CLIP) the head is not extrapolating (beyond that its inputs are clipped)."""
+        return within(self.standardise(x), z_max)
 
     def to_json(self) -> dict:
         return {
@@ -155,6 +168,9 @@ class MLP:
 class DatasetGainHead:
     mlp: MLP
     margin: float = 0.0  # minimum predicted gain (IoU) of the best move; inf = never move
+    plan_range: float = (
+        Z_CLIP  # plans offered only within this many training sd (inf: always; benchmarks/plan_guard.py)
+    )
 
     def decide(self, x: np.ndarray) -> list[Action]:
         """The action per row of (N, F) features (a head without plans)."""
@@ -165,8 +181,9 @@ class DatasetGainHead:
         depths (nan = none; P may be 0) if its predicted gain clears the margin; a plan carries its
         depth and the token of its move. A plan, whose move has no bound, is offered only to a box
         inside the head's training range (MLP.inside): a box outside it keeps the fixed steps."""
-        g = self.mlp(x)  # (N, 6 + P)
-        offered = np.isfinite(plans) & self.mlp.inside(x)[:, None]  # (N, P)
+        z = self.mlp.standardise(x)  # (N, F)
+        g = self.mlp.forward(z)  # (N, 6 + P)
+        offered = np.isfinite(plans) & within(z, self.plan_range)[:, None]  # (N, P)
         g[:, 6:] = np.where(offered, g[:, 6:], -np.inf)
         out = []
         for i, j in enumerate(np.argmax(g, axis=1)):
