@@ -2542,6 +2542,7 @@ stages:
       - refine3d.threads
       - refine3d.scene_score
       - visual_head.seeds
+      - visual_head.plans
       - scene.n_boot
       - scene.seed
       - filter.min_footprint_px

@@ -489,6 +489,8 @@ visual_head:
   slot_seed: 0                     # the slot samples' draw and subset (train / val files only)
   margins_no_score: [0.0, 0.01, 0.02, 0.04, 0.06, 0.08]   # per dataset, on val slot DirAcc
   seeds: [0, 1, 2]                 # one model per seed, each scored in the closed set
+  plans: [fused, row, center]      # also train plans_seed<s>.json: the visual head that scores these scene plans beside
+                                   #   the 6 moves (backend gain-head-visual-plans); [] = steps only
 
 coupled:
   # The decision model on COUPLED perturbations (stage train_coupled): each perturbation sample also

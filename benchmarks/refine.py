@@ -4,7 +4,8 @@ move, all steps). Prints one JSON line and writes metrics/bench_refine.json.
 
     .venv/bin/python benchmarks/refine.py [--objects 256] [--batch 64] [--threads 2] [--dataset SynthStreet]
         [--backends fusion:models/fusion.json regressor:models/scene_regressor.json \
-         gainhead:models/gain_head/seed0.json vgainhead:models/visual_head/seed0.json ...] [--update]
+         gainhead:models/gain_head/seed0.json vgainhead:models/visual_head/seed0.json \
+         vgainhead:models/visual_head/plans_seed0.json ...] [--update]
 
 `--update` keeps the rows of --out's backends that this run does not measure (each row's `run` says
 which run measured it, its `spec` what it ran), so a new model can be added without the others.
@@ -46,7 +47,9 @@ DEFAULT_BACKENDS = [
     "fusion:models/fusion.json",
     "regressor:models/scene_regressor.json",
     "gainhead:models/gain_head/seed0.json",
+    "gainhead:models/gain_head/plans_seed0.json",
     "vgainhead:models/visual_head/seed0.json",
+    "vgainhead:models/visual_head/plans_seed0.json",
     "models/decision.onnx",
     "models/decision_det.onnx",
     "models/decision_scene.onnx",

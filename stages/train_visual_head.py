@@ -1,6 +1,7 @@
 """Stage train_visual_head: the IoU-gain head that reads the scene AND the decision CNN's view of the
 crop (refineany3d.experiments.visual_head), trained on cross-fitted detector boxes and perturbed-GT
-slot samples, margins chosen on val -> models/visual_head/seed<s>.json, metrics/visual_head.json.
+slot samples, margins chosen on val -> models/visual_head/seed<s>.json (with visual_head.plans also
+plans_seed<s>.json, the head that scores the scene plans too), metrics/visual_head.json.
 
     python -m stages.train_visual_head [--params params.yaml] --crossfit data/crossfit --detections data/detections \
         --fusion models/fusion.json --out models/visual_head --metrics metrics/visual_head.json
@@ -30,10 +31,14 @@ def main() -> None:
     models, record = train_visual_heads(
         p, expand_globs(p.detector.train), expand_globs(p.detector.val), args.crossfit, args.detections, args.fusion
     )
-    for seed, model in models.items():
-        atomic_write_json(args.out / f"seed{seed}.json", model.to_json(), indent=1)
+    for stem, model in models.items():
+        atomic_write_json(args.out / f"{stem}.json", model.to_json(), indent=1)
     atomic_write_json(args.metrics, record, indent=1)
-    per_seed = "; ".join(f"seed {s}: {r['val_AP3D_visual_head']['AP3D']}" for s, r in record["seeds"].items())
+    per_seed = "; ".join(
+        f"{kind}seed {s}: {r['val_AP3D_visual_head']['AP3D']}"
+        for kind, seeds in (("", record["seeds"]), ("plans_", record.get("plans_seeds", {})))
+        for s, r in seeds.items()
+    )
     print(
         f"train_visual_head: val AP3D {record['val_AP3D_detector']['AP3D']} -> {per_seed} "
         f"({record['configurations_tried']} configurations, {record['seconds']} s) -> {args.out}"

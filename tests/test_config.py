@@ -112,3 +112,12 @@ def test_gain_head_plans_are_the_refiners_own_and_checked():
     for bad in (["lidar"], ["fused", "fused"]):
         with pytest.raises(ValueError, match="gain_head.plans"):
             GainHeadConfig(plans=bad)
+
+
+def test_visual_head_plans_are_the_gain_heads_and_checked():
+    from refineany3d.config import VisualHeadConfig
+
+    assert VisualHeadConfig().plans == [] and VisualHeadConfig(plans=["row"]).plans == ["row"]
+    for bad in (["lidar"], ["row", "row"]):
+        with pytest.raises(ValueError, match="visual_head.plans"):
+            VisualHeadConfig(plans=bad)

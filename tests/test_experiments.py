@@ -618,11 +618,8 @@ def test_a_gain_head_with_scene_plans_trains_beside_the_steps_only_one(tiny, set
     """With gain_head.plans the stage trains both heads on one table: the steps-only head is the one
     trained without plans (same weights), and the plan head's every move is a fixed step or a move
     to a plan's depth whose token describes it; scores / dims / yaw never change."""
-    from refineany3d.actions import ALL_ACTIONS, target_action
     from refineany3d.config import GainHeadConfig
-    from refineany3d.experiments.common import refined_predictions
     from refineany3d.experiments.gain_head import train_gain_heads
-    from refineany3d.io.omni3d import prediction_box
 
     cf = tmp_path / "cf"
     train = sorted((tiny / "Omni3D").glob("*_train.json"))
@@ -644,6 +641,16 @@ def test_a_gain_head_with_scene_plans_trains_beside_the_steps_only_one(tiny, set
         head.margin = -1.0  # force moves, to exercise them
     dec, preds, res = refine_test_split("gainhead", model, tmp_path / "plans.json", tiny, setup["det"])
     assert dec.name == "gain-head-plans"  # a row of its own wherever a backend has one
+    assert {"step", "plan"} <= set(move_kinds(dec, preds, res))  # both kinds of move were made
+
+
+def move_kinds(dec, preds, res) -> list[str]:
+    """'step' or 'plan' per move of a plan head's refinement, after checking that each move is a
+    fixed step or a move whose token describes it, at most T_max calls, scores / dims / yaw unchanged."""
+    from refineany3d.actions import ALL_ACTIONS, target_action
+    from refineany3d.experiments.common import refined_predictions
+    from refineany3d.io.omni3d import prediction_box
+
     tokens = {a.tokens: a for a in ALL_ACTIONS}
     kinds = []
     for p, r, q in zip(preds, res, refined_predictions(preds, res, dec.name)):
@@ -654,7 +661,7 @@ def test_a_gain_head_with_scene_plans_trains_beside_the_steps_only_one(tiny, set
             step = d1 == pytest.approx(max(d0 + tokens[t].depth_delta(s_obj), 0.1))
             assert step or target_action((d0 - d1) / s_obj) == tokens[t]
             kinds.append("step" if step else "plan")
-    assert {"step", "plan"} <= set(kinds), kinds  # both kinds of move were made
+    return kinds
 
 
 def test_display_names_tell_two_trainings_seeds_apart():
@@ -1004,3 +1011,53 @@ def test_the_boxs_own_yaw_error_removes_only_the_cuboids_symmetries():
     # a near-square footprint turned 90: the same wireframe; 20 deg (and -160 = 20 + 180): real 20
     np.testing.assert_allclose(err, [0.0, 0.0, 90.0, 0.0, 20.0, 20.0], atol=1e-9)
     assert twin.tolist() == [False, True, False, True, False, False]
+
+
+def test_the_visual_head_trains_a_plan_head_beside_the_steps_only_one(tiny, setup, fusion, tmp_path):
+    """With visual_head.plans the stage trains per seed the steps-only visual head (the same weights
+    as a run without plans) and the visual plan head (backend gain-head-visual-plans) on the same
+    states plus the plan copies; every move is a fixed step or a move to a plan's depth whose token
+    describes it, scores / dims / yaw never change; the slot states (no scene) never get a plan."""
+    from dataclasses import replace
+
+    from refineany3d.config import FilterConfig, GainHeadConfig, Params, VisualHeadConfig
+    from refineany3d.decision.export import onnx_bytes
+    from refineany3d.decision.model import Arch, DecisionCNN
+    from refineany3d.experiments.visual_head import train_visual_heads
+
+    cf = tmp_path / "cf"
+    train = sorted((tiny / "Omni3D").glob("*_train.json"))
+    for f in train:
+        save_results(noisy_predictions(f, 5), cf / f.name)
+    val = sorted((tiny / "Omni3D").glob("*_val.json"))
+    cnn = tmp_path / "cnn.onnx"
+    cnn.write_bytes(onnx_bytes(DecisionCNN(Arch(64, (8, 8, 16), 32)).eval(), 18, {"input_size": "64"}))
+    params = Params()
+    params.gain_head = GainHeadConfig(hidden=[16], epochs=3, margins=[0.0], min_train_objects=20, min_val_objects=3)
+    params.experiments = replace(setup["cfg"], t_max=2, chunk=16)
+    params.detector = replace(params.detector, image_root=str(tiny))
+    params.scene = replace(params.scene, n_boot=20)
+    params.filter = FilterConfig(
+        min_footprint_px=8.0, max_truncation=1.0, min_visibility=0.0, min_iou_tight_proj=0.0, max_geom_truncation=1.0
+    )
+    vh = dict(cnn=str(cnn), slot_max_objects=4, val_slot_max_objects=3, margins_no_score=[0.0, 0.02], seeds=[0])
+    run = (train, val, cf, setup["det"], fusion["path"])
+    params.visual_head = VisualHeadConfig(**vh)
+    plain, _ = train_visual_heads(params, *run, progress=False)
+    params.visual_head = VisualHeadConfig(**vh, plans=["fused", "row"])
+    models, rec = train_visual_heads(params, *run, progress=False)
+    assert (
+        set(models) == {"seed0", "plans_seed0"} and rec["plans"] == ["fused", "row"] and set(rec["plans_seeds"]) == {0}
+    )
+    assert models["seed0"].to_json()["datasets"] == plain["seed0"].to_json()["datasets"]
+    assert rec["configurations_tried"] == 2 * (1 + 2)  # per model: 1 margin + 2 no-score margins
+    for name, n in rec["train_states_plans"].items():
+        assert n >= rec["train_states"][name], name  # the plan copies join the states
+    model = models["plans_seed0"]
+    assert model.plans == ("fused", "row") and model.datasets
+    for name, head in model.datasets.items():
+        assert head.mlp.layers[-1][1].shape == (8,), name  # 6 moves + 2 plans
+        head.margin = -1.0  # force moves, to exercise them
+    dec, preds, res = refine_test_split("vgainhead", model, tmp_path / "vplans.json", tiny, setup["det"])
+    assert dec.name == "gain-head-visual-plans" and dec.needs_image
+    assert {"step", "plan"} <= set(move_kinds(dec, preds, res))

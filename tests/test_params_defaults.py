@@ -24,6 +24,7 @@ OVERRIDES = {
     "refine3d.optional": "the tiny VLM is optional (skipped when absent)",
     "refine3d.backend_max_objects": "the tiny VLM is slow on CPU: a seeded subset",
     "gain_head.plans": "the full run also trains the plan head (the val choice); the library default: steps only",
+    "visual_head.plans": "the full run also trains the visual plan head; the library default: steps only",
     "experiments.backends": "adds the plan heads' rows (only gain_head.plans makes them), first as the best val AP3D",
     "refine.model": "the plan head, the best val AP3D; the library default: the steps-only head every profile trains",
     "refine.kitti_backends": "adds the plan head (refine.model), which only gain_head.plans makes",

@@ -184,3 +184,32 @@ def test_a_row_scored_against_another_detector_is_marked():
     assert stale_mark(cs["backends"]["a"], 36.12) == "" and stale_mark(cs["backends"]["b"], 36.12) == " (†)"
     text = "\n".join(closed_set_lines(cs))
     assert "| fresh |" in text and "| older (†) |" in text and "35.78, not 36.12" in text
+
+
+def test_visual_head_lines_give_each_kind_its_own_line():
+    from refineany3d.report.readme import visual_head_label, visual_head_lines, visual_kind
+
+    assert visual_head_label("vgainhead:models/visual_head_cf1/plans_seed2.json") == "cf1/s2"
+    assert visual_head_label("vgainhead:models/visual_head/seed0.json") == "cf0/s0"
+    assert visual_kind("vgainhead:models/visual_head/plans_seed0.json") == "plans"
+    assert visual_kind("vgainhead:models/visual_head/seed0.json") == "steps"
+    depth = {"depth_before": {"rel_err_median": 0.1}, "depth_after": {"rel_err_median": 0.08}}
+    row = lambda d: {"delta": {"AP3D": d, "per_dataset": {"A": d}}, **depth}  # noqa: E731
+    r3d = {"backend": "x", "splits": {"standard": {"DirAcc": 90.0, "FullAcc": 80.0, "DepthErr": 0.1}}}
+    ev = {
+        "closed_set": {
+            "vgainhead:models/visual_head/seed0.json": row(1.0),
+            "vgainhead:models/visual_head/plans_seed0.json": row(2.0),
+        },
+        "refine3d": r3d,
+    }
+    seeds = {"0": {"val_AP3D_visual_head": {"AP3D": 40.0}, "configurations_tried": 12}}
+    vh = {"cnn": "c.onnx", "val_AP3D_detector": {"AP3D": 38.0}, "seeds": seeds, "plans_seeds": seeds}
+    steps, plans = visual_head_lines(vh, ev)
+    assert "seed<s>.json" in steps and "+1.00" in steps and "standard 90.0 / 80.0" in steps
+    assert (
+        "plans_seed<s>.json" in plans
+        and "+2.00" in plans
+        and "Refine3D (seed 0, boxes without a detector score) not run" in plans
+    )
+    assert "down 20.0..20.0 %, 1 of 1 models >= 20 %" in plans

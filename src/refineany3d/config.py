@@ -1439,10 +1439,15 @@ class VisualHeadConfig:
     """Grid of the margin for boxes without a detector score (chosen per dataset on val slot DirAcc)."""
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     """One model per seed, each scored in the closed set."""
+    plans: list[str] = field(default_factory=list)
+    """Also train plans_seed<s>.json: the visual head that scores these scene plans (gain_head.plans'
+    names) beside the 6 moves, backend gain-head-visual-plans; [] = steps only."""
 
     def __post_init__(self) -> None:
         if not self.cnn:
             raise ValueError("visual_head.cnn must name a decision model")
+        if any(p not in GAIN_HEAD_PLANS for p in self.plans) or len(set(self.plans)) != len(self.plans):
+            raise ValueError(f"visual_head.plans must be distinct names of {list(GAIN_HEAD_PLANS)}, got {self.plans}")
         if self.slot_max_objects < 1 or self.val_slot_max_objects < 1:
             raise ValueError("visual_head.slot_max_objects and val_slot_max_objects must be >= 1")
         if not self.margins_no_score or any(m < 0 for m in self.margins_no_score):

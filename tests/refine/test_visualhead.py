@@ -135,3 +135,45 @@ def test_the_decider_reads_the_cnns_view_and_moves_only_depth(cnn_path, tmp_path
     for o in other:
         o.dataset = "KITTI"  # not calibrated there: never moves
     assert all(r.tokens == ["<depth_ok>"] for r in refine_objects(other, decider, t_max=2))
+
+
+def test_a_plan_head_scores_the_scene_plans_beside_the_moves_inside_its_training_range():
+    W = np.zeros((F, 7))  # 6 moves + 1 plan
+    b = np.zeros(7)
+    b[6] = 0.5  # the plan gains most wherever it is offered
+    b[2] = 0.1  # else closer-large (MOVES[2])
+    head = VisualDatasetHead(MLP(np.zeros(F), np.ones(F), [(W, b)]), margin=0.0, margin_no_score=0.6)
+    box = Box3D([0.0, 1.0, 20.0], [1.7, 1.5, 4.1], rotation_y(0.0))
+    x = np.zeros((4, F))
+    x[3, 0] = 100.0  # far outside the training range: no plan, the fixed steps only
+    plans = np.array([[15.0], [np.nan], [15.0], [15.0]])  # (4, 1); row 1 has none
+    got = head.decide_plans(x, [0.9, 0.9, None, 0.9], [box] * 4, plans)
+    assert got[0].depth == 15.0 and got[0].action.direction.name == "CLOSER"  # the token describes the move
+    assert got[1].action == MOVES[2] and got[1].depth is None
+    assert got[2].action == OK  # no detector score: its margin 0.6 is above every gain
+    assert got[3].action == MOVES[2] and got[3].depth is None
+    head.margin_no_score = 0.2
+    assert head.decide_plans(x[2:3], [None], [box], plans[2:3])[0].depth == 15.0
+    assert head.decide(x, [0.9] * 4) == [MOVES[2]] * 4  # no plan depths given: the moves only
+
+
+def test_a_plan_model_round_trips_under_its_own_backend_name(cnn_path, tmp_path):
+    W = np.zeros((F, 8))
+    model = VisualGainHeadModel(
+        fusion(), str(cnn_path), {"SynthStreet": VisualDatasetHead(linear_head(W, np.zeros(8)))}, plans=("fused", "row")
+    )
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(model.to_json()))
+    back = VisualGainHeadModel.load(path)
+    assert back.plans == ("fused", "row")
+    assert VisualGainHeadDecider(back, threads=1).name == "gain-head-visual-plans"
+    assert VisualGainHeadDecider(str(path), threads=1).name == "gain-head-visual-plans"
+    raw = model.to_json()
+    raw["plans"] = ["fused"]  # 8 outputs but one plan
+    path.write_text(json.dumps(raw))
+    with pytest.raises(DataError, match="p.json.*6 moves"):
+        VisualGainHeadModel.load(path)
+    raw["plans"] = ["lidar", "row"]
+    path.write_text(json.dumps(raw))
+    with pytest.raises(DataError, match="unknown scene plans"):
+        VisualGainHeadModel.load(path)

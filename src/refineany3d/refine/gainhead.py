@@ -117,6 +117,11 @@ def best_candidates(gains: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     return np.where(g[np.arange(len(g)), k] > eps, k, -1)
 
 
+def no_plans(mlp: MLP, n: int) -> np.ndarray:
+    """(n, P) all-nan plan depths for a head with P plan outputs: only the 6 moves are offered."""
+    return np.full((n, mlp.layers[-1][1].shape[0] - 6), np.nan)
+
+
 def within(z: np.ndarray, z_max: float) -> np.ndarray:
     """(N,) whether every standardised input of (N, F) z lies within +-z_max."""
     return (np.abs(z) <= z_max).all(axis=1)
@@ -174,27 +179,36 @@ class DatasetGainHead:
 
     def decide(self, x: np.ndarray) -> list[Action]:
         """The action per row of (N, F) features (a head without plans)."""
-        return [d.action for d in self.decide_plans(x, [], np.zeros((len(np.atleast_2d(x)), 0)))]
+        return [d.action for d in self.decide_plans(x, [], no_plans(self.mlp, len(np.atleast_2d(x))))]
 
     def decide_plans(self, x: np.ndarray, boxes: Sequence[Box3D], plans: np.ndarray) -> list[Decision]:
         """The decision per row of (N, F) features: the best of the 6 moves and the (N, P) plan
-        depths (nan = none; P may be 0) if its predicted gain clears the margin; a plan carries its
-        depth and the token of its move. A plan, whose move has no bound, is offered only to a box
-        inside the head's training range (MLP.inside): a box outside it keeps the fixed steps."""
-        z = self.mlp.standardise(x)  # (N, F)
-        g = self.mlp.forward(z)  # (N, 6 + P)
-        offered = np.isfinite(plans) & within(z, self.plan_range)[:, None]  # (N, P)
-        g[:, 6:] = np.where(offered, g[:, 6:], -np.inf)
-        out = []
-        for i, j in enumerate(np.argmax(g, axis=1)):
-            if g[i, j] <= self.margin:
-                out.append(Decision(OK))
-            elif j < 6:
-                out.append(Decision(MOVES[j]))
-            else:
-                d = float(plans[i, j - 6])
-                out.append(Decision(target_action((boxes[i].depth - d) / boxes[i].s_obj), depth=d))
-        return out
+        depths (nan = none; P may be 0) if its predicted gain clears the margin (choose_plans)."""
+        return choose_plans(self.mlp, x, boxes, plans, np.full(len(np.atleast_2d(x)), self.margin), self.plan_range)
+
+
+def choose_plans(
+    mlp: MLP, x: np.ndarray, boxes: Sequence[Box3D], plans: np.ndarray, margins: np.ndarray, plan_range: float
+) -> list[Decision]:
+    """Per row of (N, F) features: the best of the 6 moves and the (N, P) plan depths (nan = none;
+    P may be 0), or ok unless its predicted gain clears the row's margin of (N,) `margins`; a plan
+    carries its depth and the token of its move. A plan, whose move has no bound, is offered only to
+    a box inside the head's training range (within plan_range sd, MLP.inside): a box outside it keeps
+    the fixed steps."""
+    z = mlp.standardise(x)  # (N, F)
+    g = mlp.forward(z)  # (N, 6 + P)
+    offered = np.isfinite(plans) & within(z, plan_range)[:, None]  # (N, P)
+    g[:, 6:] = np.where(offered, g[:, 6:], -np.inf)
+    out = []
+    for i, j in enumerate(np.argmax(g, axis=1)):
+        if g[i, j] <= margins[i]:
+            out.append(Decision(OK))
+        elif j < 6:
+            out.append(Decision(MOVES[j]))
+        else:
+            d = float(plans[i, j - 6])
+            out.append(Decision(target_action((boxes[i].depth - d) / boxes[i].s_obj), depth=d))
+    return out
 
 
 @dataclass
@@ -311,10 +325,12 @@ __all__ = [
     "best_actions",
     "best_candidates",
     "candidate_gains",
+    "choose_plans",
     "plan_depth",
     "plan_depths",
     "SceneContext",
     "make_gain_head",
     "moved",
+    "no_plans",
     "query_features",
 ]

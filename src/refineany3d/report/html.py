@@ -15,13 +15,14 @@ def load(metrics_dir: Path, name: str) -> dict | None:
 
 def load_refine3d(metrics_dir: Path) -> tuple[dict | None, dict | None]:
     """refine3d.json and refine3d_confusion.json with the rows of the CoT stage (evaluate_refine3d_cot:
-    refine3d_cot*.json, same splits and seed) and of the visual gain head (evaluate_visual_head's
-    `refine3d`, same splits and seed) appended: one Refine3D table."""
+    refine3d_cot*.json, same splits and seed) and of the visual gain heads (evaluate_visual_head's
+    `refine3d` and `refine3d_plans`, same splits and seed) appended: one Refine3D table."""
     table, conf = load(metrics_dir, "refine3d.json"), load(metrics_dir, "refine3d_confusion.json")
     cot, cot_conf = load(metrics_dir, "refine3d_cot.json"), load(metrics_dir, "refine3d_cot_confusion.json")
-    vh = (load(metrics_dir, "visual_head_eval.json") or {}).get("refine3d")
-    if table is not None and vh:
-        table = {**table, vh["backend"]: vh["splits"]}
+    ev = load(metrics_dir, "visual_head_eval.json") or {}
+    for vh in (ev.get("refine3d"), ev.get("refine3d_plans")):
+        if table is not None and vh:
+            table = {**table, vh["backend"]: vh["splits"]}
     if table is None or cot is None:
         return table, conf
     conf = dict(conf or {})
@@ -99,6 +100,8 @@ def best_val_backend(metrics_dir: Path) -> str | None:
         cands[GainHeadDecider.plans_name] = next(iter(gh["plans_seeds"].values()))["val_AP3D_gain_head"]["AP3D"]
     if vh and vh.get("seeds"):
         cands["gain-head-visual"] = next(iter(vh["seeds"].values()))["val_AP3D_visual_head"]["AP3D"]
+    if vh and vh.get("plans_seeds"):
+        cands["gain-head-visual-plans"] = next(iter(vh["plans_seeds"].values()))["val_AP3D_visual_head"]["AP3D"]
     val_fusion = ((fu or {}).get("val_AP3D_fusion") or {}).get("AP3D")
     if val_fusion is not None:
         cands["scene-fusion"] = val_fusion

@@ -563,52 +563,94 @@ def scenecnn_lines(
     ]
 
 
-VISUAL_HEAD_SPEC = re.compile(r"visual_head(?:_cf(\d+))?/seed(\d+)\.json$")
+VISUAL_HEAD_SPEC = re.compile(r"visual_head(?:_cf(\d+))?/(plans_)?seed(\d+)\.json$")
+VISUAL_KINDS = {  # kind -> (model file stem, training record's seeds key, eval's Refine3D key, backend name)
+    "steps": ("seed", "seeds", "refine3d", "gain-head-visual"),
+    "plans": ("plans_seed", "plans_seeds", "refine3d_plans", "gain-head-visual-plans"),
+}
 
 
 def visual_head_label(spec: str) -> str:
     """'cf<c>/s<m>' of a visual gain head's spec (cross-fitting c; models/visual_head = cf0)."""
     m = VISUAL_HEAD_SPEC.search(spec)
-    return f"cf{m.group(1) or 0}/s{m.group(2)}" if m else spec
+    return f"cf{m.group(1) or 0}/s{m.group(3)}" if m else spec
+
+
+def visual_kind(spec: str) -> str:
+    """'plans' for a visual plan head's spec (plans_seed<s>.json), else 'steps'."""
+    m = VISUAL_HEAD_SPEC.search(spec)
+    return "plans" if m and m.group(2) else "steps"
 
 
 def visual_head_lines(
     vh: dict | None, ev: dict | None, bench: dict | None = None, vh_cf1: dict | None = None
 ) -> list[str]:
-    """The gain head that also reads the CNN's view of the crop: every (cross-fitting, seed) model's
-    closed set, val, Refine3D, cost."""
+    """The gain head that also reads the CNN's view of the crop, one line per kind (steps only; with
+    visual_head.plans the plan head): every (cross-fitting, seed) model's closed set, val, Refine3D, cost."""
     if vh is None or ev is None:
         return ["* The visual gain head: metrics/visual_head.json or visual_head_eval.json is missing."]
-    rows = list(ev["closed_set"].values())
-    deltas = np.array([r["delta"]["AP3D"] for r in rows])
+    out = []
+    for kind in VISUAL_KINDS:
+        rows = {spec: r for spec, r in ev["closed_set"].items() if visual_kind(spec) == kind}
+        if rows:
+            out.append(visual_kind_line(kind, rows, vh, ev, bench, vh_cf1))
+    return out
+
+
+def visual_kind_line(kind: str, rows: dict, vh: dict, ev: dict, bench: dict | None, vh_cf1: dict | None) -> str:
+    """One kind's line of visual_head_lines."""
+    stem, seeds_key, r3d_key, backend = VISUAL_KINDS[kind]
+    deltas = np.array([r["delta"]["AP3D"] for r in rows.values()])
     sd = float(deltas.std(ddof=1)) if len(deltas) > 1 else 0.0
     cells = ", ".join(
         f"{visual_head_label(spec)} {signed(r['delta']['AP3D'])}{ci_text((r.get('delta_ci') or {}).get('overall'))}"
-        for spec, r in ev["closed_set"].items()
+        for spec, r in rows.items()
     )
-    per = {d: [r["delta"]["per_dataset"][d] for r in rows] for d in rows[0]["delta"]["per_dataset"]}
+    first = next(iter(rows.values()))
+    per = {d: [r["delta"]["per_dataset"][d] for r in rows.values()] for d in first["delta"]["per_dataset"]}
     counts = "; ".join(
         f"{d} {sum(v > 0 for v in vs)} up / {sum(v == 0 for v in vs)} never moved / {sum(v < 0 for v in vs)} down"
         for d, vs in per.items()
     )
     val = "; ".join(
-        f"cf{c} " + " / ".join(str(r["val_AP3D_visual_head"]["AP3D"]) for r in v["seeds"].values())
+        f"cf{c} " + " / ".join(str(r["val_AP3D_visual_head"]["AP3D"]) for r in v.get(seeds_key, {}).values())
         for c, v in enumerate([vh, vh_cf1])
-        if v
+        if v and v.get(seeds_key)
     )
-    cost = ((bench or {}).get("backends") or {}).get("gain-head-visual")
+    tried = sum(
+        v.get(seeds_key, {}).get(k, {}).get("configurations_tried", 0)
+        for v in (vh, vh_cf1 or {})
+        for k in v.get(seeds_key, {})
+    )
+    cost = ((bench or {}).get("backends") or {}).get(backend)
     cost_s = f"; loop {cost['loop_ms']} ms per object ({cost['loop_cpu_ms']} ms CPU)" if cost else ""
-    return [
-        f"* The gain head with the crop too (`vgainhead:models/visual_head/seed<s>.json`, stages train_visual_head / "
+    r3d = (ev.get(r3d_key) or {}).get("splits")
+    what = "the scene plans beside the 6 moves; " if kind == "plans" else ""
+    return (
+        f"* The gain head with the crop too{' and the scene plans' if kind == 'plans' else ''} "
+        f"(`vgainhead:models/visual_head/{stem}<s>.json`, backend {backend}, stages train_visual_head / "
         f"evaluate_visual_head: the scene features, has_score and the CNN `{vh['cnn']}`'s 6 action probabilities; "
-        f"trained on the cross-fitted detector boxes and the train split's perturbed-GT slot samples; "
-        f"{vh['configurations_tried'] + (vh_cf1 or {}).get('configurations_tried', 0)} margin configurations over "
-        f"{len(rows)} models, on val): closed-set "
+        f"{what}trained on the cross-fitted detector boxes and the train split's perturbed-GT slot samples; "
+        f"{tried} margin configurations over {len(rows)} models, on val): closed-set "
         f"ΔAP3D {cells}; mean {signed(float(deltas.mean()))}, sd {sd:.2f}; "
-        f"per sub-dataset: {counts}; val AP3D (seeds in order) {val} "
+        f"per sub-dataset: {counts}; {median_depth_text(rows.values())}; val AP3D (seeds in order) {val} "
         f"(detector {vh['val_AP3D_detector']['AP3D']}); Refine3D "
-        f"(seed 0, boxes without a detector score) {refine3d_text(ev['refine3d']['splits'])}{cost_s}."
-    ]
+        f"(seed 0, boxes without a detector score) {refine3d_text(r3d) if r3d else 'not run'}{cost_s}."
+    )
+
+
+def median_depth_text(rows) -> str:
+    """'median rel. depth error B -> lo..hi (down p..q %)' over closed-set rows (each with depth_before / after)."""
+    rows = [r for r in rows if r.get("depth_before") and r.get("depth_after")]
+    if not rows:
+        return "median rel. depth error not recorded"
+    before = rows[0]["depth_before"]["rel_err_median"]
+    after = [r["depth_after"]["rel_err_median"] for r in rows]
+    down = [100 * (1 - a / before) for a in after]
+    return (
+        f"median rel. depth error {before} -> {min(after)}..{max(after)} "
+        f"(down {min(down):.1f}..{max(down):.1f} %, {sum(d >= 20 for d in down)} of {len(down)} models >= 20 %)"
+    )
 
 
 def pct(x) -> str:
