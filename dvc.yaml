@@ -3067,6 +3067,7 @@ stages:
       - models/decision_coupled.onnx.gate.json
       - models/fusion.json
       - models/scene_regressor.json
+      - models/gain_head
       - models/refiner
     params:
       - experiments.test

@@ -433,7 +433,12 @@ experiments:
     - geometric                    # geometric projection fitting (paper App. A.1)
     - vlm-nocot:models/refiner     # the VLM (tiny random-init Qwen3-VL on CPU), without CoT for speed
   optional: [vlm-nocot:models/refiner]   # skipped (and reported) when absent
-  convergence_backends: [models/decision.onnx, models/decision_coupled.onnx]
+  convergence_backends:           # the forced-K sweep and the exits per call of: the lead (the plan head), the
+    - gainhead:models/gain_head/plans_seed0.json   # steps-only gain head, the scene fusion, the CNN with and
+    - gainhead:models/gain_head/seed0.json         # without coupled training (seed 0 of each head)
+    - fusion:models/fusion.json
+    - models/decision.onnx
+    - models/decision_coupled.onnx
   convergence_k: [0, 1, 2, 3, 4]
   t_max: 2
   kitti_dataset: SynthStreet       # also scored with KITTI R40 (strict and loose overlaps)

@@ -44,6 +44,10 @@ experiments:
     - gated:models/decision.onnx
     - geometric
   optional: []
+  convergence_backends:            # (the demo runs no convergence sweep; if run, no plan head: it trains none)
+    - gainhead:models/gain_head/seed0.json
+    - fusion:models/fusion.json
+    - models/decision.onnx
 
 refine3d:
   backends:                        # the demo's Refine3D table: the CNN, its geometric and trivial baselines, the tiny VLM

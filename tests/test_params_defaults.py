@@ -26,6 +26,7 @@ OVERRIDES = {
     "gain_head.plans": "the full run also trains the plan head (the val choice); the library default: steps only",
     "visual_head.plans": "the full run also trains the visual plan head; the library default: steps only",
     "experiments.backends": "adds the plan heads' rows (only gain_head.plans makes them), first as the best val AP3D",
+    "experiments.convergence_backends": "adds the plan head (only gain_head.plans makes it), the gain head, the fusion",
     "refine.model": "the plan head, the best val AP3D; the library default: the steps-only head every profile trains",
     "refine.kitti_backends": "adds the plan head (refine.model), which only gain_head.plans makes",
     "perturb.workers": "2 processes on the 2-core default machine; the library default is 1",

@@ -134,3 +134,31 @@ def test_gradient_checkpointing_gives_the_same_step(stage1_dir, vlm_data, train_
     for name in a:
         torch.testing.assert_close(a[name], b[name], rtol=1e-4, atol=1e-6, msg=name)
     assert json.loads((tmp_path / "gcTrue" / "config.json").read_text())["text_config"].get("use_cache", True)
+
+
+def test_stage2_order_depends_on_the_config_seed_not_on_torchs_global_seed(
+    stage1_dir, vlm_data, train_examples, tmp_path, make_cfg
+):
+    """A Stage-2 process builds no tiny model, so nothing seeds torch globally: the same config must
+    train the same model whatever torch's global seed is (it did not: accelerate's sampler read it)."""
+    examples, counts = train_examples
+    cfg = make_cfg(batch_size=2, stage2=VLMStage2Config(lr=2e-3, max_steps=3, warmup=0.0))
+    runs = []
+    for global_seed in (1, 2):
+        torch.manual_seed(global_seed)  # what a fresh process has: some seed of its own
+        out = tmp_path / f"g{global_seed}"
+        runs.append(train_vlm_stage(2, cfg, examples[:16], counts, vlm_data["crops"], out, init_dir=stage1_dir))
+    assert runs[0]["losses"] == runs[1]["losses"]
+    a, b = weights(tmp_path / "g1"), weights(tmp_path / "g2")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    torch.manual_seed(1)
+    other = train_vlm_stage(
+        2,
+        make_cfg(batch_size=2, seed=1, stage2=cfg.stage2),
+        examples[:16],
+        counts,
+        vlm_data["crops"],
+        tmp_path / "s1",
+        init_dir=stage1_dir,
+    )
+    assert other["losses"][0] != runs[0]["losses"][0]  # the config's seed does choose the order

@@ -243,7 +243,10 @@ def make_accelerator(cfg: VLMConfig, spec: StageSpec):
         cpu=not cuda,
         mixed_precision=mixed,
         gradient_accumulation_steps=cfg.grad_accum,
-        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True),
+        # accelerate's seedable sampler draws its order from data_seed, else from torch's GLOBAL initial
+        # seed, which a Stage-2 process (it builds no tiny model, so nothing calls torch.manual_seed)
+        # leaves random: without data_seed the order, and so the model, changed from run to run
+        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=cfg.seed),
     )
 
 
